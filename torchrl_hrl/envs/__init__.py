@@ -1,0 +1,21 @@
+"""Key-Door-Treasure environments and the region compression."""
+
+from torchrl_hrl.envs.compression import RegionCompression, StateCompression
+from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.gym_env import KeyDoorTreasureGymEnv, register_envs
+from torchrl_hrl.envs.key_door_treasure import KeyDoorTreasureEnv
+from torchrl_hrl.envs.shortest_path import grid_distances, optimal_steps
+
+register_envs()
+
+__all__ = [
+    "KeyDoorTreasureConfig",
+    "KeyDoorTreasureDynamics",
+    "KeyDoorTreasureEnv",
+    "KeyDoorTreasureGymEnv",
+    "RegionCompression",
+    "StateCompression",
+    "grid_distances",
+    "optimal_steps",
+    "register_envs",
+]

@@ -1,0 +1,124 @@
+"""State compression f: a transform that maps the agent's cell to a region and a cell inside it."""
+
+from __future__ import annotations
+
+import abc
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Categorical, Composite
+from torchrl.envs import Transform
+
+
+class StateCompression(Transform, abc.ABC):
+    """Interface of a compression: ``position -> (region, local_cell)``.
+
+    Subclasses implement :meth:`compress` and the two sizes; this base class turns that into a
+    TorchRL transform. It writes ``region`` and ``local_cell`` next to ``position`` on env
+    outputs (reset and step) and, called directly, on any tensordict holding ``position`` and
+    optionally ``("next", "position")``, e.g. replay-buffer samples.
+    """
+
+    def __init__(self, position_key: str = "position") -> None:
+        super().__init__(in_keys=[position_key], out_keys=["region", "local_cell"])
+        self.position_key = position_key
+
+    @property
+    @abc.abstractmethod
+    def num_regions(self) -> int:
+        """Number of regions (manager states per task stage)."""
+
+    @property
+    @abc.abstractmethod
+    def cells_per_region(self) -> int:
+        """Number of distinct ``local_cell`` values (the worker's input size)."""
+
+    @abc.abstractmethod
+    def compress(self, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Map long ``[*, 2]`` positions ``(x, y)`` to long ``[*]`` region and local cell."""
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        region, local_cell = self.compress(next_tensordict.get(self.position_key))
+        next_tensordict.set("region", region)
+        next_tensordict.set("local_cell", local_cell)
+        return next_tensordict
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._call(tensordict)
+        if ("next", self.position_key) in tensordict.keys(include_nested=True):
+            self._call(tensordict.get("next"))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        position = observation_spec[self.position_key]
+        shape, device = position.shape[:-1], position.device
+        observation_spec["region"] = Categorical(self.num_regions, shape=shape, device=device)
+        observation_spec["local_cell"] = Categorical(
+            self.cells_per_region, shape=shape, device=device
+        )
+        return observation_spec
+
+
+class RegionCompression(StateCompression):
+    """Tiling of the full ``size x size`` grid (walls included) into ``region_size`` square blocks.
+
+    Regions and cells inside a region are numbered row-major. Key-Door-Treasure 8x8 with blocks
+    of 4 gives 4 regions of 16 cells; 16x16 gives 16 regions of 16 cells (the thesis's setting).
+
+    Args:
+        size: grid side, walls included.
+        region_size: block side; must divide ``size``.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv
+        >>> env = TransformedEnv(KeyDoorTreasureEnv(size=16, batch_size=(4,)),
+        ...                      RegionCompression(size=16, region_size=4))
+        >>> env.reset()["region"].shape
+        torch.Size([4])
+    """
+
+    def __init__(self, size: int = 8, region_size: int = 4, position_key: str = "position") -> None:
+        if not isinstance(size, int) or size < 1:
+            raise ValueError(f"size must be a positive integer, got {size!r}")
+        if not isinstance(region_size, int) or region_size < 1 or size % region_size:
+            divisors = [d for d in range(1, size + 1) if size % d == 0]
+            raise ValueError(
+                f"region_size must divide size={size} to tile the grid; allowed values "
+                f"{divisors}, got {region_size!r}"
+            )
+        super().__init__(position_key)
+        self.size = size
+        self.region_size = region_size
+
+    @property
+    def regions_per_row(self) -> int:
+        return self.size // self.region_size
+
+    @property
+    def num_regions(self) -> int:
+        return self.regions_per_row**2
+
+    @property
+    def cells_per_region(self) -> int:
+        return self.region_size**2
+
+    def compress(self, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, y = position[..., 0], position[..., 1]
+        k = self.region_size
+        region = (y // k) * self.regions_per_row + x // k
+        local_cell = (y % k) * k + x % k
+        return region, local_cell
+
+    def region_bounds(self, region: int) -> tuple[int, int, int, int]:
+        """``(x0, y0, x1, y1)`` cell bounds (inclusive start, exclusive end) of ``region``."""
+        if not 0 <= region < self.num_regions:
+            raise ValueError(f"region must be in [0, {self.num_regions}), got {region}")
+        k = self.region_size
+        x0, y0 = (region % self.regions_per_row) * k, (region // self.regions_per_row) * k
+        return x0, y0, x0 + k, y0 + k

@@ -1,0 +1,249 @@
+"""The rules of Key-Door-Treasure as tensor code: one implementation for the batched and gym envs.
+
+A :class:`KeyDoorTreasureDynamics` holds the state of ``num_grids`` grids as flat tensors and
+advances all of them with elementwise tensor operations; walls are computed from the layout
+(outer ring plus one inner column with a door), so no grid image is stored or indexed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+#: Moves in action order: north (y - 1), east (x + 1), south (y + 1), west (x - 1).
+MOVE_DX = (0, 1, 0, -1)
+MOVE_DY = (-1, 0, 1, 0)
+NUM_MOVES = 4
+PICKUP, TOGGLE = 4, 5
+
+#: Values of the ``event`` observation.
+EVENT_NONE, EVENT_KEY, EVENT_DOOR, EVENT_GOAL = 0, 1, 2, 3
+
+INTERACTIONS = ("contact", "explicit")
+LAYOUTS = ("per_run", "per_episode")
+
+
+@dataclass(frozen=True)
+class KeyDoorTreasureConfig:
+    """Static parameters of the gridworld; validated on construction.
+
+    Args:
+        size: side of the square grid, outer wall included (MiniGrid convention); at least 5.
+        slip: probability that the executed action is drawn uniformly from the action set.
+        max_steps: episode length after which the episode is truncated.
+        interaction: ``"contact"`` (key picked up by walking onto it, door opened by walking
+            into it with the key) or ``"explicit"`` (key and door block; pickup/toggle actions).
+        layout: ``"per_run"`` (layouts drawn when seeded) or ``"per_episode"`` (new at each reset).
+        share_layout: all grids of the batch share one layout (the thesis's protocol).
+        fixed_start: the start cell is drawn with the layout instead of at every reset.
+        bump_penalty: reward subtracted when a move is blocked (0 disables it).
+    """
+
+    size: int = 8
+    slip: float = 0.2
+    max_steps: int = 300
+    interaction: str = "contact"
+    layout: str = "per_run"
+    share_layout: bool = False
+    fixed_start: bool = False
+    bump_penalty: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.size, int) or self.size < 5:
+            raise ValueError(f"size must be an integer >= 5, got {self.size!r}")
+        if not 0.0 <= float(self.slip) <= 1.0:
+            raise ValueError(f"slip must be in [0, 1], got {self.slip!r}")
+        if not isinstance(self.max_steps, int) or self.max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if self.interaction not in INTERACTIONS:
+            raise ValueError(f"interaction must be one of {INTERACTIONS}, got {self.interaction!r}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
+        if float(self.bump_penalty) < 0:
+            raise ValueError(f"bump_penalty must be >= 0, got {self.bump_penalty!r}")
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_MOVES + (2 if self.interaction == "explicit" else 0)
+
+
+class KeyDoorTreasureDynamics:
+    """State and transition function of ``num_grids`` Key-Door-Treasure grids.
+
+    Layout per grid: ``wall_col`` (inner wall column, in ``[2, size - 3]``), ``door_row`` (in
+    ``[1, size - 3]``, as MiniGrid's DoorKey draws it), ``key_x, key_y`` and the start cell, all
+    in the left room; the goal is the bottom-right interior cell ``(size - 2, size - 2)``.
+    ``start_x, start_y`` always hold the current episode's start cell.
+    Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed
+    gives the same layouts and trajectories whatever the batch size's neighbours do.
+    """
+
+    def __init__(
+        self,
+        config: KeyDoorTreasureConfig,
+        num_grids: int,
+        device: torch.device | str | None = None,
+    ) -> None:
+        if num_grids < 1:
+            raise ValueError(f"num_grids must be >= 1, got {num_grids}")
+        self.config = config
+        self.num_grids = num_grids
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.generator = torch.Generator(device=self.device)
+        self.generator.seed()
+        n, dev = num_grids, self.device
+
+        def zeros(dtype: torch.dtype = torch.long) -> torch.Tensor:
+            return torch.zeros(n, dtype=dtype, device=dev)
+
+        self.wall_col, self.door_row = zeros(), zeros()
+        self.key_x, self.key_y = zeros(), zeros()
+        self.start_x, self.start_y = zeros(), zeros()
+        self.x, self.y = zeros(), zeros()
+        self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
+        self.step_count = zeros()
+        self.event = zeros()
+        self._dx = torch.tensor(MOVE_DX + (0, 0), device=dev)
+        self._dy = torch.tensor(MOVE_DY + (0, 0), device=dev)
+        self.draw_layouts(torch.ones(n, dtype=torch.bool, device=dev))
+        self.reset(torch.ones(n, dtype=torch.bool, device=dev))
+
+    # ----------------------------------------------------------------------------- randomness
+    def seed(self, seed: int) -> None:
+        """Reseed the generator and redraw every layout (and start) from it."""
+        self.generator.manual_seed(int(seed))
+        everything = torch.ones(self.num_grids, dtype=torch.bool, device=self.device)
+        self.draw_layouts(everything)
+        self.reset(everything)
+
+    def _uniform_index(self, count: torch.Tensor) -> torch.Tensor:
+        """One uniform integer in ``[0, count)`` per entry of ``count``."""
+        u = torch.rand(count.shape, generator=self.generator, device=self.device)
+        return torch.minimum((u * count).long(), count - 1)
+
+    def _left_room_cell(self, wall_col: torch.Tensor, index: torch.Tensor):
+        """Cell number ``index`` (row-major) of the left room ``x in [1, wall_col)``."""
+        width = wall_col - 1
+        return 1 + index % width, 1 + index // width
+
+    def draw_layouts(self, mask: torch.Tensor) -> None:
+        """Draw wall column, door row, key cell (and fixed start) for the grids in ``mask``."""
+        size = self.config.size
+        count = 1 if self.config.share_layout else self.num_grids
+        ones = torch.ones(count, dtype=torch.long, device=self.device)
+        wall_col = 2 + self._uniform_index(ones * (size - 4))
+        door_row = 1 + self._uniform_index(ones * (size - 3))
+        room = (wall_col - 1) * (size - 2)
+        key_index = self._uniform_index(room)
+        start_index = self._start_index(room, key_index)
+        key_x, key_y = self._left_room_cell(wall_col, key_index)
+        start_x, start_y = self._left_room_cell(wall_col, start_index)
+        for name, value in (
+            ("wall_col", wall_col),
+            ("door_row", door_row),
+            ("key_x", key_x),
+            ("key_y", key_y),
+            ("start_x", start_x),
+            ("start_y", start_y),
+        ):
+            current = getattr(self, name)
+            current.copy_(torch.where(mask, value.expand(self.num_grids), current))
+
+    def _start_index(self, room: torch.Tensor, key_index: torch.Tensor) -> torch.Tensor:
+        """A uniform left-room cell other than the key's."""
+        index = self._uniform_index(room - 1)
+        return index + (index >= key_index).long()
+
+    # ----------------------------------------------------------------------------- episode
+    def reset(self, mask: torch.Tensor) -> None:
+        """Start a new episode in the grids where ``mask`` is true; the others are untouched."""
+        if self.config.layout == "per_episode":
+            self.draw_layouts(mask)
+        if self.config.fixed_start:
+            x, y = self.start_x, self.start_y
+        else:
+            room = (self.wall_col - 1) * (self.config.size - 2)
+            key_index = (self.key_y - 1) * (self.wall_col - 1) + (self.key_x - 1)
+            x, y = self._left_room_cell(self.wall_col, self._start_index(room, key_index))
+            self.start_x.copy_(torch.where(mask, x, self.start_x))
+            self.start_y.copy_(torch.where(mask, y, self.start_y))
+        self.x.copy_(torch.where(mask, x, self.x))
+        self.y.copy_(torch.where(mask, y, self.y))
+        self.has_key.masked_fill_(mask, False)
+        self.door_open.masked_fill_(mask, False)
+        self.step_count.masked_fill_(mask, 0)
+        self.event.masked_fill_(mask, EVENT_NONE)
+
+    def is_wall(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Outer ring, or the inner wall column anywhere but the door row."""
+        last = self.config.size - 1
+        outer = (x <= 0) | (y <= 0) | (x >= last) | (y >= last)
+        return outer | ((x == self.wall_col) & (y != self.door_row))
+
+    def step(self, action: torch.Tensor):
+        """Advance every grid by one action.
+
+        Returns ``(reward, terminated, truncated)``, float ``[n]`` and bool ``[n]`` twice; the
+        task event of the step is left in ``self.event``.
+        """
+        cfg = self.config
+        n_actions = cfg.num_actions
+        slipped = (
+            torch.rand(self.num_grids, generator=self.generator, device=self.device) < cfg.slip
+        )
+        random_action = torch.randint(
+            n_actions, (self.num_grids,), generator=self.generator, device=self.device
+        )
+        action = torch.where(slipped, random_action, action.long())
+        is_move = action < NUM_MOVES
+        tx, ty = self.x + self._dx[action], self.y + self._dy[action]
+
+        at_door = (tx == self.wall_col) & (ty == self.door_row)
+        closed_door = at_door & ~self.door_open
+        key_there = (tx == self.key_x) & (ty == self.key_y) & ~self.has_key
+        blocked = self.is_wall(tx, ty) | closed_door
+        if cfg.interaction == "contact":
+            picks = key_there
+            opens = closed_door & self.has_key
+            bumped = blocked & ~opens
+        else:
+            blocked = blocked | key_there
+            bumped = blocked & is_move
+            key_near = (self.x - self.key_x).abs() + (self.y - self.key_y).abs() == 1
+            door_near = (self.x - self.wall_col).abs() + (self.y - self.door_row).abs() == 1
+            picks = (action == PICKUP) & key_near & ~self.has_key
+            opens = (action == TOGGLE) & door_near & self.has_key & ~self.door_open
+        moves = is_move & ~blocked
+        self.x.copy_(torch.where(moves, tx, self.x))
+        self.y.copy_(torch.where(moves, ty, self.y))
+        self.has_key |= picks
+        self.door_open |= opens
+        goal = (self.x == cfg.size - 2) & (self.y == cfg.size - 2)
+
+        event = torch.where(goal, EVENT_GOAL, torch.where(opens, EVENT_DOOR, picks.long()))
+        self.event.copy_(event)
+        reward = (event > 0).float()
+        if cfg.bump_penalty:
+            reward = reward - cfg.bump_penalty * bumped.float()
+        self.step_count += 1
+        truncated = (self.step_count >= cfg.max_steps) & ~goal
+        return reward, goal, truncated
+
+    @property
+    def stage(self) -> torch.Tensor:
+        """0 need key, 1 need door, 2 door open (the door opens only with the key)."""
+        return self.has_key.long() + self.door_open.long()
+
+    @property
+    def position(self) -> torch.Tensor:
+        return torch.stack((self.x, self.y), dim=-1)
+
+    def wall_grid(self) -> torch.Tensor:
+        """Bool ``[n, size, size]`` image of the walls (indexed ``[grid, y, x]``; door excluded)."""
+        coords = torch.arange(self.config.size, device=self.device)
+        ys, xs = coords.view(1, -1, 1), coords.view(1, 1, -1)
+        last = self.config.size - 1
+        outer = (xs == 0) | (ys == 0) | (xs == last) | (ys == last)
+        inner = (xs == self.wall_col.view(-1, 1, 1)) & (ys != self.door_row.view(-1, 1, 1))
+        return outer | inner

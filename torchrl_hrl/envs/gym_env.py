@@ -1,0 +1,94 @@
+"""Single-grid gymnasium front end of the same dynamics, and its registration."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.rendering import render_ascii, render_rgb
+from torchrl_hrl.envs.shortest_path import optimal_steps
+
+ENV_IDS = {
+    "torchrl_hrl/KeyDoorTreasure-8x8-v0": {"size": 8},
+    "torchrl_hrl/KeyDoorTreasure-16x16-v0": {"size": 16},
+    "torchrl_hrl/KeyDoorTreasure-v0": {},
+}
+
+
+class KeyDoorTreasureGymEnv(gym.Env):
+    """One Key-Door-Treasure grid as a ``gymnasium.Env``.
+
+    The rules are those of :class:`~torchrl_hrl.envs.KeyDoorTreasureEnv` (both step a
+    :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureDynamics`), so for the same seed the two
+    produce the same layouts and trajectories. ``reset(seed=s)`` reseeds and redraws the layout;
+    without a seed the layout is kept (``layout="per_run"``). Observation: a ``Dict`` of
+    ``position`` (x, y), ``has_key``, ``door_open`` and ``stage``. Keyword arguments are those
+    of :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(self, render_mode: str | None = None, **config: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.config = KeyDoorTreasureConfig(**config)
+        self.render_mode = render_mode
+        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids=1)
+        size = self.config.size
+        self.action_space = spaces.Discrete(self.config.num_actions)
+        self.observation_space = spaces.Dict(
+            position=spaces.Box(0, size - 1, shape=(2,), dtype=np.int64),
+            has_key=spaces.Discrete(2),
+            door_open=spaces.Discrete(2),
+            stage=spaces.Discrete(3),
+        )
+        self._everything = torch.ones(1, dtype=torch.bool)
+
+    def _obs(self) -> dict[str, Any]:
+        dyn = self.dynamics
+        return {
+            "position": dyn.position[0].numpy().astype(np.int64),
+            "has_key": int(dyn.has_key[0]),
+            "door_open": int(dyn.door_open[0]),
+            "stage": int(dyn.stage[0]),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.dynamics.seed(seed)
+        self.dynamics.reset(self._everything)
+        return self._obs(), {"optimal_steps": int(optimal_steps(self.dynamics)[0])}
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be in {self.action_space}, got {action!r}")
+        reward, terminated, truncated = self.dynamics.step(torch.tensor([int(action)]))
+        info = {"event": int(self.dynamics.event[0])}
+        return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def render(self):
+        if self.render_mode == "ansi":
+            return render_ascii(self.dynamics)
+        if self.render_mode == "rgb_array":
+            return render_rgb(self.dynamics)
+        return None
+
+
+def register_envs() -> None:
+    """Register the ids in ``ENV_IDS`` with gymnasium (idempotent)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point="torchrl_hrl.envs.gym_env:KeyDoorTreasureGymEnv",
+                kwargs=kwargs,
+            )
