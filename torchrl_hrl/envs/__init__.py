@@ -4,7 +4,7 @@ from torchrl_hrl.envs.compression import RegionCompression, StateCompression
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.gym_env import KeyDoorTreasureGymEnv, register_envs
 from torchrl_hrl.envs.key_door_treasure import KeyDoorTreasureEnv
-from torchrl_hrl.envs.shortest_path import grid_distances, optimal_steps
+from torchrl_hrl.envs.shortest_path import grid_distances, start_cost_map
 
 register_envs()
 
@@ -16,6 +16,6 @@ __all__ = [
     "RegionCompression",
     "StateCompression",
     "grid_distances",
-    "optimal_steps",
     "register_envs",
+    "start_cost_map",
 ]

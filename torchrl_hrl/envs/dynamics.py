@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
+from torchrl_hrl.envs.shortest_path import start_cost_map
+
 #: Moves in action order: north (y - 1), east (x + 1), south (y + 1), west (x - 1).
 MOVE_DX = (0, 1, 0, -1)
 MOVE_DY = (-1, 0, 1, 0)
@@ -104,6 +106,7 @@ class KeyDoorTreasureDynamics:
         self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
         self.step_count = zeros()
         self.event = zeros()
+        self.start_cost = torch.zeros(n, config.size, config.size, dtype=torch.long, device=dev)
         self._dx = torch.tensor(MOVE_DX + (0, 0), device=dev)
         self._dy = torch.tensor(MOVE_DY + (0, 0), device=dev)
         self.draw_layouts(torch.ones(n, dtype=torch.bool, device=dev))
@@ -149,6 +152,15 @@ class KeyDoorTreasureDynamics:
         ):
             current = getattr(self, name)
             current.copy_(torch.where(mask, value.expand(self.num_grids), current))
+        redrawn = mask.nonzero().squeeze(-1)
+        self.start_cost[redrawn] = start_cost_map(
+            self.wall_grid()[redrawn],
+            self.wall_col[redrawn],
+            self.door_row[redrawn],
+            self.key_x[redrawn],
+            self.key_y[redrawn],
+            explicit=self.config.interaction == "explicit",
+        )
 
     def _start_index(self, room: torch.Tensor, key_index: torch.Tensor) -> torch.Tensor:
         """A uniform left-room cell other than the key's."""
@@ -229,6 +241,15 @@ class KeyDoorTreasureDynamics:
         self.step_count += 1
         truncated = (self.step_count >= cfg.max_steps) & ~goal
         return reward, goal, truncated
+
+    def optimal_steps(self) -> torch.Tensor:
+        """Fewest actions start -> key -> door -> goal from each grid's episode start.
+
+        Read from ``start_cost``, the per-layout table of shortest solutions from every cell,
+        computed by breadth-first search whenever layouts are drawn.
+        """
+        rows = torch.arange(self.num_grids, device=self.device)
+        return self.start_cost[rows, self.start_y, self.start_x]
 
     @property
     def stage(self) -> torch.Tensor:

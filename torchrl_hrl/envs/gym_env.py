@@ -11,7 +11,6 @@ from gymnasium import spaces
 
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb
-from torchrl_hrl.envs.shortest_path import optimal_steps
 
 ENV_IDS = {
     "torchrl_hrl/KeyDoorTreasure-8x8-v0": {"size": 8},
@@ -66,7 +65,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
         if seed is not None:
             self.dynamics.seed(seed)
         self.dynamics.reset(self._everything)
-        return self._obs(), {"optimal_steps": int(optimal_steps(self.dynamics)[0])}
+        return self._obs(), {"optimal_steps": int(self.dynamics.optimal_steps()[0])}
 
     def step(self, action):
         if not self.action_space.contains(action):

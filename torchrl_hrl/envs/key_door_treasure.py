@@ -12,7 +12,6 @@ from torchrl.envs import EnvBase
 
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb
-from torchrl_hrl.envs.shortest_path import optimal_steps
 
 
 class KeyDoorTreasureEnv(EnvBase):
@@ -32,7 +31,9 @@ class KeyDoorTreasureEnv(EnvBase):
     **Observation.** ``position`` int64 ``[B, 2]`` as ``(x, y)`` with ``(0, 0)`` the top-left
     wall; ``has_key`` and ``door_open`` bool ``[B]``; ``stage`` int64 ``[B]`` (0 need key,
     1 need door, 2 door open); ``step_count`` int64 ``[B]``; ``event`` int64 ``[B]``, the task
-    event of the last step (0 none, 1 key, 2 door, 3 goal). No image is computed unless
+    event of the last step (0 none, 1 key, 2 door, 3 goal); ``optimal_steps`` int64 ``[B]``,
+    the fewest actions that solve the current episode from its start (a per-layout table filled
+    by breadth-first search when layouts are drawn). No image is computed unless
     :meth:`render` is called.
 
     **Rewards.** +1 on picking up the key, +1 on opening the door, +1 on reaching the goal
@@ -117,6 +118,7 @@ class KeyDoorTreasureEnv(EnvBase):
             stage=Categorical(3, shape=shape, dtype=torch.long, device=dev),
             step_count=Bounded(0, self.config.max_steps, shape=shape, dtype=torch.long, device=dev),
             event=Categorical(4, shape=shape, dtype=torch.long, device=dev),
+            optimal_steps=Bounded(0, size**3, shape=shape, dtype=torch.long, device=dev),
             shape=shape,
             device=dev,
         )
@@ -136,6 +138,7 @@ class KeyDoorTreasureEnv(EnvBase):
             "stage": dyn.stage,
             "step_count": dyn.step_count.clone(),
             "event": dyn.event.clone(),
+            "optimal_steps": dyn.optimal_steps(),
         }
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -181,7 +184,7 @@ class KeyDoorTreasureEnv(EnvBase):
 
     def optimal_steps(self) -> torch.Tensor:
         """Fewest actions start -> key -> door -> goal for each grid's layout and episode start."""
-        return optimal_steps(self.dynamics)
+        return self.dynamics.optimal_steps()
 
     def render(self, index: int = 0, mode: str = "ascii", tile: int = 16) -> str | np.ndarray:
         """Picture of grid ``index``: ``mode="ascii"`` (str) or ``"rgb_array"`` (uint8 HxWx3)."""

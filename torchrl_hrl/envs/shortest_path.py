@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureDynamics
-
 UNREACHABLE = torch.iinfo(torch.long).max // 4
 
 
@@ -23,8 +21,9 @@ def grid_distances(
         wavefront per iteration, until no distance changes.
     """
     n, height, width = passable.shape
+    rows = torch.arange(n, device=passable.device)
     dist = torch.full((n, height, width), UNREACHABLE, dtype=torch.long, device=passable.device)
-    dist[torch.arange(n, device=passable.device), source_y, source_x] = 0
+    dist[rows, source_y, source_x] = 0
     blocked = ~passable
     for _ in range(height * width):
         padded = torch.nn.functional.pad(dist, (1, 1, 1, 1), value=UNREACHABLE)
@@ -33,49 +32,54 @@ def grid_distances(
             torch.minimum(padded[:, 1:-1, :-2], padded[:, 1:-1, 2:]),
         )
         new = torch.minimum(dist, neighbour + 1).masked_fill(blocked, UNREACHABLE)
-        new[torch.arange(n, device=passable.device), source_y, source_x] = 0
+        new[rows, source_y, source_x] = 0
         if torch.equal(new, dist):
             break
         dist = new
     return dist
 
 
-def optimal_steps(dynamics: KeyDoorTreasureDynamics) -> torch.Tensor:
-    """Fewest actions start -> key -> door -> goal for each grid's layout and current start.
+def start_cost_map(
+    walls: torch.Tensor,
+    door_x: torch.Tensor,
+    door_y: torch.Tensor,
+    key_x: torch.Tensor,
+    key_y: torch.Tensor,
+    explicit: bool,
+) -> torch.Tensor:
+    """Fewest actions start -> key -> door -> goal from every cell, for each layout.
 
-    Computed for the episode's start cell, i.e. meant to be called right after a reset. In the
-    contact mode opening the door costs one action (the bump) and the next one enters the door
-    cell; in the explicit mode the agent stands next to the key to pick it up (one action) and
-    next to the door to toggle it (one action).
+    Args:
+        walls: bool ``[n, size, size]`` (``[grid, y, x]``), the door cell not a wall.
+        door_x, door_y, key_x, key_y: long ``[n]``; the cell west of the door is the only one
+            from which it is opened, the goal is ``(size - 2, size - 2)``.
+        explicit: ``False`` for contact interaction (walking onto the key picks it up; the bump
+            into the locked door opens it, one action, and the next enters the door cell);
+            ``True`` for pickup/toggle actions (the key blocks; stand next to it to pick it up,
+            one action; toggle from the cell west of the door, one action).
+
+    Returns:
+        long ``[n, size, size]``; entries at walls or unreachable cells are meaningless.
     """
-    dyn = dynamics
-    n = dyn.num_grids
-    rows = torch.arange(n, device=dyn.device)
-    walls = dyn.wall_grid()
+    n, size = walls.shape[0], walls.shape[-1]
+    rows = torch.arange(n, device=walls.device)
+    goal = size - 2
     door_closed = walls.clone()
-    door_closed[rows, dyn.door_row, dyn.wall_col] = True
-    before_door_x = dyn.wall_col - 1
-    after_door = grid_distances(~walls, dyn.wall_col, dyn.door_row)
-    goal = dyn.config.size - 2
-    # one action to step into the door cell, then the way to the goal through the open door
-    to_goal = 1 + after_door[rows, goal, goal]
-    from_pre_door = grid_distances(~door_closed, before_door_x, dyn.door_row)
-    if dyn.config.interaction == "contact":
-        from_start = grid_distances(~door_closed, dyn.start_x, dyn.start_y)
-        to_key = from_start[rows, dyn.key_y, dyn.key_x]
-        key_to_open = from_pre_door[rows, dyn.key_y, dyn.key_x] + 1
-        return to_key + key_to_open + to_goal
+    door_closed[rows, door_y, door_x] = True
+    # one action into the door cell, then the way to the goal through the open door
+    to_goal = 1 + grid_distances(~walls, door_x, door_y)[rows, goal, goal]
+    from_pre_door = grid_distances(~door_closed, door_x - 1, door_y)
+    if not explicit:
+        from_key = grid_distances(~door_closed, key_x, key_y)
+        key_to_open = from_pre_door[rows, key_y, key_x] + 1
+        return from_key + (key_to_open + to_goal).view(n, 1, 1)
     key_blocks = door_closed.clone()
-    key_blocks[rows, dyn.key_y, dyn.key_x] = True
-    from_start = grid_distances(~key_blocks, dyn.start_x, dyn.start_y)
-    # stand on a neighbour of the key, pick up, walk to the cell before the door, toggle
-    via = (from_start + from_pre_door).masked_fill(~_neighbours(dyn), UNREACHABLE)
-    return via.flatten(1).min(dim=1).values + 2 + to_goal
-
-
-def _neighbours(dyn: KeyDoorTreasureDynamics) -> torch.Tensor:
-    """Bool ``[n, size, size]``: cells 4-adjacent to each grid's key."""
-    coords = torch.arange(dyn.config.size, device=dyn.device)
-    ys, xs = coords.view(1, -1, 1), coords.view(1, 1, -1)
-    manhattan = (xs - dyn.key_x.view(-1, 1, 1)).abs() + (ys - dyn.key_y.view(-1, 1, 1)).abs()
-    return manhattan == 1
+    key_blocks[rows, key_y, key_x] = True
+    best = torch.full_like(from_pre_door, UNREACHABLE)
+    for dx, dy in ((0, -1), (1, 0), (0, 1), (-1, 0)):  # the key's four neighbours
+        nx, ny = key_x + dx, key_y + dy
+        free = ~key_blocks[rows, ny, nx]
+        from_neighbour = grid_distances(~key_blocks, nx, ny)
+        via = from_neighbour + (1 + from_pre_door[rows, ny, nx]).view(n, 1, 1)
+        best = torch.where(free.view(n, 1, 1), torch.minimum(best, via), best)
+    return best + (1 + to_goal).view(n, 1, 1)
