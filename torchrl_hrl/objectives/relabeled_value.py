@@ -122,7 +122,7 @@ class RelabeledValueLoss(LossModule):
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
         if lmbda is not None and not 0.0 <= lmbda <= 1.0:
             raise ValueError(f"lmbda must be None or lie in [0, 1], got {lmbda}.")
-        if use_prioritized_weights not in (True, False, "auto"):
+        if not (isinstance(use_prioritized_weights, bool) or use_prioritized_weights == "auto"):
             raise ValueError(
                 "use_prioritized_weights must be True, False or 'auto', "
                 f"got {use_prioritized_weights!r}."

@@ -131,7 +131,7 @@ class SILLoss(LossModule):
     ) -> None:
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}.")
-        if use_prioritized_weights not in (True, False, "auto"):
+        if not (isinstance(use_prioritized_weights, bool) or use_prioritized_weights == "auto"):
             raise ValueError(
                 "use_prioritized_weights must be True, False or 'auto', "
                 f"got {use_prioritized_weights!r}."
