@@ -1,0 +1,202 @@
+"""Option policies and values: separate networks per option, or a shared trunk with heads.
+
+Both architectures of the thesis are one :class:`OptionNetwork`: a trunk followed by a head, each
+a :class:`~torchrl_hrl.modules.option_networks.StackedMLP` of fixed capacity. The head is always
+indexed by option id; the trunk by option id (``separate``), by the option's start region
+(``multihead``, ``trunk_sharing="region"``) or by nothing (``multihead``, ``"global"``).
+Policy and value are separate networks, each with its own trunk, as in the thesis's §3.3 count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+from torch.nn.functional import one_hot
+from torchrl.modules import ProbabilisticActor, ValueOperator
+
+from torchrl_hrl.modules.option_networks import StackedMLP
+from torchrl_hrl.modules.registry import EXPLORATION, NUM_STAGES, OptionRegistry
+
+ARCHITECTURES = ("separate", "multihead")
+TRUNK_SHARINGS = ("region", "global")
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """Shape of the worker networks.
+
+    Attributes:
+        architecture (str): ``"separate"`` (one MLP per option) or ``"multihead"`` (shared trunk,
+            one head per option).
+        hidden (int): width of every hidden layer.
+        trunk_layers (int): hidden layers of the trunk.
+        head_layers (int): layers of a head; 1 is a linear head (the thesis's count), each extra
+            layer adds a hidden layer of width ``hidden`` to every head.
+        trunk_sharing (str): ``"region"`` (one trunk per start region) or ``"global"`` (one
+            trunk); only read by ``multihead``.
+        use_stage (bool): append the one-hot task stage to the one-hot local cell input.
+    """
+
+    architecture: str = "separate"
+    hidden: int = 64
+    trunk_layers: int = 1
+    head_layers: int = 1
+    trunk_sharing: str = "region"
+    use_stage: bool = False
+
+    def __post_init__(self) -> None:
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}."
+            )
+        if self.trunk_sharing not in TRUNK_SHARINGS:
+            raise ValueError(
+                f"trunk_sharing must be one of {TRUNK_SHARINGS}, got {self.trunk_sharing!r}."
+            )
+        for name in ("hidden", "trunk_layers", "head_layers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
+
+
+class OptionNetwork(nn.Module):
+    """Maps ``(local_cell, option[, stage])`` to ``out_features`` outputs of that option.
+
+    Inputs of any batch shape ``[*B]``; the output is ``[*B, out_features]``. Exploration options
+    output zeros (uniform logits) and pass no gradient.
+    """
+
+    def __init__(
+        self,
+        registry: OptionRegistry,
+        config: WorkerConfig,
+        *,
+        num_cells: int,
+        out_features: int,
+    ) -> None:
+        super().__init__()
+        self.registry = registry
+        self.config = config
+        self.num_cells = num_cells
+        in_features = num_cells + (NUM_STAGES if config.use_stage else 0)
+        trunk_count = {
+            "separate": registry.capacity,
+            "region": registry.num_regions,
+            "global": 1,
+        }[self._trunk_index_source]
+        self.trunk = StackedMLP(
+            count=trunk_count,
+            sizes=[in_features] + [config.hidden] * config.trunk_layers,
+            activate_output=True,
+        )
+        self.head = StackedMLP(
+            count=registry.capacity,
+            sizes=[config.hidden] * config.head_layers + [out_features],
+            activate_output=False,
+        )
+
+    @property
+    def _trunk_index_source(self) -> str:
+        return "separate" if self.config.architecture == "separate" else self.config.trunk_sharing
+
+    def _trunk_index(self, option: Tensor) -> Tensor:
+        source = self._trunk_index_source
+        if source == "separate":
+            return option
+        if source == "region":
+            return self.registry.start_region[option]
+        return torch.zeros_like(option)
+
+    def forward(self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None) -> Tensor:
+        batch_shape = option.shape
+        option = option.reshape(-1)
+        features = one_hot(local_cell.reshape(-1), self.num_cells)
+        if self.config.use_stage:
+            features = torch.cat([features, one_hot(stage.reshape(-1), NUM_STAGES)], -1)
+        hidden = self.trunk(features.to(torch.float32), self._trunk_index(option))
+        out = self.head(hidden, option)
+        out = out.masked_fill((self.registry.kind[option] == EXPLORATION).unsqueeze(-1), 0.0)
+        return out.reshape(*batch_shape, out.shape[-1])
+
+    def parameter_count(self, *, active_only: bool = True) -> int:
+        """Parameters serving the trained options (active, not exploration), or all of them.
+
+        Trunks count once per option (``separate``), once per start region of those options
+        (``multihead``, ``"region"``) or once (``"global"``).
+        """
+        if not active_only:
+            return sum(parameter.numel() for parameter in self.parameters())
+        trained = self.registry.active & (self.registry.kind != EXPLORATION)
+        num_options = int(trained.sum())
+        if num_options == 0:
+            return 0
+        num_trunks = int(self._trunk_index(trained.nonzero().squeeze(-1)).unique().numel())
+        return (
+            num_trunks * self.trunk.parameters_per_network
+            + num_options * self.head.parameters_per_network
+        )
+
+
+class OptionWorkers(nn.Module):
+    """The workers as standard TorchRL modules: :attr:`actor` and :attr:`value`.
+
+    :attr:`actor` is a :class:`~torchrl.modules.ProbabilisticActor` (categorical over
+    ``num_actions``) writing ``action`` and ``action_log_prob``; :attr:`value` a
+    :class:`~torchrl.modules.ValueOperator` writing ``state_value``. Both read ``local_cell``,
+    ``option`` (and ``stage`` when ``config.use_stage``), so TorchRL losses train them unchanged.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> registry = OptionRegistry(num_regions=4, capacity=16)
+        >>> registry.register_navigation(torch.tensor([0, 0]), torch.tensor([1, 2]))
+        tensor([0, 1])
+        >>> workers = OptionWorkers(registry, WorkerConfig(architecture="multihead"),
+        ...                         num_cells=16, num_actions=4)
+        >>> workers.parameter_count()
+        {'policy': 1608, 'value': 1218}
+        >>> td = TensorDict(
+        ...     {"local_cell": torch.tensor([3, 7]), "option": torch.tensor([0, 1])}, [2])
+        >>> sorted(workers.value(workers.actor(td)).keys())
+        ['action', 'action_log_prob', 'local_cell', 'logits', 'option', 'state_value']
+    """
+
+    def __init__(
+        self,
+        registry: OptionRegistry,
+        config: WorkerConfig,
+        *,
+        num_cells: int,
+        num_actions: int,
+    ) -> None:
+        super().__init__()
+        in_keys = ["local_cell", "option"] + (["stage"] if config.use_stage else [])
+
+        def network(out_features: int) -> OptionNetwork:
+            return OptionNetwork(registry, config, num_cells=num_cells, out_features=out_features)
+
+        self.actor = ProbabilisticActor(
+            TensorDictModule(network(num_actions), in_keys=in_keys, out_keys=["logits"]),
+            in_keys=["logits"],
+            out_keys=["action"],
+            distribution_class=torch.distributions.Categorical,
+            return_log_prob=True,
+        )
+        self.value = ValueOperator(network(1), in_keys=in_keys)
+
+    @property
+    def policy_network(self) -> OptionNetwork:
+        return self.actor.module[0].module
+
+    @property
+    def value_network(self) -> OptionNetwork:
+        return self.value.module
+
+    def parameter_count(self, *, active_only: bool = True) -> dict[str, int]:
+        """Parameters of the policy and value networks (:meth:`OptionNetwork.parameter_count`)."""
+        return {
+            "policy": self.policy_network.parameter_count(active_only=active_only),
+            "value": self.value_network.parameter_count(active_only=active_only),
+        }
