@@ -152,6 +152,13 @@ class KeyDoorTreasureDynamics:
         ):
             current = getattr(self, name)
             current.copy_(torch.where(mask, value.expand(self.num_grids), current))
+        self.refresh_start_cost(mask)
+
+    def refresh_start_cost(self, mask: torch.Tensor) -> None:
+        """Recompute the start-cost table of the grids in ``mask`` from their layout tensors.
+
+        Called whenever layouts are drawn; call it after writing layout tensors by hand.
+        """
         redrawn = mask.nonzero().squeeze(-1)
         self.start_cost[redrawn] = start_cost_map(
             self.wall_grid()[redrawn],
@@ -250,6 +257,39 @@ class KeyDoorTreasureDynamics:
         """
         rows = torch.arange(self.num_grids, device=self.device)
         return self.start_cost[rows, self.start_y, self.start_x]
+
+    STATE_TENSORS = (
+        "wall_col",
+        "door_row",
+        "key_x",
+        "key_y",
+        "start_x",
+        "start_y",
+        "x",
+        "y",
+        "has_key",
+        "door_open",
+        "step_count",
+        "event",
+        "start_cost",
+    )
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything needed to continue exactly: the grids' tensors and the generator state."""
+        state = {name: getattr(self, name).clone() for name in self.STATE_TENSORS}
+        state["generator"] = self.generator.get_state()
+        return state
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name in self.STATE_TENSORS:
+            current = getattr(self, name)
+            if state[name].shape != current.shape:
+                raise ValueError(
+                    f"state {name!r} has shape {tuple(state[name].shape)}, "
+                    f"expected {tuple(current.shape)}"
+                )
+            current.copy_(state[name])
+        self.generator.set_state(state["generator"])
 
     @property
     def stage(self) -> torch.Tensor:
