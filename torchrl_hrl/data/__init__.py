@@ -1,0 +1,15 @@
+"""Replay for the workers: the prioritised SIL buffer and HER-style option relabelling."""
+
+from torchrl_hrl.data.prioritized_sampler import TorchPrioritizedSampler
+from torchrl_hrl.data.sil_buffer import (
+    make_prioritized_sampler,
+    make_sil_buffer,
+    prioritized_sampler_backend,
+)
+
+__all__ = [
+    "TorchPrioritizedSampler",
+    "make_prioritized_sampler",
+    "make_sil_buffer",
+    "prioritized_sampler_backend",
+]
