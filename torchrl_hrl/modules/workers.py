@@ -24,7 +24,7 @@ ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
 
 
-@dataclass(frozen=True)
+@dataclass
 class WorkerConfig:
     """Shape of the worker networks.
 
