@@ -1,0 +1,249 @@
+"""The batched env as a TorchRL EnvBase: specs, partial resets, seeding, layout options, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from kdt_layouts import NORTH, hand_built_env, step
+from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+
+LAYOUT_TENSORS = ("wall_col", "door_row", "key_x", "key_y")
+STATE_TENSORS = (*LAYOUT_TENSORS, "start_x", "start_y", "x", "y", "has_key", "door_open")
+STATE_TENSORS += ("step_count", "event")
+
+
+def snapshot(env: KeyDoorTreasureEnv, names=STATE_TENSORS) -> dict[str, torch.Tensor]:
+    return {name: getattr(env.dynamics, name).clone() for name in names}
+
+
+def layouts(env: KeyDoorTreasureEnv) -> torch.Tensor:
+    """Long ``[B, 4]``: wall column, door row, key x, key y of every grid."""
+    return torch.stack([getattr(env.dynamics, name) for name in LAYOUT_TENSORS], dim=-1)
+
+
+def random_actions(env: KeyDoorTreasureEnv, steps: int, seed: int) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    return torch.randint(env.config.num_actions, (steps, *env.batch_size), generator=generator)
+
+
+def play(
+    env: KeyDoorTreasureEnv, actions: torch.Tensor, td: TensorDict | None = None
+) -> TensorDict:
+    """Steps from ``td`` (a fresh reset if None) with auto-reset; returns the transitions."""
+    td = env.reset() if td is None else td
+    transitions = []
+    for action in actions:
+        td["action"] = action
+        transition, td = env.step_and_maybe_reset(td)
+        transitions.append(transition.clone())
+    return torch.stack(transitions, dim=1)
+
+
+# ------------------------------------------------------------------------------- specs
+@pytest.mark.parametrize("interaction", ["contact", "explicit"])
+@pytest.mark.parametrize("compressed", [False, True])
+@pytest.mark.parametrize("batch", [1, 256])
+def test_check_env_specs(batch, compressed, interaction):
+    env = KeyDoorTreasureEnv(size=8, batch_size=(batch,), interaction=interaction, seed=0)
+    if compressed:
+        env = TransformedEnv(env, RegionCompression(size=8, region_size=4))
+    check_env_specs(env, seed=1)
+    td = env.reset()
+    assert td["position"].shape == (batch, 2) and td["position"].dtype == torch.long
+    if compressed:
+        assert td["region"].shape == (batch,) and td["local_cell"].shape == (batch,)
+
+
+def test_rollout_shapes_and_observation_consistency():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(32,), seed=0)
+    rollout = env.rollout(50, break_when_any_done=False)
+    assert rollout.batch_size == (32, 50)
+    nxt = rollout["next"]
+    assert torch.equal(nxt["stage"], nxt["has_key"].long() + nxt["door_open"].long())
+    assert not (nxt["door_open"] & ~nxt["has_key"]).any(), "the door opens only with the key"
+    assert ((nxt["event"] > 0).float() == nxt["reward"].squeeze(-1)).all()
+    assert (nxt["step_count"] >= 1).all()
+
+
+# ------------------------------------------------------------------------------- resets
+@pytest.mark.parametrize("layout", ["per_run", "per_episode"])
+def test_partial_reset_touches_only_masked_grids(layout):
+    env = KeyDoorTreasureEnv(size=8, batch_size=(6,), layout=layout, seed=2)
+    env.reset()
+    for action in random_actions(env, 5, seed=0):
+        current = step(env, action)
+    before = snapshot(env)
+    mask = torch.tensor([True, False, False, True, False, True])
+    current["_reset"] = mask.unsqueeze(-1)
+    td = env.reset(current)
+    after = snapshot(env)
+    for name in STATE_TENSORS:
+        assert torch.equal(after[name][~mask], before[name][~mask]), name
+    assert (after["step_count"][mask] == 0).all()
+    assert not after["has_key"][mask].any() and not after["door_open"][mask].any()
+    assert torch.equal(td["step_count"], after["step_count"])
+    assert torch.equal(td["position"], torch.stack((after["x"], after["y"]), -1))
+    assert torch.equal(td["optimal_steps"], env.optimal_steps())
+
+
+def test_auto_reset_restarts_only_finished_grids():
+    env = KeyDoorTreasureEnv(size=5, batch_size=(2,), slip=0.0, max_steps=3, seed=0)
+    td = env.reset()
+    env.dynamics.step_count[1] = 2  # grid 1 truncates one step before grid 0
+    transitions = play(env, torch.full((3, 2), NORTH), td)
+    counts = transitions["next", "step_count"]
+    assert counts[0].tolist() == [1, 2, 3]
+    assert counts[1].tolist() == [3, 1, 2], "grid 1 restarts after its truncation"
+    assert transitions["next", "truncated"].squeeze(-1).tolist() == [
+        [False, False, True],
+        [True, False, False],
+    ]
+
+
+# ------------------------------------------------------------------------------- seeding
+@pytest.mark.parametrize("interaction", ["contact", "explicit"])
+def test_same_seed_same_trajectories(interaction):
+    def trajectories(seed: int) -> TensorDict:
+        env = KeyDoorTreasureEnv(size=8, batch_size=(16,), interaction=interaction, seed=seed)
+        return play(env, random_actions(env, 120, seed=7))
+
+    first, again, other = trajectories(4), trajectories(4), trajectories(5)
+    assert (first == again).all()
+    assert not torch.equal(first["next", "position"], other["next", "position"])
+
+
+def test_set_seed_replays_the_same_layouts_and_starts():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(32,))
+    env.set_seed(11)
+    first = snapshot(env)
+    for action in random_actions(env, 20, seed=0):
+        step(env, action)
+    env.set_seed(11)
+    again = snapshot(env)
+    for name in STATE_TENSORS:
+        assert torch.equal(first[name], again[name]), name
+
+
+def test_different_seeds_give_different_layouts():
+    seen = {tuple(layouts(KeyDoorTreasureEnv(size=8, seed=seed))[0].tolist()) for seed in range(8)}
+    assert len(seen) > 1
+    batch_a = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), seed=0))
+    batch_b = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), seed=1))
+    assert not torch.equal(batch_a, batch_b)
+    assert len({tuple(row) for row in batch_a.tolist()}) > 1, "grids of one batch differ"
+
+
+# ------------------------------------------------------------------------------- options
+def test_per_run_layout_survives_resets():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(32,), seed=0)
+    first = layouts(env)
+    for _ in range(3):
+        env.reset()
+        assert torch.equal(layouts(env), first)
+
+
+def test_per_episode_layout_changes_on_reset():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(32,), layout="per_episode", seed=0)
+    first = layouts(env)
+    env.reset()
+    assert not torch.equal(layouts(env), first)
+    assert torch.equal(env.reset()["optimal_steps"], env.optimal_steps())
+
+
+def test_share_layout_gives_every_grid_one_layout():
+    for layout in ("per_run", "per_episode"):
+        env = KeyDoorTreasureEnv(size=8, batch_size=(32,), share_layout=True, layout=layout, seed=0)
+        env.reset()
+        assert (layouts(env) == layouts(env)[0]).all()
+        starts = torch.stack((env.dynamics.start_x, env.dynamics.start_y), -1)
+        assert len({tuple(s) for s in starts.tolist()}) > 1, "starts are still drawn per grid"
+
+
+def test_start_is_random_per_episode_unless_fixed():
+    def starts_over_resets(fixed_start: bool) -> set[tuple[int, int]]:
+        env = KeyDoorTreasureEnv(size=8, fixed_start=fixed_start, seed=0)
+        return {tuple(env.reset()["position"][0].tolist()) for _ in range(20)}
+
+    assert len(starts_over_resets(False)) > 1
+    assert len(starts_over_resets(True)) == 1
+
+
+@pytest.mark.parametrize("size", [5, 7, 11, 16])
+def test_sizes_other_than_8_and_16(size):
+    env = KeyDoorTreasureEnv(size=size, batch_size=(64,), seed=0)
+    check_env_specs(env)
+    env.reset()
+    dyn = env.dynamics
+    assert ((dyn.wall_col >= 2) & (dyn.wall_col <= size - 3)).all()
+    assert ((dyn.door_row >= 1) & (dyn.door_row <= size - 3)).all()
+    for x, y in ((dyn.key_x, dyn.key_y), (dyn.x, dyn.y)):
+        assert ((x >= 1) & (x < dyn.wall_col) & (y >= 1) & (y <= size - 2)).all(), "left room"
+    assert not ((dyn.key_x == dyn.x) & (dyn.key_y == dyn.y)).any()
+    rollout = env.rollout(40, break_when_any_done=False)
+    assert rollout["next", "position"].max() <= size - 2
+
+
+# ------------------------------------------------------------------------------- rendering
+def test_render_ascii_and_rgb():
+    env = hand_built_env(wall_col=3, door_row=2, key=(1, 5), agent=(2, 1))
+    picture = env.render()
+    assert picture.splitlines() == [
+        "########",
+        "#.A#...#",
+        "#..D...#",
+        "#..#...#",
+        "#..#...#",
+        "#K.#...#",
+        "#..#..G#",
+        "########",
+    ]
+    image = env.render(mode="rgb_array", tile=4)
+    assert isinstance(image, np.ndarray) and image.dtype == np.uint8
+    assert image.shape == (32, 32, 3)
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) == 6, "wall, floor, door, key, goal, agent"
+
+
+# ------------------------------------------------------------------------------- bad arguments
+@pytest.mark.parametrize(
+    ("kwargs", "argument"),
+    [
+        ({"size": 4}, "size"),
+        ({"size": 8.0}, "size"),
+        ({"slip": -0.1}, "slip"),
+        ({"slip": 1.5}, "slip"),
+        ({"max_steps": 0}, "max_steps"),
+        ({"interaction": "telekinesis"}, "interaction"),
+        ({"layout": "per_step"}, "layout"),
+        ({"bump_penalty": -1.0}, "bump_penalty"),
+        ({"batch_size": (2, 3)}, "batch_size"),
+        ({"batch_size": 0}, "batch_size"),
+    ],
+)
+def test_bad_arguments_raise_value_error_naming_them(kwargs, argument):
+    with pytest.raises(ValueError, match=f"^{argument} must"):
+        KeyDoorTreasureEnv(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "allowed"),
+    [
+        ({"interaction": "x"}, "'contact', 'explicit'"),
+        ({"layout": "x"}, "'per_run', 'per_episode'"),
+    ],
+)
+def test_mode_errors_list_the_allowed_values(kwargs, allowed):
+    with pytest.raises(ValueError, match=allowed):
+        KeyDoorTreasureEnv(**kwargs)
+
+
+def test_bad_render_arguments():
+    env = KeyDoorTreasureEnv(batch_size=(2,))
+    with pytest.raises(ValueError, match="^mode must be one of"):
+        env.render(mode="human")
+    with pytest.raises(ValueError, match="^index must be in"):
+        env.render(index=2)
