@@ -108,6 +108,16 @@ class RegionCompression(StateCompression):
     def cells_per_region(self) -> int:
         return self.region_size**2
 
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        # a tiling smaller than the env's grid would write region ids outside the spec
+        high = getattr(observation_spec[self.position_key].space, "high", None)
+        if high is not None and int(high.max()) >= self.size:
+            raise ValueError(
+                f"size must cover the env's grid (positions reach {int(high.max())}): "
+                f"expected size >= {int(high.max()) + 1}, got {self.size}"
+            )
+        return super().transform_observation_spec(observation_spec)
+
     def compress(self, position: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x, y = position[..., 0], position[..., 1]
         k = self.region_size
