@@ -32,6 +32,4 @@ def make_option_actor(n_options: int = 3, n_cells: int = 4, n_actions: int = 4):
 
 def make_option_critic(n_options: int = 3, n_cells: int = 4, init: float = 0.0):
     """A state-value table reading ``local_cell`` and ``option``."""
-    return ValueOperator(
-        OptionTable(n_options, n_cells, 1, init), in_keys=["local_cell", "option"]
-    )
+    return ValueOperator(OptionTable(n_options, n_cells, 1, init), in_keys=["local_cell", "option"])

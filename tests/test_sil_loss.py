@@ -91,12 +91,8 @@ def test_reductions(reduction, policy, value):
 
 def test_reduction_none_keeps_one_loss_per_sample():
     out = SILLoss(*_networks(CELLS), reduction="none")(_batch(weights=[0.5, 1.0, 1.0]))
-    torch.testing.assert_close(
-        out["loss_sil_policy"], LOG4 * torch.tensor([0.5 * 0.8, 0.0, 1.0])
-    )
-    torch.testing.assert_close(
-        out["loss_sil_value"], 0.005 * torch.tensor([0.5 * 0.64, 0.0, 1.0])
-    )
+    torch.testing.assert_close(out["loss_sil_policy"], LOG4 * torch.tensor([0.5 * 0.8, 0.0, 1.0]))
+    torch.testing.assert_close(out["loss_sil_value"], 0.005 * torch.tensor([0.5 * 0.64, 0.0, 1.0]))
 
 
 def _grads(loss, term):

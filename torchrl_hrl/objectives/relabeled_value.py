@@ -161,8 +161,7 @@ class RelabeledValueLoss(LossModule):
             value_type,
             supported=self.SUPPORTED_VALUE_ESTIMATORS,
             tensor_keys={
-                name: getattr(self.tensor_keys, name)
-                for name in self._value_estimator_default_keys
+                name: getattr(self.tensor_keys, name) for name in self._value_estimator_default_keys
             },
             **hyperparams,
         )
@@ -175,9 +174,7 @@ class RelabeledValueLoss(LossModule):
             target = self.value_estimator.value_estimate(
                 data, target_params=self.target_critic_network_params
             )
-        with self.critic_network_params.to_module(
-            self.critic_network, preserve_module_state=False
-        ):
+        with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
             state_value = self.critic_network(
                 data.select(*self.critic_network.in_keys, strict=False)
             ).get(self.tensor_keys.value)
@@ -185,9 +182,7 @@ class RelabeledValueLoss(LossModule):
         weights = None
         if self.use_prioritized_weights:
             weights = tensordict.get(self.tensor_keys.priority_weight, None)
-        td_out = TensorDict(
-            {"loss_value": self._reduce_loss(loss, weights=weights)}, batch_size=[]
-        )
+        td_out = TensorDict({"loss_value": self._reduce_loss(loss, weights=weights)}, batch_size=[])
         self._clear_weakrefs(
             tensordict, td_out, "critic_network_params", "target_critic_network_params"
         )

@@ -228,10 +228,7 @@ class SILLoss(LossModule):
         if self.entropy_coeff > 0:
             losses["loss_entropy"] = -self.entropy_coeff * entropy
         td_out = TensorDict(
-            {
-                name: self._reduce_loss(value, weights=weights)
-                for name, value in losses.items()
-            },
+            {name: self._reduce_loss(value, weights=weights) for name, value in losses.items()},
             batch_size=[],
         )
         with torch.no_grad():

@@ -1,0 +1,285 @@
+"""Cuts collector batches into option segments and writes them, with HER-style relabels.
+
+Why not ``torchrl.data.HERReplayBuffer``: it relabels single transitions at *sample* time by
+copying an achieved goal stored in the data into the desired-goal key and calling
+``reward_fn``. Our goals are option ids, and they do not fit that model: (1) the new goal of a
+segment is an option that may not exist yet and must be registered in the
+:class:`~torchrl_hrl.modules.OptionRegistry` (a side effect, not a stored value); (2) the
+relabelled option changes the worker reward only at the segment's last step, and SIL needs the
+segment's *discounted return*, which a per-transition ``reward_fn`` at sample time cannot
+recompute for the other steps of the segment; (3) the option id is also an input of the critic on
+``"next"``, which HER does not rewrite; (4) HER walks episodes of a 1-D storage, so ``[B, T]``
+collector batches would need flattening with synthetic row ends, and it samples ~30x slower than
+a plain buffer. So relabelling happens once, when a segment is written, as a transform from
+collector batches to flat transitions, and the prioritised buffer stays a plain
+``TensorDictReplayBuffer``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+
+from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
+from torchrl_hrl.modules.option_rewards import (
+    DEFAULT_OPTION_REWARDS,
+    OptionRewards,
+    option_outcome,
+)
+from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK, OptionRegistry
+
+ROOT_KEYS = (
+    "local_cell",
+    "option",
+    "action",
+    "region",
+    "stage",
+    "option_start_region",
+    "option_start_stage",
+)
+NEXT_KEYS = (
+    "local_cell",
+    "option",
+    "region",
+    "stage",
+    "event",
+    "worker_reward",
+    "option_end",
+    "option_terminated",
+)
+STORED_KEYS = (*ROOT_KEYS, *(("next", key) for key in NEXT_KEYS))
+
+
+class OptionSegmentRelabeler:
+    """Turns ``[B, T]`` collector batches into flat transitions for the SIL buffer.
+
+    Each env row is cut into option segments at ``("next", "option_end")``. A row's unfinished
+    last segment is kept and completed by the next batch, so nothing is lost at batch
+    boundaries; segments never cross an episode end because an option ends with its episode.
+    Every finished segment is written as:
+
+    - itself, under its own option id (exploration segments are not: exploration is never
+      trained);
+    - if it left its start region ``z`` for ``z''``: a success of the navigation option
+      ``z -> z''`` (registered if new), unless it already is that option. Its worker reward at the
+      last step gets the success bonus in place of the one it earned, e.g. ``+0.8`` instead of
+      the ``-0.1`` of a navigation option ``z -> z'`` that went astray;
+    - if its last step caused task event ``e`` in region ``z``: a success of the task option
+      ``(z, e)`` (``+1``, registered if new), unless it already is that option.
+
+    The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
+    :class:`~torchrl_hrl.modules.OptionTermination` rewards with. Every written transition
+    carries the keys of :data:`STORED_KEYS` with ``option`` and ``("next", "option")`` set to the
+    id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return from that step
+    to the end of the segment (computed vectorised, once, when the segment is written), and
+    ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the acted option.
+
+    Args:
+        registry (OptionRegistry): the options; relabelled options are registered here.
+
+    Keyword Args:
+        max_option_steps (int): the options' step limit (``OptionTermination.max_steps``); an
+            unfinished segment is at most this long. Defaults to ``6``.
+        gamma (float): the worker discount. Defaults to ``0.99``.
+        rewards (OptionRewards): the end bonuses, as given to ``OptionTermination``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.modules import OptionRegistry
+        >>> registry = OptionRegistry(num_regions=4, capacity=16)
+        >>> nav = registry.register_navigation(torch.tensor([0]), torch.tensor([1]))
+        >>> batch = TensorDict({  # one grid, one step: option 0 -> 1 landed in region 2
+        ...     "local_cell": torch.tensor([[5]]), "option": nav[None],
+        ...     "action": torch.tensor([[2]]),
+        ...     "region": torch.tensor([[0]]), "stage": torch.tensor([[0]]),
+        ...     "option_start_region": torch.tensor([[0]]),
+        ...     "option_start_stage": torch.tensor([[0]]),
+        ...     "next": {"local_cell": torch.tensor([[1]]), "option": nav[None],
+        ...              "region": torch.tensor([[2]]), "stage": torch.tensor([[0]]),
+        ...              "event": torch.tensor([[0]]), "worker_reward": torch.tensor([[[-0.1]]]),
+        ...              "option_end": torch.tensor([[[True]]]),
+        ...              "option_terminated": torch.tensor([[[True]]])}}, [1, 1])
+        >>> written = OptionSegmentRelabeler(registry)(batch)
+        >>> written["option"].tolist(), written["sil_return"].squeeze(-1).tolist()
+        ([0, 1], [-0.10000000149011612, 0.800000011920929])
+        >>> registry.navigation_id(torch.tensor(0), torch.tensor(2)).item()
+        1
+    """
+
+    def __init__(
+        self,
+        registry: OptionRegistry,
+        *,
+        max_option_steps: int = 6,
+        gamma: float = 0.99,
+        rewards: OptionRewards = DEFAULT_OPTION_REWARDS,
+    ) -> None:
+        if max_option_steps < 1:
+            raise ValueError(f"max_option_steps must be >= 1, got {max_option_steps}.")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
+        self.registry = registry
+        self.max_option_steps = max_option_steps
+        self.gamma = gamma
+        self.rewards = rewards
+        self._carry: TensorDictBase | None = None
+        self._carry_valid: Tensor | None = None
+
+    def reset(self) -> None:
+        """Forgets the unfinished segments (call it when the env rows restart out of band)."""
+        self._carry = None
+        self._carry_valid = None
+
+    @property
+    def pending_steps(self) -> int:
+        """Number of steps held over, waiting for their segment to end."""
+        return 0 if self._carry_valid is None else int(self._carry_valid.sum())
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        """Writes the segments finished in ``batch`` (``[B, T]``); returns flat transitions."""
+        if batch.ndim != 2:
+            raise ValueError(
+                f"batch must have batch dims [B, T] (env rows, time), got {tuple(batch.shape)}."
+            )
+        data, valid = self._with_carry(batch.select(*STORED_KEYS))
+        end = data["next", "option_end"].squeeze(-1) & valid
+        steps_to_end = steps_to_segment_end(end)
+        finished = valid & (steps_to_end < end.shape[-1])
+        self._keep_unfinished(data, valid & ~finished)
+
+        returns = segment_returns(data["next", "worker_reward"].squeeze(-1), end, self.gamma)
+        position = torch.arange(end.shape[-1], device=end.device)
+        at_end = _SegmentEnds(data, (position + steps_to_end).clamp_max(end.shape[-1] - 1))
+        if (finished & (at_end.option != data["option"])).any():
+            raise ValueError(
+                "the option changed without ('next', 'option_end'): the env rows restarted out "
+                "of band (e.g. a rollout that resets); call reset() after such a restart."
+            )
+        trained = finished & (self.registry.kind[at_end.option] != EXPLORATION)
+        moved = finished & (at_end.next_region != at_end.start_region)
+        navigation = _ids_where(
+            moved, self.registry.register_navigation, at_end.start_region, at_end.next_region
+        )
+        caused = finished & (at_end.event > 0)
+        task = _ids_where(
+            caused, self.registry.register_task, at_end.region, at_end.stage, at_end.event
+        )
+        relabel = partial(self._relabel, data, returns, steps_to_end, at_end)
+        return torch.cat(
+            [
+                self._write(data, returns, trained),
+                relabel(
+                    moved & (navigation != at_end.option),
+                    navigation,
+                    NAVIGATION,
+                    at_end.next_region,
+                ),
+                relabel(caused & (task != at_end.option), task, TASK, at_end.event),
+            ]
+        )
+
+    def _with_carry(self, batch: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
+        """Prepends each row's unfinished segment (right-aligned, padded at the front)."""
+        rows = batch.shape[0]
+        if self._carry is None:
+            width = self.max_option_steps
+            self._carry = torch.zeros_like(batch[:, :1]).expand(rows, width).clone()
+            self._carry_valid = torch.zeros(rows, width, dtype=torch.bool, device=batch.device)
+        if self._carry.shape[0] != rows:
+            raise ValueError(
+                f"batch has {rows} env rows but the held-over segments come from "
+                f"{self._carry.shape[0]}; call reset() when the number of envs changes."
+            )
+        valid = torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
+        return torch.cat([self._carry, batch], 1), torch.cat([self._carry_valid, valid], 1)
+
+    def _keep_unfinished(self, data: TensorDictBase, unfinished: Tensor) -> None:
+        width = self.max_option_steps
+        if unfinished[:, :-width].any():
+            raise ValueError(
+                f"an option ran more than max_option_steps={width} steps without "
+                "('next', 'option_end'); use the step limit of OptionTermination."
+            )
+        self._carry = data[:, -width:].clone()
+        self._carry_valid = unfinished[:, -width:].clone()
+
+    @staticmethod
+    def _write(
+        data: TensorDictBase,
+        returns: Tensor,
+        mask: Tensor,
+        option: Tensor | None = None,
+        reward: Tensor | None = None,
+    ) -> TensorDictBase:
+        """The steps in ``mask`` as flat transitions, optionally under another option id."""
+        out = data[mask]
+        out.set("relabeled", torch.full(out.shape, option is not None, device=out.device))
+        if option is not None:
+            out.set("option", option[mask])
+            out.set(("next", "option"), option[mask])
+            out.set(("next", "worker_reward"), reward[mask].unsqueeze(-1))
+        out.set("sil_return", returns[mask].unsqueeze(-1))
+        return out
+
+    def _relabel(
+        self,
+        data: TensorDictBase,
+        returns: Tensor,
+        steps_to_end: Tensor,
+        at_end: _SegmentEnds,
+        mask: Tensor,
+        new_option: Tensor,
+        new_kind: int,
+        new_target: Tensor,
+    ) -> TensorDictBase:
+        """The steps in ``mask`` rewritten as steps of ``new_option`` of ``new_kind``.
+
+        Only the end bonus differs between the two options, so the last step's reward and every
+        step's return change by the (discounted) difference of the bonuses.
+        """
+
+        def bonus(kind: Tensor, target: Tensor) -> Tensor:
+            return option_outcome(
+                kind=kind,
+                target=target,
+                start_region=at_end.start_region,
+                next_region=at_end.next_region,
+                event=at_end.event,
+                ended=torch.ones_like(mask),
+                rewards=self.rewards,
+            )
+
+        old = bonus(self.registry.kind[at_end.option], self.registry.target[at_end.option])
+        change = bonus(torch.full_like(new_option, new_kind), new_target) - old
+        reward = data["next", "worker_reward"].squeeze(-1) + torch.where(
+            steps_to_end == 0, change, 0.0
+        )
+        new_returns = returns + self.gamma**steps_to_end * change
+        return self._write(data, new_returns, mask, option=new_option, reward=reward)
+
+
+def _ids_where(mask: Tensor, register, *args: Tensor) -> Tensor:
+    """``register(*args[mask])`` at ``mask``, -1 elsewhere (registering only what is needed)."""
+    ids = torch.full(mask.shape, -1, dtype=torch.long, device=mask.device)
+    if mask.any():
+        ids[mask] = register(*(arg[mask] for arg in args))
+    return ids
+
+
+class _SegmentEnds:
+    """Per position, what happened at the last step of its segment."""
+
+    def __init__(self, data: TensorDictBase, end_index: Tensor) -> None:
+        def at_end(key) -> Tensor:
+            return data.get(key).gather(1, end_index)
+
+        self.option = at_end("option")
+        self.start_region = at_end("option_start_region")
+        self.region = at_end("region")
+        self.stage = at_end("stage")
+        self.next_region = at_end(("next", "region"))
+        self.event = at_end(("next", "event"))
