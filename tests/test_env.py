@@ -247,3 +247,9 @@ def test_bad_render_arguments():
         env.render(mode="human")
     with pytest.raises(ValueError, match="^index must be in"):
         env.render(index=2)
+
+
+@pytest.mark.parametrize("argument", ["slip", "bump_penalty"])
+def test_non_numeric_rates_are_refused_by_name(argument):
+    with pytest.raises(ValueError, match=f"^{argument} must"):
+        KeyDoorTreasureEnv(**{argument: "0.1"})

@@ -37,7 +37,8 @@ class KeyDoorTreasureConfig:
         interaction: ``"contact"`` (key picked up by walking onto it, door opened by walking
             into it with the key) or ``"explicit"`` (key and door block; pickup/toggle actions).
         layout: ``"per_run"`` (layouts drawn when seeded) or ``"per_episode"`` (new at each reset).
-        share_layout: all grids of the batch share one layout (the thesis's protocol).
+        share_layout: all grids of the batch share one layout (the thesis's protocol); with
+            ``layout="per_episode"`` the grids reset together share the newly drawn layout.
         fixed_start: the start cell is drawn with the layout instead of at every reset.
         bump_penalty: reward subtracted when a move is blocked (0 disables it).
     """
@@ -54,7 +55,7 @@ class KeyDoorTreasureConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.size, int) or self.size < 5:
             raise ValueError(f"size must be an integer >= 5, got {self.size!r}")
-        if not 0.0 <= float(self.slip) <= 1.0:
+        if not isinstance(self.slip, (int, float)) or not 0.0 <= self.slip <= 1.0:
             raise ValueError(f"slip must be in [0, 1], got {self.slip!r}")
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
@@ -62,7 +63,7 @@ class KeyDoorTreasureConfig:
             raise ValueError(f"interaction must be one of {INTERACTIONS}, got {self.interaction!r}")
         if self.layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
-        if float(self.bump_penalty) < 0:
+        if not isinstance(self.bump_penalty, (int, float)) or self.bump_penalty < 0:
             raise ValueError(f"bump_penalty must be >= 0, got {self.bump_penalty!r}")
 
     @property
@@ -77,8 +78,9 @@ class KeyDoorTreasureDynamics:
     ``[1, size - 3]``, as MiniGrid's DoorKey draws it), ``key_x, key_y`` and the start cell, all
     in the left room; the goal is the bottom-right interior cell ``(size - 2, size - 2)``.
     ``start_x, start_y`` always hold the current episode's start cell.
-    Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed
-    gives the same layouts and trajectories whatever the batch size's neighbours do.
+    Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed and
+    number of grids give the same layouts and trajectories (draws are batched: grid 0 of four
+    grids does not get the layout of a lone grid with the same seed).
     """
 
     def __init__(
