@@ -134,6 +134,14 @@ class OptionSegmentRelabeler:
         self._carry = None
         self._carry_valid = None
 
+    def state_dict(self) -> dict:
+        """The unfinished segments held over (for checkpoints)."""
+        return {"carry": self._carry, "carry_valid": self._carry_valid}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._carry = state["carry"]
+        self._carry_valid = state["carry_valid"]
+
     @property
     def pending_steps(self) -> int:
         """Number of steps held over, waiting for their segment to end."""
