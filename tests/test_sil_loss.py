@@ -7,6 +7,8 @@ import torch
 from option_tables import make_option_actor, make_option_critic
 from tensordict import TensorDict
 
+from torchrl_hrl.data import make_sil_buffer
+from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import SILLoss
 
 LOG4 = math.log(4.0)
@@ -192,3 +194,40 @@ def test_return_must_match_the_critic_output_shape():
 def test_bad_arguments_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SILLoss(*_networks(), **kwargs)
+
+
+def test_one_sil_update_on_the_option_workers_through_the_buffer():
+    """sample -> loss -> step -> update_priority with the real fixed-capacity workers."""
+    torch.manual_seed(0)
+    registry = OptionRegistry(num_regions=4, capacity=8)
+    registry.register_navigation(torch.tensor([0, 1, 2]), torch.tensor([1, 0, 3]))
+    workers = OptionWorkers(registry, WorkerConfig(), num_cells=16, num_actions=4)
+    loss = SILLoss(workers.actor, workers.value)
+    optimiser = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    buffer = make_sil_buffer(capacity=64, batch_size=32, backend="torch")
+    n = 40
+    buffer.extend(
+        TensorDict(
+            {
+                "local_cell": torch.randint(16, (n,)),
+                "option": torch.randint(2, (n,)),  # options 0 and 1 only
+                "action": torch.randint(4, (n,)),
+                "sil_return": torch.full((n, 1), 5.0),  # above every initial value
+            },
+            [n],
+        )
+    )
+    before = {name: p.detach().clone() for name, p in workers.named_parameters()}
+    sample = buffer.sample()
+    out = loss(sample)
+    (out["loss_sil_policy"] + out["loss_sil_value"]).backward()
+    optimiser.step()
+    buffer.update_priority(sample["index"], out["priority"])
+
+    weights = buffer.sampler.state_dict()["weights"]
+    torch.testing.assert_close(
+        weights[sample["index"]], (out["priority"] + 1e-8).pow(0.6), rtol=1e-5, atol=1e-6
+    )
+    for name, parameter in workers.named_parameters():
+        changed = (parameter.detach() != before[name]).flatten(1).any(1)
+        assert changed[:2].all() and not changed[2:].any(), name
