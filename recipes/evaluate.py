@@ -1,0 +1,129 @@
+"""Greedy evaluation of a trained run, and a picture of one rollout with the regions drawn.
+
+    python recipes/evaluate.py runs/kdt8-separate-seed0 --episodes 20 --gif rollout.gif
+
+Prints the greedy episodes (no epsilon, no exploration option, the most likely action; the env
+still slips), then replays one greedy episode as ASCII frames and saves it as an animated GIF
+(--gif) or a PNG strip (--png) with region borders and the running option drawn (the thesis's
+figure 4.1).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+
+from torchrl_hrl.envs.rendering import render_ascii, render_rgb  # noqa: E402
+from torchrl_hrl.trainers import evaluate, load_agent  # noqa: E402
+
+TILE = 16
+
+
+def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str], int]:
+    """One greedy episode: RGB frames, ASCII frames, a caption per frame, and the region size."""
+    config, agent = load_agent(run_dir, num_envs=1)
+    dynamics = agent.base_env.dynamics
+    frames, texts, captions = (
+        [render_rgb(dynamics, 0, TILE)],
+        [render_ascii(dynamics, 0)],
+        ["start"],
+    )
+    registry = agent.registry
+    names = {0: "explore", 1: "navigate", 2: "task"}
+
+    def capture(env, td) -> None:
+        option = int(td["option"][0])
+        kind = names.get(int(registry.kind[option]), "?")
+        target = int(registry.target[option])
+        frames.append(render_rgb(dynamics, 0, TILE))
+        texts.append(render_ascii(dynamics, 0))
+        captions.append(
+            f"step {int(td['next', 'step_count'][0])}: option {option} "
+            f"({kind} from region {int(registry.start_region[option])}"
+            f"{'' if kind == 'explore' else f' to {target}'})"
+        )
+
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        agent.env.rollout(config.env.max_steps, agent.policy, callback=capture)
+    return frames, texts, captions, config.env.region_size
+
+
+def draw_regions(ax, size: int, region_size: int) -> None:
+    for k in range(0, size + 1, region_size):
+        ax.axhline(k * TILE - 0.5, color="cyan", linewidth=1)
+        ax.axvline(k * TILE - 0.5, color="cyan", linewidth=1)
+
+
+def save_gif(frames, captions, region_size: int, path: Path) -> None:
+    size = frames[0].shape[0] // TILE
+    fig, ax = plt.subplots(figsize=(4, 4.4))
+    image = ax.imshow(frames[0])
+    draw_regions(ax, size, region_size)
+    ax.set_axis_off()
+
+    def update(i):
+        image.set_data(frames[i])
+        ax.set_title(captions[i], fontsize=7)
+        return (image,)
+
+    FuncAnimation(fig, update, frames=len(frames)).save(path, writer=PillowWriter(fps=4))
+    plt.close(fig)
+
+
+def save_strip(frames, captions, region_size: int, path: Path, columns: int = 8) -> None:
+    size = frames[0].shape[0] // TILE
+    rows = -(-len(frames) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(2 * columns, 2.2 * rows), squeeze=False)
+    for i, ax in enumerate(axes.flat):
+        ax.set_axis_off()
+        if i < len(frames):
+            ax.imshow(frames[i])
+            draw_regions(ax, size, region_size)
+            ax.set_title(captions[i], fontsize=5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("run_dir", type=Path, help="a run directory holding checkpoint.pt")
+    parser.add_argument("--episodes", type=int, default=10, help="greedy episodes to run")
+    parser.add_argument("--gif", type=Path, default=None, help="save one rollout as a GIF")
+    parser.add_argument("--png", type=Path, default=None, help="save one rollout as a PNG strip")
+    parser.add_argument("--quiet", action="store_true", help="no ASCII replay")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = evaluate(args.run_dir, episodes=args.episodes)
+    solved = sum(r["solved"] for r in rows)
+    ratio = np.mean([r["steps"] / max(r["optimal_steps"], 1) for r in rows])
+    print(
+        f"greedy: {solved}/{len(rows)} solved, mean task reward "
+        f"{np.mean([r['task_reward'] for r in rows]):.2f}, mean steps "
+        f"{np.mean([r['steps'] for r in rows]):.1f}, steps / optimal {ratio:.2f}"
+    )
+    frames, texts, captions, region_size = record_rollout(args.run_dir)
+    if not args.quiet:
+        for text, caption in zip(texts, captions):
+            print(f"{caption}\n{text}\n")
+    if args.gif:
+        save_gif(frames, captions, region_size, args.gif)
+        print(f"wrote {args.gif}")
+    if args.png:
+        save_strip(frames, captions, region_size, args.png)
+        print(f"wrote {args.png}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""Episode accounting, summary figures, checkpoint files and config validation."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_hrl.trainers import (
+    CheckpointError,
+    EnvConfig,
+    EpisodeLog,
+    LossConfig,
+    ManagerConfig,
+    TrainConfig,
+    episodes_to_solve,
+    load_checkpoint,
+    save_checkpoint,
+    summarise,
+)
+from torchrl_hrl.trainers import checkpoint as checkpoint_module
+
+
+def fake_batch(done_at: dict[tuple[int, int], dict], shape=(3, 5)) -> TensorDict:
+    """A [B, T] batch whose ("next", ...) entries end episodes at the given (grid, time) cells."""
+    b, t = shape
+    nxt = {
+        "done": torch.zeros(b, t, 1, dtype=torch.bool),
+        "terminated": torch.zeros(b, t, 1, dtype=torch.bool),
+        "has_key": torch.zeros(b, t, dtype=torch.bool),
+        "door_open": torch.zeros(b, t, dtype=torch.bool),
+        "step_count": torch.zeros(b, t, dtype=torch.long),
+        "optimal_steps": torch.zeros(b, t, dtype=torch.long),
+    }
+    for (grid, time), episode in done_at.items():
+        nxt["done"][grid, time] = True
+        nxt["terminated"][grid, time] = episode["solved"]
+        nxt["has_key"][grid, time] = episode["key"]
+        nxt["door_open"][grid, time] = episode["door"]
+        nxt["step_count"][grid, time] = episode["steps"]
+        nxt["optimal_steps"][grid, time] = episode["optimal"]
+    return TensorDict({"next": nxt}, batch_size=shape)
+
+
+SOLVED = {"solved": True, "key": True, "door": True, "steps": 20, "optimal": 10}
+KEY_ONLY = {"solved": False, "key": True, "door": False, "steps": 300, "optimal": 12}
+
+
+def test_episode_log_orders_by_time_then_grid_and_counts_task_reward():
+    log = EpisodeLog(limit=10)
+    rows = log.record(fake_batch({(2, 1): SOLVED, (0, 3): KEY_ONLY, (1, 1): KEY_ONLY}), 1.5)
+    assert [r["episode"] for r in rows] == [1, 2, 3]
+    # time 1 first (grids 1 then 2), then time 3
+    assert [(r["task_reward"], r["steps"]) for r in rows] == [(1, 300), (3, 20), (1, 300)]
+    assert [r["solved"] for r in rows] == [0, 1, 0]
+    assert rows[1]["optimal_steps"] == 10 and rows[0]["wall_s"] == 1.5
+
+
+def test_episode_log_stops_at_exactly_the_limit():
+    log = EpisodeLog(limit=2)
+    log.record(fake_batch({(0, 0): SOLVED}), 0.0)
+    rows = log.record(fake_batch({(0, 1): SOLVED, (1, 1): SOLVED, (2, 4): SOLVED}), 0.0)
+    assert len(rows) == 1 and log.count == 2 and log.full
+    assert log.record(fake_batch({(0, 1): SOLVED}), 0.0) == []
+
+
+def test_episodes_to_solve_golden_values():
+    window = 20
+    assert episodes_to_solve(torch.ones(19)) is None  # never a full window
+    assert episodes_to_solve(torch.ones(30)) == window  # solved from the first full window
+    solved = torch.ones(50)
+    solved[29] = 0  # episode 30 fails: windows ending at 30..49 hold it, and 19/20 = 0.95 passes
+    assert episodes_to_solve(solved) == window
+    solved[25] = 0  # two failures: windows ending at episodes 30..45 hold both (18/20 < 0.95)
+    assert episodes_to_solve(solved) == 46
+    solved[-2:] = 0  # episodes 49, 50 fail: the last window (31..50) is at 0.9
+    assert episodes_to_solve(solved) is None
+
+
+def test_summarise_uses_the_last_hundred_episodes():
+    log = EpisodeLog(limit=150)
+    log.rows = [
+        {
+            "episode": i + 1,
+            "task_reward": 1 if i < 50 else 3,
+            "steps": 300 if i < 50 else 15,
+            "optimal_steps": 10,
+            "solved": int(i >= 50),
+            "wall_s": 0.0,
+        }
+        for i in range(150)
+    ]
+    summary = summarise(log, env_steps=123, wall_s=4.5)
+    assert summary["final100_reward"] == 3.0
+    assert summary["final100_steps"] == 15.0
+    assert summary["final100_steps_ratio"] == 1.5
+    assert summary["final100_solve_rate"] == 1.0
+    # the window ending at episode 69 (50..69) holds one failure: 19/20 = 0.95 already passes
+    assert summary["episodes_to_solve"] == 69
+    assert summary["env_steps"] == 123 and summary["episodes"] == 150
+
+
+def test_checkpoint_round_trip_and_identity_mismatch(tmp_path: Path):
+    path = save_checkpoint({"identity": {"size": 8}, "value": torch.arange(3)}, tmp_path / "c.pt")
+    state = load_checkpoint(path, expected={"size": 8})
+    assert torch.equal(state["value"], torch.arange(3))
+    with pytest.raises(
+        CheckpointError, match=r"c\.pt: checkpoint has size=8 but this run has size=16"
+    ):
+        load_checkpoint(path, expected={"size": 16})
+
+
+def test_corrupt_or_missing_checkpoint_gives_one_line_error(tmp_path: Path):
+    path = tmp_path / "checkpoint.pt"
+    with pytest.raises(CheckpointError, match="no checkpoint file"):
+        load_checkpoint(path)
+    path.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(path)
+    assert "unreadable checkpoint" in str(error.value) and "\n" not in str(error.value)
+    torch.save({"something": 1}, path)
+    with pytest.raises(CheckpointError, match="not a torchrl-hrl checkpoint"):
+        load_checkpoint(path)
+
+
+def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path: Path, monkeypatch):
+    path = save_checkpoint({"identity": {}, "generation": 1}, tmp_path / "checkpoint.pt")
+
+    def crash(*args, **kwargs):
+        raise KeyboardInterrupt("killed mid-save")
+
+    monkeypatch.setattr(checkpoint_module.os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint({"identity": {}, "generation": 2}, path)
+    assert load_checkpoint(path)["generation"] == 1
+    assert list(tmp_path.iterdir()) == [path]  # no temporary file left behind
+
+
+@pytest.mark.parametrize(
+    ("build", "key"),
+    [
+        (lambda: EnvConfig(size=8, region_size=3), "env.region_size"),
+        (lambda: EnvConfig(size=4), "env.size"),
+        (lambda: EnvConfig(slip=1.5), "env.slip"),
+        (lambda: LossConfig(lr=-1e-3), "loss.lr"),
+        (lambda: ManagerConfig(alpha=2.0), "manager.alpha"),
+        (lambda: TrainConfig(episodes=0), "episodes"),
+    ],
+)
+def test_bad_config_values_name_their_key(build, key):
+    with pytest.raises(ValueError, match="^" + re.escape(key) + " "):
+        build()
+
+
+def test_config_round_trips_through_a_dict():
+    from dataclasses import asdict
+
+    config = TrainConfig(seed=3, env=EnvConfig(size=16, num_envs=4))
+    assert TrainConfig.from_dict(asdict(config)) == config
+    with pytest.raises(ValueError, match="unknown config keys"):
+        TrainConfig.from_dict({**asdict(config), "sede": 1})
+    assert math.isclose(config.loss.lr, 7e-4)

@@ -1,0 +1,218 @@
+"""Structured configuration of a training run; every field documented, every value checked.
+
+The dataclasses double as Hydra schemas (``recipes/train.py`` registers them), so a misspelt key
+is refused by Hydra and a bad value by ``__post_init__`` before anything is built. Defaults are
+the thesis's table 4.1 unless a comment says otherwise (sources in ``docs/FIDELITY.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from torchrl_hrl.modules.workers import WorkerConfig
+
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+
+
+def _check(condition: bool, key: str, message: str, value: object) -> None:
+    if not condition:
+        raise ValueError(f"{key} {message}, got {value!r}")
+
+
+@dataclass
+class EnvConfig:
+    """The Key-Door-Treasure grids and their compression."""
+
+    size: int = 8  # grid side, outer wall included (8 and 16 in the thesis)
+    region_size: int = 4  # side of a compression block; must divide size
+    num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
+    slip: float = 0.2  # probability of a uniformly random executed action
+    max_steps: int = 300  # episode truncation
+    interaction: str = "contact"  # "contact" or "explicit" (pickup / toggle actions)
+    layout: str = "per_run"  # "per_run" (drawn from the seed) or "per_episode"
+    fixed_start: bool = False  # keep the start cell of the layout for every episode
+    bump_penalty: float = 0.0  # reward subtracted for a blocked move
+
+    def __post_init__(self) -> None:
+        _check(self.size >= 5, "env.size", "must be >= 5", self.size)
+        _check(
+            self.region_size >= 1 and self.size % self.region_size == 0,
+            "env.region_size",
+            f"must divide env.size={self.size} (allowed: "
+            f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",
+            self.region_size,
+        )
+        _check(self.num_envs >= 1, "env.num_envs", "must be >= 1", self.num_envs)
+        _check(0.0 <= self.slip <= 1.0, "env.slip", "must be in [0, 1]", self.slip)
+        _check(self.max_steps >= 1, "env.max_steps", "must be >= 1", self.max_steps)
+        _check(
+            self.interaction in ("contact", "explicit"),
+            "env.interaction",
+            "must be 'contact' or 'explicit'",
+            self.interaction,
+        )
+        _check(
+            self.layout in ("per_run", "per_episode"),
+            "env.layout",
+            "must be 'per_run' or 'per_episode'",
+            self.layout,
+        )
+        _check(self.bump_penalty >= 0, "env.bump_penalty", "must be >= 0", self.bump_penalty)
+
+
+@dataclass
+class ManagerConfig:
+    """The tabular manager, the option registry and the options' termination and rewards."""
+
+    capacity: int = 128  # options the registry can hold (fixed: shapes never change)
+    alpha: float = 0.1  # SMDP Q-learning rate
+    gamma: float = 0.9  # manager discount
+    epsilon_init: float = 0.995  # epsilon at episode 0
+    epsilon_decay: float = 0.95  # per-episode factor of epsilon
+    epsilon_min: float = 0.005  # floor of epsilon
+    option_max_steps: int = 6  # an option ends after this many steps ("steps per iteration")
+    success_reward: float = 0.8  # worker reward for reaching the target region
+    wrong_region_reward: float = -0.1  # worker reward for leaving into another region
+    task_reward: float = 1.0  # worker reward for the task event a task option aims for
+    reference_update: bool = False  # reproduce the thesis code's SMDP update (ALGORITHM.md §3)
+
+    def __post_init__(self) -> None:
+        _check(self.capacity >= 1, "manager.capacity", "must be >= 1", self.capacity)
+        for name in ("alpha", "gamma", "epsilon_init", "epsilon_decay", "epsilon_min"):
+            value = getattr(self, name)
+            _check(0.0 <= value <= 1.0, f"manager.{name}", "must be in [0, 1]", value)
+        _check(
+            self.option_max_steps >= 1,
+            "manager.option_max_steps",
+            "must be >= 1",
+            self.option_max_steps,
+        )
+
+
+@dataclass
+class LossConfig:
+    """Worker losses and their optimiser: A2C on the batch, SIL and the relabelled critic."""
+
+    lr: float = 7e-4  # Adam learning rate of the workers
+    adam_eps: float = 1e-8  # Adam epsilon ("numerical stability")
+    max_grad_norm: float = 0.5  # gradient clipping per update (0 disables it); not in the thesis
+    gamma: float = 0.99  # worker discount
+    gae_lambda: float = 0.95  # GAE lambda of the A2C update (the thesis code used 1-step TD)
+    entropy_coeff: float = 0.01  # A2C entropy bonus
+    critic_coeff: float = 0.5  # A2C value-loss weight
+    sil_policy_coeff: float = 1.0  # SIL loss weight
+    sil_value_coeff: float = 0.01  # SIL value loss weight
+    sil_updates: int = 4  # SIL updates per collected batch
+    critic_updates: int = 1  # relabelled critic updates per collected batch
+    critic_lambda: float | None = None  # TD(lambda) for the relabelled critic; None = TD(0)
+
+    def __post_init__(self) -> None:
+        _check(self.lr > 0, "loss.lr", "must be > 0", self.lr)
+        _check(self.adam_eps > 0, "loss.adam_eps", "must be > 0", self.adam_eps)
+        _check(self.max_grad_norm >= 0, "loss.max_grad_norm", "must be >= 0", self.max_grad_norm)
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            _check(0.0 <= value <= 1.0, f"loss.{name}", "must be in [0, 1]", value)
+        for name in ("entropy_coeff", "critic_coeff", "sil_policy_coeff", "sil_value_coeff"):
+            value = getattr(self, name)
+            _check(value >= 0, f"loss.{name}", "must be >= 0", value)
+        for name in ("sil_updates", "critic_updates"):
+            value = getattr(self, name)
+            _check(value >= 0, f"loss.{name}", "must be >= 0", value)
+        if self.critic_lambda is not None:
+            _check(
+                0.0 <= self.critic_lambda <= 1.0,
+                "loss.critic_lambda",
+                "must be in [0, 1] or null",
+                self.critic_lambda,
+            )
+
+
+@dataclass
+class ReplayConfig:
+    """The SIL replay buffer."""
+
+    capacity: int = 10_000  # transitions
+    batch_size: int = 512  # transitions per SIL / critic update
+    alpha: float = 0.6  # priority exponent
+    beta: float = 0.1  # importance-sampling correction ("bias correction")
+
+    def __post_init__(self) -> None:
+        _check(self.capacity >= 1, "replay.capacity", "must be >= 1", self.capacity)
+        _check(self.batch_size >= 1, "replay.batch_size", "must be >= 1", self.batch_size)
+        _check(self.alpha >= 0, "replay.alpha", "must be >= 0", self.alpha)
+        _check(0.0 <= self.beta <= 1.0, "replay.beta", "must be in [0, 1]", self.beta)
+
+
+@dataclass
+class CollectorConfig:
+    """The torchrl Collector driving the run."""
+
+    steps_per_batch: int = 8  # steps of every grid per collected batch (frames = num_envs * this)
+
+    def __post_init__(self) -> None:
+        _check(
+            self.steps_per_batch >= 1,
+            "collector.steps_per_batch",
+            "must be >= 1",
+            self.steps_per_batch,
+        )
+
+
+@dataclass
+class LoggerConfig:
+    """Where figures go besides ``episodes.csv`` and ``summary.json``."""
+
+    backend: str = "csv"  # "csv", "tensorboard", "wandb" or "none"
+    project: str = "torchrl-hrl"  # wandb project
+    progress: bool = True  # tqdm progress bar over episodes
+
+    def __post_init__(self) -> None:
+        _check(
+            self.backend in LOGGER_BACKENDS,
+            "logger.backend",
+            f"must be one of {LOGGER_BACKENDS}",
+            self.backend,
+        )
+
+
+@dataclass
+class TrainConfig:
+    """A whole run."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    worker: WorkerConfig = field(default_factory=WorkerConfig)
+    manager: ManagerConfig = field(default_factory=ManagerConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0  # seeds torch and the env (the layout is drawn from it)
+    episodes: int = 1000  # the run stops after exactly this many finished episodes
+    checkpoint_every: int = 250  # episodes between checkpoints (and one at the end); 0 = end only
+    resume: str | None = None  # a run directory to continue
+    device: str = "cpu"  # torch device of env, networks and buffer
+
+    def __post_init__(self) -> None:
+        _check(self.episodes >= 1, "episodes", "must be >= 1", self.episodes)
+        _check(
+            self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0", self.checkpoint_every
+        )
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        """Rebuild a config from ``dataclasses.asdict`` output (e.g. a checkpoint's copy)."""
+        groups = {
+            "env": EnvConfig,
+            "worker": WorkerConfig,
+            "manager": ManagerConfig,
+            "loss": LossConfig,
+            "replay": ReplayConfig,
+            "collector": CollectorConfig,
+            "logger": LoggerConfig,
+        }
+        unknown = set(data) - {f for f in cls.__dataclass_fields__}
+        if unknown:
+            raise ValueError(f"unknown config keys {sorted(unknown)}")
+        values = {k: groups[k](**v) if k in groups else v for k, v in data.items()}
+        return cls(**values)

@@ -1,0 +1,73 @@
+"""Per-episode accounting across the B grids of collector batches."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+
+EPISODE_FIELDS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "wall_s")
+
+
+@dataclass
+class EpisodeLog:
+    """Finished episodes in the order they ended (time step first, then grid index).
+
+    ``task_reward`` counts the sub-goals reached (key, door, goal; at most 3), without any bump
+    penalty. The log stops growing at ``limit`` episodes: the rest of a batch is ignored, so a
+    run records exactly ``limit`` episodes whatever the batch size.
+    """
+
+    limit: int
+    rows: list[dict] = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        return len(self.rows)
+
+    @property
+    def full(self) -> bool:
+        return self.count >= self.limit
+
+    def record(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
+        """Append the episodes that ended in ``batch`` (shape ``[B, T]``); return the new rows."""
+        nxt = batch.get("next")
+        done = nxt.get("done").squeeze(-1)
+        # time-major order: episodes that ended earlier in the batch are counted first
+        t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
+        wanted = max(self.limit - self.count, 0)
+        t_index, b_index = t_index[:wanted], b_index[:wanted]
+        terminated = nxt.get("terminated").squeeze(-1)[b_index, t_index]
+        task_reward = (
+            nxt.get("has_key")[b_index, t_index].long()
+            + nxt.get("door_open")[b_index, t_index].long()
+            + terminated.long()
+        )
+        columns = {
+            "task_reward": task_reward,
+            "steps": nxt.get("step_count")[b_index, t_index],
+            "optimal_steps": nxt.get("optimal_steps")[b_index, t_index],
+            "solved": terminated.long(),
+        }
+        columns = {k: v.tolist() for k, v in columns.items()}
+        new_rows = [
+            {
+                "episode": self.count + i + 1,
+                **{k: columns[k][i] for k in columns},
+                "wall_s": round(wall_s, 4),
+            }
+            for i in range(len(columns["steps"]))
+        ]
+        self.rows.extend(new_rows)
+        return new_rows
+
+    def column(self, name: str) -> torch.Tensor:
+        return torch.tensor([row[name] for row in self.rows], dtype=torch.float64)
+
+    def state_dict(self) -> dict:
+        return {"limit": self.limit, "rows": list(self.rows)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.limit = state["limit"]
+        self.rows = list(state["rows"])
