@@ -108,30 +108,37 @@ class TabularManager(TensorDictModuleBase):
         return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(self.episodes))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        stage = tensordict.get("stage")
-        region = tensordict.get("region")
-        needs_option = tensordict.get("is_init").squeeze(-1) | tensordict.get("option_end").squeeze(
-            -1
-        )
-        self.registry.register_exploration(region[needs_option])
-        available = self.registry.available[stage, region]
+        needs_option = tensordict.get("is_init") | tensordict.get("option_end")
+        needs_option = needs_option.squeeze(-1)
+        stage = tensordict.get("stage")[needs_option]
+        region = tensordict.get("region")[needs_option]
+        chosen = self._choose(stage, region)
+        new_values = (chosen, region, stage, torch.zeros_like(stage), torch.zeros(stage.shape))
+        for key, new_value in zip(OPTION_STATE_KEYS, new_values):
+            value = tensordict.get(key).clone()
+            value[needs_option] = new_value.to(value)
+            tensordict.set(key, value)
+        return tensordict
+
+    def _choose(self, stage: Tensor, region: Tensor) -> Tensor:
+        """Epsilon-greedy (or greedy) options for a flat batch of manager states."""
+        self.registry.register_exploration(region)
+        # Ids are handed out consecutively: columns past the discovered ones are never available.
+        num_options = self.registry.num_options
+        available = self.registry.available[stage, region, :num_options]
         greedy = exploration_type() not in (None, ExplorationType.RANDOM)
         if greedy:
             # Exploration options act at random: never pick one when anything else is available.
-            trained = available & (self.registry.kind != EXPLORATION)
+            trained = available & (self.registry.kind[:num_options] != EXPLORATION)
             available = torch.where(trained.any(-1, keepdim=True), trained, available)
-        q_values = self.q_table[stage, region].masked_fill(~available, float("-inf"))
+        q_values = self.q_table[stage, region, :num_options].masked_fill(~available, float("-inf"))
         best = available & (q_values == q_values.amax(-1, keepdim=True))
         chosen = _uniform_choice(best)
         if not greedy:
             random_option = _uniform_choice(available)
             explore = torch.rand(stage.shape, device=stage.device) < self.epsilon
             chosen = torch.where(explore, random_option, chosen)
-        new_values = (chosen, region, stage, torch.zeros_like(stage), torch.zeros(stage.shape))
-        for key, new_value in zip(OPTION_STATE_KEYS, new_values):
-            old_value = tensordict.get(key)
-            tensordict.set(key, torch.where(needs_option, new_value.to(old_value), old_value))
-        return tensordict
+        return chosen
 
     def update(
         self,

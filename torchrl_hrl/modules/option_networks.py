@@ -11,12 +11,16 @@ import math
 
 import torch
 from torch import Tensor, nn
+from torch.nn.functional import embedding
 
 
 class StackedLinear(nn.Module):
     """``count`` independent linear layers ``in_features -> out_features`` in one tensor.
 
-    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]``. Each layer is initialised like
+    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]``. An integer ``x`` of shape
+    ``[N, k]`` stands for the multi-hot input with ones at those ``k`` positions: the layer then
+    adds ``k`` gathered weight rows instead of gathering whole matrices and multiplying by mostly
+    zeros (same result, same gradient, far less memory traffic). Each layer is initialised like
     ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of layers absent from ``index`` get
     exactly zero gradient.
 
@@ -24,6 +28,9 @@ class StackedLinear(nn.Module):
         >>> layer = StackedLinear(count=3, in_features=2, out_features=5)
         >>> layer(torch.ones(4, 2), torch.tensor([0, 2, 2, 1])).shape
         torch.Size([4, 5])
+        >>> dense = layer(torch.tensor([[0.0, 1.0]]), torch.tensor([2]))
+        >>> torch.allclose(dense, layer(torch.tensor([[1]]), torch.tensor([2])))
+        True
     """
 
     def __init__(self, *, count: int, in_features: int, out_features: int) -> None:
@@ -39,15 +46,22 @@ class StackedLinear(nn.Module):
         return self.weight[0].numel() + self.bias[0].numel()
 
     def forward(self, x: Tensor, index: Tensor) -> Tensor:
-        bias = self.bias[index].unsqueeze(1)
-        return torch.baddbmm(bias, x.unsqueeze(1), self.weight[index]).squeeze(1)
+        bias = self.bias.index_select(0, index)
+        if not x.is_floating_point():
+            count, in_features, out_features = self.weight.shape
+            rows = index.unsqueeze(-1) * in_features + x
+            table = self.weight.view(count * in_features, out_features)
+            return embedding(rows, table).sum(1) + bias
+        weight = self.weight.index_select(0, index)
+        return torch.matmul(x.unsqueeze(1), weight).squeeze(1) + bias
 
 
 class StackedMLP(nn.Module):
     """A ReLU MLP of stacked layers: ``forward(x, index)`` runs MLP ``index[n]`` on ``x[n]``.
 
-    ``sizes`` are the layer widths, input first. ``activate_output`` applies ReLU after the last
-    layer too (for a trunk feeding heads).
+    ``sizes`` are the layer widths, input first; ``x`` may be multi-hot positions as in
+    :class:`StackedLinear`. ``activate_output`` applies ReLU after the last layer too (for a trunk
+    feeding heads).
     """
 
     def __init__(self, *, count: int, sizes: list[int], activate_output: bool) -> None:

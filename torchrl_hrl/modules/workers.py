@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import torch
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
-from torch.nn.functional import one_hot
 from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from torchrl_hrl.modules.option_networks import StackedMLP
@@ -112,10 +111,11 @@ class OptionNetwork(nn.Module):
     def forward(self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None) -> Tensor:
         batch_shape = option.shape
         option = option.reshape(-1)
-        features = one_hot(local_cell.reshape(-1), self.num_cells)
+        # Positions of the ones of the input: one-hot cell, then one-hot stage.
+        hot = local_cell.reshape(-1, 1)
         if self.config.use_stage:
-            features = torch.cat([features, one_hot(stage.reshape(-1), NUM_STAGES)], -1)
-        hidden = self.trunk(features.to(torch.float32), self._trunk_index(option))
+            hot = torch.cat([hot, self.num_cells + stage.reshape(-1, 1)], -1)
+        hidden = self.trunk(hot, self._trunk_index(option))
         out = self.head(hidden, option)
         out = out.masked_fill((self.registry.kind[option] == EXPLORATION).unsqueeze(-1), 0.0)
         return out.reshape(*batch_shape, out.shape[-1])
