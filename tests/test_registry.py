@@ -86,7 +86,7 @@ def test_task_stage_is_the_first_observation_in_a_batch():
 def test_capacity_error_names_capacity_and_config_key():
     registry = OptionRegistry(num_regions=4, capacity=3)
     registry.register_exploration(tensor(0, 1))
-    with pytest.raises(RuntimeError, match=r"capacity of 3.*registry\.capacity"):
+    with pytest.raises(RuntimeError, match=r"capacity of 3.*manager\.capacity"):
         registry.register_navigation(tensor(0, 1), tensor(1, 0))
     assert registry.num_options == 2  # nothing half-registered
 

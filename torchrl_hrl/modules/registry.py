@@ -151,7 +151,7 @@ class OptionRegistry(nn.Module):
             raise RuntimeError(
                 f"OptionRegistry is full: {first} options registered, {keys.numel()} new ones need "
                 f"more than its capacity of {self.capacity}. Raise OptionRegistry(capacity=...), "
-                f"the `registry.capacity` key of the recipe config."
+                f"the `manager.capacity` key of the recipe config."
             )
         new_ids = torch.arange(first, first + keys.numel(), device=keys.device)
         new_start, new_second = keys // width, keys % width
