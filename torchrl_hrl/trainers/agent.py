@@ -50,7 +50,10 @@ def build_agent(config: TrainConfig, *, num_envs: int | None = None) -> Agent:
         seed=config.seed,
     )
     compression = RegionCompression(size=env_cfg.size, region_size=env_cfg.region_size)
-    registry = OptionRegistry(num_regions=compression.num_regions, capacity=manager_cfg.capacity)
+    registry = OptionRegistry(
+        num_regions=compression.num_regions,
+        capacity=manager_cfg.option_capacity(compression.num_regions),
+    )
     rewards = OptionRewards(
         success=manager_cfg.success_reward,
         wrong_region=manager_cfg.wrong_region_reward,

@@ -64,7 +64,10 @@ class EnvConfig:
 class ManagerConfig:
     """The tabular manager, the option registry and the options' termination and rewards."""
 
-    capacity: int = 128  # options the registry can hold (fixed: shapes never change)
+    # options the registry can hold (fixed: shapes never change); None sizes it to the most this
+    # env's rules can reveal: per region one exploration and four navigation options, plus task
+    # options for the three events, each seen from at most three regions
+    capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
     epsilon_init: float = 0.995  # epsilon at episode 0
@@ -77,7 +80,12 @@ class ManagerConfig:
     reference_update: bool = False  # reproduce the thesis code's SMDP update (ALGORITHM.md §3)
 
     def __post_init__(self) -> None:
-        _check(self.capacity >= 1, "manager.capacity", "must be >= 1", self.capacity)
+        if self.capacity is not None:
+            _check(self.capacity >= 1, "manager.capacity", "must be >= 1 or null", self.capacity)
+
+    def option_capacity(self, num_regions: int) -> int:
+        """``capacity``, or the bound that ``capacity=None`` stands for."""
+        return self.capacity if self.capacity is not None else 5 * num_regions + 9
         for name in ("alpha", "gamma", "epsilon_init", "epsilon_decay", "epsilon_min"):
             value = getattr(self, name)
             _check(0.0 <= value <= 1.0, f"manager.{name}", "must be in [0, 1]", value)

@@ -267,7 +267,7 @@ class HRLTrainer:
             "interaction": cfg.env.interaction,
             "architecture": cfg.worker.architecture,
             "worker": asdict(cfg.worker),
-            "capacity": cfg.manager.capacity,
+            "capacity": self.agent.registry.capacity,
             "replay_capacity": cfg.replay.capacity,
             "seed": cfg.seed,
         }
