@@ -237,3 +237,11 @@ def test_state_dict_round_trip():
 def test_bad_hyperparameters_raise(name):
     with pytest.raises(ValueError, match=name):
         TabularManager(OptionRegistry(num_regions=1, capacity=1), **{name: 1.5})
+
+
+def test_nothing_to_choose_leaves_the_state_alone():
+    registry = OptionRegistry(num_regions=4, capacity=8)
+    td = state([0, 1], [2, 3], needs_option=[False, False], option=[5, 6])
+    out = TabularManager(registry)(td.clone())
+    assert (out == td).all()
+    assert registry.num_options == 0

@@ -110,6 +110,8 @@ class TabularManager(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         needs_option = tensordict.get("is_init") | tensordict.get("option_end")
         needs_option = needs_option.squeeze(-1)
+        if not needs_option.any():
+            return tensordict
         stage = tensordict.get("stage")[needs_option]
         region = tensordict.get("region")[needs_option]
         chosen = self._choose(stage, region)
