@@ -1,7 +1,8 @@
 """Collector frames per second with the hierarchical policy (manager + option workers).
 
-Runs ``torchrl.collectors.Collector`` over the batched Key-Door-Treasure env with the full option
-stack (compression, option termination, primer, ``HierarchicalPolicy``) for B = 64, 256, 1024,
+Runs ``torchrl.collectors.Collector`` over the batched Key-Door-Treasure env with the training
+stack of the trainer's ``build_agent`` (compression, option termination, primer,
+``HierarchicalPolicy``) for B = 64, 256, 1024,
 both worker architectures, 8x8 and 16x16, one torch thread, and prints a Markdown table of the
 median of 5 runs. Only acting is timed (no learning step). ``--quick`` runs a short check.
 
@@ -16,17 +17,10 @@ import time
 
 import torch
 from torchrl.collectors import Collector
-from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import (
-    HierarchicalPolicy,
-    OptionRegistry,
-    OptionTermination,
-    OptionWorkers,
-    TabularManager,
-    WorkerConfig,
-)
+from torchrl_hrl.modules import WorkerConfig
+from torchrl_hrl.trainers.agent import build_agent
+from torchrl_hrl.trainers.config import EnvConfig, TrainConfig
 
 BATCH_SIZES = (64, 256, 1024)
 ARCHITECTURES = ("separate", "multihead")
@@ -34,26 +28,14 @@ SIZES = (8, 16)
 
 
 def make_collector(*, size: int, architecture: str, batch: int, steps: int, batches: int):
-    compression = RegionCompression(size=size, region_size=4)
-    registry = OptionRegistry(num_regions=compression.num_regions, capacity=128)
-    workers = OptionWorkers(
-        registry,
-        WorkerConfig(architecture=architecture),
-        num_cells=compression.cells_per_region,
-        num_actions=4,
-    )
-    policy = HierarchicalPolicy(TabularManager(registry), workers.actor)
-    env = TransformedEnv(
-        KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0),
-        Compose(
-            compression,
-            InitTracker(),
-            policy.primer(batch_size=(batch,)),
-            OptionTermination(registry),
-        ),
-    )
+    """The training stack of ``recipes/train.py`` (env, compression, options, policy)."""
+    config = TrainConfig(env=EnvConfig(size=size), worker=WorkerConfig(architecture=architecture))
+    agent = build_agent(config, num_envs=batch)
     return Collector(
-        env, policy, frames_per_batch=batch * steps, total_frames=batch * steps * batches
+        agent.env,
+        agent.policy,
+        frames_per_batch=batch * steps,
+        total_frames=batch * steps * batches,
     )
 
 
