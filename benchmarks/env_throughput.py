@@ -16,6 +16,7 @@ Then the single-grid gymnasium env's steps per second and, when ``minigrid`` is 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -123,7 +124,9 @@ def main() -> None:
     batch_sizes, sizes = ((1, 64), (8,)) if args.quick else (BATCH_SIZES, SIZES)
     steps, gym_steps, repeats = (20, 200, 3) if args.quick else (200, 2000, REPEATS)
 
-    print(f"Machine: {cpu_model()}, torch {torch.__version__}, 1 torch thread, median of {repeats}")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"Machine: {cpu_model()}, {os.cpu_count()} cores, load average {load} at the start")
+    print(f"torch {torch.__version__}, 1 torch thread, median of {repeats} runs")
     print()
     print("| size | B | rules (`dynamics.step`) fps | raw `env.step` fps | `env.rollout` fps |")
     print("|---:|---:|---:|---:|---:|")
