@@ -1,0 +1,156 @@
+"""Cost of one worker update: SIL, the relabelled critic and A2C, for both architectures.
+
+Times, with one torch thread, the median of 20 runs (after warm-up) of
+- a SIL update: sample 512 from the prioritised buffer (1e4 transitions) + ``SILLoss`` + backward
+  + Adam step + priority update;
+- a relabelled critic update: sample 512 + ``RelabeledValueLoss`` (TD(0)) + backward + Adam step;
+- an A2C update: ``A2CLoss`` with GAE on a [64 grids, 18 steps] collector-shaped batch + backward
+  + Adam step;
+- a write: ``OptionSegmentRelabeler`` on that batch + ``buffer.extend``,
+on the 8x8 setting (4 regions, 16 cells per region) with every navigation option registered.
+Adam is the fused CPU kernel (``fused=True``): the default multi-tensor Adam costs ~2 ms more per
+step on these stacked option tensors. Prints a Markdown table in milliseconds. ``--quick`` runs 3
+repeats instead of 20.
+
+    python benchmarks/update_cost.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
+from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
+from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
+
+ARCHITECTURES = ("separate", "multihead")
+NUM_REGIONS, NUM_CELLS, NUM_ACTIONS = 4, 16, 4
+GRIDS, STEPS, OPTION_STEPS = 64, 18, 6
+CAPACITY, BATCH = 10_000, 512
+
+
+def make_registry() -> OptionRegistry:
+    """Exploration of every region and navigation between every pair of regions."""
+    registry = OptionRegistry(num_regions=NUM_REGIONS, capacity=64)
+    registry.register_exploration(torch.arange(NUM_REGIONS))
+    start, target = torch.cartesian_prod(torch.arange(NUM_REGIONS), torch.arange(NUM_REGIONS)).T
+    registry.register_navigation(start[start != target], target[start != target])
+    return registry
+
+
+def collector_batch(registry: OptionRegistry) -> TensorDict:
+    """A [GRIDS, STEPS] batch of navigation options, each ending after OPTION_STEPS steps."""
+    navigation = (registry.kind == 1).nonzero().squeeze(-1)
+    segment = torch.arange(STEPS) // OPTION_STEPS
+    option = navigation[torch.randint(len(navigation), (GRIDS, segment[-1] + 1))][:, segment]
+    end = ((torch.arange(STEPS) % OPTION_STEPS) == OPTION_STEPS - 1).expand(GRIDS, STEPS)
+    region = registry.start_region[option]
+    next_region = torch.where(end, torch.randint(NUM_REGIONS, (GRIDS, STEPS)), region)
+    zeros = torch.zeros(GRIDS, STEPS, dtype=torch.long)
+    return TensorDict(
+        {
+            "local_cell": torch.randint(NUM_CELLS, (GRIDS, STEPS)),
+            "option": option,
+            "action": torch.randint(NUM_ACTIONS, (GRIDS, STEPS)),
+            "region": region,
+            "stage": zeros,
+            "option_start_region": region,
+            "option_start_stage": zeros,
+            "next": {
+                "local_cell": torch.randint(NUM_CELLS, (GRIDS, STEPS)),
+                "option": option,
+                "region": next_region,
+                "stage": zeros,
+                "event": zeros,
+                "worker_reward": torch.where(end, 0.8, 0.0).unsqueeze(-1),
+                "option_end": end.unsqueeze(-1),
+                "option_terminated": end.unsqueeze(-1),
+            },
+        },
+        [GRIDS, STEPS],
+    )
+
+
+def median_ms(run: Callable[[], None], repeats: int) -> float:
+    for _ in range(3):
+        run()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return 1000 * statistics.median(times)
+
+
+def update_costs(architecture: str, repeats: int) -> dict[str, float]:
+    torch.manual_seed(0)
+    registry = make_registry()
+    workers = OptionWorkers(
+        registry,
+        WorkerConfig(architecture=architecture),
+        num_cells=NUM_CELLS,
+        num_actions=NUM_ACTIONS,
+    )
+    batch = collector_batch(registry)
+    relabeler = OptionSegmentRelabeler(registry, max_option_steps=OPTION_STEPS)
+    buffer = make_sil_buffer(capacity=CAPACITY, batch_size=BATCH)
+    while len(buffer) < CAPACITY:
+        buffer.extend(relabeler(collector_batch(registry)))
+
+    sil = SILLoss(workers.actor, workers.value)
+    critic = RelabeledValueLoss(workers.value)
+    a2c = make_worker_a2c_loss(workers.actor, workers.value)
+    optimisers = {
+        name: torch.optim.Adam(loss.parameters(), lr=7e-4, eps=1e-8, fused=True)
+        for name, loss in (("sil", sil), ("critic", critic), ("a2c", a2c))
+    }
+
+    def step(name: str, losses: TensorDict) -> None:
+        optimisers[name].zero_grad()
+        sum(value for key, value in losses.items() if key.startswith("loss_")).backward()
+        optimisers[name].step()
+
+    def sil_update() -> None:
+        sample = buffer.sample()
+        out = sil(sample)
+        step("sil", out)
+        buffer.update_priority(sample["index"], out["priority"])
+
+    def write() -> None:
+        buffer.extend(relabeler(batch))
+
+    return {
+        "SIL update (sample 512, loss, step, priorities)": median_ms(sil_update, repeats),
+        "relabelled critic update (sample 512, TD(0))": median_ms(
+            lambda: step("critic", critic(buffer.sample())), repeats
+        ),
+        f"A2C update (GAE, [{GRIDS}, {STEPS}] batch)": median_ms(
+            lambda: step("a2c", a2c(batch.clone())), repeats
+        ),
+        f"write: relabel [{GRIDS}, {STEPS}] batch + extend": median_ms(write, repeats),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="3 repeats instead of 20")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    repeats = 3 if args.quick else 20
+    results = {architecture: update_costs(architecture, repeats) for architecture in ARCHITECTURES}
+    print(f"prioritised sampler backend: {prioritized_sampler_backend()}; median of {repeats}, ms")
+    print("| update | " + " | ".join(ARCHITECTURES) + " |")
+    print("|---|" + "---:|" * len(ARCHITECTURES))
+    for row in results[ARCHITECTURES[0]]:
+        cells = " | ".join(f"{results[arch][row]:.2f}" for arch in ARCHITECTURES)
+        print(f"| {row} | {cells} |")
+
+
+if __name__ == "__main__":
+    main()
