@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from kdt_layouts import step
 from tensordict import TensorDictBase
 from torchrl.envs import GymEnv
+from torchrl.envs.utils import step_mdp
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
 
@@ -35,8 +36,8 @@ def test_agent_never_inside_a_wall_or_closed_door_and_returns_at_most_three(conf
     episode_return = torch.zeros(8)
     for action in sequence:
         td["action"] = torch.full((8,), action % env.config.num_actions)
-        transition, td = env.step_and_maybe_reset(td)
-        nxt = transition["next"]
+        transition = env.step(td)
+        nxt = transition["next"]  # checked against the layout before any per-episode redraw
         x, y = nxt["position"].unbind(-1)
         in_door = (x == dyn.wall_col) & (y == dyn.door_row)
         assert not dyn.is_wall(x, y).any()
@@ -46,6 +47,7 @@ def test_agent_never_inside_a_wall_or_closed_door_and_returns_at_most_three(conf
         episode_return += nxt["reward"].squeeze(-1)
         assert (episode_return <= 3).all()
         episode_return.masked_fill_(nxt["done"].squeeze(-1), 0.0)
+        td = env.maybe_reset(step_mdp(transition))
 
 
 def assert_same_transition(batched: TensorDictBase, other: TensorDictBase) -> None:
