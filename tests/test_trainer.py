@@ -1,0 +1,168 @@
+"""End-to-end checks of HRLTrainer: determinism, resume, evaluation and learning."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_hrl.envs import KeyDoorTreasureEnv
+from torchrl_hrl.trainers import (
+    CheckpointError,
+    EnvConfig,
+    HRLTrainer,
+    ReplayConfig,
+    TrainConfig,
+    evaluate,
+)
+from torchrl_hrl.trainers import trainer as trainer_module
+
+
+def tiny_config(**overrides) -> TrainConfig:
+    settings = {
+        "episodes": 16,
+        "checkpoint_every": 6,
+        "env": EnvConfig(size=8, num_envs=4),
+        "replay": ReplayConfig(batch_size=64),
+    }
+    config = TrainConfig(**(settings | overrides))
+    config.logger.progress = False
+    return config
+
+
+def episode_rows(run_dir: Path) -> list[dict]:
+    """``episodes.csv`` without the wall time, which no two runs share."""
+    with open(run_dir / "episodes.csv", newline="") as handle:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
+
+
+def without_wall_time(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in ("wall_s", "config")}
+
+
+def test_same_seed_gives_the_same_episodes(tmp_path: Path):
+    first = HRLTrainer(tiny_config(), tmp_path / "a").train()
+    second = HRLTrainer(tiny_config(), tmp_path / "b").train()
+    assert episode_rows(tmp_path / "a") == episode_rows(tmp_path / "b")
+    assert without_wall_time(first) == without_wall_time(second)
+    other = HRLTrainer(tiny_config(seed=1), tmp_path / "c")
+    other.train()
+    assert episode_rows(tmp_path / "c") != episode_rows(tmp_path / "a")
+
+
+def test_outputs_of_a_run(tmp_path: Path):
+    summary = HRLTrainer(tiny_config(), tmp_path).train()
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved == json.loads(json.dumps(summary))
+    for key in (
+        "episodes",
+        "env_steps",
+        "wall_s",
+        "final100_reward",
+        "final100_steps",
+        "final100_steps_ratio",
+        "final100_solve_rate",
+        "episodes_to_solve",
+        "policy_params",
+        "value_params",
+        "options",
+        "config",
+    ):
+        assert key in saved
+    assert saved["episodes"] == 16 and len(episode_rows(tmp_path)) == 16
+    assert [int(r["episode"]) for r in episode_rows(tmp_path)] == list(range(1, 17))
+    assert saved["config"]["env"]["size"] == 8
+    assert (tmp_path / "logs" / "scalars" / "epsilon.csv").is_file()
+    assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
+    uninterrupted = HRLTrainer(tiny_config(), tmp_path / "whole").train()
+
+    killed = HRLTrainer(tiny_config(), tmp_path / "killed")
+    process = killed._process
+
+    def process_then_die(batch, wall_s):
+        rows = process(batch, wall_s)
+        if killed.episodes.count >= 9:  # past the checkpoint at 6 episodes, before the end
+            raise KeyboardInterrupt("killed")
+        return rows
+
+    monkeypatch.setattr(killed, "_process", process_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        killed.train()
+    assert 6 <= len(episode_rows(tmp_path / "killed")) < 16
+
+    resumed = HRLTrainer(tiny_config(resume=str(tmp_path / "killed")), tmp_path / "killed")
+    summary = resumed.train()
+    assert without_wall_time(summary) == without_wall_time(uninterrupted)
+    assert episode_rows(tmp_path / "killed") == episode_rows(tmp_path / "whole")
+    epsilon_steps = [
+        int(line.split(",")[0])
+        for line in (tmp_path / "killed" / "logs" / "scalars" / "epsilon.csv").read_text().split()
+    ]
+    assert epsilon_steps == sorted(set(epsilon_steps))  # no batch logged twice
+
+
+def test_resume_refuses_a_mismatched_checkpoint(tmp_path: Path):
+    HRLTrainer(tiny_config(episodes=4), tmp_path).train()
+    config = tiny_config(resume=str(tmp_path))
+    config.worker.architecture = "multihead"
+    with pytest.raises(CheckpointError, match="architecture='separate'.*architecture='multihead'"):
+        HRLTrainer(config, tmp_path / "other")
+
+
+def test_greedy_evaluation_from_a_checkpoint(tmp_path: Path, monkeypatch):
+    HRLTrainer(tiny_config(), tmp_path).train()
+    rows = evaluate(tmp_path, episodes=3)
+    assert len(rows) == 3
+    for row in rows:
+        assert 0 <= row["task_reward"] <= 3 and 1 <= row["steps"] <= 300
+    calls = []
+    choose = trainer_module.set_exploration_type
+
+    def record(kind):
+        calls.append(kind)
+        return choose(kind)
+
+    monkeypatch.setattr(trainer_module, "set_exploration_type", record)
+    evaluate(tmp_path, episodes=1)
+    assert calls == [trainer_module.ExplorationType.DETERMINISTIC]
+
+
+def random_policy_steps(size: int, episodes: int) -> float:
+    """Mean episode length of uniformly random actions on the layout of seed 0."""
+    env = KeyDoorTreasureEnv(size=size, batch_size=(episodes,), share_layout=True, seed=0)
+    rollout = env.rollout(300, break_when_any_done=False)
+    done = rollout["next", "done"].squeeze(-1)
+    first = done & (done.cumsum(-1) == 1)
+    return float(rollout["next", "step_count"][first].float().mean())
+
+
+def test_training_learns_on_a_small_grid(tmp_path: Path):
+    torch.manual_seed(0)
+    baseline = random_policy_steps(size=8, episodes=64)
+    config = tiny_config(episodes=160, checkpoint_every=0)
+    config.env.num_envs = 16
+    HRLTrainer(config, tmp_path).train()
+    rows = episode_rows(tmp_path)
+    last = rows[-20:]
+    assert sum(int(r["solved"]) for r in last) >= 19
+    learned = sum(int(r["steps"]) for r in last) / len(last)
+    assert learned < 0.5 * baseline, (learned, baseline)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("architecture", ["separate", "multihead"])
+@pytest.mark.parametrize("size", [8, 16])
+def test_thesis_protocol_targets(tmp_path: Path, size: int, architecture: str):
+    """One seed of the thesis protocol against the RESULTS.md targets (minutes per case)."""
+    config = TrainConfig(env=EnvConfig(size=size, num_envs=16 if size == 8 else 32))
+    config.worker.architecture = architecture
+    config.logger.progress = False
+    summary = HRLTrainer(config, tmp_path).train()
+    assert summary["final100_solve_rate"] == 1.0
+    assert summary["final100_steps_ratio"] <= 1.4
