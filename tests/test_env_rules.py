@@ -10,7 +10,7 @@ import torch
 from kdt_layouts import EAST, NORTH, PICKUP, SOUTH, TOGGLE, WEST, hand_built_env, position, step
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureDynamics
+from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 
 # Layout A, size 8 (interior 1..6, goal (6, 6)): inner wall at x = 3, door at (3, 2),
 # key at (1, 5), agent at (2, 1).
@@ -267,9 +267,9 @@ def test_optimal_steps_observation_after_reset():
     assert (td["optimal_steps"] > 0).all()
 
 
-def simulator(env: KeyDoorTreasureEnv) -> KeyDoorTreasureDynamics:
+def simulator(config: KeyDoorTreasureConfig) -> KeyDoorTreasureDynamics:
     """Slip-free dynamics wide enough to expand every ``(x, y, has_key, door_open)`` at once."""
-    config = dataclasses.replace(env.config, slip=0.0)
+    config = dataclasses.replace(config, slip=0.0)
     return KeyDoorTreasureDynamics(config, num_grids=4 * config.size**2 * config.num_actions)
 
 
@@ -318,11 +318,10 @@ def shortest_solution(env: KeyDoorTreasureEnv, sim: KeyDoorTreasureDynamics) -> 
 @pytest.mark.parametrize("interaction", ["contact", "explicit"])
 @pytest.mark.parametrize("size", [5, 8, 11])
 def test_bfs_agent_achieves_optimal_steps(size, interaction):
-    sim = None
+    sim = simulator(KeyDoorTreasureConfig(size=size, interaction=interaction))
     for seed in range(4):
         env = KeyDoorTreasureEnv(size=size, slip=0.0, interaction=interaction, seed=seed)
         env.reset()
-        sim = sim or simulator(env)
         optimal = int(env.optimal_steps()[0])
         plan = shortest_solution(env, sim)
         assert len(plan) == optimal, (size, interaction, seed)
