@@ -243,6 +243,26 @@ def test_a_segment_straddling_a_batch_boundary_is_written_whole():
     assert relabeler.pending_steps == 0
 
 
+def test_state_dict_round_trip_keeps_the_unfinished_segments():
+    registry = _registry()
+    relabeler = OptionSegmentRelabeler(registry, gamma=G)
+    relabeler(batch([step(NAV_0_1, 0, cell=1), step(NAV_0_1, 0, cell=2)]))
+    restored = OptionSegmentRelabeler(registry, gamma=G)
+    restored.load_state_dict(relabeler.state_dict())
+    assert restored.pending_steps == 2
+    written = restored(batch([step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=3)]))
+    assert _as_rows(written) == [
+        (NAV_0_1, 1, G * G * 0.8, 0.0),
+        (NAV_0_1, 2, G * 0.8, 0.0),
+        (NAV_0_1, 3, 0.8, 0.8),
+    ]
+    with pytest.raises(ValueError, match="max_option_steps"):
+        OptionSegmentRelabeler(registry, max_option_steps=3).load_state_dict(relabeler.state_dict())
+    fresh = OptionSegmentRelabeler(registry)
+    fresh.load_state_dict(OptionSegmentRelabeler(registry).state_dict())
+    assert fresh.pending_steps == 0
+
+
 def test_segments_stop_at_a_grid_episode_end():
     relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
     # the episode is truncated during option 0 -> 1 (the option ends, no bootstrap flag);

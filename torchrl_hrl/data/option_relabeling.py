@@ -134,13 +134,21 @@ class OptionSegmentRelabeler:
         self._carry = None
         self._carry_valid = None
 
-    def state_dict(self) -> dict:
-        """The unfinished segments held over (for checkpoints)."""
+    def state_dict(self) -> dict[str, TensorDictBase | Tensor | None]:
+        """The held-over unfinished segments, for checkpoints that resume mid-episode."""
         return {"carry": self._carry, "carry_valid": self._carry_valid}
 
-    def load_state_dict(self, state: dict) -> None:
-        self._carry = state["carry"]
-        self._carry_valid = state["carry_valid"]
+    def load_state_dict(self, state_dict: dict[str, TensorDictBase | Tensor | None]) -> None:
+        carry, valid = state_dict["carry"], state_dict["carry_valid"]
+        if (carry is None) != (valid is None):
+            raise ValueError("state_dict needs both 'carry' and 'carry_valid', or neither.")
+        if valid is not None and valid.shape[1] != self.max_option_steps:
+            raise ValueError(
+                f"state_dict holds segments of up to {valid.shape[1]} steps, this relabeler "
+                f"has max_option_steps={self.max_option_steps}."
+            )
+        self._carry = None if carry is None else carry.clone()
+        self._carry_valid = None if valid is None else valid.clone()
 
     @property
     def pending_steps(self) -> int:
