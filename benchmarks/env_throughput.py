@@ -10,7 +10,7 @@ three ways of stepping the batched env with uniformly random actions:
 Then the single-grid gymnasium env's steps per second and, when ``minigrid`` is installed
 (``pip install -e ".[bench]"``), stock MiniGrid DoorKey's for comparison. Prints Markdown.
 
-    python benchmarks/env_throughput.py [--quick]
+    python benchmarks/env_throughput.py [--quick] [--batch-sizes 4096] [--sizes 8]
 """
 
 from __future__ import annotations
@@ -119,9 +119,12 @@ def cpu_model() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a few seconds: B = 1, 64; size 8")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", help=f"default {BATCH_SIZES}")
+    parser.add_argument("--sizes", type=int, nargs="+", help=f"default {SIZES}")
     args = parser.parse_args()
     torch.set_num_threads(1)
     batch_sizes, sizes = ((1, 64), (8,)) if args.quick else (BATCH_SIZES, SIZES)
+    batch_sizes, sizes = tuple(args.batch_sizes or batch_sizes), tuple(args.sizes or sizes)
     steps, gym_steps, repeats = (20, 200, 3) if args.quick else (200, 2000, REPEATS)
 
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())

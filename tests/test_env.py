@@ -253,3 +253,25 @@ def test_bad_render_arguments():
 def test_non_numeric_rates_are_refused_by_name(argument):
     with pytest.raises(ValueError, match=f"^{argument} must"):
         KeyDoorTreasureEnv(**{argument: "0.1"})
+
+
+def test_dynamics_state_dict_resumes_exactly():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(16,), layout="per_episode", max_steps=10, seed=0)
+    env.reset()
+    actions = random_actions(env, 40, seed=1)
+
+    def continue_for(actions: torch.Tensor) -> TensorDict:
+        transitions = []
+        for action in actions:
+            transitions.append(step(env, action))
+            env.dynamics.reset(transitions[-1]["done"].squeeze(-1))  # redraws layouts too
+        return torch.stack(transitions)
+
+    continue_for(actions[:20])
+    saved = env.dynamics.state_dict()
+    first = continue_for(actions[20:])
+    env.dynamics.load_state_dict(saved)
+    assert (continue_for(actions[20:]) == first).all()
+    other = KeyDoorTreasureEnv(size=8, batch_size=(4,)).dynamics
+    with pytest.raises(ValueError, match="^state 'wall_col' has shape"):
+        other.load_state_dict(saved)
