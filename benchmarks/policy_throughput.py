@@ -4,7 +4,9 @@ Runs ``torchrl.collectors.Collector`` over the batched Key-Door-Treasure env wit
 stack of the trainer's ``build_agent`` (compression, option termination, primer,
 ``HierarchicalPolicy``) for B = 64, 256, 1024,
 both worker architectures, 8x8 and 16x16, one torch thread, and prints a Markdown table of the
-median of 5 runs. Only acting is timed (no learning step). ``--quick`` runs a short check.
+median of 5 runs. Only acting is timed (no learning step). A plain tiny MLP policy on the bare env
+is measured alongside as the reference the option machinery is compared against (the numbers
+move with the machine's load; the ratio moves less). ``--quick`` runs a short check.
 
     python benchmarks/policy_throughput.py [--quick]
 """
@@ -12,12 +14,18 @@ median of 5 runs. Only acting is timed (no learning step). ``--quick`` runs a sh
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
 import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torch.distributions import Categorical
 from torchrl.collectors import Collector
+from torchrl.modules import ProbabilisticActor
 
+from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.modules import WorkerConfig
 from torchrl_hrl.trainers.agent import build_agent
 from torchrl_hrl.trainers.config import EnvConfig, TrainConfig
@@ -25,24 +33,43 @@ from torchrl_hrl.trainers.config import EnvConfig, TrainConfig
 BATCH_SIZES = (64, 256, 1024)
 ARCHITECTURES = ("separate", "multihead")
 SIZES = (8, 16)
+BASELINE = "plain MLP (no options)"
 
 
-def make_collector(*, size: int, architecture: str, batch: int, steps: int, batches: int):
-    """The training stack of ``recipes/train.py`` (env, compression, options, policy)."""
-    config = TrainConfig(env=EnvConfig(size=size), worker=WorkerConfig(architecture=architecture))
+class PositionMLP(nn.Module):
+    """The baseline's tiny MLP: cell coordinates -> action logits."""
+
+    def __init__(self, num_actions: int) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(2, 64), nn.Tanh(), nn.Linear(64, num_actions))
+
+    def forward(self, position: torch.Tensor) -> torch.Tensor:
+        return self.mlp(position.to(torch.float32))
+
+
+def env_and_policy(*, size: int, policy: str, batch: int):
+    """The trainer's ``build_agent`` stack, or the bare env with a plain MLP policy (baseline)."""
+    if policy == BASELINE:
+        env = KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0)
+        module = TensorDictModule(PositionMLP(4), in_keys=["position"], out_keys=["logits"])
+        actor = ProbabilisticActor(
+            module, in_keys=["logits"], distribution_class=Categorical, return_log_prob=True
+        )
+        return env, actor
+    config = TrainConfig(env=EnvConfig(size=size), worker=WorkerConfig(architecture=policy))
     agent = build_agent(config, num_envs=batch)
-    return Collector(
-        agent.env,
-        agent.policy,
-        frames_per_batch=batch * steps,
-        total_frames=batch * steps * batches,
-    )
+    return agent.env, agent.policy
 
 
-def frames_per_second(*, size: int, architecture: str, batch: int, steps: int, batches: int):
+def frames_per_second(*, size: int, policy: str, batch: int, steps: int, batches: int) -> float:
     """Frames per second of one collector run, its first (warm-up) batch excluded."""
-    collector = make_collector(
-        size=size, architecture=architecture, batch=batch, steps=steps, batches=batches + 1
+    env, actor = env_and_policy(size=size, policy=policy, batch=batch)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=batch * steps,
+        total_frames=batch * steps * (batches + 1),
+        auto_register_policy_transforms=False,
     )
     iterator = iter(collector)
     next(iterator)
@@ -60,23 +87,21 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats, steps, batches = (1, 8, 2) if args.quick else (5, 32, 4)
 
-    print(f"| grid | architecture | B | frames/s (median of {repeats}) |")
-    print("|---|---|---|---|")
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    print(f"| grid | policy | B | frames/s (median of {repeats}) |")
+    print("|---|---|---|---:|")
     for size in SIZES:
-        for architecture in ARCHITECTURES:
+        for policy in (*ARCHITECTURES, BASELINE):
             for batch in BATCH_SIZES:
                 runs = [
                     frames_per_second(
-                        size=size,
-                        architecture=architecture,
-                        batch=batch,
-                        steps=steps,
-                        batches=batches,
+                        size=size, policy=policy, batch=batch, steps=steps, batches=batches
                     )
                     for _ in range(repeats)
                 ]
                 median = statistics.median(runs)
-                print(f"| {size}x{size} | {architecture} | {batch} | {median:,.0f} |", flush=True)
+                print(f"| {size}x{size} | {policy} | {batch} | {median:,.0f} |", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":
