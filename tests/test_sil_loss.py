@@ -130,6 +130,16 @@ def test_policy_term_reaches_only_the_actor_and_value_term_only_the_critic():
     torch.testing.assert_close(critic_grad, expected)
 
 
+def test_entropy_term_reaches_only_the_actor():
+    actor, critic = _networks(CELLS)
+    with torch.no_grad():  # a non-uniform policy, so the entropy has a gradient
+        actor.module[0].module.table.copy_(torch.randn_like(actor.module[0].module.table))
+    loss = SILLoss(actor, critic, entropy_coeff=0.1)
+    actor_grad, critic_grad = _grads(loss, "loss_entropy")
+    assert actor_grad.abs().sum() > 0
+    assert critic_grad is None or critic_grad.abs().sum() == 0
+
+
 def test_all_negative_advantages_give_zero_loss_and_zero_gradient():
     loss = SILLoss(*_networks(CELLS), entropy_coeff=0.0)
     out = loss(_batch(returns=(-1.0, -2.0, 0.0)))
