@@ -117,9 +117,8 @@ class TabularManager(TensorDictModuleBase):
         chosen = self._choose(stage, region)
         new_values = (chosen, region, stage, torch.zeros_like(stage), torch.zeros(stage.shape))
         for key, new_value in zip(OPTION_STATE_KEYS, new_values):
-            value = tensordict.get(key).clone()
-            value[needs_option] = new_value.to(value)
-            tensordict.set(key, value)
+            value = tensordict.get(key)
+            tensordict.set(key, value.masked_scatter(needs_option, new_value.to(value)))
         return tensordict
 
     def _choose(self, stage: Tensor, region: Tensor) -> Tensor:
