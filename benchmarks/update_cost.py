@@ -8,9 +8,9 @@ Times, with one torch thread, the median of 20 runs (after warm-up) of
   + Adam step;
 - a write: ``OptionSegmentRelabeler`` on that batch + ``buffer.extend``,
 on the 8x8 setting (4 regions, 16 cells per region) with every navigation option registered.
-Adam is the fused CPU kernel (``fused=True``): the default multi-tensor Adam costs ~2 ms more per
-step on these stacked option tensors. Prints a Markdown table in milliseconds. ``--quick`` runs 3
-repeats instead of 20.
+The SIL update is also split into its parts. Adam is the fused CPU kernel (``fused=True``): the
+default multi-tensor Adam costs ~2 ms more per step on these stacked option tensors. Prints a
+Markdown table of wall and CPU milliseconds; ``--quick`` runs 3 repeats instead of 20.
 
     python benchmarks/update_cost.py [--quick]
 """
@@ -18,6 +18,7 @@ repeats instead of 20.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -77,18 +78,24 @@ def collector_batch(registry: OptionRegistry) -> TensorDict:
     )
 
 
-def median_ms(run: Callable[[], None], repeats: int) -> float:
+def median_ms(run: Callable[[], None], repeats: int) -> tuple[float, float]:
+    """Median wall time and median CPU time of this process, in milliseconds.
+
+    On a machine shared with other jobs the wall time includes waiting for a core; with one
+    torch thread the CPU time is close to the wall time the same code takes on a quiet core.
+    """
     for _ in range(3):
         run()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        wall_start, cpu_start = time.perf_counter(), time.process_time()
         run()
-        times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times)
+        wall.append(time.perf_counter() - wall_start)
+        cpu.append(time.process_time() - cpu_start)
+    return 1000 * statistics.median(wall), 1000 * statistics.median(cpu)
 
 
-def update_costs(architecture: str, repeats: int) -> dict[str, float]:
+def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, float]]:
     torch.manual_seed(0)
     registry = make_registry()
     workers = OptionWorkers(
@@ -122,11 +129,23 @@ def update_costs(architecture: str, repeats: int) -> dict[str, float]:
         step("sil", out)
         buffer.update_priority(sample["index"], out["priority"])
 
+    sample = buffer.sample()
+
+    def sil_backward() -> None:
+        out = sil(sample)
+        sum(value for key, value in out.items() if key.startswith("loss_")).backward()
+
     def write() -> None:
         buffer.extend(relabeler(batch))
 
     return {
         "SIL update (sample 512, loss, step, priorities)": median_ms(sil_update, repeats),
+        "  of which: sample 512": median_ms(buffer.sample, repeats),
+        "  of which: SILLoss forward + backward": median_ms(sil_backward, repeats),
+        "  of which: Adam step": median_ms(optimisers["sil"].step, repeats),
+        "  of which: priority update": median_ms(
+            lambda: buffer.update_priority(sample["index"], torch.rand(BATCH)), repeats
+        ),
         "relabelled critic update (sample 512, TD(0))": median_ms(
             lambda: step("critic", critic(buffer.sample())), repeats
         ),
@@ -143,12 +162,20 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     repeats = 3 if args.quick else 20
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"{os.cpu_count()} cores, torch {torch.__version__}, load average {load} at the start")
     results = {architecture: update_costs(architecture, repeats) for architecture in ARCHITECTURES}
-    print(f"prioritised sampler backend: {prioritized_sampler_backend()}; median of {repeats}, ms")
-    print("| update | " + " | ".join(ARCHITECTURES) + " |")
-    print("|---|" + "---:|" * len(ARCHITECTURES))
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"load average {load} at the end")
+    print(f"prioritised sampler backend: {prioritized_sampler_backend()}; median of {repeats}")
+    header = " | ".join(f"{arch} wall ms | {arch} CPU ms" for arch in ARCHITECTURES)
+    print(f"| update | {header} |")
+    print("|---|" + "---:|" * 2 * len(ARCHITECTURES))
     for row in results[ARCHITECTURES[0]]:
-        cells = " | ".join(f"{results[arch][row]:.2f}" for arch in ARCHITECTURES)
+        cells = " | ".join(
+            f"{wall:.2f} | {cpu:.2f}"
+            for wall, cpu in (results[arch][row] for arch in ARCHITECTURES)
+        )
         print(f"| {row} | {cells} |")
 
 
