@@ -47,7 +47,7 @@ def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str
         frames.append(render_rgb(dynamics, 0, TILE))
         texts.append(render_ascii(dynamics, 0))
         captions.append(
-            f"step {int(td['next', 'step_count'][0])}: option {option} "
+            f"step {int(td['step_count'][0])}: option {option} "
             f"({kind} from region {int(registry.start_region[option])}"
             f"{'' if kind == 'explore' else f' to {target}'})"
         )

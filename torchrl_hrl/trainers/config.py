@@ -82,10 +82,6 @@ class ManagerConfig:
     def __post_init__(self) -> None:
         if self.capacity is not None:
             _check(self.capacity >= 1, "manager.capacity", "must be >= 1 or null", self.capacity)
-
-    def option_capacity(self, num_regions: int) -> int:
-        """``capacity``, or the bound that ``capacity=None`` stands for."""
-        return self.capacity if self.capacity is not None else 5 * num_regions + 9
         for name in ("alpha", "gamma", "epsilon_init", "epsilon_decay", "epsilon_min"):
             value = getattr(self, name)
             _check(0.0 <= value <= 1.0, f"manager.{name}", "must be in [0, 1]", value)
@@ -95,6 +91,10 @@ class ManagerConfig:
             "must be >= 1",
             self.option_max_steps,
         )
+
+    def option_capacity(self, num_regions: int) -> int:
+        """``capacity``, or the bound that ``capacity=None`` stands for."""
+        return self.capacity if self.capacity is not None else 5 * num_regions + 9
 
 
 @dataclass

@@ -1,0 +1,103 @@
+"""The recipes through Hydra: composition, bad configs, and a tiny train -> plot -> evaluate."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+sys.path.insert(0, str(RECIPES))
+from config_store import register_configs  # noqa: E402
+
+from torchrl_hrl.trainers import TrainConfig  # noqa: E402
+
+register_configs()
+TINY = [
+    "episodes=6",
+    "env.num_envs=3",
+    "replay.batch_size=32",
+    "logger.progress=false",
+    "checkpoint_every=0",
+]
+
+
+def composed(*overrides: str):
+    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+def test_groups_compose_into_a_validated_train_config():
+    config = OmegaConf.to_object(composed("env=kdt16", "worker=multihead", "seed=3"))
+    assert isinstance(config, TrainConfig)
+    assert (config.env.size, config.worker.architecture, config.seed) == (16, "multihead", 3)
+    assert OmegaConf.to_object(composed("env.size=12", "env.region_size=3")).env.size == 12
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("env.region_size=3", "env.region_size"),
+        ("loss.lr=-0.001", "loss.lr"),
+        ("worker.architecture=transformer", "architecture"),
+        ("manager.epsilon_decay=1.5", "manager.epsilon_decay"),
+    ],
+)
+def test_bad_values_stop_before_training_naming_the_key(override: str, key: str):
+    with pytest.raises(ValueError, match=key):
+        OmegaConf.to_object(composed(override))
+
+
+@pytest.mark.parametrize("override", ["env.sizee=8", "lr=0.1", "worker=transformer"])
+def test_misspelt_keys_and_unknown_groups_are_refused(override: str):
+    with pytest.raises(ConfigCompositionException):
+        composed(override)
+
+
+def run_recipe(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, timeout=300, check=False
+    )
+
+
+def test_train_plot_evaluate_end_to_end(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    train = run_recipe(str(RECIPES / "train.py"), *TINY, f"hydra.run.dir={run_dir}")
+    assert train.returncode == 0, train.stderr[-2000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["episodes"] == 6
+    assert '"final100_reward"' in train.stdout
+
+    plot = run_recipe(str(RECIPES / "plot.py"), str(tmp_path), "--out", str(tmp_path / "plots"))
+    assert plot.returncode == 0, plot.stderr[-2000:]
+    for name in ("reward_8x8.png", "steps_8x8.png", "results.md"):
+        assert (tmp_path / "plots" / name).stat().st_size > 0
+    assert "| 8x8 | separate | 1 |" in (tmp_path / "plots" / "results.md").read_text()
+
+    evaluate = run_recipe(
+        str(RECIPES / "evaluate.py"),
+        str(run_dir),
+        "--episodes",
+        "2",
+        "--gif",
+        str(tmp_path / "rollout.gif"),
+        "--png",
+        str(tmp_path / "rollout.png"),
+    )
+    assert evaluate.returncode == 0, evaluate.stderr[-2000:]
+    assert "greedy: " in evaluate.stdout and "step 1: option" in evaluate.stdout
+    assert (tmp_path / "rollout.gif").read_bytes()[:3] == b"GIF"
+    assert (tmp_path / "rollout.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
+    result = run_recipe(str(RECIPES / "train.py"), "env.region_size=3", f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 2
+    assert "config error: env.region_size must divide env.size=8" in result.stderr
+    assert not (tmp_path / "checkpoint.pt").exists()
