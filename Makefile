@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint bench clean
+.PHONY: setup train demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,7 +15,14 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+RUN := runs/kdt8-separate-seed0
+
+# the main job: 1000 episodes of 8x8 with separate worker networks, then the plots
 train: setup
+	$(PY) recipes/train.py hydra.run.dir=$(RUN)
+	$(PY) recipes/plot.py $(RUN)
+
+demo: setup
 	$(PY) recipes/demo.py
 
 test: setup
@@ -28,4 +35,4 @@ bench: setup
 	$(PY) benchmarks/env_throughput.py
 
 clean:
-	rm -rf $(VENV) outputs multirun
+	rm -rf $(VENV) outputs multirun runs
