@@ -66,8 +66,8 @@ class EpisodeLog:
         return torch.tensor([row[name] for row in self.rows], dtype=torch.float64)
 
     def state_dict(self) -> dict:
-        return {"limit": self.limit, "rows": list(self.rows)}
+        return {"rows": list(self.rows)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.limit = state["limit"]
+        """Restore the rows; the limit stays this run's (a resumed run may ask for more)."""
         self.rows = list(state["rows"])
