@@ -165,9 +165,6 @@ class OptionSegmentRelabeler:
         end = data["next", "option_end"].squeeze(-1) & valid
         steps_to_end = steps_to_segment_end(end)
         finished = valid & (steps_to_end < end.shape[-1])
-        self._keep_unfinished(data, valid & ~finished)
-
-        returns = segment_returns(data["next", "worker_reward"].squeeze(-1), end, self.gamma)
         position = torch.arange(end.shape[-1], device=end.device)
         at_end = _SegmentEnds(data, (position + steps_to_end).clamp_max(end.shape[-1] - 1))
         if (finished & (at_end.option != data["option"])).any():
@@ -175,6 +172,9 @@ class OptionSegmentRelabeler:
                 "the option changed without ('next', 'option_end'): the env rows restarted out "
                 "of band (e.g. a rollout that resets); call reset() after such a restart."
             )
+        self._keep_unfinished(data, valid & ~finished)
+
+        returns = segment_returns(data["next", "worker_reward"].squeeze(-1), end, self.gamma)
         trained = finished & (self.registry.kind[at_end.option] != EXPLORATION)
         moved = finished & (at_end.next_region != at_end.start_region)
         navigation = _ids_where(
