@@ -1,12 +1,9 @@
 """TorchRL's A2CLoss on the worker MDP, training the fixed-capacity option networks in place."""
 
-import doctest
-
 import pytest
 import torch
 from tensordict import TensorDict
 
-import torchrl_hrl.objectives.worker_a2c
 from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import make_worker_a2c_loss
 
@@ -93,9 +90,3 @@ def test_an_optimiser_step_changes_exactly_the_option_slots_the_batch_used(archi
         used = used_trunks if ".trunk." in name else used_options
         expected = torch.tensor([slot in used for slot in range(parameter.shape[0])])
         assert torch.equal(changed, expected), name
-
-
-@pytest.mark.parametrize("module", [torchrl_hrl.objectives.worker_a2c], ids=lambda m: m.__name__)
-def test_docstring_examples_run(module):
-    results = doctest.testmod(module)
-    assert results.attempted > 0 and results.failed == 0

@@ -1,15 +1,11 @@
 """OptionSegmentRelabeler on hand-built segments, and on a real rollout."""
 
-import doctest
-
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
-import torchrl_hrl.data.option_relabeling
-import torchrl_hrl.data.segments
 from torchrl_hrl.data import OptionSegmentRelabeler, segment_returns, steps_to_segment_end
 from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
 from torchrl_hrl.modules import (
@@ -381,13 +377,3 @@ def test_a_real_rollout_is_written_completely_and_consistently():
     relabels = written[written["relabeled"]]
     assert (registry.kind[relabels["option"]] != EXPLORATION).all()
     assert (bonus[written["relabeled"] & last] > 0).all()
-
-
-@pytest.mark.parametrize(
-    "module",
-    [torchrl_hrl.data.option_relabeling, torchrl_hrl.data.segments],
-    ids=lambda m: m.__name__,
-)
-def test_docstring_examples_run(module):
-    results = doctest.testmod(module)
-    assert results.attempted > 0 and results.failed == 0

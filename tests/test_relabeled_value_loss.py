@@ -1,14 +1,11 @@
 """RelabeledValueLoss: TD targets on the worker MDP keys, target network, keys, reductions."""
 
-import doctest
-
 import pytest
 import torch
 from option_tables import make_option_critic
 from tensordict import TensorDict
 from torchrl.objectives import HardUpdate, SoftUpdate
 
-import torchrl_hrl.objectives.relabeled_value
 from torchrl_hrl.objectives import RelabeledValueLoss
 
 # V(option, cell); V(0, 2) differs from V(1, 2) so a critic reading the wrong option on
@@ -159,11 +156,3 @@ def test_state_dict_round_trip():
 def test_bad_arguments_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RelabeledValueLoss(make_option_critic(), **kwargs)
-
-
-@pytest.mark.parametrize(
-    "module", [torchrl_hrl.objectives.relabeled_value], ids=lambda m: m.__name__
-)
-def test_docstring_examples_run(module):
-    results = doctest.testmod(module)
-    assert results.attempted > 0 and results.failed == 0

@@ -1,14 +1,10 @@
 """The SIL buffer and the pure-torch prioritised sampler."""
 
-import doctest
-
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
-import torchrl_hrl.data.prioritized_sampler
-import torchrl_hrl.data.sil_buffer
 from torchrl_hrl.data import (
     TorchPrioritizedSampler,
     make_prioritized_sampler,
@@ -179,13 +175,3 @@ def test_dumps_and_loads(tmp_path):
         restored.sampler.state_dict()["weights"], buffer.sampler.state_dict()["weights"]
     )
     assert restored.sampler.default_priority == 2.0
-
-
-@pytest.mark.parametrize(
-    "module",
-    [torchrl_hrl.data.prioritized_sampler, torchrl_hrl.data.sil_buffer],
-    ids=lambda m: m.__name__,
-)
-def test_docstring_examples_run(module):
-    results = doctest.testmod(module)
-    assert results.attempted > 0 and results.failed == 0

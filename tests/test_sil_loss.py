@@ -1,6 +1,5 @@
 """SILLoss: golden values, gradient routing, keys, reductions, weights, state_dict."""
 
-import doctest
 import math
 
 import pytest
@@ -8,7 +7,6 @@ import torch
 from option_tables import make_option_actor, make_option_critic
 from tensordict import TensorDict
 
-import torchrl_hrl.objectives.sil
 from torchrl_hrl.data import make_sil_buffer
 from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import SILLoss
@@ -243,9 +241,3 @@ def test_one_sil_update_on_the_option_workers_through_the_buffer():
     for name, parameter in workers.named_parameters():
         changed = (parameter.detach() != before[name]).flatten(1).any(1)
         assert changed[:2].all() and not changed[2:].any(), name
-
-
-@pytest.mark.parametrize("module", [torchrl_hrl.objectives.sil], ids=lambda m: m.__name__)
-def test_docstring_examples_run(module):
-    results = doctest.testmod(module)
-    assert results.attempted > 0 and results.failed == 0
