@@ -104,7 +104,9 @@ class LossConfig:
     lr: float = 7e-4  # Adam learning rate of the workers
     adam_eps: float = 1e-8  # Adam epsilon ("numerical stability")
     max_grad_norm: float = 0.5  # gradient clipping per update (0 disables it); not in the thesis
-    gamma: float = 0.99  # worker discount
+    # worker discount; the thesis's 0.99 barely tells a 3-step from a 6-step route inside a
+    # <= 6-step option (docs/FIDELITY.md has the measured effect), 0.9 does
+    gamma: float = 0.9
     gae_lambda: float = 0.95  # GAE lambda of the A2C update (the thesis code used 1-step TD)
     entropy_coeff: float = 0.01  # A2C entropy bonus
     critic_coeff: float = 0.5  # A2C value-loss weight
