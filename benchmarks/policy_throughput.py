@@ -87,20 +87,31 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats, steps, batches = (1, 8, 2) if args.quick else (5, 32, 4)
 
+    policies = (*ARCHITECTURES, BASELINE)
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
-    print(f"| grid | policy | B | frames/s (median of {repeats}) |")
-    print("|---|---|---|---:|")
+    print(f"frames/s, median of {repeats}; the three policies alternate within each repeat")
+    print(
+        "| grid | B | "
+        + " | ".join(policies)
+        + " | "
+        + " | ".join(f"{name} / plain" for name in ARCHITECTURES)
+        + " |"
+    )
+    print("|---|---:|" + "---:|" * (len(policies) + len(ARCHITECTURES)))
     for size in SIZES:
-        for policy in (*ARCHITECTURES, BASELINE):
-            for batch in BATCH_SIZES:
-                runs = [
-                    frames_per_second(
-                        size=size, policy=policy, batch=batch, steps=steps, batches=batches
+        for batch in BATCH_SIZES:
+            runs = {policy: [] for policy in policies}
+            for _ in range(repeats):
+                for policy in policies:
+                    runs[policy].append(
+                        frames_per_second(
+                            size=size, policy=policy, batch=batch, steps=steps, batches=batches
+                        )
                     )
-                    for _ in range(repeats)
-                ]
-                median = statistics.median(runs)
-                print(f"| {size}x{size} | {policy} | {batch} | {median:,.0f} |", flush=True)
+            median = {policy: statistics.median(values) for policy, values in runs.items()}
+            speeds = " | ".join(f"{median[policy]:,.0f}" for policy in policies)
+            ratios = " | ".join(f"{median[name] / median[BASELINE]:.2f}" for name in ARCHITECTURES)
+            print(f"| {size}x{size} | {batch} | {speeds} | {ratios} |", flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
