@@ -164,3 +164,25 @@ def test_config_round_trips_through_a_dict():
     with pytest.raises(ValueError, match="unknown config keys"):
         TrainConfig.from_dict({**asdict(config), "sede": 1})
     assert math.isclose(config.loss.lr, 7e-4)
+
+
+@pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
+def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypatch):
+    from torchrl_hrl.trainers import LoggerConfig
+    from torchrl_hrl.trainers import scalar_logger
+
+    monkeypatch.setattr(scalar_logger.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(ImportError, match=f"logger.backend='{backend}' needs the '{backend}'"):
+        scalar_logger.ScalarLogger(LoggerConfig(backend=backend), tmp_path)
+
+
+def test_csv_logger_truncates_rows_after_a_checkpoint(tmp_path: Path):
+    from torchrl_hrl.trainers import LoggerConfig
+    from torchrl_hrl.trainers.scalar_logger import ScalarLogger
+
+    logger = ScalarLogger(LoggerConfig(backend="csv"), tmp_path)
+    for step in (10, 20, 30):
+        logger.log({"loss": step / 10}, step=step)
+    logger.close()
+    ScalarLogger(LoggerConfig(backend="csv"), tmp_path).truncate(step=20)
+    assert (tmp_path / "logs" / "scalars" / "loss.csv").read_text().split() == ["10,1.0", "20,2.0"]
