@@ -168,8 +168,7 @@ def test_config_round_trips_through_a_dict():
 
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
 def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypatch):
-    from torchrl_hrl.trainers import LoggerConfig
-    from torchrl_hrl.trainers import scalar_logger
+    from torchrl_hrl.trainers import LoggerConfig, scalar_logger
 
     monkeypatch.setattr(scalar_logger.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ImportError, match=f"logger.backend='{backend}' needs the '{backend}'"):
