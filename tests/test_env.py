@@ -275,3 +275,13 @@ def test_dynamics_state_dict_resumes_exactly():
     other = KeyDoorTreasureEnv(size=8, batch_size=(4,)).dynamics
     with pytest.raises(ValueError, match="^state 'wall_col' has shape"):
         other.load_state_dict(saved)
+
+
+@pytest.mark.parametrize("interaction", ["contact", "explicit"])
+def test_reset_with_an_empty_mask_changes_nothing(interaction):
+    env = KeyDoorTreasureEnv(batch_size=(4,), layout="per_episode", interaction=interaction, seed=0)
+    env.reset()
+    before = snapshot(env)
+    env.dynamics.reset(torch.zeros(4, dtype=torch.bool))
+    after = snapshot(env)
+    assert all(torch.equal(before[name], after[name]) for name in STATE_TENSORS)

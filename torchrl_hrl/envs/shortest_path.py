@@ -66,20 +66,31 @@ def start_cost_map(
     goal = size - 2
     door_closed = walls.clone()
     door_closed[rows, door_y, door_x] = True
+    # All searches of a layout run as one stacked batch: from the door with the door open, from
+    # the cell west of the door with it closed, then from the key (contact) or from each of the
+    # key's four neighbours with the key blocking (explicit).
+    if explicit:
+        key_blocks = door_closed.clone()
+        key_blocks[rows, key_y, key_x] = True
+        offsets = ((0, -1), (1, 0), (0, 1), (-1, 0))
+        from_x = torch.stack([key_x + dx for dx, _ in offsets])
+        from_y = torch.stack([key_y + dy for _, dy in offsets])
+        passable = [~key_blocks] * len(offsets)
+    else:
+        from_x, from_y, passable = key_x.unsqueeze(0), key_y.unsqueeze(0), [~door_closed]
+    dist = grid_distances(
+        torch.cat([~walls, ~door_closed, *passable]),
+        torch.cat([door_x, door_x - 1, from_x.flatten()]),
+        torch.cat([door_y, door_y, from_y.flatten()]),
+    ).view(2 + from_x.shape[0], n, size, size)
+    from_door, from_pre_door, from_sources = dist[0], dist[1], dist[2:]
     # one action into the door cell, then the way to the goal through the open door
-    to_goal = 1 + grid_distances(~walls, door_x, door_y)[rows, goal, goal]
-    from_pre_door = grid_distances(~door_closed, door_x - 1, door_y)
+    to_goal = 1 + from_door[rows, goal, goal]
     if not explicit:
-        from_key = grid_distances(~door_closed, key_x, key_y)
         key_to_open = from_pre_door[rows, key_y, key_x] + 1
-        return from_key + (key_to_open + to_goal).view(n, 1, 1)
-    key_blocks = door_closed.clone()
-    key_blocks[rows, key_y, key_x] = True
-    best = torch.full_like(from_pre_door, UNREACHABLE)
-    for dx, dy in ((0, -1), (1, 0), (0, 1), (-1, 0)):  # the key's four neighbours
-        nx, ny = key_x + dx, key_y + dy
-        free = ~key_blocks[rows, ny, nx]
-        from_neighbour = grid_distances(~key_blocks, nx, ny)
-        via = from_neighbour + (1 + from_pre_door[rows, ny, nx]).view(n, 1, 1)
-        best = torch.where(free.view(n, 1, 1), torch.minimum(best, via), best)
+        return from_sources[0] + (key_to_open + to_goal).view(n, 1, 1)
+    # stand on a free neighbour of the key, pick up (1), walk to the cell west of the door, toggle
+    free = ~key_blocks[rows, from_y, from_x]
+    via = from_sources + (1 + from_pre_door[rows, from_y, from_x]).view(4, n, 1, 1)
+    best = via.masked_fill(~free.view(4, n, 1, 1), UNREACHABLE).amin(dim=0)
     return best + (1 + to_goal).view(n, 1, 1)
