@@ -38,22 +38,30 @@ def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str
         ["start"],
     )
     registry = agent.registry
-    names = {0: "explore", 1: "navigate", 2: "task"}
+    events = {1: "pick up the key", 2: "open the door", 3: "reach the goal"}
+
+    def describe(option: int) -> str:
+        kind, region = int(registry.kind[option]), int(registry.start_region[option])
+        target = int(registry.target[option])
+        if kind == 1:
+            return f"option {option}: region {region} -> {target}"
+        if kind == 2:
+            return f"option {option}: {events[target]} in region {region}"
+        return f"option {option}: explore region {region}"
 
     def capture(env, td) -> None:
-        option = int(td["option"][0])
-        kind = names.get(int(registry.kind[option]), "?")
-        target = int(registry.target[option])
         frames.append(render_rgb(dynamics, 0, TILE))
         texts.append(render_ascii(dynamics, 0))
-        captions.append(
-            f"step {int(td['step_count'][0])}: option {option} "
-            f"({kind} from region {int(registry.start_region[option])}"
-            f"{'' if kind == 'explore' else f' to {target}'})"
-        )
+        captions.append(f"step {int(td['step_count'][0])}, {describe(int(td['option'][0]))}")
 
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        agent.env.rollout(config.env.max_steps, agent.policy, callback=capture)
+        rollout = agent.env.rollout(config.env.max_steps, agent.policy, callback=capture)
+    # the rollout stops at the episode's last step before calling back: draw it too
+    last = rollout[0, -1]
+    frames.append(render_rgb(dynamics, 0, TILE))
+    texts.append(render_ascii(dynamics, 0))
+    outcome = "goal reached" if bool(last["next", "terminated"]) else "time limit"
+    captions.append(f"step {int(last['next', 'step_count'])}, {outcome}")
     return frames, texts, captions, config.env.region_size
 
 
