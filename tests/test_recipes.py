@@ -91,7 +91,7 @@ def test_train_plot_evaluate_end_to_end(tmp_path: Path):
         str(tmp_path / "rollout.png"),
     )
     assert evaluate.returncode == 0, evaluate.stderr[-2000:]
-    assert "greedy: " in evaluate.stdout and "step 1: option" in evaluate.stdout
+    assert "greedy: " in evaluate.stdout and "step 1, option" in evaluate.stdout
     assert (tmp_path / "rollout.gif").read_bytes()[:3] == b"GIF"
     assert (tmp_path / "rollout.png").read_bytes()[:4] == b"\x89PNG"
 
