@@ -1,13 +1,13 @@
 """HierarchicalPolicy inside torchrl's Collector over the batched env (B=64)."""
 
 import doctest
+import importlib
 
 import pytest
 import torch
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-import torchrl_hrl.modules.hierarchical_policy
 from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
 from torchrl_hrl.modules import (
     HierarchicalPolicy,
@@ -159,6 +159,18 @@ def test_policy_round_trips_through_state_dict(run):
         assert torch.equal(p, q), name
 
 
-def test_docstring_example_runs():
-    results = doctest.testmod(torchrl_hrl.modules.hierarchical_policy)
+@pytest.mark.parametrize(
+    "name",
+    [
+        "hierarchical_policy",
+        "manager",
+        "option_networks",
+        "option_rewards",
+        "option_termination",
+        "registry",
+        "workers",
+    ],
+)
+def test_docstring_examples_run(name):
+    results = doctest.testmod(importlib.import_module(f"torchrl_hrl.modules.{name}"))
     assert results.attempted > 0 and results.failed == 0
