@@ -1,7 +1,8 @@
 """Networks whose weights are stacked over options and gathered by option id.
 
-Every option's (or every trunk's) layer lives in one parameter tensor ``[count, in, out]``; a
-batch of inputs, each with its own option id, goes through one batched matmul. Shapes never
+Every option's (or every trunk's) layer lives in one parameter tensor ``[count, ...]``; a batch
+of inputs, each with its own option id, goes through one batched matmul (or, for one-hot inputs,
+one lookup of weight rows). Shapes never
 change when options are discovered, so optimisers and checkpoints see the same parameters all run.
 """
 
@@ -17,27 +18,34 @@ from torch.nn.functional import embedding
 class StackedLinear(nn.Module):
     """``count`` independent linear layers ``in_features -> out_features`` in one tensor.
 
-    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]``. An integer ``x`` of shape
-    ``[N, k]`` stands for the multi-hot input with ones at those ``k`` positions: the layer then
-    adds ``k`` gathered weight rows instead of gathering whole matrices and multiplying by mostly
-    zeros (same result, same gradient, far less memory traffic). Each layer is initialised like
-    ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of layers absent from ``index`` get
-    exactly zero gradient.
+    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]`` with one batched matmul over
+    weights gathered as ``[N, out, in]`` (``nn.Linear``'s layout, the fast one for ``bmm``).
+
+    With ``multi_hot_input=True`` the input is an integer tensor ``[N, k]`` of the positions of
+    the ones of a multi-hot vector (e.g. a one-hot cell): the layer adds ``k`` weight rows, stored
+    as ``[count, in, out]`` so that they are one ``embedding`` lookup, instead of gathering whole
+    matrices to multiply them by zeros (same result and gradient, far less memory traffic).
+
+    Each layer is initialised like ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of
+    layers absent from ``index`` get exactly zero gradient.
 
     Examples:
         >>> layer = StackedLinear(count=3, in_features=2, out_features=5)
         >>> layer(torch.ones(4, 2), torch.tensor([0, 2, 2, 1])).shape
         torch.Size([4, 5])
-        >>> dense = layer(torch.tensor([[0.0, 1.0]]), torch.tensor([2]))
-        >>> torch.allclose(dense, layer(torch.tensor([[1]]), torch.tensor([2])))
-        True
+        >>> hot = StackedLinear(count=3, in_features=2, out_features=5, multi_hot_input=True)
+        >>> hot(torch.tensor([[1], [0]]), torch.tensor([2, 2])).shape
+        torch.Size([2, 5])
     """
 
-    def __init__(self, *, count: int, in_features: int, out_features: int) -> None:
+    def __init__(
+        self, *, count: int, in_features: int, out_features: int, multi_hot_input: bool = False
+    ) -> None:
         super().__init__()
+        self.multi_hot_input = multi_hot_input
+        shape = (in_features, out_features) if multi_hot_input else (out_features, in_features)
         bound = 1.0 / math.sqrt(in_features)
-        weight = torch.empty(count, in_features, out_features).uniform_(-bound, bound)
-        self.weight = nn.Parameter(weight)
+        self.weight = nn.Parameter(torch.empty(count, *shape).uniform_(-bound, bound))
         self.bias = nn.Parameter(torch.empty(count, out_features).uniform_(-bound, bound))
 
     @property
@@ -47,28 +55,40 @@ class StackedLinear(nn.Module):
 
     def forward(self, x: Tensor, index: Tensor) -> Tensor:
         bias = self.bias.index_select(0, index)
-        if not x.is_floating_point():
+        if self.multi_hot_input:
             count, in_features, out_features = self.weight.shape
             rows = index.unsqueeze(-1) * in_features + x
             table = self.weight.view(count * in_features, out_features)
             return embedding(rows, table).sum(1) + bias
         weight = self.weight.index_select(0, index)
-        return torch.matmul(x.unsqueeze(1), weight).squeeze(1) + bias
+        return torch.bmm(weight, x.unsqueeze(-1)).squeeze(-1) + bias
 
 
 class StackedMLP(nn.Module):
     """A ReLU MLP of stacked layers: ``forward(x, index)`` runs MLP ``index[n]`` on ``x[n]``.
 
-    ``sizes`` are the layer widths, input first; ``x`` may be multi-hot positions as in
-    :class:`StackedLinear`. ``activate_output`` applies ReLU after the last layer too (for a trunk
-    feeding heads).
+    ``sizes`` are the layer widths, input first. ``multi_hot_input`` makes the first layer read
+    multi-hot positions (see :class:`StackedLinear`). ``activate_output`` applies ReLU after the
+    last layer too (for a trunk feeding heads).
     """
 
-    def __init__(self, *, count: int, sizes: list[int], activate_output: bool) -> None:
+    def __init__(
+        self,
+        *,
+        count: int,
+        sizes: list[int],
+        activate_output: bool,
+        multi_hot_input: bool = False,
+    ) -> None:
         super().__init__()
         self.layers = nn.ModuleList(
-            StackedLinear(count=count, in_features=n_in, out_features=n_out)
-            for n_in, n_out in zip(sizes[:-1], sizes[1:])
+            StackedLinear(
+                count=count,
+                in_features=n_in,
+                out_features=n_out,
+                multi_hot_input=multi_hot_input and position == 0,
+            )
+            for position, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:]))
         )
         self.activate_output = activate_output
 

@@ -89,6 +89,7 @@ class OptionNetwork(nn.Module):
             count=trunk_count,
             sizes=[in_features] + [config.hidden] * config.trunk_layers,
             activate_output=True,
+            multi_hot_input=True,
         )
         self.head = StackedMLP(
             count=registry.capacity,
