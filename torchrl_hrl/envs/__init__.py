@@ -1,6 +1,7 @@
 """Key-Door-Treasure environments and the region compression."""
 
 from torchrl_hrl.envs.compression import RegionCompression, StateCompression
+from torchrl_hrl.envs.connected_compression import ConnectedRegionCompression, block_parts
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.gym_env import KeyDoorTreasureGymEnv, register_envs
 from torchrl_hrl.envs.key_door_treasure import KeyDoorTreasureEnv
@@ -9,12 +10,14 @@ from torchrl_hrl.envs.shortest_path import grid_distances, start_cost_map
 register_envs()
 
 __all__ = [
+    "ConnectedRegionCompression",
     "KeyDoorTreasureConfig",
     "KeyDoorTreasureDynamics",
     "KeyDoorTreasureEnv",
     "KeyDoorTreasureGymEnv",
     "RegionCompression",
     "StateCompression",
+    "block_parts",
     "grid_distances",
     "register_envs",
     "start_cost_map",

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+from torchrl_hrl.envs import ConnectedRegionCompression, KeyDoorTreasureEnv, RegionCompression
 from torchrl_hrl.modules import (
     HierarchicalPolicy,
     OptionRegistry,
@@ -49,7 +49,10 @@ def build_agent(config: TrainConfig, *, num_envs: int | None = None) -> Agent:
         device=config.device,
         seed=config.seed,
     )
-    compression = RegionCompression(size=env_cfg.size, region_size=env_cfg.region_size)
+    compression_class = {"tiles": RegionCompression, "connected": ConnectedRegionCompression}
+    compression = compression_class[env_cfg.compression](
+        size=env_cfg.size, region_size=env_cfg.region_size
+    )
     registry = OptionRegistry(
         num_regions=compression.num_regions,
         capacity=manager_cfg.option_capacity(compression.num_regions),

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from torchrl_hrl.modules.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+COMPRESSIONS = ("tiles", "connected")
 
 
 def _check(condition: bool, key: str, message: str, value: object) -> None:
@@ -25,6 +26,10 @@ class EnvConfig:
 
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis)
     region_size: int = 4  # side of a compression block; must divide size
+    # "tiles": the thesis's k x k blocks; "connected": each block cut into its connected parts
+    # (torchrl_hrl.envs.ConnectedRegionCompression), so a region never holds cells that cannot
+    # reach each other inside it
+    compression: str = "tiles"
     num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
     slip: float = 0.2  # probability of a uniformly random executed action
     max_steps: int = 300  # episode truncation
@@ -41,6 +46,12 @@ class EnvConfig:
             f"must divide env.size={self.size} (allowed: "
             f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",
             self.region_size,
+        )
+        _check(
+            self.compression in COMPRESSIONS,
+            "env.compression",
+            f"must be one of {COMPRESSIONS}",
+            self.compression,
         )
         _check(self.num_envs >= 1, "env.num_envs", "must be >= 1", self.num_envs)
         _check(0.0 <= self.slip <= 1.0, "env.slip", "must be in [0, 1]", self.slip)

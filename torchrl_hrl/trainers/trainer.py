@@ -265,6 +265,7 @@ class HRLTrainer:
         return {
             "size": cfg.env.size,
             "region_size": cfg.env.region_size,
+            "compression": cfg.env.compression,
             "num_envs": cfg.env.num_envs,
             "interaction": cfg.env.interaction,
             "architecture": cfg.worker.architecture,
