@@ -137,9 +137,9 @@ class HRLTrainer:
         if not bool(trained.any()):
             return {}
         out = self.a2c(batch[trained])
-        loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+        loss = sum(value for key, value in out.items() if key.startswith("loss_"))
         self._step_optimizer(loss)
-        return {"a2c_loss": float(loss.detach()), "entropy": float(out["entropy"])}
+        return {"a2c_loss": float(loss.detach()), "entropy": float(out.get("entropy", 0.0))}
 
     def _replay_updates(self) -> dict[str, float]:
         """SIL updates with priority refresh, then the relabelled critic updates."""
