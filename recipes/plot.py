@@ -102,8 +102,37 @@ def plot_metric(groups, size: int, metric: str, label: str, window: int, out: Pa
     return path
 
 
+def group_table(groups) -> list[str]:
+    """Per grid and architecture, over seeds: what the targets of docs/RESULTS.md are about."""
+    lines = [
+        "| grid | architecture | seeds | solve rate (min) | steps ratio (mean, max) | steps (mean)"
+        " | episodes to solve (mean, max) | wall s (mean) | policy params (mean) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (size, architecture), runs in groups.items():
+        s = [run["summary"] for run in runs]
+        to_solve = [x["episodes_to_solve"] for x in s]
+        solved = [x for x in to_solve if x is not None]
+        never = len(to_solve) - len(solved)
+        to_solve_text = (f"{np.mean(solved):.0f}, {max(solved)}" if solved else "never") + (
+            f" ({never} never)" if solved and never else ""
+        )
+        ratio = [x["final100_steps_ratio"] for x in s]
+        lines.append(
+            f"| {size}x{size} | {architecture} | {len(s)} | "
+            f"{min(x['final100_solve_rate'] for x in s):.2f} | "
+            f"{np.mean(ratio):.3f}, {max(ratio):.3f} | "
+            f"{np.mean([x['final100_steps'] for x in s]):.1f} | {to_solve_text} | "
+            f"{np.mean([x['wall_s'] for x in s]):.1f} | "
+            f"{np.mean([x['policy_params'] for x in s]):.0f} |"
+        )
+    return lines
+
+
 def markdown_tables(groups) -> str:
     lines = [
+        *group_table(groups),
+        "",
         "| run | " + " | ".join(SUMMARY_COLUMNS) + " |",
         "|---|" + "---|" * len(SUMMARY_COLUMNS),
     ]
