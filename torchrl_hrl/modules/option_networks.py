@@ -1,7 +1,7 @@
 """Networks whose weights are stacked over options and gathered by option id.
 
 Every option's (or every trunk's) layer lives in one parameter tensor ``[count, ...]``; a batch
-of inputs, each with its own option id, goes through one batched matmul (or, for one-hot inputs,
+of inputs, each with its own option id, goes through one broadcast product (or, for one-hot inputs,
 one lookup of weight rows). Shapes never
 change when options are discovered, so optimisers and checkpoints see the same parameters all run.
 """
@@ -18,8 +18,8 @@ from torch.nn.functional import embedding
 class StackedLinear(nn.Module):
     """``count`` independent linear layers ``in_features -> out_features`` in one tensor.
 
-    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]`` with one batched matmul over
-    weights gathered as ``[N, out, in]`` (``nn.Linear``'s layout, the fast one for ``bmm``).
+    ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]`` as one broadcast product over
+    weights gathered as ``[N, out, in]`` (``nn.Linear``'s layout), summed over ``in``.
 
     With ``multi_hot_input=True`` the input is an integer tensor ``[N, k]`` of the positions of
     the ones of a multi-hot vector (e.g. a one-hot cell): the layer adds ``k`` weight rows, stored
@@ -61,7 +61,9 @@ class StackedLinear(nn.Module):
             table = self.weight.view(count * in_features, out_features)
             return embedding(rows, table).sum(1) + bias
         weight = self.weight.index_select(0, index)
-        return torch.bmm(weight, x.unsqueeze(-1)).squeeze(-1) + bias
+        # A broadcast product and a sum, not bmm: MKL's bmm on [N, out, in] x [N, in, 1] runs
+        # N tiny matrix-vector products and its backward is 2-3x slower than this one.
+        return (weight * x.unsqueeze(1)).sum(-1) + bias
 
 
 class StackedMLP(nn.Module):
