@@ -120,8 +120,9 @@ class HRLTrainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.config.loss.max_grad_norm > 0:
+            # the optimiser's own list of the workers' parameters: no module-tree walk per step
             torch.nn.utils.clip_grad_norm_(
-                self.agent.workers.parameters(), self.config.loss.max_grad_norm
+                self.optimizer.param_groups[0]["params"], self.config.loss.max_grad_norm
             )
         self.optimizer.step()
 
@@ -136,7 +137,9 @@ class HRLTrainer:
         trained = self.agent.registry.kind[batch.get("option")] != EXPLORATION
         if not bool(trained.any()):
             return {}
-        out = self.a2c(batch[trained])
+        # index only what the loss reads (its inputs and the estimator's outputs), not all keys
+        estimated = (self.a2c.tensor_keys.advantage, self.a2c.tensor_keys.value_target)
+        out = self.a2c(batch.select(*self.a2c.in_keys, *estimated)[trained])
         loss = sum(value for key, value in out.items() if key.startswith("loss_"))
         self._step_optimizer(loss)
         return {"a2c_loss": float(loss.detach()), "entropy": float(out.get("entropy", 0.0))}
