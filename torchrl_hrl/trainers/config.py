@@ -29,7 +29,7 @@ class EnvConfig:
     # "tiles": the thesis's k x k blocks; "connected": each block cut into its connected parts
     # (torchrl_hrl.envs.ConnectedRegionCompression), so a region never holds cells that cannot
     # reach each other inside it
-    compression: str = "tiles"
+    compression: str = "connected"
     num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
     slip: float = 0.2  # probability of a uniformly random executed action
     max_steps: int = 300  # episode truncation
@@ -119,7 +119,9 @@ class LossConfig:
     # <= 6-step option (docs/FIDELITY.md has the measured effect), 0.9 does
     gamma: float = 0.9
     gae_lambda: float = 0.95  # GAE lambda of the A2C update (the thesis code used 1-step TD)
-    entropy_coeff: float = 0.01  # A2C entropy bonus
+    # A2C entropy bonus; 0.001, not ALGORITHM.md's 0.01: training episodes act by sampling the
+    # workers, and 0.01 keeps them visibly random (docs/FIDELITY.md has the measured effect)
+    entropy_coeff: float = 0.001
     critic_coeff: float = 0.5  # A2C value-loss weight
     sil_policy_coeff: float = 1.0  # SIL loss weight
     sil_value_coeff: float = 0.01  # SIL value loss weight
