@@ -140,6 +140,29 @@ class OptionNetwork(nn.Module):
         )
 
 
+class _TensorOutputs:
+    """Mixin for a ``TensorDictModule`` whose network returns plain tensors: writes them as
+    they are. ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which
+    for a tensor ends in an ``importlib`` lookup of pandas (about 60 us per output, dozens of
+    network calls per collected batch)."""
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        if tensordict_out is not None or self.inplace is not True:
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        out_keys = self.out_keys_source if out_keys is None else out_keys
+        for key, tensor in zip(out_keys, tensors, strict=True):
+            tensordict.set(key, tensor)
+        return tensordict
+
+
+class _OptionModule(_TensorOutputs, TensorDictModule):
+    """``TensorDictModule`` of an :class:`OptionNetwork`."""
+
+
+class _OptionValue(_TensorOutputs, ValueOperator):
+    """``ValueOperator`` of an :class:`OptionNetwork`."""
+
+
 class OptionWorkers(nn.Module):
     """The workers as standard TorchRL modules: :attr:`actor` and :attr:`value`.
 
@@ -179,13 +202,13 @@ class OptionWorkers(nn.Module):
             return OptionNetwork(registry, config, num_cells=num_cells, out_features=out_features)
 
         self.actor = ProbabilisticActor(
-            TensorDictModule(network(num_actions), in_keys=in_keys, out_keys=["logits"]),
+            _OptionModule(network(num_actions), in_keys=in_keys, out_keys=["logits"]),
             in_keys=["logits"],
             out_keys=["action"],
             distribution_class=torch.distributions.Categorical,
             return_log_prob=True,
         )
-        self.value = ValueOperator(network(1), in_keys=in_keys)
+        self.value = _OptionValue(network(1), in_keys=in_keys)
 
     @property
     def policy_network(self) -> OptionNetwork:
