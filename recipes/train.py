@@ -21,7 +21,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_hrl.trainers import HRLTrainer, TrainConfig
+from torchrl_hrl.trainers import CheckpointError, HRLTrainer, TrainConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 from config_store import register_configs  # noqa: E402
@@ -39,7 +39,12 @@ def main(cfg: DictConfig) -> dict:
         sys.exit(2)
     torch.set_num_threads(1)
     run_dir = Path(config.resume) if config.resume else Path(HydraConfig.get().runtime.output_dir)
-    summary = HRLTrainer(config, run_dir).train()
+    try:
+        trainer = HRLTrainer(config, run_dir)
+    except CheckpointError as error:  # resume=<dir> with a missing, corrupt or other run's file
+        print(f"checkpoint error: {error}", file=sys.stderr)
+        sys.exit(2)
+    summary = trainer.train()
     printed = {k: v for k, v in summary.items() if k != "config"}
     print(json.dumps(printed, indent=2))
     print(f"run directory: {run_dir}")

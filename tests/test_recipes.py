@@ -101,3 +101,11 @@ def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
     assert result.returncode == 2
     assert "config error: env.region_size must divide env.size=8" in result.stderr
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_train_recipe_refuses_a_corrupt_checkpoint_in_one_line(tmp_path: Path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"\x00 truncated")
+    result = run_recipe(str(RECIPES / "train.py"), f"resume={tmp_path}", *TINY)
+    assert result.returncode == 2
+    message = result.stderr.strip().splitlines()[-1]
+    assert message.startswith(f"checkpoint error: {tmp_path / 'checkpoint.pt'}: unreadable")
