@@ -129,11 +129,10 @@ class HRLTrainer:
     def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE over the whole ``[B, T]`` batch, then the A2C loss on the trained options' steps."""
         with torch.no_grad():
-            self.a2c.value_estimator(
-                batch,
-                params=self.a2c.critic_network_params.detach(),
-                target_params=self.a2c.target_critic_network_params,
-            )
+            # The critic module holds the very parameters A2CLoss views (no target network), so
+            # the estimator calls it as it is: one call on root and "next" stacked, where passing
+            # the parameters would vmap over a stacked copy of them (2x slower).
+            self.a2c.value_estimator(batch)
         trained = self.agent.registry.kind[batch.get("option")] != EXPLORATION
         if not bool(trained.any()):
             return {}
