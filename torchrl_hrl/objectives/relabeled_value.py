@@ -167,17 +167,26 @@ class RelabeledValueLoss(LossModule):
         )
         return self
 
+    def _state_value(self, data: TensorDictBase) -> torch.Tensor:
+        inputs = data.select(*self.critic_network.in_keys, strict=False)
+        return self.critic_network(inputs).get(self.tensor_keys.value)
+
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         data = tensordict.clone(False)
+        with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
+            state_value = self._state_value(data)
+            # Without a target copy the bootstrap uses these same parameters: evaluate it here,
+            # in the one parameter swap, rather than let the estimator swap them in again.
+            next_value = None
+            if not self.delay_value:
+                with torch.no_grad():
+                    next_value = self._state_value(data.get("next"))
+        target_params = self.target_critic_network_params if self.delay_value else None
         with torch.no_grad():
             target = self.value_estimator.value_estimate(
-                data, target_params=self.target_critic_network_params
+                data, target_params=target_params, next_value=next_value
             )
-        with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
-            state_value = self.critic_network(
-                data.select(*self.critic_network.in_keys, strict=False)
-            ).get(self.tensor_keys.value)
         loss = distance_loss(target, state_value, loss_function=self.loss_function).squeeze(-1)
         weights = None
         if self.use_prioritized_weights:
