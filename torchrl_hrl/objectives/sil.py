@@ -190,15 +190,17 @@ class SILLoss(LossModule):
         return getattr(self, f"{name}_params").to_module(network, preserve_module_state=False)
 
     @set_composite_lp_aggregate(False)
-    def _policy(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Log-probability of the stored actions and the policy entropy, both of shape [*B]."""
+    def _policy(
+        self, tensordict: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.distributions.Distribution]:
+        """Log-probability of the stored actions (shape [*B]) and the policy's distribution."""
         inputs = tensordict.select(*self.actor_network.in_keys, strict=False).copy()
         with self._params("actor_network"):
             dist = self.actor_network.get_dist(inputs)
         action = tensordict.get(self.tensor_keys.action)
         if action.requires_grad:
             raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
-        return dist.log_prob(action), dist.entropy()
+        return dist.log_prob(action), dist
 
     def _state_value(self, tensordict: TensorDictBase) -> torch.Tensor:
         inputs = tensordict.select(*self.critic_network.in_keys, strict=False)
@@ -217,7 +219,7 @@ class SILLoss(LossModule):
                 f"{tuple(state_value.shape)}, got {tuple(sil_return.shape)}."
             )
         clipped_advantage = (sil_return - state_value).clamp_min(0.0).squeeze(-1)
-        log_prob, entropy = self._policy(tensordict)
+        log_prob, dist = self._policy(tensordict)
         weights = None
         if self.use_prioritized_weights:
             weights = tensordict.get(self.tensor_keys.priority_weight, None)
@@ -226,7 +228,7 @@ class SILLoss(LossModule):
             "loss_sil_value": self.value_coeff * 0.5 * clipped_advantage.pow(2),
         }
         if self.entropy_coeff > 0:
-            losses["loss_entropy"] = -self.entropy_coeff * entropy
+            losses["loss_entropy"] = -self.entropy_coeff * dist.entropy()
         td_out = TensorDict(
             {name: self._reduce_loss(value, weights=weights) for name, value in losses.items()},
             batch_size=[],
