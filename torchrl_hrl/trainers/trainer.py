@@ -148,16 +148,21 @@ class HRLTrainer:
         figures: dict[str, float] = {}
         if len(self.buffer) == 0:
             return figures
+        sil_loss = critic_loss = None
         for _ in range(self.config.loss.sil_updates):
             sample = self.buffer.sample()
             out = self.sil(sample)
-            self._step_optimizer(out["loss_sil_policy"] + out["loss_sil_value"])
+            sil_loss = out["loss_sil_policy"] + out["loss_sil_value"]
+            self._step_optimizer(sil_loss)
             self.buffer.update_priority(sample.get("index"), out["priority"])
-            figures["sil_loss"] = float((out["loss_sil_policy"] + out["loss_sil_value"]).detach())
         for _ in range(self.config.loss.critic_updates):
-            out = self.critic_loss(self.buffer.sample())
-            self._step_optimizer(out["loss_value"])
-            figures["critic_loss"] = float(out["loss_value"].detach())
+            critic_loss = self.critic_loss(self.buffer.sample())["loss_value"]
+            self._step_optimizer(critic_loss)
+        # the last update's losses are the ones logged
+        if sil_loss is not None:
+            figures["sil_loss"] = float(sil_loss.detach())
+        if critic_loss is not None:
+            figures["critic_loss"] = float(critic_loss.detach())
         return figures
 
     def _process(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
