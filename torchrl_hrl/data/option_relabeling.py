@@ -18,6 +18,7 @@ collector batches to flat transitions, and the prioritised buffer stays a plain
 from __future__ import annotations
 
 from functools import partial
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -185,18 +186,13 @@ class OptionSegmentRelabeler:
             caused, self.registry.register_task, at_end.region, at_end.stage, at_end.event
         )
         relabel = partial(self._relabel, data, returns, steps_to_end, at_end)
-        return torch.cat(
-            [
-                self._write(data, returns, trained),
-                relabel(
-                    moved & (navigation != at_end.option),
-                    navigation,
-                    NAVIGATION,
-                    at_end.next_region,
-                ),
-                relabel(caused & (task != at_end.option), task, TASK, at_end.event),
-            ]
-        )
+        relabels = [
+            relabel(
+                moved & (navigation != at_end.option), navigation, NAVIGATION, at_end.next_region
+            ),
+            relabel(caused & (task != at_end.option), task, TASK, at_end.event),
+        ]
+        return self._write(data, returns, trained, relabels)
 
     def _with_carry(self, batch: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
         """Prepends each row's unfinished segment (right-aligned, padded at the front)."""
@@ -225,20 +221,24 @@ class OptionSegmentRelabeler:
 
     @staticmethod
     def _write(
-        data: TensorDictBase,
-        returns: Tensor,
-        mask: Tensor,
-        option: Tensor | None = None,
-        reward: Tensor | None = None,
+        data: TensorDictBase, returns: Tensor, own: Tensor, relabels: list[_Relabel]
     ) -> TensorDictBase:
-        """The steps in ``mask`` as flat transitions, optionally under another option id."""
-        out = data[mask]
-        out.set("relabeled", torch.full(out.shape, option is not None, device=out.device))
-        if option is not None:
-            out.set("option", option[mask])
-            out.set(("next", "option"), option[mask])
-            out.set(("next", "worker_reward"), reward[mask].unsqueeze(-1))
-        out.set("sil_return", returns[mask].unsqueeze(-1))
+        """Flat transitions: the steps in ``own`` as they are, then those of every relabel under
+        its option. One gather of all the stored keys, then the rewritten columns."""
+        masks = [own, *(relabel.mask for relabel in relabels)]
+        rows, cols = (torch.cat(parts) for parts in zip(*(m.nonzero(as_tuple=True) for m in masks)))
+        out = data[rows, cols]
+
+        def column(own_values: Tensor, field: str) -> Tensor:
+            values = [own_values, *(getattr(relabel, field) for relabel in relabels)]
+            return torch.cat([value[mask] for value, mask in zip(values, masks)])
+
+        reward = data["next", "worker_reward"].squeeze(-1)
+        out.set("option", column(data["option"], "option"))
+        out.set(("next", "option"), column(data["next", "option"], "option"))
+        out.set(("next", "worker_reward"), column(reward, "reward").unsqueeze(-1))
+        out.set("sil_return", column(returns, "returns").unsqueeze(-1))
+        out.set("relabeled", column(torch.zeros_like(own), "mask"))
         return out
 
     def _relabel(
@@ -251,7 +251,7 @@ class OptionSegmentRelabeler:
         new_option: Tensor,
         new_kind: int,
         new_target: Tensor,
-    ) -> TensorDictBase:
+    ) -> _Relabel:
         """The steps in ``mask`` rewritten as steps of ``new_option`` of ``new_kind``.
 
         Only the end bonus differs between the two options, so the last step's reward and every
@@ -275,7 +275,16 @@ class OptionSegmentRelabeler:
             steps_to_end == 0, change, 0.0
         )
         new_returns = returns + self.gamma**steps_to_end * change
-        return self._write(data, new_returns, mask, option=new_option, reward=reward)
+        return _Relabel(mask, new_option, reward, new_returns)
+
+
+class _Relabel(NamedTuple):
+    """Steps (``mask``) rewritten under another option: its id, worker reward and returns."""
+
+    mask: Tensor
+    option: Tensor
+    reward: Tensor
+    returns: Tensor
 
 
 def _ids_where(mask: Tensor, register, *args: Tensor) -> Tensor:
