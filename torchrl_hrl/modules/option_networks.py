@@ -59,7 +59,9 @@ class StackedLinear(nn.Module):
             count, in_features, out_features = self.weight.shape
             rows = index.unsqueeze(-1) * in_features + x
             table = self.weight.view(count * in_features, out_features)
-            return embedding(rows, table).sum(1) + bias
+            picked = embedding(rows, table)
+            # one hot position (the cell alone) is a row, no sum needed (a third less time)
+            return (picked.squeeze(1) if picked.shape[1] == 1 else picked.sum(1)) + bias
         weight = self.weight.index_select(0, index)
         # A broadcast product and a sum, not bmm: MKL's bmm on [N, out, in] x [N, in, 1] runs
         # N tiny matrix-vector products and its backward is 2-3x slower than this one.
