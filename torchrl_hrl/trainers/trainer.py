@@ -106,6 +106,7 @@ class HRLTrainer:
             frames_per_batch=config.env.num_envs * config.collector.steps_per_batch,
             total_frames=-1,
             exploration_type=ExplorationType.RANDOM,
+            track_traj_ids=False,  # nothing reads ("collector", "traj_ids"); ~8% of collection
         )
         self.episodes = EpisodeLog(limit=config.episodes)
         self.env_steps = 0
