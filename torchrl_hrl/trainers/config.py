@@ -171,7 +171,10 @@ class ReplayConfig:
 class CollectorConfig:
     """The torchrl Collector driving the run."""
 
-    steps_per_batch: int = 8  # steps of every grid per collected batch (frames = num_envs * this)
+    # steps of every grid per collected batch (frames = num_envs * this), i.e. one round of
+    # updates per this many steps; 4 rather than the thesis's 6 "steps per iteration"
+    # (docs/FIDELITY.md has the measured effect)
+    steps_per_batch: int = 4
 
     def __post_init__(self) -> None:
         _check(
