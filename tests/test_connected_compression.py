@@ -76,8 +76,7 @@ def test_per_grid_layouts_need_the_grid_index():
         KeyDoorTreasureEnv(size=8, batch_size=(8,), seed=0), ConnectedRegionCompression(8, 4)
     )
     env.reset()
-    if env.transform._shared:
-        pytest.skip("these layouts happen to give one table")
+    assert not env.transform._shared  # seed 0 gives these 8 grids tables of their own
     with pytest.raises(ValueError, match="grid index as leading dimension"):
         env.transform.compress(torch.tensor([[1, 1]]))
     assert env.rollout(5)["region"].shape == (8, 5)

@@ -199,9 +199,10 @@ class HRLTrainer:
         )
         next_checkpoint = self._next_checkpoint()
         start = time.perf_counter() - self.wall_before
+        batches = iter(self.collector)
         try:
             while not self.episodes.full:
-                batch = next(self._batches)
+                batch = next(batches)
                 new_rows = self._process(batch, time.perf_counter() - start)
                 self._write_rows(episodes_file, new_rows)
                 progress.update(len(new_rows))
@@ -227,12 +228,6 @@ class HRLTrainer:
         self.logger.close()
         self.collector.shutdown()
         return summary
-
-    @property
-    def _batches(self):
-        if not hasattr(self, "_iterator"):
-            self._iterator = iter(self.collector)
-        return self._iterator
 
     def _next_checkpoint(self) -> int:
         every = self.config.checkpoint_every
