@@ -8,11 +8,18 @@ Times, with one torch thread, the median of 20 runs (after warm-up) of
   + Adam step;
 - a write: ``OptionSegmentRelabeler`` on that batch + ``buffer.extend``,
 on the 8x8 setting (4 regions, 16 cells per region) with every navigation option registered.
-The SIL update is also split into its parts. Adam is the fused CPU kernel (``fused=True``): the
-default multi-tensor Adam costs ~2 ms more per step on these stacked option tensors. Prints a
-Markdown table of wall and CPU milliseconds; ``--quick`` runs 3 repeats instead of 20.
+The SIL update is also split into its parts. The losses are built as ``HRLTrainer`` builds
+them; Adam is the fused CPU kernel (``fused=True``): the default multi-tensor Adam costs ~2 ms
+more per step on these stacked option tensors.
 
-    python benchmarks/update_cost.py [--quick]
+Then, for the real setting, it trains the default 8x8 run (``TrainConfig()``) for
+``--episodes`` episodes per architecture and times ``HRLTrainer.sil_update`` on that run's own
+buffer, networks and optimiser (which also clips the gradient norm).
+
+Prints Markdown tables of wall and CPU milliseconds; ``--quick`` runs 3 repeats instead of 20
+and trains 100 episodes.
+
+    python benchmarks/update_cost.py [--quick] [--episodes 300]
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -29,6 +37,7 @@ from tensordict import TensorDict
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
 from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
+from torchrl_hrl.trainers import HRLTrainer, TrainConfig
 
 ARCHITECTURES = ("separate", "multihead")
 NUM_REGIONS, NUM_CELLS, NUM_ACTIONS = 4, 16, 4
@@ -110,7 +119,8 @@ def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, floa
     while len(buffer) < CAPACITY:
         buffer.extend(relabeler(collector_batch(registry)))
 
-    sil = SILLoss(workers.actor, workers.value)
+    # as HRLTrainer builds it: the networks used in place, no functional parameter copies
+    sil = SILLoss(workers.actor, workers.value, functional=False)
     critic = RelabeledValueLoss(workers.value)
     a2c = make_worker_a2c_loss(workers.actor, workers.value)
     optimisers = {
@@ -156,12 +166,35 @@ def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, floa
     }
 
 
+def trained_run_sil_update(architecture: str, repeats: int, episodes: int) -> dict:
+    """``HRLTrainer.sil_update`` timed on a default 8x8 run after ``episodes`` episodes."""
+    config = TrainConfig.from_dict(
+        {"worker": {"architecture": architecture}, "episodes": episodes, "checkpoint_every": 0}
+    )
+    config.logger.progress = False
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = HRLTrainer(config, run_dir)
+        trainer.train()
+        options = trainer.buffer.sample()["option"]
+        wall, cpu = median_ms(trainer.sil_update, repeats)
+    registry = trainer.agent.registry
+    return {
+        "option slots": registry.capacity,
+        "options": registry.num_options,
+        "distinct options per sample": int(options.unique().numel()),
+        "wall ms": wall,
+        "CPU ms": cpu,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="3 repeats instead of 20")
+    parser.add_argument("--quick", action="store_true", help="3 repeats, 100 episodes")
+    parser.add_argument("--episodes", type=int, default=300, help="episodes of the 8x8 runs")
     args = parser.parse_args()
     torch.set_num_threads(1)
     repeats = 3 if args.quick else 20
+    episodes = 100 if args.quick else args.episodes
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"{os.cpu_count()} cores, torch {torch.__version__}, load average {load} at the start")
     results = {architecture: update_costs(architecture, repeats) for architecture in ARCHITECTURES}
@@ -177,6 +210,14 @@ def main() -> None:
             for wall, cpu in (results[arch][row] for arch in ARCHITECTURES)
         )
         print(f"| {row} | {cells} |")
+    print(f"\nHRLTrainer.sil_update on the default 8x8 run after {episodes} episodes:")
+    trained = {arch: trained_run_sil_update(arch, repeats, episodes) for arch in ARCHITECTURES}
+    columns = list(trained[ARCHITECTURES[0]])
+    print("| architecture | " + " | ".join(columns) + " |")
+    print("|---|" + "---:|" * len(columns))
+    for arch, row in trained.items():
+        cells = " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row.values())
+        print(f"| {arch} | {cells} |")
 
 
 if __name__ == "__main__":

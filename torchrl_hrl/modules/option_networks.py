@@ -1,9 +1,16 @@
 """Networks whose weights are stacked over options and gathered by option id.
 
-Every option's (or every trunk's) layer lives in one parameter tensor ``[count, ...]``; a batch
-of inputs, each with its own option id, goes through one broadcast product (or, for one-hot inputs,
-one lookup of weight rows). Shapes never
-change when options are discovered, so optimisers and checkpoints see the same parameters all run.
+Every option's (or every trunk's) layer lives in one parameter tensor ``[count, ...]``. A batch
+goes through them in one of two ways:
+
+- ``forward(x, index)``: each row with its own layer, one broadcast product (or, for one-hot
+  inputs, one lookup of weight rows);
+- ``forward_blocks(x, index)``: a block of rows per layer, one batched matrix product. A caller
+  whose inputs take few distinct values (one-hot cells) evaluates each option once on all of
+  them and gathers, which for a large batch is fewer and cheaper operations than per row.
+
+Shapes never change when options are discovered, so optimisers and checkpoints see the same
+parameters all run.
 """
 
 from __future__ import annotations
@@ -26,6 +33,10 @@ class StackedLinear(nn.Module):
     as ``[count, in, out]`` so that they are one ``embedding`` lookup, instead of gathering whole
     matrices to multiply them by zeros (same result and gradient, far less memory traffic).
 
+    ``forward_blocks(x, index)`` applies layer ``index[u]`` to every row of block ``x[u]``
+    (``[U, D, in]``; for multi-hot input, ``[D, k]`` positions shared by all blocks, or ``None``
+    for the ``in_features`` one-hot vectors in order), giving ``[U, D, out]``.
+
     Each layer is initialised like ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of
     layers absent from ``index`` get exactly zero gradient.
 
@@ -36,6 +47,8 @@ class StackedLinear(nn.Module):
         >>> hot = StackedLinear(count=3, in_features=2, out_features=5, multi_hot_input=True)
         >>> hot(torch.tensor([[1], [0]]), torch.tensor([2, 2])).shape
         torch.Size([2, 5])
+        >>> hot.forward_blocks(torch.tensor([[0], [1]]), torch.tensor([2, 0])).shape
+        torch.Size([2, 2, 5])
     """
 
     def __init__(
@@ -67,13 +80,26 @@ class StackedLinear(nn.Module):
         # N tiny matrix-vector products and its backward is 2-3x slower than this one.
         return (weight * x.unsqueeze(1)).sum(-1) + bias
 
+    def forward_blocks(self, x: Tensor | None, index: Tensor) -> Tensor:
+        bias = self.bias.index_select(0, index).unsqueeze(1)
+        weight = self.weight.index_select(0, index)
+        if not self.multi_hot_input:
+            return torch.baddbmm(bias, x, weight.transpose(1, 2))
+        if x is None:  # the one-hot vector of every input position, in order: the rows
+            return weight + bias
+        blocks, _, out_features = weight.shape
+        rows, hot = x.shape
+        picked = weight.index_select(1, x.reshape(-1)).view(blocks, rows, hot, out_features)
+        return picked.sum(2) + bias
+
 
 class StackedMLP(nn.Module):
     """A ReLU MLP of stacked layers: ``forward(x, index)`` runs MLP ``index[n]`` on ``x[n]``.
 
     ``sizes`` are the layer widths, input first. ``multi_hot_input`` makes the first layer read
     multi-hot positions (see :class:`StackedLinear`). ``activate_output`` applies ReLU after the
-    last layer too (for a trunk feeding heads).
+    last layer too (for a trunk feeding heads). ``forward_blocks(x, index)`` runs MLP
+    ``index[u]`` on every row of block ``u``, as :meth:`StackedLinear.forward_blocks`.
     """
 
     def __init__(
@@ -102,9 +128,15 @@ class StackedMLP(nn.Module):
         return sum(layer.parameters_per_layer for layer in self.layers)
 
     def forward(self, x: Tensor, index: Tensor) -> Tensor:
+        return self._run(x, index, blocks=False)
+
+    def forward_blocks(self, x: Tensor, index: Tensor) -> Tensor:
+        return self._run(x, index, blocks=True)
+
+    def _run(self, x: Tensor, index: Tensor, *, blocks: bool) -> Tensor:
         last = len(self.layers) - 1
         for position, layer in enumerate(self.layers):
-            x = layer(x, index)
+            x = layer.forward_blocks(x, index) if blocks else layer(x, index)
             if position < last or self.activate_output:
                 x = torch.relu(x)
         return x

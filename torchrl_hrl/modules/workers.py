@@ -5,6 +5,12 @@ a :class:`~torchrl_hrl.modules.option_networks.StackedMLP` of fixed capacity. Th
 indexed by option id; the trunk by option id (``separate``), by the option's start region
 (``multihead``, ``trunk_sharing="region"``) or by nothing (``multihead``, ``"global"``).
 Policy and value are separate networks, each with its own trunk, as in the thesis's §3.3 count.
+
+The input is one-hot (the local cell, optionally with the task stage), so an option's network is
+a function of a few dozen input values. A large batch with few distinct options (a replay sample,
+an A2C batch) is therefore evaluated as a table: each option of the batch once on every input
+value, by batched matrix products, then one gather; a small batch (one collector step) row by
+row. Both give the same outputs and gradients.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from torchrl_hrl.modules.registry import EXPLORATION, NUM_STAGES, OptionRegistry
 
 ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
+TABLE_EVALUATIONS = ("auto", "always", "never")
 
 
 @dataclass
@@ -37,6 +44,10 @@ class WorkerConfig:
         trunk_sharing (str): ``"region"`` (one trunk per start region) or ``"global"`` (one
             trunk); only read by ``multihead``.
         use_stage (bool): append the one-hot task stage to the one-hot local cell input.
+        table_evaluation (str): ``"auto"`` evaluates a batch as a table of its options over all
+            input values when that table has no more rows than the batch, and row by row
+            otherwise; ``"always"`` and ``"never"`` force one way. Speed only: both ways
+            compute the same function.
     """
 
     architecture: str = "separate"
@@ -45,6 +56,7 @@ class WorkerConfig:
     head_layers: int = 1
     trunk_sharing: str = "region"
     use_stage: bool = False
+    table_evaluation: str = "auto"
 
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
@@ -54,6 +66,11 @@ class WorkerConfig:
         if self.trunk_sharing not in TRUNK_SHARINGS:
             raise ValueError(
                 f"trunk_sharing must be one of {TRUNK_SHARINGS}, got {self.trunk_sharing!r}."
+            )
+        if self.table_evaluation not in TABLE_EVALUATIONS:
+            raise ValueError(
+                f"table_evaluation must be one of {TABLE_EVALUATIONS}, "
+                f"got {self.table_evaluation!r}."
             )
         for name in ("hidden", "trunk_layers", "head_layers"):
             if getattr(self, name) < 1:
@@ -80,6 +97,15 @@ class OptionNetwork(nn.Module):
         self.config = config
         self.num_cells = num_cells
         in_features = num_cells + (NUM_STAGES if config.use_stage else 0)
+        self.num_inputs = num_cells * (NUM_STAGES if config.use_stage else 1)
+        # With the stage, every input value as the positions of its ones, [cell, num_cells +
+        # stage], numbered cell * NUM_STAGES + stage; without it the one-hot cells in order.
+        positions = None
+        if config.use_stage:
+            cells = torch.arange(num_cells).repeat_interleave(NUM_STAGES).unsqueeze(-1)
+            stages = num_cells + torch.arange(NUM_STAGES).repeat(num_cells).unsqueeze(-1)
+            positions = torch.cat([cells, stages], -1)
+        self.register_buffer("input_positions", positions, persistent=False)
         trunk_count = {
             "separate": registry.capacity,
             "region": registry.num_regions,
@@ -109,16 +135,43 @@ class OptionNetwork(nn.Module):
             return self.registry.start_region[option]
         return torch.zeros_like(option)
 
+    def _is_exploration(self, option: Tensor) -> Tensor:
+        return self.registry.kind.index_select(0, option) == EXPLORATION
+
+    def _table_options(self, option: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The distinct options of a batch and each row's place among them, when the batch is
+        to be evaluated as a table (see ``WorkerConfig.table_evaluation``), else ``None``."""
+        mode, num_inputs = self.config.table_evaluation, self.num_inputs
+        if mode == "never" or (mode == "auto" and option.numel() < 2 * num_inputs):
+            return None
+        # Under vmap (TorchRL's value estimators call the critic so) the distinct options
+        # would be a shape that depends on data, which vmap cannot batch.
+        if torch._C._functorch.is_batchedtensor(option):
+            return None
+        options, inverse = torch.unique(option, return_inverse=True)
+        if mode == "auto" and options.numel() * num_inputs > option.numel():
+            return None
+        return options, inverse
+
     def forward(self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None) -> Tensor:
         batch_shape = option.shape
-        option = option.reshape(-1)
-        # Positions of the ones of the input: one-hot cell, then one-hot stage.
-        hot = local_cell.reshape(-1, 1)
-        if self.config.use_stage:
-            hot = torch.cat([hot, self.num_cells + stage.reshape(-1, 1)], -1)
-        hidden = self.trunk(hot, self._trunk_index(option))
-        out = self.head(hidden, option)
-        out = out.masked_fill((self.registry.kind[option] == EXPLORATION).unsqueeze(-1), 0.0)
+        option, local_cell = option.reshape(-1), local_cell.reshape(-1)
+        table = self._table_options(option)
+        if table is None:
+            hot = local_cell.unsqueeze(-1)
+            if self.config.use_stage:
+                hot = torch.cat([hot, self.num_cells + stage.reshape(-1, 1)], -1)
+            out = self.head(self.trunk(hot, self._trunk_index(option)), option)
+            out = out.masked_fill(self._is_exploration(option).unsqueeze(-1), 0.0)
+        else:
+            options, inverse = table
+            hidden = self.trunk.forward_blocks(self.input_positions, self._trunk_index(options))
+            values = self.head.forward_blocks(hidden, options)  # [options, input values, out]
+            values = values.masked_fill(self._is_exploration(options).view(-1, 1, 1), 0.0)
+            value_index = (
+                local_cell * NUM_STAGES + stage.reshape(-1) if self.config.use_stage else local_cell
+            )
+            out = values.flatten(0, 1).index_select(0, inverse * self.num_inputs + value_index)
         return out.reshape(*batch_shape, out.shape[-1])
 
     def parameter_count(self, *, active_only: bool = True) -> int:
@@ -206,6 +259,9 @@ class OptionWorkers(nn.Module):
             in_keys=["logits"],
             out_keys=["action"],
             distribution_class=torch.distributions.Categorical,
+            # The logits are finite by construction and the actions are the actor's own; the
+            # checks would add half the cost of the distribution to every loss and step.
+            distribution_kwargs={"validate_args": False},
             return_log_prob=True,
         )
         self.value = _OptionValue(network(1), in_keys=in_keys)

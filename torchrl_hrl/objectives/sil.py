@@ -191,54 +191,50 @@ class SILLoss(LossModule):
 
     @set_composite_lp_aggregate(False)
     def _policy(
-        self, tensordict: TensorDictBase
+        self, inputs: TensorDictBase, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.distributions.Distribution]:
         """Log-probability of the stored actions (shape [*B]) and the policy's distribution."""
-        inputs = tensordict.select(*self.actor_network.in_keys, strict=False).copy()
-        with self._params("actor_network"):
-            dist = self.actor_network.get_dist(inputs)
-        action = tensordict.get(self.tensor_keys.action)
         if action.requires_grad:
             raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
+        with self._params("actor_network"):
+            dist = self.actor_network.get_dist(inputs)
         return dist.log_prob(action), dist
 
-    def _state_value(self, tensordict: TensorDictBase) -> torch.Tensor:
-        inputs = tensordict.select(*self.critic_network.in_keys, strict=False)
+    def _state_value(self, inputs: TensorDictBase) -> torch.Tensor:
         with self._params("critic_network"):
             return self.critic_network(inputs).get(self.tensor_keys.value)
 
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state_value = self._state_value(tensordict)
         sil_return = tensordict.get(self.tensor_keys.sil_return, None)
         if sil_return is None:
             raise KeyError(f"SILLoss needs the stored return at {self.tensor_keys.sil_return!r}.")
+        # One shallow selection of what the networks read: they write their outputs into it,
+        # not into the caller's data.
+        inputs = tensordict.select(
+            *self.actor_network.in_keys, *self.critic_network.in_keys, strict=False
+        )
+        state_value = self._state_value(inputs)
         if sil_return.shape != state_value.shape:
             raise ValueError(
                 f"{self.tensor_keys.sil_return!r} must have the critic output's shape "
                 f"{tuple(state_value.shape)}, got {tuple(sil_return.shape)}."
             )
         clipped_advantage = (sil_return - state_value).clamp_min(0.0).squeeze(-1)
-        log_prob, dist = self._policy(tensordict)
+        log_prob, dist = self._policy(inputs, tensordict.get(self.tensor_keys.action))
         weights = None
         if self.use_prioritized_weights:
             weights = tensordict.get(self.tensor_keys.priority_weight, None)
+        advantage = clipped_advantage.detach()
         losses = {
-            "loss_sil_policy": -self.policy_coeff * log_prob * clipped_advantage.detach(),
+            "loss_sil_policy": -self.policy_coeff * log_prob * advantage,
             "loss_sil_value": self.value_coeff * 0.5 * clipped_advantage.pow(2),
         }
         if self.entropy_coeff > 0:
             losses["loss_entropy"] = -self.entropy_coeff * dist.entropy()
-        td_out = TensorDict(
-            {name: self._reduce_loss(value, weights=weights) for name, value in losses.items()},
-            batch_size=[],
-        )
-        with torch.no_grad():
-            td_out.set("priority", clipped_advantage.detach())
-            td_out.set(
-                "positive_advantage_fraction",
-                (clipped_advantage > 0).float().mean(),
-            )
-            td_out.set("clipped_advantage_mean", clipped_advantage.detach().mean())
-        self._clear_weakrefs(tensordict, td_out, "actor_network_params", "critic_network_params")
-        return td_out
+        out = {name: self._reduce_loss(value, weights=weights) for name, value in losses.items()}
+        out["priority"] = advantage
+        out["positive_advantage_fraction"] = (advantage > 0).float().mean()
+        out["clipped_advantage_mean"] = advantage.mean()
+        self._clear_weakrefs(tensordict, "actor_network_params", "critic_network_params")
+        return TensorDict(out, batch_size=[])

@@ -144,6 +144,16 @@ class HRLTrainer:
         self._step_optimizer(loss)
         return {"a2c_loss": float(loss.detach()), "entropy": float(out.get("entropy", 0.0))}
 
+    def sil_update(self) -> torch.Tensor:
+        """One SIL update from the buffer: sample, loss, backward, (clipped) optimiser step and
+        the sample's new priorities. Returns the detached loss."""
+        sample = self.buffer.sample()
+        out = self.sil(sample)
+        loss = out["loss_sil_policy"] + out["loss_sil_value"]
+        self._step_optimizer(loss)
+        self.buffer.update_priority(sample.get("index"), out["priority"])
+        return loss.detach()
+
     def _replay_updates(self) -> dict[str, float]:
         """SIL updates with priority refresh, then the relabelled critic updates."""
         figures: dict[str, float] = {}
@@ -151,17 +161,13 @@ class HRLTrainer:
             return figures
         sil_loss = critic_loss = None
         for _ in range(self.config.loss.sil_updates):
-            sample = self.buffer.sample()
-            out = self.sil(sample)
-            sil_loss = out["loss_sil_policy"] + out["loss_sil_value"]
-            self._step_optimizer(sil_loss)
-            self.buffer.update_priority(sample.get("index"), out["priority"])
+            sil_loss = self.sil_update()
         for _ in range(self.config.loss.critic_updates):
             critic_loss = self.critic_loss(self.buffer.sample())["loss_value"]
             self._step_optimizer(critic_loss)
         # the last update's losses are the ones logged
         if sil_loss is not None:
-            figures["sil_loss"] = float(sil_loss.detach())
+            figures["sil_loss"] = float(sil_loss)
         if critic_loss is not None:
             figures["critic_loss"] = float(critic_loss.detach())
         return figures

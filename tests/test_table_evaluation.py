@@ -1,0 +1,146 @@
+"""Table evaluation of the option networks: the same function as row-by-row evaluation.
+
+A large batch with few distinct options is evaluated as each option's table over every input
+value (``WorkerConfig.table_evaluation``). These tests hold both ways to the same outputs and
+gradients, for every architecture and input, and check when ``"auto"`` takes which way.
+"""
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from torchrl_hrl.modules import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
+from torchrl_hrl.modules.option_networks import StackedMLP
+
+CONFIGS = [
+    WorkerConfig(architecture="separate"),
+    WorkerConfig(architecture="multihead"),
+    WorkerConfig(architecture="multihead", trunk_sharing="global"),
+    WorkerConfig(architecture="separate", use_stage=True),
+    WorkerConfig(architecture="multihead", use_stage=True, trunk_layers=2, head_layers=2),
+]
+
+
+def registry():
+    """Exploration of regions 0 and 1 (ids 0, 1), then six navigation options (ids 2..7)."""
+    registry = OptionRegistry(num_regions=4, capacity=16)
+    registry.register_exploration(torch.tensor([0, 1]))
+    registry.register_navigation(torch.tensor([0, 0, 1, 2, 3, 3]), torch.tensor([1, 2, 0, 3, 0, 1]))
+    return registry
+
+
+def workers(config, mode):
+    torch.manual_seed(0)
+    config = replace(config, table_evaluation=mode)
+    return OptionWorkers(registry(), config, num_cells=16, num_actions=4)
+
+
+def batch(size=300, options=(2, 3, 5, 7)):
+    generator = torch.Generator().manual_seed(1)
+    option = torch.tensor(options)[torch.randint(len(options), (size,), generator=generator)]
+    cell = torch.randint(16, (size,), generator=generator)
+    stage = torch.randint(3, (size,), generator=generator)
+    return cell, option, stage
+
+
+def outputs_and_gradients(network, cell, option, stage):
+    out = network(cell, option, stage)
+    weights = torch.linspace(-1, 1, out.numel()).view_as(out)
+    (out * weights).sum().backward()
+    return out.detach(), [parameter.grad for parameter in network.parameters()]
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("shape", [(300,), (20, 15)])
+def test_table_and_rows_give_the_same_outputs_and_gradients(config, shape):
+    cell, option, stage = (x.view(shape) for x in batch())
+    for network in ("policy_network", "value_network"):
+        rows = outputs_and_gradients(
+            getattr(workers(config, "never"), network), cell, option, stage
+        )
+        table = outputs_and_gradients(
+            getattr(workers(config, "always"), network), cell, option, stage
+        )
+        assert rows[0].shape == (*shape, 4 if network == "policy_network" else 1)
+        torch.testing.assert_close(table[0], rows[0], atol=1e-5, rtol=1e-5)
+        for table_grad, rows_grad in zip(table[1], rows[1], strict=True):
+            torch.testing.assert_close(table_grad, rows_grad, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("config", CONFIGS[:3])
+def test_table_gives_absent_options_zero_gradient_and_exploration_zero_output(config):
+    network = workers(config, "always").policy_network
+    cell, option, stage = batch(options=(0, 3, 7))  # exploration 0, navigation 3 and 7
+    out = network(cell, option, stage)
+    assert torch.equal(out[option == 0], torch.zeros(int((option == 0).sum()), 4))
+    out.square().sum().backward()
+    for layer in network.head.layers:
+        rows = layer.weight.grad.flatten(1).abs().sum(1).nonzero().flatten().tolist()
+        assert rows == [3, 7]
+
+
+def test_table_evaluation_works_under_vmap():
+    """TorchRL's value estimators vmap the critic; the distinct options of a batch are a
+    data-dependent shape vmap cannot batch, so rows are used there, with the same result."""
+    network = workers(CONFIGS[0], "always").value_network
+    cell, option, _ = batch()
+    stacked_cells, stacked_options = torch.stack([cell, cell.flip(0)]), torch.stack([option] * 2)
+    mapped = torch.vmap(network)(stacked_cells, stacked_options)
+    torch.testing.assert_close(mapped[0], network(cell, option), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(mapped[1], network(cell.flip(0), option), atol=1e-5, rtol=1e-5)
+
+
+def count_table_calls(monkeypatch):
+    calls = []
+    original = StackedMLP.forward_blocks
+
+    def counting(self, x, index):
+        calls.append(index.numel())
+        return original(self, x, index)
+
+    monkeypatch.setattr(StackedMLP, "forward_blocks", counting)
+    return calls
+
+
+def test_auto_takes_the_table_when_it_has_no_more_rows_than_the_batch(monkeypatch):
+    calls = count_table_calls(monkeypatch)
+    network = workers(CONFIGS[0], "auto").policy_network
+    network(*batch(size=64, options=(2, 3, 5, 7))[:2])  # 4 options x 16 cells = 64 rows
+    assert calls == [4, 4]  # trunk and head, over the 4 distinct options
+    calls.clear()
+    network(*batch(size=63, options=(2, 3, 5, 7))[:2])  # a 64-row table for 63 rows
+    network(*batch(size=31, options=(2,))[:2])  # fewer rows than twice the inputs: no unique
+    assert calls == []
+
+
+def test_never_and_always_force_the_way(monkeypatch):
+    calls = count_table_calls(monkeypatch)
+    workers(CONFIGS[0], "never").policy_network(*batch()[:2])
+    assert calls == []
+    workers(CONFIGS[0], "always").policy_network(*batch(size=3)[:2])
+    assert len(calls) == 2
+
+
+def test_unknown_table_evaluation_raises():
+    with pytest.raises(ValueError, match="table_evaluation"):
+        WorkerConfig(table_evaluation="sometimes")
+
+
+@pytest.mark.parametrize("multi_hot_input", [False, True])
+def test_stacked_linear_blocks_apply_each_block_its_layer(multi_hot_input):
+    torch.manual_seed(0)
+    layer = StackedLinear(count=5, in_features=6, out_features=3, multi_hot_input=multi_hot_input)
+    index = torch.tensor([4, 0, 2])
+    if multi_hot_input:
+        positions = torch.tensor([[0, 5], [2, 3], [1, 1]])  # shared by every block
+        blocks = layer.forward_blocks(positions, index)
+        rows = [layer(positions, torch.full((3,), i)) for i in index.tolist()]
+        every_input = layer.forward_blocks(None, index)
+        one_hot = [layer(torch.arange(6).unsqueeze(-1), torch.full((6,), i)) for i in index]
+        torch.testing.assert_close(every_input, torch.stack(one_hot))
+    else:
+        x = torch.randn(3, 7, 6)
+        blocks = layer.forward_blocks(x, index)
+        rows = [layer(x[u], torch.full((7,), i)) for u, i in enumerate(index.tolist())]
+    torch.testing.assert_close(blocks, torch.stack(rows))
