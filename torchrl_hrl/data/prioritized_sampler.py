@@ -11,7 +11,7 @@ from torchrl.data.replay_buffers.storages import Storage
 
 
 class TorchPrioritizedSampler(Sampler):
-    """Prioritised experience replay (Schaul et al. 2016) by inverse-CDF sampling in torch.
+    """Prioritised experience replay (Schaul et al. 2016) over ``torch.multinomial``.
 
     torchrl's ``PrioritizedSampler`` keeps its priorities in C++ sum/min segment trees; when the
     compiled extension does not load (a wheel built for another torch) it cannot be built at
@@ -107,15 +107,7 @@ class TorchPrioritizedSampler(Sampler):
         if size == 0:
             raise RuntimeError("Cannot sample from an empty storage.")
         weights = self._weights[:size]
-        # Inverse-CDF draws: one cumulative sum and a binary search per draw (~2x faster than
-        # torch.multinomial at 1e4 slots). Every written slot has a weight > 0 (eps), so a
-        # draw never lands on a slot of weight 0; the clamp guards the rounding of u * total.
-        cumulative = weights.cumsum(0, dtype=torch.float64)
-        draws = torch.rand(
-            batch_size, generator=self._rng, device=weights.device, dtype=torch.float64
-        )
-        index = torch.searchsorted(cumulative, draws * cumulative[-1], right=True)
-        index = index.clamp_max_(size - 1)
+        index = torch.multinomial(weights, batch_size, replacement=True, generator=self._rng)
         # (N P(i))^-beta / max_j (N P(j))^-beta = (w_i / min_j w_j)^-beta
         importance = (weights[index] / weights.min()).pow(-self._beta)
         return index, {"priority_weight": importance}
