@@ -1,17 +1,20 @@
 """Table evaluation of the option networks: the same function as row-by-row evaluation.
 
-A large batch with few distinct options is evaluated as each option's table over every input
-value (``WorkerConfig.table_evaluation``). These tests hold both ways to the same outputs and
-gradients, for every architecture and input, and check when ``"auto"`` takes which way.
+A large batch is evaluated as a table of options over every input value: the registered options
+or the batch's distinct ones (``WorkerConfig.table_evaluation``). These tests hold every way to
+the same outputs and gradients, for every architecture and input, and check when ``"auto"``
+takes which way.
 """
 
 from dataclasses import replace
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from torchrl_hrl.modules import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
 from torchrl_hrl.modules.option_networks import StackedMLP
+from torchrl_hrl.objectives import make_worker_a2c_loss
 
 CONFIGS = [
     WorkerConfig(architecture="separate"),
@@ -52,16 +55,13 @@ def outputs_and_gradients(network, cell, option, stage):
 
 
 @pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("mode", ["registered", "distinct"])
 @pytest.mark.parametrize("shape", [(300,), (20, 15)])
-def test_table_and_rows_give_the_same_outputs_and_gradients(config, shape):
+def test_tables_and_rows_give_the_same_outputs_and_gradients(config, mode, shape):
     cell, option, stage = (x.view(shape) for x in batch())
     for network in ("policy_network", "value_network"):
-        rows = outputs_and_gradients(
-            getattr(workers(config, "never"), network), cell, option, stage
-        )
-        table = outputs_and_gradients(
-            getattr(workers(config, "always"), network), cell, option, stage
-        )
+        rows = outputs_and_gradients(getattr(workers(config, "rows"), network), cell, option, stage)
+        table = outputs_and_gradients(getattr(workers(config, mode), network), cell, option, stage)
         assert rows[0].shape == (*shape, 4 if network == "policy_network" else 1)
         torch.testing.assert_close(table[0], rows[0], atol=1e-5, rtol=1e-5)
         for table_grad, rows_grad in zip(table[1], rows[1], strict=True):
@@ -69,8 +69,9 @@ def test_table_and_rows_give_the_same_outputs_and_gradients(config, shape):
 
 
 @pytest.mark.parametrize("config", CONFIGS[:3])
-def test_table_gives_absent_options_zero_gradient_and_exploration_zero_output(config):
-    network = workers(config, "always").policy_network
+@pytest.mark.parametrize("mode", ["registered", "distinct"])
+def test_tables_give_absent_options_zero_gradient_and_exploration_zero_output(config, mode):
+    network = workers(config, mode).policy_network
     cell, option, stage = batch(options=(0, 3, 7))  # exploration 0, navigation 3 and 7
     out = network(cell, option, stage)
     assert torch.equal(out[option == 0], torch.zeros(int((option == 0).sum()), 4))
@@ -80,46 +81,90 @@ def test_table_gives_absent_options_zero_gradient_and_exploration_zero_output(co
         assert rows == [3, 7]
 
 
-def test_table_evaluation_works_under_vmap():
-    """TorchRL's value estimators vmap the critic; the distinct options of a batch are a
-    data-dependent shape vmap cannot batch, so rows are used there, with the same result."""
-    network = workers(CONFIGS[0], "always").value_network
+@pytest.mark.parametrize("mode", ["registered", "distinct"])
+def test_tables_are_rows_under_vmap(mode, monkeypatch):
+    """Under vmap the table's size cannot be read (the distinct options are data, and TorchRL
+    vmaps over stacked copies of the registry's buffers too): rows, with the same result."""
+    calls = count_table_calls(monkeypatch)
+    network = workers(CONFIGS[1], mode).value_network
     cell, option, _ = batch()
     stacked_cells, stacked_options = torch.stack([cell, cell.flip(0)]), torch.stack([option] * 2)
     mapped = torch.vmap(network)(stacked_cells, stacked_options)
+    assert calls == []
     torch.testing.assert_close(mapped[0], network(cell, option), atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(mapped[1], network(cell.flip(0), option), atol=1e-5, rtol=1e-5)
+    assert calls  # the unmapped calls were tables
+
+
+@pytest.mark.parametrize("config", CONFIGS[:3])
+def test_a2c_loss_is_the_same_with_tables(config):
+    """TorchRL's functional A2CLoss: the actor on the batch (a table) and GAE's vmapped critic
+    over copies of the parameters and buffers (rows)."""
+    cell, option, _ = (x.view(6, 50) for x in batch())
+    ended = (torch.arange(50) % 5 == 4).expand(6, 50).unsqueeze(-1)
+    data = TensorDict(
+        {
+            "local_cell": cell,
+            "option": option,
+            "next": {
+                "local_cell": cell.roll(1, -1),
+                "option": option,
+                "worker_reward": torch.linspace(-1, 1, 300).view(6, 50, 1),
+                "option_end": ended,
+                "option_terminated": ended.clone(),
+            },
+        },
+        [6, 50],
+    )
+    results = []
+    for mode in ("rows", "auto"):
+        workers_ = workers(config, mode)
+        with torch.no_grad():
+            torch.manual_seed(2)
+            sampled = workers_.actor(data.clone())
+        losses = make_worker_a2c_loss(workers_.actor, workers_.value)(sampled)
+        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+        total.backward()
+        results.append((total.detach(), [p.grad for p in workers_.parameters()]))
+    torch.testing.assert_close(results[1][0], results[0][0], atol=1e-5, rtol=1e-5)
+    for table_grad, rows_grad in zip(results[1][1], results[0][1], strict=True):
+        torch.testing.assert_close(table_grad, rows_grad, atol=1e-5, rtol=1e-5)
 
 
 def count_table_calls(monkeypatch):
+    """Records the option index of every table evaluation of a trunk or head."""
     calls = []
     original = StackedMLP.forward_blocks
 
     def counting(self, x, index):
-        calls.append(index.numel())
+        calls.append(index if isinstance(index, slice) else index.tolist())
         return original(self, x, index)
 
     monkeypatch.setattr(StackedMLP, "forward_blocks", counting)
     return calls
 
 
-def test_auto_takes_the_table_when_it_has_no_more_rows_than_the_batch(monkeypatch):
+def test_auto_takes_the_smallest_table_that_has_no_more_rows_than_the_batch(monkeypatch):
     calls = count_table_calls(monkeypatch)
-    network = workers(CONFIGS[0], "auto").policy_network
-    network(*batch(size=64, options=(2, 3, 5, 7))[:2])  # 4 options x 16 cells = 64 rows
-    assert calls == [4, 4]  # trunk and head, over the 4 distinct options
+    network = workers(CONFIGS[0], "auto").policy_network  # 8 registered options, 16 cells
+    network(*batch(size=128, options=(2, 3, 5, 7))[:2])  # 8 x 16 rows: the registered table
+    assert calls == [slice(0, 8), slice(0, 8)]  # trunk and head
+    calls.clear()
+    network(*batch(size=127, options=(2, 3, 5, 7))[:2])  # 4 x 16 rows: the distinct options
+    assert calls == [[2, 3, 5, 7], [2, 3, 5, 7]]
     calls.clear()
     network(*batch(size=63, options=(2, 3, 5, 7))[:2])  # a 64-row table for 63 rows
     network(*batch(size=31, options=(2,))[:2])  # fewer rows than twice the inputs: no unique
     assert calls == []
 
 
-def test_never_and_always_force_the_way(monkeypatch):
+def test_rows_and_tables_can_be_forced(monkeypatch):
     calls = count_table_calls(monkeypatch)
-    workers(CONFIGS[0], "never").policy_network(*batch()[:2])
+    workers(CONFIGS[0], "rows").policy_network(*batch()[:2])
     assert calls == []
-    workers(CONFIGS[0], "always").policy_network(*batch(size=3)[:2])
-    assert len(calls) == 2
+    workers(CONFIGS[0], "registered").policy_network(*batch(size=3)[:2])
+    workers(CONFIGS[0], "distinct").policy_network(*batch(size=3, options=(5,))[:2])
+    assert calls == [slice(0, 8), slice(0, 8), [5], [5]]
 
 
 def test_unknown_table_evaluation_raises():

@@ -129,9 +129,10 @@ class TorchPrioritizedSampler(Sampler):
                 "priority must be a scalar or hold one value per index, got "
                 f"{tuple(priority.shape)} priorities for {index.numel()} indices."
             )
-        # writers mark entries they must not touch with -1
+        # writers mark entries they must not touch with -1 (rare: test before compacting)
         keep = index >= 0
-        index, priority = index[keep], priority[keep]
+        if not bool(keep.all()):
+            index, priority = index[keep], priority[keep]
         if index.numel() == 0:
             return
         self._max_priority = max(self._max_priority, float(priority.max()))

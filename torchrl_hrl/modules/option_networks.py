@@ -35,7 +35,8 @@ class StackedLinear(nn.Module):
 
     ``forward_blocks(x, index)`` applies layer ``index[u]`` to every row of block ``x[u]``
     (``[U, D, in]``; for multi-hot input, ``[D, k]`` positions shared by all blocks, or ``None``
-    for the ``in_features`` one-hot vectors in order), giving ``[U, D, out]``.
+    for the ``in_features`` one-hot vectors in order), giving ``[U, D, out]``. ``index`` is a
+    tensor of layer ids or a ``slice`` of them (the weights are then views, not copies).
 
     Each layer is initialised like ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of
     layers absent from ``index`` get exactly zero gradient.
@@ -80,9 +81,12 @@ class StackedLinear(nn.Module):
         # N tiny matrix-vector products and its backward is 2-3x slower than this one.
         return (weight * x.unsqueeze(1)).sum(-1) + bias
 
-    def forward_blocks(self, x: Tensor | None, index: Tensor) -> Tensor:
-        bias = self.bias.index_select(0, index).unsqueeze(1)
-        weight = self.weight.index_select(0, index)
+    def forward_blocks(self, x: Tensor | None, index: Tensor | slice) -> Tensor:
+        if isinstance(index, slice):
+            bias, weight = self.bias[index].unsqueeze(1), self.weight[index]
+        else:  # index_select: faster than advanced indexing, forward and backward
+            bias = self.bias.index_select(0, index).unsqueeze(1)
+            weight = self.weight.index_select(0, index)
         if not self.multi_hot_input:
             return torch.baddbmm(bias, x, weight.transpose(1, 2))
         if x is None:  # the one-hot vector of every input position, in order: the rows

@@ -7,10 +7,12 @@ indexed by option id; the trunk by option id (``separate``), by the option's sta
 Policy and value are separate networks, each with its own trunk, as in the thesis's §3.3 count.
 
 The input is one-hot (the local cell, optionally with the task stage), so an option's network is
-a function of a few dozen input values. A large batch with few distinct options (a replay sample,
-an A2C batch) is therefore evaluated as a table: each option of the batch once on every input
-value, by batched matrix products, then one gather; a small batch (one collector step) row by
-row. Both give the same outputs and gradients.
+a function of a few dozen input values. A large batch (a replay sample, an A2C batch) is
+therefore evaluated as a table: each option once on every input value, by batched matrix
+products, then one gather of the batch's rows. The table spans the registered options (ids
+``0 .. n-1``, views of the weights) or, when that is too many, the batch's distinct options; a
+small batch (one collector step) is evaluated row by row. All ways give the same outputs and
+gradients.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from torchrl_hrl.modules.registry import EXPLORATION, NUM_STAGES, OptionRegistry
 
 ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
-TABLE_EVALUATIONS = ("auto", "always", "never")
+TABLE_EVALUATIONS = ("auto", "registered", "distinct", "rows")
 
 
 @dataclass
@@ -44,10 +46,11 @@ class WorkerConfig:
         trunk_sharing (str): ``"region"`` (one trunk per start region) or ``"global"`` (one
             trunk); only read by ``multihead``.
         use_stage (bool): append the one-hot task stage to the one-hot local cell input.
-        table_evaluation (str): ``"auto"`` evaluates a batch as a table of its options over all
-            input values when that table has no more rows than the batch, and row by row
-            otherwise; ``"always"`` and ``"never"`` force one way. Speed only: both ways
-            compute the same function.
+        table_evaluation (str): ``"auto"`` evaluates a batch as a table over the registered
+            options when that table has no more rows than the batch, else over the batch's
+            distinct options when that one has no more rows than the batch, else row by row;
+            ``"registered"``, ``"distinct"`` and ``"rows"`` force one way (under ``vmap`` every
+            way is row by row). Speed only: every way computes the same function.
     """
 
     architecture: str = "separate"
@@ -135,28 +138,45 @@ class OptionNetwork(nn.Module):
             return self.registry.start_region[option]
         return torch.zeros_like(option)
 
-    def _is_exploration(self, option: Tensor) -> Tensor:
-        return self.registry.kind.index_select(0, option) == EXPLORATION
+    def _is_exploration(self, option: Tensor | slice) -> Tensor:
+        return self.registry.kind[option] == EXPLORATION
 
-    def _table_options(self, option: Tensor) -> tuple[Tensor, Tensor] | None:
-        """The distinct options of a batch and each row's place among them, when the batch is
-        to be evaluated as a table (see ``WorkerConfig.table_evaluation``), else ``None``."""
-        mode, num_inputs = self.config.table_evaluation, self.num_inputs
-        if mode == "never" or (mode == "auto" and option.numel() < 2 * num_inputs):
+    def _table(self, option: Tensor) -> tuple[Tensor | slice, Tensor] | None:
+        """The options of the table a batch is evaluated as (a slice of the registered ids or the
+        batch's distinct ids) and each row's place among them; ``None`` for row by row (see
+        ``WorkerConfig.table_evaluation``)."""
+        mode, rows, num_inputs = self.config.table_evaluation, option.numel(), self.num_inputs
+        # Under vmap (TorchRL's value estimators call the critic so, over stacked copies of its
+        # parameters and buffers) neither the number of registered options nor a batch's
+        # distinct options can be read as a size.
+        if mode == "rows" or torch._C._functorch.is_batchedtensor(option):
             return None
-        # Under vmap (TorchRL's value estimators call the critic so) the distinct options
-        # would be a shape that depends on data, which vmap cannot batch.
-        if torch._C._functorch.is_batchedtensor(option):
+        registered = self.registry.num_options
+        if mode == "registered" or (mode == "auto" and 0 < registered * num_inputs <= rows):
+            return slice(0, registered), option
+        if mode == "auto" and rows < 2 * num_inputs:
             return None
         options, inverse = torch.unique(option, return_inverse=True)
-        if mode == "auto" and options.numel() * num_inputs > option.numel():
+        if mode == "auto" and options.numel() * num_inputs > rows:
             return None
         return options, inverse
+
+    def _table_hidden(self, options: Tensor | slice) -> Tensor:
+        """Trunk output of each option on every input value, ``[options, input values, hidden]``:
+        every trunk is evaluated once (per option, per region or the one) and repeated."""
+        source = self._trunk_index_source
+        if source == "separate":
+            return self.trunk.forward_blocks(self.input_positions, options)
+        trunks = self.trunk.forward_blocks(self.input_positions, slice(None))
+        starts = self.registry.start_region[options]
+        if source == "region":
+            return trunks.index_select(0, starts)
+        return trunks.expand(starts.numel(), -1, -1)
 
     def forward(self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None) -> Tensor:
         batch_shape = option.shape
         option, local_cell = option.reshape(-1), local_cell.reshape(-1)
-        table = self._table_options(option)
+        table = self._table(option)
         if table is None:
             hot = local_cell.unsqueeze(-1)
             if self.config.use_stage:
@@ -165,8 +185,7 @@ class OptionNetwork(nn.Module):
             out = out.masked_fill(self._is_exploration(option).unsqueeze(-1), 0.0)
         else:
             options, inverse = table
-            hidden = self.trunk.forward_blocks(self.input_positions, self._trunk_index(options))
-            values = self.head.forward_blocks(hidden, options)  # [options, input values, out]
+            values = self.head.forward_blocks(self._table_hidden(options), options)
             values = values.masked_fill(self._is_exploration(options).view(-1, 1, 1), 0.0)
             value_index = (
                 local_cell * NUM_STAGES + stage.reshape(-1) if self.config.use_stage else local_cell
