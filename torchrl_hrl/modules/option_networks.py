@@ -134,10 +134,10 @@ class StackedMLP(nn.Module):
     def forward(self, x: Tensor, index: Tensor) -> Tensor:
         return self._run(x, index, blocks=False)
 
-    def forward_blocks(self, x: Tensor, index: Tensor) -> Tensor:
+    def forward_blocks(self, x: Tensor | None, index: Tensor | slice) -> Tensor:
         return self._run(x, index, blocks=True)
 
-    def _run(self, x: Tensor, index: Tensor, *, blocks: bool) -> Tensor:
+    def _run(self, x: Tensor | None, index: Tensor | slice, *, blocks: bool) -> Tensor:
         last = len(self.layers) - 1
         for position, layer in enumerate(self.layers):
             x = layer.forward_blocks(x, index) if blocks else layer(x, index)
