@@ -158,6 +158,17 @@ def test_auto_takes_the_smallest_table_that_has_no_more_rows_than_the_batch(monk
     assert calls == []
 
 
+def test_auto_leaves_a_small_batch_to_rows_without_reading_the_registry_count(monkeypatch):
+    network = workers(CONFIGS[0], "auto").policy_network
+    expected = network(*batch(size=31)[:2])
+
+    def unread(self):
+        raise AssertionError("a collector-sized batch read the registry's count")
+
+    monkeypatch.setattr(OptionRegistry, "num_options", property(unread))
+    torch.testing.assert_close(network(*batch(size=31)[:2]), expected)
+
+
 def test_rows_and_tables_can_be_forced(monkeypatch):
     calls = count_table_calls(monkeypatch)
     workers(CONFIGS[0], "rows").policy_network(*batch()[:2])

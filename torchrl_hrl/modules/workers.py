@@ -46,9 +46,10 @@ class WorkerConfig:
         trunk_sharing (str): ``"region"`` (one trunk per start region) or ``"global"`` (one
             trunk); only read by ``multihead``.
         use_stage (bool): append the one-hot task stage to the one-hot local cell input.
-        table_evaluation (str): ``"auto"`` evaluates a batch as a table over the registered
-            options when that table has no more rows than the batch, else over the batch's
-            distinct options when that one has no more rows than the batch, else row by row;
+        table_evaluation (str): ``"auto"`` evaluates a batch of at least twice as many rows as
+            input values as a table over the registered options when that table has no more
+            rows than the batch, else over the batch's distinct options when that one has no
+            more rows than the batch; other batches row by row;
             ``"registered"``, ``"distinct"`` and ``"rows"`` force one way (under ``vmap`` every
             way is row by row). Speed only: every way computes the same function.
     """
@@ -151,11 +152,13 @@ class OptionNetwork(nn.Module):
         # distinct options can be read as a size.
         if mode == "rows" or torch._C._functorch.is_batchedtensor(option):
             return None
+        # A small batch (a collector step) goes row by row without reading the registry's
+        # count, a device-to-host copy.
+        if mode == "auto" and rows < 2 * num_inputs:
+            return None
         registered = self.registry.num_options
         if mode == "registered" or (mode == "auto" and 0 < registered * num_inputs <= rows):
             return slice(0, registered), option
-        if mode == "auto" and rows < 2 * num_inputs:
-            return None
         options, inverse = torch.unique(option, return_inverse=True)
         if mode == "auto" and options.numel() * num_inputs > rows:
             return None
