@@ -16,8 +16,6 @@ Then the single-grid gymnasium env's steps per second and, when ``minigrid`` is 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -25,6 +23,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 import torch
+from machine_info import describe_machine
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
 
@@ -105,17 +104,6 @@ def gym_envs(sizes: tuple[int, ...]) -> list[tuple[str, Callable[[], gym.Env]]]:
     return envs
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a few seconds: B = 1, 64; size 8")
@@ -127,9 +115,8 @@ def main() -> None:
     batch_sizes, sizes = tuple(args.batch_sizes or batch_sizes), tuple(args.sizes or sizes)
     steps, gym_steps, repeats = (20, 200, 3) if args.quick else (200, 2000, REPEATS)
 
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"Machine: {cpu_model()}, {os.cpu_count()} cores, load average {load} at the start")
-    print(f"torch {torch.__version__}, 1 torch thread, median of {repeats} runs")
+    print(describe_machine())
+    print(f"median of {repeats} runs")
     print()
     print("| size | B | rules (`dynamics.step`) fps | raw `env.step` fps | `env.rollout` fps |")
     print("|---:|---:|---:|---:|---:|")

@@ -14,11 +14,11 @@ move with the machine's load; the ratio moves less). ``--quick`` runs a short ch
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
 import torch
+from machine_info import describe_machine, load_average
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.distributions import Categorical
@@ -88,7 +88,7 @@ def main() -> None:
     repeats, steps, batches = (1, 8, 2) if args.quick else (5, 32, 4)
 
     policies = (*ARCHITECTURES, BASELINE)
-    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    print(describe_machine())
     print(f"frames/s, median of {repeats}; the three policies alternate within each repeat")
     print(
         "| grid | B | "
@@ -112,7 +112,7 @@ def main() -> None:
             speeds = " | ".join(f"{median[policy]:,.0f}" for policy in policies)
             ratios = " | ".join(f"{median[name] / median[BASELINE]:.2f}" for name in ARCHITECTURES)
             print(f"| {size}x{size} | {batch} | {speeds} | {ratios} |", flush=True)
-    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    print(f"load average {load_average()} at the end")
 
 
 if __name__ == "__main__":

@@ -12,11 +12,11 @@ Prints a Markdown table.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import tempfile
 
 import torch
+from machine_info import describe_machine
 
 from torchrl_hrl.trainers import EnvConfig, HRLTrainer, TrainConfig
 
@@ -43,10 +43,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, torch threads 1, "
-        f"{args.episodes} episodes, {args.repeats} repeats\n"
-    )
+    print(describe_machine())
+    print(f"{args.episodes} episodes, {args.repeats} repeats\n")
     print(
         "| grid | architecture | wall s (median) | min | max | env steps/s | multihead / separate |"
     )

@@ -25,13 +25,13 @@ and trains 100 episodes.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
 import time
 from collections.abc import Callable
 
 import torch
+from machine_info import describe_machine, load_average
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
@@ -195,11 +195,9 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats = 3 if args.quick else 20
     episodes = 100 if args.quick else args.episodes
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"{os.cpu_count()} cores, torch {torch.__version__}, load average {load} at the start")
+    print(describe_machine())
     results = {architecture: update_costs(architecture, repeats) for architecture in ARCHITECTURES}
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"load average {load} at the end")
+    print(f"load average {load_average()} at the end")
     print(f"prioritised sampler backend: {prioritized_sampler_backend()}; median of {repeats}")
     header = " | ".join(f"{arch} wall ms | {arch} CPU ms" for arch in ARCHITECTURES)
     print(f"| update | {header} |")
