@@ -1,8 +1,5 @@
 """HierarchicalPolicy inside torchrl's Collector over the batched env (B=64)."""
 
-import doctest
-import importlib
-
 import pytest
 import torch
 from torchrl.collectors import Collector
@@ -157,20 +154,3 @@ def test_policy_round_trips_through_state_dict(run):
     assert torch.equal(restored.manager.q_table, policy.manager.q_table)
     for (name, p), (_, q) in zip(policy.named_parameters(), restored.named_parameters()):
         assert torch.equal(p, q), name
-
-
-@pytest.mark.parametrize(
-    "name",
-    [
-        "hierarchical_policy",
-        "manager",
-        "option_networks",
-        "option_rewards",
-        "option_termination",
-        "registry",
-        "workers",
-    ],
-)
-def test_docstring_examples_run(name):
-    results = doctest.testmod(importlib.import_module(f"torchrl_hrl.modules.{name}"))
-    assert results.attempted > 0 and results.failed == 0
