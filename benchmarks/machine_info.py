@@ -55,6 +55,7 @@ def grad_op_us(calls: int = 20_000, repeats: int = 5) -> float:
 
 
 def load_average() -> str:
+    """The 1, 5 and 15-minute load averages, as the benchmarks print them."""
     return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
