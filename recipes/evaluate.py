@@ -52,7 +52,7 @@ def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str
     def capture(env, td) -> None:
         frames.append(render_rgb(dynamics, 0, TILE))
         texts.append(render_ascii(dynamics, 0))
-        captions.append(f"step {int(td['step_count'][0])}, {describe(int(td['option'][0]))}")
+        captions.append(f"step {int(td['elapsed_steps'][0])}, {describe(int(td['option'][0]))}")
 
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         rollout = agent.env.rollout(config.env.max_steps, agent.policy, callback=capture)
@@ -61,7 +61,7 @@ def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str
     frames.append(render_rgb(dynamics, 0, TILE))
     texts.append(render_ascii(dynamics, 0))
     outcome = "goal reached" if bool(last["next", "terminated"]) else "time limit"
-    captions.append(f"step {int(last['next', 'step_count'])}, {outcome}")
+    captions.append(f"step {int(last['next', 'elapsed_steps'])}, {outcome}")
     return frames, texts, captions, config.env.region_size
 
 

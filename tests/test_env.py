@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from kdt_layouts import NORTH, hand_built_env, step
+from kdt_layouts import hand_built_env, step
 from tensordict import TensorDict
-from torchrl.envs import TransformedEnv
+from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, RegionCompression
 
 LAYOUT_TENSORS = ("wall_col", "door_row", "key_x", "key_y")
 STATE_TENSORS = (*LAYOUT_TENSORS, "start_x", "start_y", "x", "y", "has_key", "door_open")
@@ -41,22 +41,84 @@ def play(
         td["action"] = action
         transition, td = env.step_and_maybe_reset(td)
         transitions.append(transition.clone())
-    return torch.stack(transitions, dim=1)
+    return torch.stack(transitions, dim=len(env.batch_size))
 
 
 # ------------------------------------------------------------------------------- specs
 @pytest.mark.parametrize("interaction", ["contact", "explicit"])
 @pytest.mark.parametrize("compressed", [False, True])
-@pytest.mark.parametrize("batch", [1, 256])
-def test_check_env_specs(batch, compressed, interaction):
-    env = KeyDoorTreasureEnv(size=8, batch_size=(batch,), interaction=interaction, seed=0)
+@pytest.mark.parametrize("batch_size", [(), (1,), (256,)])
+def test_check_env_specs(batch_size, compressed, interaction):
+    env = KeyDoorTreasureEnv(size=8, batch_size=batch_size, interaction=interaction, seed=0)
     if compressed:
         env = TransformedEnv(env, RegionCompression(size=8, region_size=4))
     check_env_specs(env, seed=1)
     td = env.reset()
-    assert td["position"].shape == (batch, 2) and td["position"].dtype == torch.long
+    assert td["position"].shape == (*batch_size, 2) and td["position"].dtype == torch.long
+    assert td["stage"].shape == batch_size and td["done"].shape == (*batch_size, 1)
     if compressed:
-        assert td["region"].shape == (batch,) and td["local_cell"].shape == (batch,)
+        assert td["region"].shape == batch_size and td["local_cell"].shape == batch_size
+
+
+def test_unbatched_specs_have_no_batch_dimension():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(), seed=0)
+    shapes = {key: env.full_observation_spec[key].shape for key in env.full_observation_spec.keys()}
+    assert shapes == {
+        "position": (2,),
+        "has_key": (),
+        "door_open": (),
+        "stage": (),
+        "elapsed_steps": (),
+        "event": (),
+        "optimal_steps": (),
+    }
+    assert env.full_reward_spec["reward"].shape == (1,)
+    assert env.full_action_spec["action"].shape == ()
+    assert all(spec.shape == (1,) for spec in env.full_done_spec.values())
+
+
+def test_unbatched_env_plays_like_one_grid_of_a_batch():
+    """``batch_size=()`` steps the same single grid as ``(1,)``: same draws, no batch dim."""
+    unbatched = KeyDoorTreasureEnv(size=8, batch_size=(), max_steps=30, seed=3)
+    batched = KeyDoorTreasureEnv(size=8, batch_size=(1,), max_steps=30, seed=3)
+    actions = random_actions(batched, 100, seed=0)
+    one = play(unbatched, actions[:, 0])
+    assert one["next", "position"].shape == (100, 2)
+    assert (one == play(batched, actions)[0]).all()
+    assert torch.equal(unbatched.optimal_steps(), batched.optimal_steps()[0])
+    assert unbatched.render() == batched.render()
+    assert unbatched.render(mode="rgb_array").shape == (8 * 16, 8 * 16, 3)
+
+
+def test_unbatched_rollout_and_reset_mask():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(), seed=0)
+    rollout = env.rollout(20, break_when_any_done=False)
+    assert rollout.batch_size == (20,) and rollout["next", "elapsed_steps"][-1] == 20
+    td = rollout[-1]["next"].clone()
+    td["_reset"] = torch.tensor([False])
+    kept = env.reset(td)
+    assert kept["elapsed_steps"] == 20 and torch.equal(kept["position"], td["position"])
+    td["_reset"] = torch.tensor([True])
+    assert env.reset(td)["elapsed_steps"] == 0
+
+
+@pytest.mark.parametrize("batch_size", [(), (4,)])
+def test_torchrl_counting_transforms_do_not_collide_with_env_keys(batch_size):
+    """``StepCounter`` writes ``step_count``; the env's own counter is ``elapsed_steps``."""
+    base = KeyDoorTreasureEnv(size=8, batch_size=batch_size, max_steps=10, seed=0)
+    ours = {key: (spec.shape, spec.dtype) for key, spec in base.full_observation_spec.items()}
+    env = TransformedEnv(base, Compose(StepCounter(), RewardSum(), InitTracker()))
+    check_env_specs(env, seed=1)
+    rollout = env.rollout(25, break_when_any_done=False)
+    nxt = rollout["next"]
+    for key, (shape, dtype) in ours.items():
+        assert env.full_observation_spec[key].shape == shape, key
+        assert nxt[key].shape == (*batch_size, 25, *shape[len(batch_size) :]), key
+        assert nxt[key].dtype == dtype, key
+    for key in ("step_count", "episode_reward", "is_init"):
+        assert nxt[key].shape == (*batch_size, 25, 1), key
+    # both counters count the same steps: the env truncates at 10, StepCounter resets with it
+    assert torch.equal(nxt["step_count"].squeeze(-1), nxt["elapsed_steps"])
 
 
 def test_rollout_shapes_and_observation_consistency():
@@ -67,7 +129,7 @@ def test_rollout_shapes_and_observation_consistency():
     assert torch.equal(nxt["stage"], nxt["has_key"].long() + nxt["door_open"].long())
     assert not (nxt["door_open"] & ~nxt["has_key"]).any(), "the door opens only with the key"
     assert ((nxt["event"] > 0).float() == nxt["reward"].squeeze(-1)).all()
-    assert (nxt["step_count"] >= 1).all()
+    assert (nxt["elapsed_steps"] >= 1).all()
 
 
 # ------------------------------------------------------------------------------- resets
@@ -86,7 +148,7 @@ def test_partial_reset_touches_only_masked_grids(layout):
         assert torch.equal(after[name][~mask], before[name][~mask]), name
     assert (after["step_count"][mask] == 0).all()
     assert not after["has_key"][mask].any() and not after["door_open"][mask].any()
-    assert torch.equal(td["step_count"], after["step_count"])
+    assert torch.equal(td["elapsed_steps"], after["step_count"])
     assert torch.equal(td["position"], torch.stack((after["x"], after["y"]), -1))
     assert torch.equal(td["optimal_steps"], env.optimal_steps())
 
@@ -95,8 +157,8 @@ def test_auto_reset_restarts_only_finished_grids():
     env = KeyDoorTreasureEnv(size=5, batch_size=(2,), slip=0.0, max_steps=3, seed=0)
     td = env.reset()
     env.dynamics.step_count[1] = 2  # grid 1 truncates one step before grid 0
-    transitions = play(env, torch.full((3, 2), NORTH), td)
-    counts = transitions["next", "step_count"]
+    transitions = play(env, torch.full((3, 2), Action.NORTH), td)
+    counts = transitions["next", "elapsed_steps"]
     assert counts[0].tolist() == [1, 2, 3]
     assert counts[1].tolist() == [3, 1, 2], "grid 1 restarts after its truncation"
     assert transitions["next", "truncated"].squeeze(-1).tolist() == [
@@ -222,6 +284,8 @@ def test_render_ascii_and_rgb():
         ({"bump_penalty": -1.0}, "bump_penalty"),
         ({"batch_size": (2, 3)}, "batch_size"),
         ({"batch_size": 0}, "batch_size"),
+        ({"batch_size": (-2,)}, "batch_size"),
+        ({"batch_size": (1, 1)}, "batch_size"),
     ],
 )
 def test_bad_arguments_raise_value_error_naming_them(kwargs, argument):

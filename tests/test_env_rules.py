@@ -7,10 +7,13 @@ import math
 
 import pytest
 import torch
-from kdt_layouts import EAST, NORTH, PICKUP, SOUTH, TOGGLE, WEST, hand_built_env, position, step
+from kdt_layouts import hand_built_env, position, step
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
+from torchrl_hrl.envs.codes import Action, Stage, TaskEvent
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+
+NORTH, EAST, SOUTH, WEST, PICKUP, TOGGLE = Action
 
 # Layout A, size 8 (interior 1..6, goal (6, 6)): inner wall at x = 3, door at (3, 2),
 # key at (1, 5), agent at (2, 1).
@@ -80,7 +83,7 @@ def test_walls_block_and_cost_nothing_by_default():
         out = step(env, action)
         assert position(env) == (2, 1)
         assert out["reward"].item() == 0.0
-        assert out["event"].item() == 0
+        assert out["event"].item() == TaskEvent.NONE
 
 
 def test_locked_door_blocks_without_key():
@@ -96,11 +99,11 @@ def test_key_is_picked_up_on_contact_once():
     env = hand_built_env(**{**LAYOUT_A, "agent": (1, 4)})
     out = step(env, SOUTH)
     assert position(env) == (1, 5)
-    assert out["has_key"].item() and out["stage"].item() == 1
-    assert out["event"].item() == 1 and out["reward"].item() == 1.0
+    assert out["has_key"].item() and out["stage"].item() == Stage.NEED_DOOR
+    assert out["event"].item() == TaskEvent.KEY and out["reward"].item() == 1.0
     step(env, NORTH)
     again = step(env, SOUTH)
-    assert again["reward"].item() == 0.0 and again["event"].item() == 0
+    assert again["reward"].item() == 0.0 and again["event"].item() == TaskEvent.NONE
 
 
 def test_door_opens_with_key_agent_stays_then_enters():
@@ -110,8 +113,8 @@ def test_door_opens_with_key_agent_stays_then_enters():
     assert position(env) == (2, 2) and env.dynamics.has_key.item()
     opened = step(env, EAST)
     assert position(env) == (2, 2), "the opening bump does not move the agent"
-    assert opened["door_open"].item() and opened["stage"].item() == 2
-    assert opened["event"].item() == 2 and opened["reward"].item() == 1.0
+    assert opened["door_open"].item() and opened["stage"].item() == Stage.DOOR_OPEN
+    assert opened["event"].item() == TaskEvent.DOOR and opened["reward"].item() == 1.0
     entered = step(env, EAST)
     assert position(env) == (3, 2)
     assert entered["reward"].item() == 0.0
@@ -129,7 +132,7 @@ def test_goal_terminates_with_total_reward_three():
         assert out["done"].item() == last
         assert not out["truncated"].item()
     assert sum(rewards) == 3.0
-    assert out["event"].item() == 3 and out["position"].tolist() == [[6, 6]]
+    assert out["event"].item() == TaskEvent.GOAL and out["position"].tolist() == [[6, 6]]
 
 
 @pytest.mark.parametrize("max_steps", [300, 7])
@@ -137,7 +140,7 @@ def test_truncation_at_exactly_max_steps(max_steps):
     env = hand_built_env(**LAYOUT_A, batch=2, max_steps=max_steps)
     for t in range(1, max_steps + 1):
         out = step(env, NORTH)  # into the outer wall: the episode can never end at the goal
-        assert out["step_count"].tolist() == [t, t]
+        assert out["elapsed_steps"].tolist() == [t, t]
         assert out["truncated"].all().item() == (t == max_steps), t
         assert out["done"].all().item() == (t == max_steps), t
         assert not out["terminated"].any()
@@ -151,7 +154,8 @@ def test_explicit_key_blocks_and_is_picked_up_by_action():
     assert not out["has_key"].item() and out["reward"].item() == 0.0
     got = step(env, PICKUP)
     assert position(env) == (1, 4)
-    assert got["has_key"].item() and got["event"].item() == 1 and got["reward"].item() == 1.0
+    assert got["has_key"].item() and got["event"].item() == TaskEvent.KEY
+    assert got["reward"].item() == 1.0
     assert step(env, PICKUP)["reward"].item() == 0.0, "the key is picked up once"
     step(env, SOUTH)
     assert position(env) == (1, 5), "the key's cell is free once the key is held"
@@ -173,7 +177,7 @@ def test_explicit_door_toggle_needs_the_key_and_adjacency():
     assert not step(env, TOGGLE)["door_open"].item(), "(2, 3) is not next to the door"
     step(env, NORTH)
     opened = step(env, TOGGLE)
-    assert opened["door_open"].item() and opened["event"].item() == 2
+    assert opened["door_open"].item() and opened["event"].item() == TaskEvent.DOOR
     assert opened["reward"].item() == 1.0 and position(env) == (2, 2)
     step(env, EAST)
     assert position(env) == (3, 2)

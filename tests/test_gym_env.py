@@ -12,7 +12,7 @@ from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_hrl  # noqa: F401  (registers the ids)
-from torchrl_hrl.envs import KeyDoorTreasureGymEnv, RegionCompression
+from torchrl_hrl.envs import Action, KeyDoorTreasureGymEnv, RegionCompression, TaskEvent
 
 REGISTERED = [
     ("torchrl_hrl/KeyDoorTreasure-8x8-v0", {}, 8),
@@ -48,10 +48,10 @@ def test_reset_seed_is_deterministic_and_unseeded_reset_keeps_the_layout():
 def test_step_returns_gymnasium_types():
     env = KeyDoorTreasureGymEnv(size=8)
     env.reset(seed=0)
-    obs, reward, terminated, truncated, info = env.step(1)
+    obs, reward, terminated, truncated, info = env.step(Action.EAST)
     assert env.observation_space.contains(obs)
     assert isinstance(reward, float) and isinstance(terminated, bool)
-    assert isinstance(truncated, bool) and info["event"] in (0, 1, 2, 3)
+    assert isinstance(truncated, bool) and info["event"] in set(TaskEvent)
 
 
 def test_render_modes():
@@ -79,7 +79,7 @@ def test_bad_arguments():
     env = KeyDoorTreasureGymEnv(size=8)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="^action must be in"):
-        env.step(4)  # pickup does not exist in the contact mode
+        env.step(Action.PICKUP)  # pickup does not exist in the contact mode
 
 
 @pytest.mark.parametrize("compressed", [False, True])

@@ -1,5 +1,6 @@
-"""Key-Door-Treasure environments and the region compression."""
+"""Key-Door-Treasure environments, their action/event/stage codes, and the region compression."""
 
+from torchrl_hrl.envs.codes import Action, Stage, TaskEvent
 from torchrl_hrl.envs.compression import RegionCompression, StateCompression
 from torchrl_hrl.envs.connected_compression import ConnectedRegionCompression, block_parts
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
@@ -10,13 +11,16 @@ from torchrl_hrl.envs.shortest_path import grid_distances, start_cost_map
 register_envs()
 
 __all__ = [
+    "Action",
     "ConnectedRegionCompression",
     "KeyDoorTreasureConfig",
     "KeyDoorTreasureDynamics",
     "KeyDoorTreasureEnv",
     "KeyDoorTreasureGymEnv",
     "RegionCompression",
+    "Stage",
     "StateCompression",
+    "TaskEvent",
     "block_parts",
     "grid_distances",
     "register_envs",

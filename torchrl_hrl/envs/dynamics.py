@@ -11,16 +11,13 @@ from dataclasses import dataclass
 
 import torch
 
+from torchrl_hrl.envs.codes import Action, TaskEvent
 from torchrl_hrl.envs.shortest_path import start_cost_map
 
-#: Moves in action order: north (y - 1), east (x + 1), south (y + 1), west (x - 1).
+#: Cell offsets of the moves, indexed by :class:`~torchrl_hrl.envs.codes.Action`.
 MOVE_DX = (0, 1, 0, -1)
 MOVE_DY = (-1, 0, 1, 0)
-NUM_MOVES = 4
-PICKUP, TOGGLE = 4, 5
-
-#: Values of the ``event`` observation.
-EVENT_NONE, EVENT_KEY, EVENT_DOOR, EVENT_GOAL = 0, 1, 2, 3
+NUM_MOVES = len(MOVE_DX)
 
 INTERACTIONS = ("contact", "explicit")
 LAYOUTS = ("per_run", "per_episode")
@@ -68,7 +65,7 @@ class KeyDoorTreasureConfig:
 
     @property
     def num_actions(self) -> int:
-        return NUM_MOVES + (2 if self.interaction == "explicit" else 0)
+        return len(Action) if self.interaction == "explicit" else NUM_MOVES
 
 
 class KeyDoorTreasureDynamics:
@@ -77,7 +74,9 @@ class KeyDoorTreasureDynamics:
     Layout per grid: ``wall_col`` (inner wall column, in ``[2, size - 3]``), ``door_row`` (in
     ``[1, size - 3]``, as MiniGrid's DoorKey draws it), ``key_x, key_y`` and the start cell, all
     in the left room; the goal is the bottom-right interior cell ``(size - 2, size - 2)``.
-    ``start_x, start_y`` always hold the current episode's start cell.
+    ``start_x, start_y`` always hold the current episode's start cell; ``step_count`` (the env's
+    ``elapsed_steps`` observation; the attribute keeps its name, which checkpoints store) counts
+    the steps of the current episode.
     Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed and
     number of grids give the same layouts and trajectories (draws are batched: grid 0 of four
     grids does not get the layout of a lone grid with the same seed).
@@ -194,7 +193,7 @@ class KeyDoorTreasureDynamics:
         self.has_key.masked_fill_(mask, False)
         self.door_open.masked_fill_(mask, False)
         self.step_count.masked_fill_(mask, 0)
-        self.event.masked_fill_(mask, EVENT_NONE)
+        self.event.masked_fill_(mask, TaskEvent.NONE)
 
     def is_wall(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Outer ring, or the inner wall column anywhere but the door row."""
@@ -206,7 +205,8 @@ class KeyDoorTreasureDynamics:
         """Advance every grid by one action.
 
         Returns ``(reward, terminated, truncated)``, float ``[n]`` and bool ``[n]`` twice; the
-        task event of the step is left in ``self.event``.
+        task event of the step (a :class:`~torchrl_hrl.envs.codes.TaskEvent` value) is left in
+        ``self.event``.
         """
         cfg = self.config
         n_actions = cfg.num_actions
@@ -233,8 +233,8 @@ class KeyDoorTreasureDynamics:
             bumped = blocked & is_move
             key_near = (self.x - self.key_x).abs() + (self.y - self.key_y).abs() == 1
             door_near = (self.x - self.wall_col).abs() + (self.y - self.door_row).abs() == 1
-            picks = (action == PICKUP) & key_near & ~self.has_key
-            opens = (action == TOGGLE) & door_near & self.has_key & ~self.door_open
+            picks = (action == Action.PICKUP) & key_near & ~self.has_key
+            opens = (action == Action.TOGGLE) & door_near & self.has_key & ~self.door_open
         moves = is_move & ~blocked
         self.x.copy_(torch.where(moves, tx, self.x))
         self.y.copy_(torch.where(moves, ty, self.y))
@@ -242,9 +242,10 @@ class KeyDoorTreasureDynamics:
         self.door_open |= opens
         goal = (self.x == cfg.size - 2) & (self.y == cfg.size - 2)
 
-        event = torch.where(goal, EVENT_GOAL, torch.where(opens, EVENT_DOOR, picks.long()))
+        event = torch.where(picks, TaskEvent.KEY, TaskEvent.NONE)
+        event = torch.where(goal, TaskEvent.GOAL, torch.where(opens, TaskEvent.DOOR, event))
         self.event.copy_(event)
-        reward = (event > 0).float()
+        reward = (event != TaskEvent.NONE).float()
         if cfg.bump_penalty:
             reward = reward - cfg.bump_penalty * bumped.float()
         self.step_count += 1
@@ -295,7 +296,7 @@ class KeyDoorTreasureDynamics:
 
     @property
     def stage(self) -> torch.Tensor:
-        """0 need key, 1 need door, 2 door open (the door opens only with the key)."""
+        """:class:`~torchrl_hrl.envs.codes.Stage` values: the door opens only with the key."""
         return self.has_key.long() + self.door_open.long()
 
     @property

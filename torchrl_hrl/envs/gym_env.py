@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from torchrl_hrl.envs.codes import Stage
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb
 
@@ -26,8 +27,11 @@ class KeyDoorTreasureGymEnv(gym.Env):
     :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureDynamics`), so for the same seed the two
     produce the same layouts and trajectories. ``reset(seed=s)`` reseeds and redraws the layout;
     without a seed the layout is kept (``layout="per_run"``). Observation: a ``Dict`` of
-    ``position`` (x, y), ``has_key``, ``door_open`` and ``stage``. Keyword arguments are those
-    of :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
+    ``position`` (x, y), ``has_key``, ``door_open`` and ``stage`` (a
+    :class:`~torchrl_hrl.envs.codes.Stage` value); actions are
+    :class:`~torchrl_hrl.envs.codes.Action` values and ``info["event"]`` a
+    :class:`~torchrl_hrl.envs.codes.TaskEvent` value. Keyword arguments are those of
+    :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -47,7 +51,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
             position=spaces.Box(0, size - 1, shape=(2,), dtype=np.int64),
             has_key=spaces.Discrete(2),
             door_open=spaces.Discrete(2),
-            stage=spaces.Discrete(3),
+            stage=spaces.Discrete(len(Stage)),
         )
         self._everything = torch.ones(1, dtype=torch.bool)
 

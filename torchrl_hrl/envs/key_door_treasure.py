@@ -1,4 +1,4 @@
-"""Key-Door-Treasure as a batched TorchRL environment: ``B`` grids in one tensor env."""
+"""Key-Door-Treasure as a TorchRL environment: ``B`` grids in one tensor env, or one unbatched."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_hrl.envs.codes import Stage, TaskEvent
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb
 
@@ -17,46 +18,84 @@ from torchrl_hrl.envs.rendering import render_ascii, render_rgb
 class KeyDoorTreasureEnv(EnvBase):
     """Key-Door-Treasure gridworld (MiniGrid DoorKey semantics), ``B`` grids stepped at once.
 
-    **Description.** A square grid of side ``size`` (outer wall ring included). An inner wall
-    column splits it into two rooms and holds one locked door. The key and the agent start in the
-    left room; the treasure (goal) is the bottom-right interior cell. The agent must pick up the
-    key, open the door and reach the goal. Every grid of the batch is advanced by the same tensor
-    operations (no Python loop over grids) on any torch device.
+    **Description**
 
-    **Action Space.** ``Categorical(4)``: 0 north (y - 1), 1 east (x + 1), 2 south (y + 1),
-    3 west (x - 1). With ``interaction="explicit"``: ``Categorical(6)`` adding 4 pickup (the key
-    in a 4-adjacent cell) and 5 toggle (the locked door in a 4-adjacent cell, key held). With
-    probability ``slip`` (0.2) the executed action is drawn uniformly from the action set.
+    A square grid of side ``size`` (outer wall ring included). An inner wall column splits it
+    into two rooms and holds one locked door. The key and the agent start in the left room; the
+    treasure (goal) is the bottom-right interior cell. The agent must pick up the key, open the
+    door and reach the goal. Every grid of the batch is advanced by the same tensor operations
+    (no Python loop over grids) on any torch device. ``batch_size=()`` gives one unbatched grid.
 
-    **Observation.** ``position`` int64 ``[B, 2]`` as ``(x, y)`` with ``(0, 0)`` the top-left
-    wall; ``has_key`` and ``door_open`` bool ``[B]``; ``stage`` int64 ``[B]`` (0 need key,
-    1 need door, 2 door open); ``step_count`` int64 ``[B]``; ``event`` int64 ``[B]``, the task
-    event of the last step (0 none, 1 key, 2 door, 3 goal); ``optimal_steps`` int64 ``[B]``,
-    the fewest actions that solve the current episode from its start (a per-layout table filled
-    by breadth-first search when layouts are drawn). No image is computed unless
-    :meth:`render` is called.
+    **Action Space**
 
-    **Rewards.** +1 on picking up the key, +1 on opening the door, +1 on reaching the goal
-    (episode return at most 3); minus ``bump_penalty`` (default 0) for a blocked move.
+    ``Categorical(4)``, or ``Categorical(6)`` with ``interaction="explicit"``; the values are
+    :class:`~torchrl_hrl.envs.codes.Action`. With probability ``slip`` (0.2) the executed action
+    is drawn uniformly from the action set.
 
-    **Termination.** ``terminated`` when the goal is reached; ``truncated`` after ``max_steps``
-    (300) steps. Grids are reset independently through the ``"_reset"`` mask.
+    ===  ======  ===================================================================
+    Num  Name    Action
+    ===  ======  ===================================================================
+    0    NORTH   move to ``(x, y - 1)``
+    1    EAST    move to ``(x + 1, y)``
+    2    SOUTH   move to ``(x, y + 1)``
+    3    WEST    move to ``(x - 1, y)``
+    4    PICKUP  explicit only: pick up the key in a 4-adjacent cell
+    5    TOGGLE  explicit only: open the locked door in a 4-adjacent cell, key held
+    ===  ======  ===================================================================
 
-    **Registered Configurations** (gymnasium, single grid, see
-    :mod:`torchrl_hrl.envs.gym_env`): ``torchrl_hrl/KeyDoorTreasure-8x8-v0``,
-    ``torchrl_hrl/KeyDoorTreasure-16x16-v0``, and ``torchrl_hrl/KeyDoorTreasure-v0`` taking
-    ``size=``.
+    **Observation**
 
-    **Differences from MiniGrid DoorKey.** No agent direction and no partial view: four
-    absolute moves instead of turn/forward. The key is picked up and the door opened on contact
-    (walking onto the key; walking into the locked door with the key opens it and the agent
-    stays put) unless ``interaction="explicit"``. Rewards are +1 per sub-goal, not a single
-    time-discounted reward at the goal. Actions slip with probability 0.2. The layout is drawn
-    once per seed (``layout="per_run"``) unless ``layout="per_episode"``.
+    Shapes for ``batch_size=(B,)``; with ``batch_size=()`` the leading ``B`` is absent. No image
+    is computed unless :meth:`render` is called.
+
+    =================  =====  ==========  =======================================================
+    key                dtype  shape       meaning
+    =================  =====  ==========  =======================================================
+    ``position``       int64  ``[B, 2]``  agent cell ``(x, y)``, ``(0, 0)`` the top-left wall
+    ``has_key``        bool   ``[B]``     the key is carried
+    ``door_open``      bool   ``[B]``     the door is open
+    ``stage``          int64  ``[B]``     :class:`~torchrl_hrl.envs.codes.Stage`: 0 need key,
+                                          1 need door, 2 door open
+    ``elapsed_steps``  int64  ``[B]``     steps taken in the current episode (not
+                                          ``step_count``, which torchrl's ``StepCounter`` writes)
+    ``event``          int64  ``[B]``     :class:`~torchrl_hrl.envs.codes.TaskEvent` of the last
+                                          step: 0 none, 1 key, 2 door, 3 goal
+    ``optimal_steps``  int64  ``[B]``     fewest actions that solve the episode from its start (a
+                                          per-layout breadth-first search table, slip ignored)
+    =================  =====  ==========  =======================================================
+
+    **Rewards**
+
+    +1 on picking up the key, +1 on opening the door, +1 on reaching the goal (episode return at
+    most 3); minus ``bump_penalty`` (default 0) for a blocked move. ``reward`` is float32
+    ``[B, 1]``.
+
+    **Termination**
+
+    ``terminated`` when the goal is reached; ``truncated`` after ``max_steps`` (300) steps
+    (``done``, ``terminated``, ``truncated`` bool ``[B, 1]``). Grids are reset independently
+    through the ``"_reset"`` mask.
+
+    **Registered Configurations**
+
+    Gymnasium, single grid (see :mod:`torchrl_hrl.envs.gym_env`):
+
+    - ``torchrl_hrl/KeyDoorTreasure-8x8-v0``
+    - ``torchrl_hrl/KeyDoorTreasure-16x16-v0``
+    - ``torchrl_hrl/KeyDoorTreasure-v0`` (takes ``size=``)
+
+    **Differences from MiniGrid DoorKey**
+
+    No agent direction and no partial view: four absolute moves instead of turn/forward. The key
+    is picked up and the door opened on contact (walking onto the key; walking into the locked
+    door with the key opens it and the agent stays put) unless ``interaction="explicit"``.
+    Rewards are +1 per sub-goal, not a single time-discounted reward at the goal. Actions slip
+    with probability 0.2. The layout is drawn once per seed (``layout="per_run"``) unless
+    ``layout="per_episode"``.
 
     Args:
         size: grid side, walls included, >= 5.
-        batch_size: ``(B,)``; the number of grids.
+        batch_size: ``()`` (one unbatched grid) or ``(B,)`` (``B`` grids); an int means ``(B,)``.
         slip, max_steps, interaction, layout, share_layout, fixed_start, bump_penalty: see
             :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
         device: torch device of all tensors.
@@ -64,12 +103,26 @@ class KeyDoorTreasureEnv(EnvBase):
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
+        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv
         >>> env = KeyDoorTreasureEnv(size=8, batch_size=(256,), seed=0)
         >>> check_env_specs(env)
         >>> rollout = env.rollout(10)
         >>> rollout["next", "position"].shape
         torch.Size([256, 10, 2])
         >>> print(env.render())  # doctest: +SKIP
+
+        One unbatched grid (``batch_size=()``), driven with a named action:
+
+        >>> import torch
+        >>> from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, Stage
+        >>> env = KeyDoorTreasureEnv(size=8, batch_size=(), slip=0.0, seed=0)
+        >>> td = env.reset()
+        >>> td["position"].shape, bool(td["stage"] == Stage.NEED_KEY)
+        (torch.Size([2]), True)
+        >>> td["action"] = torch.tensor(Action.SOUTH)
+        >>> nxt = env.step(td)["next"]
+        >>> nxt["elapsed_steps"], nxt["reward"].shape
+        (tensor(1), torch.Size([1]))
     """
 
     _supports_set_state = False
@@ -90,8 +143,8 @@ class KeyDoorTreasureEnv(EnvBase):
         seed: int | None = None,
     ) -> None:
         batch_size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
-        if len(batch_size) != 1 or batch_size[0] < 1:
-            raise ValueError(f"batch_size must be (B,) with B >= 1, got {tuple(batch_size)}")
+        if len(batch_size) > 1 or (batch_size and batch_size[0] < 1):
+            raise ValueError(f"batch_size must be () or (B,) with B >= 1, got {tuple(batch_size)}")
         self.config = KeyDoorTreasureConfig(
             size=size,
             slip=slip,
@@ -103,7 +156,9 @@ class KeyDoorTreasureEnv(EnvBase):
             bump_penalty=bump_penalty,
         )
         super().__init__(device=device, batch_size=batch_size)
-        self.dynamics = KeyDoorTreasureDynamics(self.config, batch_size[0], device=self.device)
+        # an unbatched env steps one grid and drops its batch dimension at the boundary
+        num_grids = batch_size.numel()
+        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids, device=self.device)
         self._make_specs()
         if seed is not None:
             self.set_seed(seed)
@@ -115,9 +170,11 @@ class KeyDoorTreasureEnv(EnvBase):
             position=Bounded(0, size - 1, shape=(*shape, 2), dtype=torch.long, device=dev),
             has_key=flag,
             door_open=flag.clone(),
-            stage=Categorical(3, shape=shape, dtype=torch.long, device=dev),
-            step_count=Bounded(0, self.config.max_steps, shape=shape, dtype=torch.long, device=dev),
-            event=Categorical(4, shape=shape, dtype=torch.long, device=dev),
+            stage=Categorical(len(Stage), shape=shape, dtype=torch.long, device=dev),
+            elapsed_steps=Bounded(
+                0, self.config.max_steps, shape=shape, dtype=torch.long, device=dev
+            ),
+            event=Categorical(len(TaskEvent), shape=shape, dtype=torch.long, device=dev),
             optimal_steps=Bounded(0, size**3, shape=shape, dtype=torch.long, device=dev),
             shape=shape,
             device=dev,
@@ -130,49 +187,53 @@ class KeyDoorTreasureEnv(EnvBase):
         )
 
     def _observation(self) -> dict[str, torch.Tensor]:
+        """The dynamics' observation tensors, shaped ``[num_grids, ...]``."""
         dyn = self.dynamics
         return {
             "position": dyn.position,
             "has_key": dyn.has_key.clone(),
             "door_open": dyn.door_open.clone(),
             "stage": dyn.stage,
-            "step_count": dyn.step_count.clone(),
+            "elapsed_steps": dyn.step_count.clone(),
             "event": dyn.event.clone(),
             "optimal_steps": dyn.optimal_steps(),
         }
 
+    def _to_env(self, entries: dict[str, torch.Tensor]) -> TensorDictBase:
+        """Entries shaped ``[num_grids, ...]`` as a TensorDict of the env's batch size."""
+        td = TensorDict(entries, batch_size=(self.dynamics.num_grids,), device=self.device)
+        return td.reshape(self.batch_size)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.dynamics.num_grids
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if mask is None:
-            mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+            mask = torch.ones(n, dtype=torch.bool, device=self.device)
         else:
-            mask = mask.reshape(self.batch_size)
+            mask = mask.reshape(n)
         self.dynamics.reset(mask)
-        done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
+        done = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
+        return self._to_env(
             {
                 **self._observation(),
                 "done": done,
                 "terminated": done.clone(),
                 "truncated": done.clone(),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
+            }
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        reward, terminated, truncated = self.dynamics.step(tensordict.get("action"))
+        action = tensordict.get("action").reshape(self.dynamics.num_grids)
+        reward, terminated, truncated = self.dynamics.step(action)
         terminated, truncated = terminated.unsqueeze(-1), truncated.unsqueeze(-1)
-        return TensorDict(
+        return self._to_env(
             {
                 **self._observation(),
                 "reward": reward.unsqueeze(-1),
                 "done": terminated | truncated,
                 "terminated": terminated,
                 "truncated": truncated,
-            },
-            batch_size=self.batch_size,
-            device=self.device,
+            }
         )
 
     def _set_seed(self, seed: int | None) -> None:
@@ -183,8 +244,11 @@ class KeyDoorTreasureEnv(EnvBase):
             self.dynamics.seed(seed)
 
     def optimal_steps(self) -> torch.Tensor:
-        """Fewest actions start -> key -> door -> goal for each grid's layout and episode start."""
-        return self.dynamics.optimal_steps()
+        """Fewest actions start -> key -> door -> goal for each grid's layout and episode start.
+
+        Shaped like the env's batch (``[B]``, or ``[]`` when unbatched).
+        """
+        return self.dynamics.optimal_steps().reshape(self.batch_size)
 
     def render(self, index: int = 0, mode: str = "ascii", tile: int = 16) -> str | np.ndarray:
         """Picture of grid ``index``: ``mode="ascii"`` (str) or ``"rgb_array"`` (uint8 HxWx3)."""

@@ -46,7 +46,7 @@ class EpisodeLog:
         )
         columns = {
             "task_reward": task_reward,
-            "steps": nxt.get("step_count")[b_index, t_index],
+            "steps": nxt.get("elapsed_steps")[b_index, t_index],
             "optimal_steps": nxt.get("optimal_steps")[b_index, t_index],
             "solved": terminated.long(),
         }
