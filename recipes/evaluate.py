@@ -22,7 +22,9 @@ import torch  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
+from torchrl_hrl.envs import TaskEvent  # noqa: E402
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb  # noqa: E402
+from torchrl_hrl.modules import OptionKind  # noqa: E402
 from torchrl_hrl.trainers import evaluate, load_agent  # noqa: E402
 
 TILE = 16
@@ -30,23 +32,27 @@ TILE = 16
 
 def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str], int]:
     """One greedy episode: RGB frames, ASCII frames, a caption per frame, and the region size."""
-    config, agent = load_agent(run_dir, num_envs=1)
-    dynamics = agent.base_env.dynamics
+    config, agent, env = load_agent(run_dir, num_envs=1)
+    dynamics = env.base_env.dynamics
     frames, texts, captions = (
         [render_rgb(dynamics, 0, TILE)],
         [render_ascii(dynamics, 0)],
         ["start"],
     )
     registry = agent.registry
-    events = {1: "pick up the key", 2: "open the door", 3: "reach the goal"}
+    events = {
+        TaskEvent.KEY: "pick up the key",
+        TaskEvent.DOOR: "open the door",
+        TaskEvent.GOAL: "reach the goal",
+    }
 
     def describe(option: int) -> str:
         kind, region = int(registry.kind[option]), int(registry.start_region[option])
         target = int(registry.target[option])
-        if kind == 1:
+        if kind == OptionKind.NAVIGATION:
             return f"option {option}: region {region} -> {target}"
-        if kind == 2:
-            return f"option {option}: {events[target]} in region {region}"
+        if kind == OptionKind.TASK:
+            return f"option {option}: {events[TaskEvent(target)]} in region {region}"
         return f"option {option}: explore region {region}"
 
     def capture(env, td) -> None:
@@ -55,7 +61,7 @@ def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str
         captions.append(f"step {int(td['elapsed_steps'][0])}, {describe(int(td['option'][0]))}")
 
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        rollout = agent.env.rollout(config.env.max_steps, agent.policy, callback=capture)
+        rollout = env.rollout(config.env.max_steps, agent.policy, callback=capture)
     # the rollout stops at the episode's last step before calling back: draw it too
     last = rollout[0, -1]
     frames.append(render_rgb(dynamics, 0, TILE))

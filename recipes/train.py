@@ -4,6 +4,7 @@
     python recipes/train.py env=kdt16 worker=multihead seed=3
     python recipes/train.py -m env=kdt8,kdt16 worker=separate,multihead seed=0,1,2,3,4
     python recipes/train.py resume=runs/kdt8-separate-seed0    # continue a killed run
+    python recipes/train.py collector.kind=multisync collector.workers=2  # two env processes
 
 Every run directory gets episodes.csv (one row per episode), summary.json, logs/ and
 checkpoint.pt. Config groups: env, worker, manager, loss, replay, collector, logger (see
@@ -40,7 +41,7 @@ def main(cfg: DictConfig) -> dict:
     torch.set_num_threads(1)
     run_dir = Path(config.resume) if config.resume else Path(HydraConfig.get().runtime.output_dir)
     try:
-        trainer = HRLTrainer(config, run_dir)
+        trainer = HRLTrainer.from_config(config, run_dir)
     except CheckpointError as error:  # resume=<dir> with a missing, corrupt or other run's file
         print(f"checkpoint error: {error}", file=sys.stderr)
         sys.exit(2)

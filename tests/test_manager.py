@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_hrl.modules import OptionRegistry, TabularManager, completed_options
+from torchrl_hrl.modules import OptionRegistry, TabularManager
 
 
 def state(stage, region, *, needs_option, option=None):
@@ -210,7 +210,7 @@ def test_completed_options_reads_ended_transitions_of_a_batch():
         },
         batch_size=shape,
     )
-    done = completed_options(batch)
+    done = TabularManager(OptionRegistry(num_regions=4, capacity=16)).completed_options(batch)
     assert done.batch_size == (3,)
     assert done["option"].tolist() == [11, 13, 15]
     assert done["duration"].tolist() == [2, 4, 6]

@@ -1,6 +1,6 @@
 """Replay for the workers: the prioritised SIL buffer and HER-style option relabelling."""
 
-from torchrl_hrl.data.option_relabeling import STORED_KEYS, OptionSegmentRelabeler
+from torchrl_hrl.data.option_relabeling import OptionSegmentRelabeler
 from torchrl_hrl.data.prioritized_sampler import TorchPrioritizedSampler
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
 from torchrl_hrl.data.sil_buffer import (
@@ -10,7 +10,6 @@ from torchrl_hrl.data.sil_buffer import (
 )
 
 __all__ = [
-    "STORED_KEYS",
     "OptionSegmentRelabeler",
     "TorchPrioritizedSampler",
     "make_prioritized_sampler",

@@ -17,49 +17,35 @@ collector batches to flat transitions, and the prioritised buffer stays a plain
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torch import Tensor
 
+from torchrl_hrl import keys
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
+from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.modules.option_rewards import (
     DEFAULT_OPTION_REWARDS,
     OptionRewards,
     option_outcome,
 )
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK, OptionRegistry
-
-ROOT_KEYS = (
-    "local_cell",
-    "option",
-    "action",
-    "region",
-    "stage",
-    "option_start_region",
-    "option_start_stage",
-)
-NEXT_KEYS = (
-    "local_cell",
-    "option",
-    "region",
-    "stage",
-    "event",
-    "worker_reward",
-    "option_end",
-    "option_terminated",
-)
-STORED_KEYS = (*ROOT_KEYS, *(("next", key) for key in NEXT_KEYS))
+from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK, OptionKind, OptionRegistry
 
 
-class OptionSegmentRelabeler:
+class OptionSegmentRelabeler(SetKeysMixin):
     """Turns ``[B, T]`` collector batches into flat transitions for the SIL buffer.
 
     Each env row is cut into option segments at ``("next", "option_end")``. A row's unfinished
     last segment is kept and completed by the next batch, so nothing is lost at batch
     boundaries; segments never cross an episode end because an option ends with its episode.
+    Rows are the batch's rows in order, or, when the batch holds ``env_row`` (the row's global
+    index, as :class:`~torchrl_hrl.trainers.factories.EnvRowIndex` writes it), those ids: then a
+    batch may hold any subset of the rows, e.g. one worker's of an asynchronous collector.
     Every finished segment is written as:
 
     - itself, under its own option id (exploration segments are not: exploration is never
@@ -73,7 +59,7 @@ class OptionSegmentRelabeler:
 
     The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
     :class:`~torchrl_hrl.modules.OptionTermination` rewards with. Every written transition
-    carries the keys of :data:`STORED_KEYS` with ``option`` and ``("next", "option")`` set to the
+    carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")`` set to the
     id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return from that step
     to the end of the segment (computed vectorised, once, when the segment is written), and
     ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the acted option.
@@ -90,6 +76,7 @@ class OptionSegmentRelabeler:
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.data import OptionSegmentRelabeler
         >>> from torchrl_hrl.modules import OptionRegistry
         >>> registry = OptionRegistry(num_regions=4, capacity=16)
         >>> nav = registry.register_navigation(torch.tensor([0]), torch.tensor([1]))
@@ -106,10 +93,36 @@ class OptionSegmentRelabeler:
         ...              "option_terminated": torch.tensor([[[True]]])}}, [1, 1])
         >>> written = OptionSegmentRelabeler(registry)(batch)
         >>> written["option"].tolist(), written["sil_return"].squeeze(-1).tolist()
-        ([0, 1], [-0.10000000149011612, 0.800000011920929])
+        ([4, 5], [-0.10000000149011612, 0.800000011920929])
         >>> registry.navigation_id(torch.tensor(0), torch.tensor(2)).item()
-        1
+        5
     """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read and written by :class:`OptionSegmentRelabeler` (change with ``set_keys``).
+
+        Stored from the root: ``local_cell``, ``option``, ``action``, ``region``, ``stage``,
+        ``option_start_region``, ``option_start_stage``; from ``"next"``: ``local_cell``,
+        ``option``, ``region``, ``stage``, ``event``, ``worker_reward``, ``option_end``,
+        ``option_terminated``. Written: ``sil_return`` and ``relabeled``. Read when present:
+        ``env_row``.
+        """
+
+        local_cell: NestedKey = keys.LOCAL_CELL
+        option: NestedKey = keys.OPTION
+        action: NestedKey = keys.ACTION
+        region: NestedKey = keys.REGION
+        stage: NestedKey = keys.STAGE
+        option_start_region: NestedKey = keys.OPTION_START_REGION
+        option_start_stage: NestedKey = keys.OPTION_START_STAGE
+        event: NestedKey = keys.EVENT
+        worker_reward: NestedKey = keys.WORKER_REWARD
+        option_end: NestedKey = keys.OPTION_END
+        option_terminated: NestedKey = keys.OPTION_TERMINATED
+        sil_return: NestedKey = keys.SIL_RETURN
+        relabeled: NestedKey = keys.RELABELED
+        env_row: NestedKey = keys.ENV_ROW
 
     def __init__(
         self,
@@ -129,6 +142,16 @@ class OptionSegmentRelabeler:
         self.rewards = rewards
         self._carry: TensorDictBase | None = None
         self._carry_valid: Tensor | None = None
+
+    @property
+    def stored_keys(self) -> tuple[NestedKey, ...]:
+        """The keys every written transition carries (besides ``sil_return``, ``relabeled``)."""
+        k = self.tensor_keys
+        root = (k.local_cell, k.option, k.action, k.region, k.stage)
+        root += (k.option_start_region, k.option_start_stage)
+        nxt = (k.local_cell, k.option, k.region, k.stage, k.event)
+        nxt += (k.worker_reward, k.option_end, k.option_terminated)
+        return (*root, *(("next", key) for key in nxt))
 
     def reset(self) -> None:
         """Forgets the unfinished segments (call it when the env rows restart out of band)."""
@@ -162,20 +185,23 @@ class OptionSegmentRelabeler:
             raise ValueError(
                 f"batch must have batch dims [B, T] (env rows, time), got {tuple(batch.shape)}."
             )
-        data, valid = self._with_carry(batch.select(*STORED_KEYS))
-        end = data["next", "option_end"].squeeze(-1) & valid
+        k = self.tensor_keys
+        row = batch.get(k.env_row, None)
+        rows = None if row is None else row[:, 0]
+        data, valid = self._with_carry(batch.select(*self.stored_keys), rows)
+        end = data["next", k.option_end].squeeze(-1) & valid
         steps_to_end = steps_to_segment_end(end)
         finished = valid & (steps_to_end < end.shape[-1])
         position = torch.arange(end.shape[-1], device=end.device)
-        at_end = _SegmentEnds(data, (position + steps_to_end).clamp_max(end.shape[-1] - 1))
-        if (finished & (at_end.option != data["option"])).any():
+        at_end = _SegmentEnds(data, (position + steps_to_end).clamp_max(end.shape[-1] - 1), k)
+        if (finished & (at_end.option != data[k.option])).any():
             raise ValueError(
                 "the option changed without ('next', 'option_end'): the env rows restarted out "
                 "of band (e.g. a rollout that resets); call reset() after such a restart."
             )
-        self._keep_unfinished(data, valid & ~finished)
+        self._keep_unfinished(data, valid & ~finished, rows)
 
-        returns = segment_returns(data["next", "worker_reward"].squeeze(-1), end, self.gamma)
+        returns = segment_returns(data["next", k.worker_reward].squeeze(-1), end, self.gamma)
         trained = finished & (self.registry.kind[at_end.option] != EXPLORATION)
         moved = finished & (at_end.next_region != at_end.start_region)
         navigation = _ids_where(
@@ -194,34 +220,50 @@ class OptionSegmentRelabeler:
         ]
         return self._write(data, returns, trained, relabels)
 
-    def _with_carry(self, batch: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
+    def _with_carry(
+        self, batch: TensorDictBase, rows: Tensor | None
+    ) -> tuple[TensorDictBase, Tensor]:
         """Prepends each row's unfinished segment (right-aligned, padded at the front)."""
-        rows = batch.shape[0]
+        num_rows = batch.shape[0] if rows is None else int(rows.max()) + 1
         if self._carry is None:
             width = self.max_option_steps
-            self._carry = torch.zeros_like(batch[:, :1]).expand(rows, width).clone()
-            self._carry_valid = torch.zeros(rows, width, dtype=torch.bool, device=batch.device)
-        if self._carry.shape[0] != rows:
+            self._carry = torch.zeros_like(batch[:, :1]).expand(num_rows, width).clone()
+            self._carry_valid = torch.zeros(num_rows, width, dtype=torch.bool, device=batch.device)
+        held = self._carry.shape[0]
+        if rows is None and held != num_rows:
             raise ValueError(
-                f"batch has {rows} env rows but the held-over segments come from "
-                f"{self._carry.shape[0]}; call reset() when the number of envs changes."
+                f"batch has {num_rows} env rows but the held-over segments come from {held}; "
+                "call reset() when the number of envs changes."
             )
+        if num_rows > held:  # a row id not seen before: room for it
+            extra = num_rows - held
+            self._carry = torch.cat(
+                [self._carry, torch.zeros_like(self._carry[:1]).expand(extra, -1).clone()]
+            )
+            self._carry_valid = torch.cat(
+                [self._carry_valid, self._carry_valid[:1].expand(extra, -1).logical_and(False)]
+            )
+        carry = self._carry if rows is None else self._carry[rows]
+        carry_valid = self._carry_valid if rows is None else self._carry_valid[rows]
         valid = torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
-        return torch.cat([self._carry, batch], 1), torch.cat([self._carry_valid, valid], 1)
+        return torch.cat([carry, batch], 1), torch.cat([carry_valid, valid], 1)
 
-    def _keep_unfinished(self, data: TensorDictBase, unfinished: Tensor) -> None:
+    def _keep_unfinished(self, data: TensorDictBase, unfinished: Tensor, rows: Tensor | None):
         width = self.max_option_steps
         if unfinished[:, :-width].any():
             raise ValueError(
                 f"an option ran more than max_option_steps={width} steps without "
                 "('next', 'option_end'); use the step limit of OptionTermination."
             )
-        self._carry = data[:, -width:].clone()
-        self._carry_valid = unfinished[:, -width:].clone()
+        if rows is None:
+            self._carry = data[:, -width:].clone()
+            self._carry_valid = unfinished[:, -width:].clone()
+        else:
+            self._carry[rows] = data[:, -width:]
+            self._carry_valid[rows] = unfinished[:, -width:]
 
-    @staticmethod
     def _write(
-        data: TensorDictBase, returns: Tensor, own: Tensor, relabels: list[_Relabel]
+        self, data: TensorDictBase, returns: Tensor, own: Tensor, relabels: list[_Relabel]
     ) -> TensorDictBase:
         """Flat transitions: the steps in ``own`` as they are, then those of every relabel under
         its option. One gather of all the stored keys, then the rewritten columns."""
@@ -233,12 +275,13 @@ class OptionSegmentRelabeler:
             values = [own_values, *(getattr(relabel, field) for relabel in relabels)]
             return torch.cat([value[mask] for value, mask in zip(values, masks)])
 
-        reward = data["next", "worker_reward"].squeeze(-1)
-        out.set("option", column(data["option"], "option"))
-        out.set(("next", "option"), column(data["next", "option"], "option"))
-        out.set(("next", "worker_reward"), column(reward, "reward").unsqueeze(-1))
-        out.set("sil_return", column(returns, "returns").unsqueeze(-1))
-        out.set("relabeled", column(torch.zeros_like(own), "mask"))
+        k = self.tensor_keys
+        reward = data["next", k.worker_reward].squeeze(-1)
+        out.set(k.option, column(data[k.option], "option"))
+        out.set(("next", k.option), column(data["next", k.option], "option"))
+        out.set(("next", k.worker_reward), column(reward, "reward").unsqueeze(-1))
+        out.set(k.sil_return, column(returns, "returns").unsqueeze(-1))
+        out.set(k.relabeled, column(torch.zeros_like(own), "mask"))
         return out
 
     def _relabel(
@@ -249,7 +292,7 @@ class OptionSegmentRelabeler:
         at_end: _SegmentEnds,
         mask: Tensor,
         new_option: Tensor,
-        new_kind: int,
+        new_kind: OptionKind,
         new_target: Tensor,
     ) -> _Relabel:
         """The steps in ``mask`` rewritten as steps of ``new_option`` of ``new_kind``.
@@ -271,7 +314,7 @@ class OptionSegmentRelabeler:
 
         old = bonus(self.registry.kind[at_end.option], self.registry.target[at_end.option])
         change = bonus(torch.full_like(new_option, new_kind), new_target) - old
-        reward = data["next", "worker_reward"].squeeze(-1) + torch.where(
+        reward = data["next", self.tensor_keys.worker_reward].squeeze(-1) + torch.where(
             steps_to_end == 0, change, 0.0
         )
         new_returns = returns + self.gamma**steps_to_end * change
@@ -298,13 +341,13 @@ def _ids_where(mask: Tensor, register, *args: Tensor) -> Tensor:
 class _SegmentEnds:
     """Per position, what happened at the last step of its segment."""
 
-    def __init__(self, data: TensorDictBase, end_index: Tensor) -> None:
+    def __init__(self, data: TensorDictBase, end_index: Tensor, k) -> None:
         def at_end(key) -> Tensor:
             return data.get(key).gather(1, end_index)
 
-        self.option = at_end("option")
-        self.start_region = at_end("option_start_region")
-        self.region = at_end("region")
-        self.stage = at_end("stage")
-        self.next_region = at_end(("next", "region"))
-        self.event = at_end(("next", "event"))
+        self.option = at_end(k.option)
+        self.start_region = at_end(k.option_start_region)
+        self.region = at_end(k.region)
+        self.stage = at_end(k.stage)
+        self.next_region = at_end(("next", k.region))
+        self.event = at_end(("next", k.event))

@@ -2,24 +2,44 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, NUM_STAGES, OptionRegistry
-
-OPTION_STATE_KEYS = (
-    "option",
-    "option_start_region",
-    "option_start_stage",
-    "option_steps",
-    "option_return",
-)
+from torchrl_hrl import keys
+from torchrl_hrl.keys import SetKeysMixin
+from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, OptionRegistry
 
 
-class TabularManager(TensorDictModuleBase):
+@dataclass
+class OptionStateKeys:
+    """Names of the option state a hierarchical policy carries from step to step (written by
+    the manager, advanced in ``"next"`` by :class:`~torchrl_hrl.modules.OptionTermination`)."""
+
+    option: NestedKey = keys.OPTION
+    option_start_region: NestedKey = keys.OPTION_START_REGION
+    option_start_stage: NestedKey = keys.OPTION_START_STAGE
+    option_steps: NestedKey = keys.OPTION_STEPS
+    option_return: NestedKey = keys.OPTION_RETURN
+
+    def names(self) -> list[NestedKey]:
+        """The five keys, in field order."""
+        return [getattr(self, field.name) for field in fields(OptionStateKeys)]
+
+
+class MissingOptionStateError(KeyError):
+    """The policy ran on a tensordict without the option state its env must provide."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class TabularManager(SetKeysMixin, TensorDictModuleBase):
     """Chooses options over the task SMDP with a Q-table of shape ``[stages, regions, capacity]``.
 
     Where the previous option ended (``option_end``, root key after ``step_mdp``) or the episode
@@ -31,7 +51,15 @@ class TabularManager(TensorDictModuleBase):
     Under a non-random exploration type (``set_exploration_type(ExplorationType.DETERMINISTIC)``
     and the like) it acts greedily and avoids exploration options unless nothing else is available.
 
-    The Q-table and the ``episodes`` counter (set by the trainer, it drives epsilon) are buffers.
+    The Q-table and the ``episodes`` counter (set by the trainer, it drives epsilon) are buffers,
+    so they reach a collector's workers with the policy weights. The manager never registers
+    options: every region has its exploration option from the start, and everything else is
+    discovered on the learner (:class:`~torchrl_hrl.modules.OptionDiscovery`).
+
+    A tensordict without the option state (an env built without
+    :func:`~torchrl_hrl.modules.option_state_primer` and
+    :class:`~torchrl_hrl.modules.OptionTermination`) raises :class:`MissingOptionStateError`
+    naming the missing keys.
 
     Args:
         registry (OptionRegistry): the options and their availability.
@@ -43,12 +71,13 @@ class TabularManager(TensorDictModuleBase):
         epsilon_decay (float): per-episode factor of epsilon. Defaults to 0.95.
         epsilon_min (float): floor of epsilon. Defaults to 0.005.
         reference_update (bool): reproduce the thesis code's update (bootstrap from the intended
-            target region, no duration, stage before the option, no terminal); ALGORITHM.md §3.
+            target region, no duration, stage before the option, no terminal); docs/METHOD.md §3.
             Defaults to ``False``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.modules import OptionRegistry, TabularManager
         >>> registry = OptionRegistry(num_regions=4, capacity=16)
         >>> manager = TabularManager(registry)
         >>> td = TensorDict({
@@ -61,8 +90,21 @@ class TabularManager(TensorDictModuleBase):
         ...     "option_steps": torch.ones(2, dtype=torch.long),
         ...     "option_return": torch.ones(2)}, batch_size=[2])
         >>> manager(td)["option"]  # the exploration options of regions 0 and 3
-        tensor([0, 1])
+        tensor([0, 3])
     """
+
+    @dataclass
+    class _AcceptedKeys(OptionStateKeys):
+        """Keys read and written by :class:`TabularManager` (change with ``set_keys``): the
+        option state of :class:`OptionStateKeys`, and ``stage``, ``region``, ``is_init``
+        (torchrl's ``InitTracker``), ``option_end`` (``OptionTermination``), ``terminated``
+        (the env's, read by :meth:`completed_options`)."""
+
+        stage: NestedKey = keys.STAGE
+        region: NestedKey = keys.REGION
+        is_init: NestedKey = keys.IS_INIT
+        option_end: NestedKey = keys.OPTION_END
+        terminated: NestedKey = keys.TERMINATED
 
     q_table: Tensor
     episodes: Tensor
@@ -95,10 +137,9 @@ class TabularManager(TensorDictModuleBase):
         self.epsilon_decay = epsilon_decay
         self.epsilon_min = epsilon_min
         self.reference_update = reference_update
-        self.in_keys = ["stage", "region", "is_init", "option_end", *OPTION_STATE_KEYS]
-        self.out_keys = list(OPTION_STATE_KEYS)
+        self._keys_changed()
         self.register_buffer(
-            "q_table", torch.zeros(NUM_STAGES, registry.num_regions, registry.capacity)
+            "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
         )
         self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
 
@@ -107,23 +148,43 @@ class TabularManager(TensorDictModuleBase):
         """``max(epsilon_min, epsilon_init * epsilon_decay ** episodes)``."""
         return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(self.episodes))
 
+    def _keys_changed(self) -> None:
+        k = self.tensor_keys
+        self.state_keys = OptionStateKeys(*k.names())
+        self.in_keys = [k.stage, k.region, k.is_init, k.option_end, *self.state_keys.names()]
+        self.out_keys = self.state_keys.names()
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        needs_option = tensordict.get("is_init") | tensordict.get("option_end")
-        needs_option = needs_option.squeeze(-1)
+        k = self.tensor_keys
+        is_init, option_end = tensordict.get(k.is_init, None), tensordict.get(k.option_end, None)
+        if is_init is None or option_end is None:
+            raise self._missing(tensordict)
+        needs_option = (is_init | option_end).squeeze(-1)
         if not needs_option.any():
             return tensordict
-        stage = tensordict.get("stage")[needs_option]
-        region = tensordict.get("region")[needs_option]
+        stage, region = tensordict.get(k.stage, None), tensordict.get(k.region, None)
+        state = [tensordict.get(key, None) for key in self.out_keys]
+        if stage is None or region is None or any(value is None for value in state):
+            raise self._missing(tensordict)
+        stage, region = stage[needs_option], region[needs_option]
         chosen = self._choose(stage, region)
         new_values = (chosen, region, stage, torch.zeros_like(stage), torch.zeros(stage.shape))
-        for key, new_value in zip(OPTION_STATE_KEYS, new_values):
-            value = tensordict.get(key)
+        for key, value, new_value in zip(self.out_keys, state, new_values):
             tensordict.set(key, value.masked_scatter(needs_option, new_value.to(value)))
         return tensordict
 
+    def _missing(self, tensordict: TensorDictBase) -> MissingOptionStateError:
+        present = set(tensordict.keys(include_nested=True))
+        missing = [key for key in self.in_keys if key not in present]
+        return MissingOptionStateError(
+            f"TabularManager needs {missing} in its input tensordict. Build the env as "
+            "TransformedEnv(env, Compose(<compression>, InitTracker(), "
+            "option_state_primer(env.batch_size), OptionTermination())), e.g. with "
+            "torchrl_hrl.trainers.make_env; docs/ARCHITECTURE.md shows the stack."
+        )
+
     def _choose(self, stage: Tensor, region: Tensor) -> Tensor:
         """Epsilon-greedy (or greedy) options for a flat batch of manager states."""
-        self.registry.register_exploration(region)
         # Ids are handed out consecutively: columns past the discovered ones are never available.
         num_options = self.registry.num_options
         available = self.registry.available[stage, region, :num_options]
@@ -179,29 +240,28 @@ class TabularManager(TensorDictModuleBase):
         q_flat.add_(self.alpha * error_sum / count.clamp_min(1.0))
         return td_error
 
+    def completed_options(self, batch: TensorDictBase) -> TensorDict:
+        """The options that ended in a collector batch, as keyword arguments of :meth:`update`.
 
-def completed_options(batch: TensorDictBase) -> TensorDict:
-    """The options that ended in a collector batch, as keyword arguments of :meth:`update`.
-
-    Reads the transitions where ``("next", "option_end")`` is set; the terminal flag is the env's
-    ``("next", "terminated")`` (no bootstrap after the goal; truncation bootstraps). Typical use:
-    ``manager.update(**completed_options(batch))``.
-    """
-    nxt = batch.get("next")
-    ended = nxt.get("option_end").squeeze(-1)
-    return TensorDict(
-        {
-            "stage": nxt.get("option_start_stage")[ended],
-            "region": nxt.get("option_start_region")[ended],
-            "option": nxt.get("option")[ended],
-            "option_return": nxt.get("option_return")[ended],
-            "duration": nxt.get("option_steps")[ended],
-            "next_stage": nxt.get("stage")[ended],
-            "next_region": nxt.get("region")[ended],
-            "terminal": nxt.get("terminated").squeeze(-1)[ended],
-        },
-        batch_size=[int(ended.sum())],
-    )
+        Reads the transitions where ``("next", option_end)`` is set; the terminal flag is the
+        env's ``("next", terminated)`` (no bootstrap after the goal; truncation bootstraps).
+        Typical use: ``manager.update(**manager.completed_options(batch))``.
+        """
+        k, nxt = self.tensor_keys, batch.get("next")
+        ended = nxt.get(k.option_end).squeeze(-1)
+        return TensorDict(
+            {
+                "stage": nxt.get(k.option_start_stage)[ended],
+                "region": nxt.get(k.option_start_region)[ended],
+                "option": nxt.get(k.option)[ended],
+                "option_return": nxt.get(k.option_return)[ended],
+                "duration": nxt.get(k.option_steps)[ended],
+                "next_stage": nxt.get(k.stage)[ended],
+                "next_region": nxt.get(k.region)[ended],
+                "terminal": nxt.get(k.terminated).squeeze(-1)[ended],
+            },
+            batch_size=[int(ended.sum())],
+        )
 
 
 def _uniform_choice(mask: Tensor) -> Tensor:

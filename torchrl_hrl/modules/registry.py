@@ -5,51 +5,81 @@ once the transition it names has been observed. Every per-option tensor of the p
 manager's Q-table columns, the workers' batched parameters) is indexed by the ids this registry
 hands out, so its capacity is fixed at construction and a discovered option is *activated*, never
 appended: shapes stay constant and checkpoints always load.
+
+The registry has one owner, the learner: options are discovered from collected batches
+(:class:`~torchrl_hrl.modules.OptionDiscovery`, the relabeller) in the process that built it,
+and reach the acting side (a collector's workers) as state, through the policy's weights. A copy
+in another process, or one whose buffers sit on the ``meta`` device (the stateless policy a
+multi-process collector ships to its workers), refuses to register anything.
 """
 
 from __future__ import annotations
 
+import enum
+import os
+
 import torch
 from torch import Tensor, nn
 
-EXPLORATION = 0
-NAVIGATION = 1
-TASK = 2
-UNUSED = -1
 
-NUM_STAGES = 3
-NUM_EVENTS = 3
+class OptionKind(enum.IntEnum):
+    """What an option does; ``UNUSED`` marks a free id."""
+
+    UNUSED = -1
+    EXPLORATION = 0  # acts at random in its region; one per region, never trained
+    NAVIGATION = 1  # z -> z': reach the neighbouring region z'
+    TASK = 2  # (z, event): cause a task event inside z
+
+
+EXPLORATION = OptionKind.EXPLORATION
+NAVIGATION = OptionKind.NAVIGATION
+TASK = OptionKind.TASK
+UNUSED = OptionKind.UNUSED
+
+
+class RegistryOwnershipError(RuntimeError):
+    """An option was registered outside the process that owns the registry."""
 
 
 class OptionRegistry(nn.Module):
     """Discovers options from batches of transitions and maps them to ids.
 
-    Three kinds of options exist: one exploration option per discovered region (kind 0), a
-    navigation option ``z -> z'`` once a move from region ``z`` into ``z'`` was seen (kind 1), and a
-    task option ``(z, event)`` once a task event (1 key, 2 door, 3 goal) happened in ``z`` (kind 2).
-    Navigation and exploration options of region ``z`` are available in every stage of ``z``; a task
-    option only in the stage it was observed in.
+    Three kinds of options (:class:`OptionKind`) exist: one exploration option per region,
+    registered at construction with ids ``0 .. num_regions - 1`` so that the acting side always
+    has an option to run in a region it has not been seen in; a navigation option ``z -> z'`` once
+    a move from region ``z`` into ``z'`` was seen; and a task option ``(z, event)`` once a task
+    event (``1 .. num_events``) happened in ``z``. Navigation and exploration options of region
+    ``z`` are available in every stage of ``z``; a task option only in the stage it was observed
+    in.
 
     All state lives in registered buffers, so ``state_dict()`` / ``load_state_dict()`` round-trip.
     Every method is vectorised: it takes tensors of any batch shape and returns ids of that shape.
     New options get consecutive ids in order of discovery; inside one call they are sorted by
-    kind (exploration, navigation, task as in :meth:`observe`) and then by (region, target).
+    kind (navigation, task as in :meth:`observe`) and then by (region, target).
     Ids are never reused.
 
     Args:
         num_regions (int): number of regions of the compression.
-        capacity (int): maximum number of options; exceeding it raises ``RuntimeError``.
+        capacity (int): maximum number of options, at least ``num_regions``; exceeding it raises
+            ``RuntimeError``.
+
+    Keyword Args:
+        num_stages (int): task stages of the manager's state. Defaults to ``3``.
+        num_events (int): task events (ids ``1 .. num_events``; 0 is none). Defaults to ``3``.
 
     Examples:
         >>> import torch
+        >>> from torchrl_hrl.modules import OptionRegistry
         >>> registry = OptionRegistry(num_regions=4, capacity=16)
+        >>> registry.num_options  # the four exploration options
+        4
         >>> registry.observe(
         ...     region=torch.tensor([0, 0]), next_region=torch.tensor([1, 0]),
         ...     stage=torch.tensor([0, 0]), event=torch.tensor([0, 1]))
-        >>> registry.num_options  # explore 0, explore 1, navigation 0 -> 1, task (0, key)
-        4
+        >>> registry.num_options  # and navigation 0 -> 1, task (0, key)
+        6
         >>> registry.navigation_id(torch.tensor(0), torch.tensor(1))
-        tensor(2)
+        tensor(4)
     """
 
     kind: Tensor
@@ -63,14 +93,26 @@ class OptionRegistry(nn.Module):
     available: Tensor
     count: Tensor
 
-    def __init__(self, *, num_regions: int, capacity: int) -> None:
+    def __init__(
+        self, *, num_regions: int, capacity: int, num_stages: int = 3, num_events: int = 3
+    ) -> None:
         super().__init__()
         if num_regions < 1:
             raise ValueError(f"num_regions must be >= 1, got {num_regions}.")
-        if capacity < 1:
-            raise ValueError(f"capacity must be >= 1, got {capacity}.")
+        if capacity < num_regions:
+            raise ValueError(
+                f"capacity must be >= num_regions={num_regions} (one exploration option per "
+                f"region), got {capacity}."
+            )
+        if num_stages < 1 or num_events < 0:
+            raise ValueError(
+                f"num_stages must be >= 1 and num_events >= 0, got {num_stages}, {num_events}."
+            )
         self.num_regions = num_regions
         self.capacity = capacity
+        self.num_stages = num_stages
+        self.num_events = num_events
+        self._owner_pid = os.getpid()
 
         def unset(*shape: int) -> Tensor:
             return torch.full(shape, UNUSED, dtype=torch.long)
@@ -81,12 +123,13 @@ class OptionRegistry(nn.Module):
         self.register_buffer("task_stage", unset(capacity))
         self.register_buffer("active", torch.zeros(capacity, dtype=torch.bool))
         self.register_buffer("navigation_ids", unset(num_regions, num_regions))
-        self.register_buffer("task_ids", unset(num_regions, NUM_EVENTS + 1))
+        self.register_buffer("task_ids", unset(num_regions, num_events + 1))
         self.register_buffer("explore_ids", unset(num_regions))
         self.register_buffer(
-            "available", torch.zeros(NUM_STAGES, num_regions, capacity, dtype=torch.bool)
+            "available", torch.zeros(num_stages, num_regions, capacity, dtype=torch.bool)
         )
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
+        self.register_exploration(torch.arange(num_regions))
 
     @property
     def num_options(self) -> int:
@@ -107,8 +150,8 @@ class OptionRegistry(nn.Module):
 
     def register_task(self, region: Tensor, stage: Tensor, event: Tensor) -> Tensor:
         """Registers task options ``(region, event)`` observed in ``stage``; returns their ids."""
-        if ((event < 1) | (event > NUM_EVENTS)).any():
-            raise ValueError(f"register_task needs events in 1..{NUM_EVENTS}.")
+        if ((event < 1) | (event > self.num_events)).any():
+            raise ValueError(f"register_task needs events in 1..{self.num_events}.")
         return self._register(TASK, self.task_ids, region, event, stage=stage)
 
     def observe(self, region: Tensor, next_region: Tensor, stage: Tensor, event: Tensor) -> None:
@@ -116,13 +159,29 @@ class OptionRegistry(nn.Module):
 
         ``stage`` is the task stage before the transition and ``event`` the task event it caused.
         """
-        self.register_exploration(torch.cat([region.reshape(-1), next_region.reshape(-1)]))
         moved = region != next_region
         if moved.any():
             self.register_navigation(region[moved], next_region[moved])
         happened = event > 0
         if happened.any():
             self.register_task(region[happened], stage[happened], event[happened])
+
+    def _check_owner(self) -> None:
+        if self.count.is_meta:
+            raise RegistryOwnershipError(
+                "OptionRegistry has its buffers on the meta device: this is the stateless copy "
+                "of the policy that a multi-process collector ships to its workers. Options are "
+                "discovered on the learner from collected batches (OptionDiscovery); workers "
+                "receive them with the policy weights (collector.update_policy_weights_())."
+            )
+        if os.getpid() != self._owner_pid:
+            raise RegistryOwnershipError(
+                f"OptionRegistry was built in process {self._owner_pid} (the learner, which owns "
+                f"option discovery) and cannot register options in process {os.getpid()}. Keep "
+                "OptionTermination and the compression on the env side and run OptionDiscovery "
+                "on collected batches in the learner; collector workers receive the registry "
+                "with the policy weights (collector.update_policy_weights_())."
+            )
 
     def navigation_id(self, start: Tensor, target: Tensor) -> Tensor:
         """Id of the navigation option ``start -> target``, -1 where it is not discovered."""
@@ -137,9 +196,15 @@ class OptionRegistry(nn.Module):
         return self.explore_ids[region]
 
     def _register(
-        self, kind: int, table: Tensor, start: Tensor, second: Tensor, stage: Tensor | None = None
+        self,
+        kind: OptionKind,
+        table: Tensor,
+        start: Tensor,
+        second: Tensor,
+        stage: Tensor | None = None,
     ) -> Tensor:
         """Gives ids to the missing ``table[start, second]`` entries, writing ``table`` in place."""
+        self._check_owner()
         ids = table[start, second]
         missing = ids < 0
         if not missing.any():
@@ -151,7 +216,7 @@ class OptionRegistry(nn.Module):
             raise RuntimeError(
                 f"OptionRegistry is full: {first} options registered, {keys.numel()} new ones need "
                 f"more than its capacity of {self.capacity}. Raise OptionRegistry(capacity=...), "
-                f"the `manager.capacity` key of the recipe config."
+                "the `manager.capacity` key of the recipe config."
             )
         new_ids = torch.arange(first, first + keys.numel(), device=keys.device)
         new_start, new_second = keys // width, keys % width
@@ -159,14 +224,14 @@ class OptionRegistry(nn.Module):
         self.kind[new_ids] = kind
         self.start_region[new_ids] = new_start
         self.active[new_ids] = True
-        if kind == EXPLORATION:
+        if kind is EXPLORATION:
             self.available[:, new_start, new_ids] = True
-        elif kind == NAVIGATION:
+        elif kind is NAVIGATION:
             self.target[new_ids] = new_second
             self.available[:, new_start, new_ids] = True
         else:
             # The stage of a task option is the one of its first observation in this batch.
-            new_stage = torch.full_like(keys, NUM_STAGES).scatter_reduce(
+            new_stage = torch.full_like(keys, self.num_stages).scatter_reduce(
                 0, inverse, stage[missing], reduce="amin"
             )
             self.target[new_ids] = new_second

@@ -21,11 +21,14 @@ from dataclasses import dataclass
 
 import torch
 from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor, ValueOperator
 
+from torchrl_hrl import keys
+from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.modules.option_networks import StackedMLP
-from torchrl_hrl.modules.registry import EXPLORATION, NUM_STAGES, OptionRegistry
+from torchrl_hrl.modules.registry import EXPLORATION, OptionRegistry
 
 ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
@@ -100,14 +103,15 @@ class OptionNetwork(nn.Module):
         self.registry = registry
         self.config = config
         self.num_cells = num_cells
-        in_features = num_cells + (NUM_STAGES if config.use_stage else 0)
-        self.num_inputs = num_cells * (NUM_STAGES if config.use_stage else 1)
+        num_stages = self.num_stages = registry.num_stages
+        in_features = num_cells + (num_stages if config.use_stage else 0)
+        self.num_inputs = num_cells * (num_stages if config.use_stage else 1)
         # With the stage, every input value as the positions of its ones, [cell, num_cells +
-        # stage], numbered cell * NUM_STAGES + stage; without it the one-hot cells in order.
+        # stage], numbered cell * num_stages + stage; without it the one-hot cells in order.
         positions = None
         if config.use_stage:
-            cells = torch.arange(num_cells).repeat_interleave(NUM_STAGES).unsqueeze(-1)
-            stages = num_cells + torch.arange(NUM_STAGES).repeat(num_cells).unsqueeze(-1)
+            cells = torch.arange(num_cells).repeat_interleave(num_stages).unsqueeze(-1)
+            stages = num_cells + torch.arange(num_stages).repeat(num_cells).unsqueeze(-1)
             positions = torch.cat([cells, stages], -1)
         self.register_buffer("input_positions", positions, persistent=False)
         trunk_count = {
@@ -191,7 +195,9 @@ class OptionNetwork(nn.Module):
             values = self.head.forward_blocks(self._table_hidden(options), options)
             values = values.masked_fill(self._is_exploration(options).view(-1, 1, 1), 0.0)
             value_index = (
-                local_cell * NUM_STAGES + stage.reshape(-1) if self.config.use_stage else local_cell
+                local_cell * self.num_stages + stage.reshape(-1)
+                if self.config.use_stage
+                else local_cell
             )
             out = values.flatten(0, 1).index_select(0, inverse * self.num_inputs + value_index)
         return out.reshape(*batch_shape, out.shape[-1])
@@ -238,29 +244,50 @@ class _OptionValue(_TensorOutputs, ValueOperator):
     """``ValueOperator`` of an :class:`OptionNetwork`."""
 
 
-class OptionWorkers(nn.Module):
+class OptionWorkers(SetKeysMixin, nn.Module):
     """The workers as standard TorchRL modules: :attr:`actor` and :attr:`value`.
 
     :attr:`actor` is a :class:`~torchrl.modules.ProbabilisticActor` (categorical over
     ``num_actions``) writing ``action`` and ``action_log_prob``; :attr:`value` a
     :class:`~torchrl.modules.ValueOperator` writing ``state_value``. Both read ``local_cell``,
     ``option`` (and ``stage`` when ``config.use_stage``), so TorchRL losses train them unchanged.
+    ``set_keys`` renames any of these keys; build the losses after it (it rebuilds the two
+    wrappers around the same networks).
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
         >>> registry = OptionRegistry(num_regions=4, capacity=16)
         >>> registry.register_navigation(torch.tensor([0, 0]), torch.tensor([1, 2]))
-        tensor([0, 1])
+        tensor([4, 5])
         >>> workers = OptionWorkers(registry, WorkerConfig(architecture="multihead"),
         ...                         num_cells=16, num_actions=4)
         >>> workers.parameter_count()
         {'policy': 1608, 'value': 1218}
         >>> td = TensorDict(
-        ...     {"local_cell": torch.tensor([3, 7]), "option": torch.tensor([0, 1])}, [2])
+        ...     {"local_cell": torch.tensor([3, 7]), "option": torch.tensor([4, 5])}, [2])
         >>> sorted(workers.value(workers.actor(td)).keys())
         ['action', 'action_log_prob', 'local_cell', 'logits', 'option', 'state_value']
     """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the workers (change with ``set_keys``).
+
+        Attributes:
+            local_cell: the one-hot input's index. option: the running option's id.
+            stage: the task stage (read with ``use_stage``). logits, action, action_log_prob:
+            the actor's outputs. state_value: the critic's output.
+        """
+
+        local_cell: NestedKey = keys.LOCAL_CELL
+        option: NestedKey = keys.OPTION
+        stage: NestedKey = keys.STAGE
+        logits: NestedKey = keys.LOGITS
+        action: NestedKey = keys.ACTION
+        action_log_prob: NestedKey = keys.ACTION_LOG_PROB
+        state_value: NestedKey = keys.STATE_VALUE
 
     def __init__(
         self,
@@ -271,22 +298,31 @@ class OptionWorkers(nn.Module):
         num_actions: int,
     ) -> None:
         super().__init__()
-        in_keys = ["local_cell", "option"] + (["stage"] if config.use_stage else [])
+        self.config = config
 
         def network(out_features: int) -> OptionNetwork:
             return OptionNetwork(registry, config, num_cells=num_cells, out_features=out_features)
 
+        self._wrap(network(num_actions), network(1))
+
+    def _wrap(self, policy_network: OptionNetwork, value_network: OptionNetwork) -> None:
+        k = self.tensor_keys
+        in_keys = [k.local_cell, k.option] + ([k.stage] if self.config.use_stage else [])
         self.actor = ProbabilisticActor(
-            _OptionModule(network(num_actions), in_keys=in_keys, out_keys=["logits"]),
-            in_keys=["logits"],
-            out_keys=["action"],
+            _OptionModule(policy_network, in_keys=in_keys, out_keys=[k.logits]),
+            in_keys=[k.logits],
+            out_keys=[k.action],
             distribution_class=torch.distributions.Categorical,
             # The logits are finite by construction and the actions are the actor's own; the
             # checks would add half the cost of the distribution to every loss and step.
             distribution_kwargs={"validate_args": False},
             return_log_prob=True,
+            log_prob_key=k.action_log_prob,
         )
-        self.value = _OptionValue(network(1), in_keys=in_keys)
+        self.value = _OptionValue(value_network, in_keys=in_keys, out_keys=[k.state_value])
+
+    def _keys_changed(self) -> None:
+        self._wrap(self.policy_network, self.value_network)
 
     @property
     def policy_network(self) -> OptionNetwork:

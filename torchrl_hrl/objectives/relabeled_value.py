@@ -11,6 +11,8 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, dispatch_value_estimator, distance_loss
 
+from torchrl_hrl import keys
+
 _REDUCTIONS = ("none", "mean", "sum")
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 
@@ -81,10 +83,10 @@ class RelabeledValueLoss(LossModule):
 
         advantage: NestedKey = "advantage"
         value_target: NestedKey = "value_target"
-        value: NestedKey = "state_value"
-        reward: NestedKey = "worker_reward"
-        done: NestedKey = "option_end"
-        terminated: NestedKey = "option_terminated"
+        value: NestedKey = keys.STATE_VALUE
+        reward: NestedKey = keys.WORKER_REWARD
+        done: NestedKey = keys.OPTION_END
+        terminated: NestedKey = keys.OPTION_TERMINATED
         priority_weight: NestedKey = "priority_weight"
 
     default_keys = _AcceptedKeys

@@ -17,6 +17,8 @@ from tensordict.nn import (
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
+from torchrl_hrl import keys
+
 _REDUCTIONS = ("none", "mean", "sum")
 
 
@@ -95,10 +97,10 @@ class SILLoss(LossModule):
                 ``PrioritizedSampler`` (and by ours). Defaults to ``"priority_weight"``.
         """
 
-        action: NestedKey = "action"
+        action: NestedKey = keys.ACTION
         sample_log_prob: NestedKey | None = None
-        sil_return: NestedKey = "sil_return"
-        value: NestedKey = "state_value"
+        sil_return: NestedKey = keys.SIL_RETURN
+        value: NestedKey = keys.STATE_VALUE
         priority_weight: NestedKey = "priority_weight"
 
         def __post_init__(self):

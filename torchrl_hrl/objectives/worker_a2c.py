@@ -6,6 +6,8 @@ from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from torchrl.objectives import A2CLoss
 from torchrl.objectives.utils import ValueEstimators
 
+from torchrl_hrl import keys
+
 
 def make_worker_a2c_loss(
     actor_network: ProbabilisticTensorDictSequential,
@@ -65,6 +67,8 @@ def make_worker_a2c_loss(
         critic_coeff=critic_coeff,
         loss_critic_type=loss_critic_type,
     )
-    loss.set_keys(reward="worker_reward", done="option_end", terminated="option_terminated")
+    loss.set_keys(
+        reward=keys.WORKER_REWARD, done=keys.OPTION_END, terminated=keys.OPTION_TERMINATED
+    )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
     return loss

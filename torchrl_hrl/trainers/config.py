@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from torchrl_hrl.modules.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
 
 
@@ -88,7 +89,7 @@ class ManagerConfig:
     success_reward: float = 0.8  # worker reward for reaching the target region
     wrong_region_reward: float = -0.1  # worker reward for leaving into another region
     task_reward: float = 1.0  # worker reward for the task event a task option aims for
-    reference_update: bool = False  # reproduce the thesis code's SMDP update (ALGORITHM.md §3)
+    reference_update: bool = False  # reproduce the thesis code's SMDP update (docs/METHOD.md §3)
 
     def __post_init__(self) -> None:
         if self.capacity is not None:
@@ -119,8 +120,9 @@ class LossConfig:
     # <= 6-step option (docs/FIDELITY.md has the measured effect), 0.9 does
     gamma: float = 0.9
     gae_lambda: float = 0.95  # GAE lambda of the A2C update (the thesis code used 1-step TD)
-    # A2C entropy bonus; 0.001, not ALGORITHM.md's 0.01: training episodes act by sampling the
-    # workers, and 0.01 keeps them visibly random (docs/FIDELITY.md has the measured effect)
+    # A2C entropy bonus; 0.001, not the usual 0.01 (docs/METHOD.md §5.1): training episodes act
+    # by sampling the workers, and 0.01 keeps them visibly random (docs/FIDELITY.md has the
+    # measured effect)
     entropy_coeff: float = 0.001
     critic_coeff: float = 0.5  # A2C value-loss weight
     sil_policy_coeff: float = 1.0  # SIL loss weight
@@ -175,6 +177,11 @@ class CollectorConfig:
     # updates per this many steps; 4 rather than the thesis's 6 "steps per iteration"
     # (docs/FIDELITY.md has the measured effect)
     steps_per_batch: int = 4
+    # "single" (one process; a resumed run continues exactly), "multisync" (workers processes,
+    # one batch of all of them per update) or "multiasync" (each worker's batch as it comes;
+    # not reproducible)
+    kind: str = "single"
+    workers: int = 2  # processes of a multi-process collector; must divide env.num_envs
 
     def __post_init__(self) -> None:
         _check(
@@ -183,6 +190,13 @@ class CollectorConfig:
             "must be >= 1",
             self.steps_per_batch,
         )
+        _check(
+            self.kind in COLLECTOR_KINDS,
+            "collector.kind",
+            f"must be one of {COLLECTOR_KINDS}",
+            self.kind,
+        )
+        _check(self.workers >= 1, "collector.workers", "must be >= 1", self.workers)
 
 
 @dataclass
@@ -221,6 +235,13 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check(self.episodes >= 1, "episodes", "must be >= 1", self.episodes)
+        if self.collector.kind != "single":
+            _check(
+                self.env.num_envs % self.collector.workers == 0,
+                "collector.workers",
+                f"must divide env.num_envs={self.env.num_envs} (each worker steps as many grids)",
+                self.collector.workers,
+            )
         _check(
             self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0", self.checkpoint_every
         )

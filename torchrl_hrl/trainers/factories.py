@@ -1,0 +1,270 @@
+"""Factories of a run's parts from a :class:`TrainConfig`: env, agent, losses, replay, collector.
+
+The env side (:func:`make_env`) holds no learner state: the base env, the compression, torchrl's
+``InitTracker``, the option-state primer and the stateless ``OptionTermination``. Everything
+that learns or discovers (:func:`make_agent`) lives in the learner process; a multi-process
+collector (:func:`make_collector`) builds one env per worker from :func:`make_env` and receives
+the registry, the Q-table and the worker networks as policy weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
+from torchrl.envs.utils import ExplorationType
+
+from torchrl_hrl import keys
+from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
+from torchrl_hrl.envs import (
+    ConnectedRegionCompression,
+    KeyDoorTreasureConfig,
+    KeyDoorTreasureEnv,
+    RegionCompression,
+)
+from torchrl_hrl.envs.compression import StateCompression
+from torchrl_hrl.modules import (
+    HierarchicalPolicy,
+    OptionDiscovery,
+    OptionRegistry,
+    OptionRewards,
+    OptionTermination,
+    OptionWorkers,
+    TabularManager,
+    WorkerReward,
+    option_state_primer,
+)
+from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
+from torchrl_hrl.trainers.config import TrainConfig
+
+ENV_ROW = keys.ENV_ROW
+
+# Seeds of the env streams of collector workers 1, 2, ... (worker 0 uses the run's seed as is,
+# so a single-process run is unchanged); the layout is always drawn from the run's seed.
+_STREAM_SEED_STRIDE = 1_000_003
+
+
+# ------------------------------------------------------------------------------------ env side
+def make_compression(config: TrainConfig) -> StateCompression:
+    """The compression of ``config.env`` (stateless; the connected one reads the env's walls)."""
+    compression_class = {"tiles": RegionCompression, "connected": ConnectedRegionCompression}
+    return compression_class[config.env.compression](
+        size=config.env.size, region_size=config.env.region_size
+    )
+
+
+class EnvRowIndex(Transform):
+    """Writes ``env_row`` int64 ``[B]``: the global index of each grid over all collector
+    workers (``first_row + b``), so batches of an asynchronous collector, which come from one
+    worker at a time, can be matched to their rows."""
+
+    def __init__(self, first_row: int) -> None:
+        super().__init__(in_keys=[], out_keys=[ENV_ROW])
+        self.first_row = first_row
+
+    def _rows(self, tensordict: TensorDictBase) -> torch.Tensor:
+        (rows,) = tensordict.batch_size
+        return torch.arange(self.first_row, self.first_row + rows, device=tensordict.device)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict.set(ENV_ROW, self._rows(next_tensordict))
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[ENV_ROW] = Unbounded(
+            shape=observation_spec.shape, dtype=torch.long, device=observation_spec.device
+        )
+        return observation_spec
+
+
+def make_env(
+    config: TrainConfig, *, num_envs: int | None = None, stream: int = 0
+) -> TransformedEnv:
+    """The env stack of one actor: ``num_envs`` grids sharing the layout drawn from
+    ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
+
+    Transforms, in order: compression, ``InitTracker``, option-state primer,
+    ``OptionTermination``, and ``EnvRowIndex`` (rows ``stream * num_envs + b``). Picklable
+    through ``functools.partial``, as multi-process collectors need.
+    """
+    env_cfg, manager_cfg = config.env, config.manager
+    num_envs = num_envs or env_cfg.num_envs
+    base_env = KeyDoorTreasureEnv(
+        size=env_cfg.size,
+        batch_size=(num_envs,),
+        slip=env_cfg.slip,
+        max_steps=env_cfg.max_steps,
+        interaction=env_cfg.interaction,
+        layout=env_cfg.layout,
+        share_layout=True,
+        fixed_start=env_cfg.fixed_start,
+        bump_penalty=env_cfg.bump_penalty,
+        device=config.device,
+        seed=config.seed,
+    )
+    if stream > 0:  # same layout, another stream of slips and starts
+        base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
+    transforms = Compose(
+        make_compression(config),
+        InitTracker(),
+        option_state_primer(batch_size=(num_envs,)),
+        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
+        EnvRowIndex(first_row=stream * num_envs),
+    )
+    return TransformedEnv(base_env, transforms)
+
+
+# ---------------------------------------------------------------------------------- learner side
+@dataclass
+class Agent:
+    """The learner's parts: the registry that owns discovery, the policy, and the two batch
+    labellers that need the registry (discovery and the worker reward)."""
+
+    registry: OptionRegistry
+    manager: TabularManager
+    workers: OptionWorkers
+    policy: HierarchicalPolicy
+    discovery: OptionDiscovery
+    worker_reward: WorkerReward
+
+
+def make_agent(config: TrainConfig) -> Agent:
+    """Registry, manager, workers and policy (on ``config.device``), plus the labellers."""
+    manager_cfg = config.manager
+    compression = make_compression(config)
+    registry = OptionRegistry(
+        num_regions=compression.num_regions,
+        capacity=manager_cfg.option_capacity(compression.num_regions),
+    )
+    manager = TabularManager(
+        registry,
+        alpha=manager_cfg.alpha,
+        gamma=manager_cfg.gamma,
+        epsilon_init=manager_cfg.epsilon_init,
+        epsilon_decay=manager_cfg.epsilon_decay,
+        epsilon_min=manager_cfg.epsilon_min,
+        reference_update=manager_cfg.reference_update,
+    )
+    env_rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
+    workers = OptionWorkers(
+        registry,
+        config.worker,
+        num_cells=compression.cells_per_region,
+        num_actions=env_rules.num_actions,
+    )
+    policy = HierarchicalPolicy(manager, workers.actor).to(config.device)
+    return Agent(
+        registry=registry,
+        manager=manager,
+        workers=workers.to(config.device),
+        policy=policy,
+        discovery=OptionDiscovery(registry),
+        worker_reward=WorkerReward(registry, rewards=option_rewards(config)),
+    )
+
+
+def option_rewards(config: TrainConfig) -> OptionRewards:
+    manager_cfg = config.manager
+    return OptionRewards(
+        success=manager_cfg.success_reward,
+        wrong_region=manager_cfg.wrong_region_reward,
+        task_success=manager_cfg.task_reward,
+    )
+
+
+@dataclass
+class Losses:
+    """The three worker losses, all over the same networks."""
+
+    a2c: torch.nn.Module
+    sil: SILLoss
+    critic: RelabeledValueLoss
+
+
+def make_losses(config: TrainConfig, agent: Agent) -> Losses:
+    loss_cfg, workers = config.loss, agent.workers
+    return Losses(
+        a2c=make_worker_a2c_loss(
+            workers.actor,
+            workers.value,
+            gamma=loss_cfg.gamma,
+            lmbda=loss_cfg.gae_lambda,
+            entropy_coeff=loss_cfg.entropy_coeff,
+            critic_coeff=loss_cfg.critic_coeff,
+        ),
+        sil=SILLoss(
+            workers.actor,
+            workers.value,
+            policy_coeff=loss_cfg.sil_policy_coeff,
+            value_coeff=loss_cfg.sil_value_coeff,
+            functional=False,  # the networks are used as they are; no parameter copies needed
+        ),
+        critic=RelabeledValueLoss(
+            workers.value, gamma=loss_cfg.gamma, lmbda=loss_cfg.critic_lambda
+        ),
+    )
+
+
+def make_optimizer(config: TrainConfig, agent: Agent) -> torch.optim.Optimizer:
+    # fused: one kernel for all parameter tensors (on CPU ~6x faster than the default loop)
+    return torch.optim.Adam(
+        agent.workers.parameters(), lr=config.loss.lr, eps=config.loss.adam_eps, fused=True
+    )
+
+
+def make_replay(config: TrainConfig, agent: Agent):
+    """The prioritised SIL buffer and the relabeller that fills it."""
+    buffer = make_sil_buffer(
+        capacity=config.replay.capacity,
+        batch_size=config.replay.batch_size,
+        alpha=config.replay.alpha,
+        beta=config.replay.beta,
+        device=config.device,
+    )
+    relabeler = OptionSegmentRelabeler(
+        agent.registry,
+        max_option_steps=config.manager.option_max_steps,
+        gamma=config.loss.gamma,
+        rewards=option_rewards(config),
+    )
+    return buffer, relabeler
+
+
+# ------------------------------------------------------------------------------------ collection
+def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
+    """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
+    ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
+    ``MultiAsyncCollector``: each worker's batch as it comes). Every iteration yields
+    ``[rows, steps_per_batch]`` batches; multi-process workers get the weights (registry and
+    Q-table included) from ``collector.update_policy_weights_()``."""
+    collector_cfg, num_envs = config.collector, config.env.num_envs
+    steps = collector_cfg.steps_per_batch
+    common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
+    if collector_cfg.kind == "single":
+        env = make_env(config, num_envs=num_envs)
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=num_envs * steps,
+            track_traj_ids=False,  # nothing reads ("collector", "traj_ids"); ~8% of collection
+            **common,
+        )
+    workers = collector_cfg.workers
+    per_worker = num_envs // workers
+    factories = [
+        partial(make_env, config, num_envs=per_worker, stream=index) for index in range(workers)
+    ]
+    if collector_cfg.kind == "multisync":
+        return MultiSyncCollector(
+            factories, policy, frames_per_batch=num_envs * steps, cat_results=0, **common
+        )
+    return MultiAsyncCollector(factories, policy, frames_per_batch=per_worker * steps, **common)

@@ -1,0 +1,149 @@
+"""One round of learning on a collected batch: discovery, the manager, and the workers' losses."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import TensorDictReplayBuffer
+
+from torchrl_hrl.data import OptionSegmentRelabeler
+from torchrl_hrl.modules.registry import EXPLORATION
+from torchrl_hrl.trainers.factories import Agent, Losses
+
+
+class HRLUpdater:
+    """Learns from ``[B, T]`` collector batches, in this order (the thesis's table 4.1 gives the
+    counts): discover the options the batch reveals and write its worker reward; SMDP
+    Q-learning of the manager on the options that ended; one A2C update of the workers on the
+    batch (exploration options excluded); the batch's option segments, relabelled, into the SIL
+    buffer; ``sil_updates`` SIL updates and ``critic_updates`` relabelled critic updates from
+    the buffer. Everything it changes lives in the learner process.
+
+    Args:
+        agent: registry, manager, workers and the batch labellers.
+        losses: the A2C, SIL and relabelled critic losses over the workers.
+        optimizer: over the workers' parameters.
+        buffer: the prioritised SIL buffer.
+        relabeler: cuts batches into option segments for ``buffer``.
+
+    Keyword Args:
+        sil_updates, critic_updates, max_grad_norm: see
+            :class:`~torchrl_hrl.trainers.LossConfig`.
+    """
+
+    def __init__(
+        self,
+        agent: Agent,
+        losses: Losses,
+        optimizer: torch.optim.Optimizer,
+        buffer: TensorDictReplayBuffer,
+        relabeler: OptionSegmentRelabeler,
+        *,
+        sil_updates: int = 4,
+        critic_updates: int = 1,
+        max_grad_norm: float = 0.5,
+    ) -> None:
+        self.agent = agent
+        self.losses = losses
+        self.optimizer = optimizer
+        self.buffer = buffer
+        self.relabeler = relabeler
+        self.sil_updates = sil_updates
+        self.critic_updates = critic_updates
+        self.max_grad_norm = max_grad_norm
+
+    def state_dict(self) -> dict:
+        """The learner's state, component by component."""
+        agent = self.agent
+        return {
+            "registry": agent.registry.state_dict(),
+            "manager": agent.manager.state_dict(),
+            "workers": agent.workers.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "relabeler": self.relabeler.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        agent = self.agent
+        agent.registry.load_state_dict(state["registry"])
+        agent.manager.load_state_dict(state["manager"])
+        agent.workers.load_state_dict(state["workers"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.relabeler.load_state_dict(state["relabeler"])
+
+    def update(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
+        """All updates of one collected batch; ``episodes`` finished so far drive epsilon.
+        Returns the figures to log."""
+        agent = self.agent
+        agent.discovery(batch)
+        agent.worker_reward(batch)
+        agent.manager.episodes.fill_(episodes)
+        agent.manager.update(**agent.manager.completed_options(batch))
+        figures = self._a2c_update(batch)
+        transitions = self.relabeler(batch)
+        if transitions.numel():
+            self.buffer.extend(transitions)
+        figures |= self._replay_updates()
+        return figures | {
+            "epsilon": agent.manager.epsilon,
+            "options": float(agent.registry.num_options),
+        }
+
+    def _step_optimizer(self, loss: torch.Tensor) -> None:
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.max_grad_norm > 0:
+            # the optimiser's own list of the workers' parameters: no module-tree walk per step
+            torch.nn.utils.clip_grad_norm_(
+                self.optimizer.param_groups[0]["params"], self.max_grad_norm
+            )
+        self.optimizer.step()
+
+    def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
+        """GAE over the whole ``[B, T]`` batch, then the A2C loss on the trained options' steps."""
+        a2c = self.losses.a2c
+        with torch.no_grad():
+            # The critic module holds the very parameters A2CLoss views (no target network), so
+            # the estimator calls it as it is: one call on root and "next" stacked, where passing
+            # the parameters would vmap over a stacked copy of them (2x slower).
+            a2c.value_estimator(batch)
+        option = batch.get(self.agent.workers.tensor_keys.option)
+        trained = self.agent.registry.kind[option] != EXPLORATION
+        if not bool(trained.any()):
+            return {}
+        # index only what the loss reads (its inputs and the estimator's outputs), not all keys
+        estimated = (a2c.tensor_keys.advantage, a2c.tensor_keys.value_target)
+        out = a2c(batch.select(*a2c.in_keys, *estimated)[trained])
+        loss = sum(value for key, value in out.items() if key.startswith("loss_"))
+        self._step_optimizer(loss)
+        return {"a2c_loss": float(loss.detach()), "entropy": float(out.get("entropy", 0.0))}
+
+    def sil_update(self) -> torch.Tensor:
+        """One SIL update from the buffer: sample, loss, backward, (clipped) optimiser step and
+        the sample's new priorities. Returns the detached loss."""
+        sample = self.buffer.sample()
+        out = self.losses.sil(sample)
+        loss = out["loss_sil_policy"] + out["loss_sil_value"]
+        self._step_optimizer(loss)
+        self.buffer.update_priority(sample.get("index"), out["priority"])
+        return loss.detach()
+
+    def _replay_updates(self) -> dict[str, float]:
+        """SIL updates with priority refresh, then the relabelled critic updates."""
+        figures: dict[str, float] = {}
+        if len(self.buffer) == 0:
+            return figures
+        sil_loss = critic_loss = None
+        for _ in range(self.sil_updates):
+            sil_loss = self.sil_update()
+        for _ in range(self.critic_updates):
+            critic_loss = self.losses.critic(self.buffer.sample())["loss_value"]
+            self._step_optimizer(critic_loss)
+        # the last update's losses are the ones logged
+        if sil_loss is not None:
+            figures["sil_loss"] = float(sil_loss)
+        if critic_loss is not None:
+            figures["critic_loss"] = float(critic_loss.detach())
+        return figures
