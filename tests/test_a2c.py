@@ -9,10 +9,10 @@ from torchrl_hrl.objectives import make_worker_a2c_loss
 
 
 def _workers(architecture):
-    """Exploration 0..3, navigation 0 -> 1 (4), 0 -> 2 (5), 1 -> 0 (6); slot 7 unused."""
+    """Exploration 0..3 (the registry's own), navigation 0 -> 1 (4), 0 -> 2 (5), 1 -> 0 (6);
+    slot 7 unused."""
     torch.manual_seed(0)
     registry = OptionRegistry(num_regions=4, capacity=8)
-    registry.register_exploration(torch.arange(4))
     registry.register_navigation(torch.tensor([0, 0, 1]), torch.tensor([1, 2, 0]))
     config = WorkerConfig(architecture=architecture, trunk_sharing="region")
     return OptionWorkers(registry, config, num_cells=16, num_actions=4)

@@ -10,11 +10,13 @@ from torchrl_hrl.data import OptionSegmentRelabeler, segment_returns, steps_to_s
 from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
 from torchrl_hrl.modules import (
     HierarchicalPolicy,
+    OptionDiscovery,
     OptionRegistry,
     OptionTermination,
     OptionWorkers,
     TabularManager,
     WorkerConfig,
+    WorkerReward,
     option_outcome,
 )
 from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK
@@ -23,9 +25,9 @@ G = 0.99
 
 
 def _registry():
-    """Exploration options 0..3, navigation 0 -> 1 (id 4), task (0, key) in stage 0 (id 5)."""
+    """Exploration options 0..3 (from the start), navigation 0 -> 1 (id 4), task (0, key) in
+    stage 0 (id 5)."""
     registry = OptionRegistry(num_regions=4, capacity=32)
-    registry.register_exploration(torch.arange(4))
     registry.register_navigation(torch.tensor([0]), torch.tensor([1]))
     registry.register_task(torch.tensor([0]), torch.tensor([0]), torch.tensor([1]))
     return registry
@@ -69,13 +71,15 @@ def step(
     }
 
 
-def batch(*rows):
-    """A [B, T] collector batch from B lists of T steps."""
+def batch(*rows, env_rows=None):
+    """A [B, T] collector batch from B lists of T steps; ``env_rows``: their global row ids."""
     keys = rows[0][0].keys()
     data = {key: torch.tensor([[s[key] for s in row] for row in rows]) for key in keys}
     td = TensorDict(batch_size=[len(rows), len(rows[0])])
     for key, value in data.items():
         td.set(key, value)
+    if env_rows is not None:
+        td.set("env_row", torch.tensor(env_rows).unsqueeze(-1).expand(td.shape).clone())
     return td
 
 
@@ -327,15 +331,116 @@ def test_bad_input_raises():
         OptionSegmentRelabeler(_registry(), gamma=1.5)
 
 
+def test_env_row_batches_may_hold_any_subset_of_the_rows():
+    """As an asynchronous collector delivers them: each batch some rows, in any order."""
+    relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
+    first = relabeler(
+        batch(
+            [step(NAV_0_1, 0, cell=10)],
+            [step(NAV_0_1, 0, cell=20)],
+            [step(NAV_0_1, 0, cell=30)],
+            env_rows=[0, 1, 2],
+        )
+    )
+    assert first.batch_size == (0,) and relabeler.pending_steps == 3
+    relabeler(batch([step(NAV_0_1, 0, cell=31)], env_rows=[2]))
+    assert relabeler.pending_steps == 4
+    third = relabeler(
+        batch(
+            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=11)],
+            [step(NAV_0_1, 0, cell=21)],
+            env_rows=[0, 1],
+        )
+    )
+    assert _as_rows(third) == [(NAV_0_1, 10, G * 0.8, 0.0), (NAV_0_1, 11, 0.8, 0.8)]
+    assert relabeler.pending_steps == 4  # rows 1 and 2: two steps each
+    fourth = relabeler(
+        batch(
+            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=32)],
+            [step(NAV_0_1, 0, 2, reward=-0.1, end=True, cell=22)],
+            env_rows=[2, 1],
+        )
+    )
+    nav_0_2 = int(relabeler.registry.navigation_id(torch.tensor(0), torch.tensor(2)))
+    assert _as_rows(fourth) == [
+        (NAV_0_1, 30, G * G * 0.8, 0.0),  # env row 2, the batch's first row
+        (NAV_0_1, 31, G * 0.8, 0.0),
+        (NAV_0_1, 32, 0.8, 0.8),
+        (NAV_0_1, 20, -0.1 * G * G, 0.0),  # env row 1: astray into region 2
+        (NAV_0_1, 21, -0.1 * G, 0.0),
+        (NAV_0_1, 22, -0.1, -0.1),
+        (nav_0_2, 20, 0.8 * G * G, 0.0),
+        (nav_0_2, 21, 0.8 * G, 0.0),
+        (nav_0_2, 22, 0.8, 0.8),
+    ]
+    assert relabeler.pending_steps == 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=RuntimeError,
+    reason="library bug: OptionSegmentRelabeler._with_carry expands batch[:, :1] ([B, 1]) to "
+    "[max(env_row) + 1, max_option_steps]",
+)
+def test_the_first_env_row_batch_may_skip_rows():
+    relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
+    relabeler(batch([step(NAV_0_1, 0, cell=1)], [step(NAV_0_1, 0, cell=2)], env_rows=[0, 2]))
+    assert relabeler.pending_steps == 2
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=RuntimeError,
+    reason="library bug: OptionSegmentRelabeler._with_carry grows the carry with "
+    "TensorDict.expand(extra, -1), which does not take -1",
+)
+def test_a_later_env_row_batch_may_bring_new_rows():
+    relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
+    relabeler(batch([step(NAV_0_1, 0, cell=1)], env_rows=[0]))
+    relabeler(batch([step(NAV_0_1, 0, cell=2)], env_rows=[1]))
+    assert relabeler.pending_steps == 2
+
+
+def test_stored_keys_follow_set_keys():
+    relabeler = OptionSegmentRelabeler(_registry())
+    assert set(relabeler.stored_keys) == set(step(0, 0).keys())
+    relabeler.set_keys(option="skill", worker_reward="skill_reward", sil_return="skill_return")
+    assert "skill" in relabeler.stored_keys and ("next", "skill") in relabeler.stored_keys
+    assert ("next", "skill_reward") in relabeler.stored_keys
+    assert not {"option", ("next", "option"), ("next", "worker_reward")} & set(
+        relabeler.stored_keys
+    )
+    data = batch([step(NAV_0_1, 0, 2, reward=-0.1, end=True, cell=3)])
+    for old, new in [("option", "skill"), (("next", "option"), ("next", "skill"))]:
+        data.rename_key_(old, new)
+    data.rename_key_(("next", "worker_reward"), ("next", "skill_reward"))
+    written = relabeler(data)
+    nav_0_2 = int(relabeler.registry.navigation_id(torch.tensor(0), torch.tensor(2)))
+    assert written["skill"].tolist() == [NAV_0_1, nav_0_2]
+    assert written["next", "skill"].tolist() == [NAV_0_1, nav_0_2]
+    assert written["skill_return"].squeeze(-1).tolist() == pytest.approx([-0.1, 0.8])
+    assert written["next", "skill_reward"].squeeze(-1).tolist() == pytest.approx([-0.1, 0.8])
+    assert "option" not in written.keys() and "sil_return" not in written.keys()
+
+
+def test_set_keys_rejects_unknown_names():
+    with pytest.raises(ValueError, match=r"\['bogus'\].*accepted: \[.*'env_row'"):
+        OptionSegmentRelabeler(_registry()).set_keys(bogus="x")
+
+
 def test_a_real_rollout_is_written_completely_and_consistently():
-    """Every finished step of a trained option is written once; relabels match option_outcome."""
+    """Every finished step of a trained option is written once; relabels match option_outcome.
+
+    The learner's pipeline: OptionDiscovery and WorkerReward on each collected batch, then the
+    relabeler."""
     torch.manual_seed(0)
     rows, steps = 16, 10
     compression = RegionCompression(size=8, region_size=4)
     registry = OptionRegistry(num_regions=compression.num_regions, capacity=64)
     workers = OptionWorkers(registry, WorkerConfig(), num_cells=16, num_actions=4)
     policy = HierarchicalPolicy(TabularManager(registry), workers.actor)
-    termination = OptionTermination(registry)
+    termination = OptionTermination()
+    discovery, worker_reward = OptionDiscovery(registry), WorkerReward(registry)
     env = TransformedEnv(
         KeyDoorTreasureEnv(size=8, batch_size=(rows,), seed=0),
         Compose(compression, InitTracker(), policy.primer(batch_size=(rows,)), termination),
@@ -347,8 +452,10 @@ def test_a_real_rollout_is_written_completely_and_consistently():
             steps, policy, tensordict=state, auto_reset=False, break_when_any_done=False
         )
         state = step_mdp(rollout[:, -1])
+        rollout = worker_reward(discovery(rollout))
         rollouts.append(rollout)
         written.append(relabeler(rollout))
+    assert registry.num_options > compression.num_regions  # discovered on the learner side
     acted, written = torch.cat(rollouts, 1), torch.cat(written)
 
     # the acted steps of trained options that a later option_end closes, counted directly

@@ -209,6 +209,7 @@ def test_bad_arguments_raise(kwargs, match):
 def test_one_sil_update_on_the_option_workers_through_the_buffer():
     """sample -> loss -> step -> update_priority with the real fixed-capacity workers."""
     torch.manual_seed(0)
+    # exploration 0..3, navigation 0 -> 1 (4), 1 -> 0 (5), 2 -> 3 (6); slot 7 unused
     registry = OptionRegistry(num_regions=4, capacity=8)
     registry.register_navigation(torch.tensor([0, 1, 2]), torch.tensor([1, 0, 3]))
     workers = OptionWorkers(registry, WorkerConfig(), num_cells=16, num_actions=4)
@@ -220,7 +221,7 @@ def test_one_sil_update_on_the_option_workers_through_the_buffer():
         TensorDict(
             {
                 "local_cell": torch.randint(16, (n,)),
-                "option": torch.randint(2, (n,)),  # options 0 and 1 only
+                "option": 4 + torch.randint(2, (n,)),  # options 4 and 5 only
                 "action": torch.randint(4, (n,)),
                 "sil_return": torch.full((n, 1), 5.0),  # above every initial value
             },
@@ -240,4 +241,4 @@ def test_one_sil_update_on_the_option_workers_through_the_buffer():
     )
     for name, parameter in workers.named_parameters():
         changed = (parameter.detach() != before[name]).flatten(1).any(1)
-        assert changed[:2].all() and not changed[2:].any(), name
+        assert changed[4:6].all() and not changed[:4].any() and not changed[6:].any(), name

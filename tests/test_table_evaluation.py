@@ -26,9 +26,9 @@ CONFIGS = [
 
 
 def registry():
-    """Exploration of regions 0 and 1 (ids 0, 1), then six navigation options (ids 2..7)."""
+    """Exploration options of the four regions (ids 0..3), then six navigation options: 0->1 (4),
+    0->2 (5), 1->0 (6), 2->3 (7), 3->0 (8), 3->1 (9). Ten registered options."""
     registry = OptionRegistry(num_regions=4, capacity=16)
-    registry.register_exploration(torch.tensor([0, 1]))
     registry.register_navigation(torch.tensor([0, 0, 1, 2, 3, 3]), torch.tensor([1, 2, 0, 3, 0, 1]))
     return registry
 
@@ -39,7 +39,7 @@ def workers(config, mode):
     return OptionWorkers(registry(), config, num_cells=16, num_actions=4)
 
 
-def batch(size=300, options=(2, 3, 5, 7)):
+def batch(size=300, options=(4, 5, 7, 9)):
     generator = torch.Generator().manual_seed(1)
     option = torch.tensor(options)[torch.randint(len(options), (size,), generator=generator)]
     cell = torch.randint(16, (size,), generator=generator)
@@ -72,13 +72,13 @@ def test_tables_and_rows_give_the_same_outputs_and_gradients(config, mode, shape
 @pytest.mark.parametrize("mode", ["registered", "distinct"])
 def test_tables_give_absent_options_zero_gradient_and_exploration_zero_output(config, mode):
     network = workers(config, mode).policy_network
-    cell, option, stage = batch(options=(0, 3, 7))  # exploration 0, navigation 3 and 7
+    cell, option, stage = batch(options=(0, 5, 9))  # exploration 0, navigation 5 and 9
     out = network(cell, option, stage)
     assert torch.equal(out[option == 0], torch.zeros(int((option == 0).sum()), 4))
     out.square().sum().backward()
     for layer in network.head.layers:
         rows = layer.weight.grad.flatten(1).abs().sum(1).nonzero().flatten().tolist()
-        assert rows == [3, 7]
+        assert rows == [5, 9]
 
 
 @pytest.mark.parametrize("mode", ["registered", "distinct"])
@@ -146,15 +146,15 @@ def count_table_calls(monkeypatch):
 
 def test_auto_takes_the_smallest_table_that_has_no_more_rows_than_the_batch(monkeypatch):
     calls = count_table_calls(monkeypatch)
-    network = workers(CONFIGS[0], "auto").policy_network  # 8 registered options, 16 cells
-    network(*batch(size=128, options=(2, 3, 5, 7))[:2])  # 8 x 16 rows: the registered table
-    assert calls == [slice(0, 8), slice(0, 8)]  # trunk and head
+    network = workers(CONFIGS[0], "auto").policy_network  # 10 registered options, 16 cells
+    network(*batch(size=160, options=(4, 5, 7, 9))[:2])  # 10 x 16 rows: the registered table
+    assert calls == [slice(0, 10), slice(0, 10)]  # trunk and head
     calls.clear()
-    network(*batch(size=127, options=(2, 3, 5, 7))[:2])  # 4 x 16 rows: the distinct options
-    assert calls == [[2, 3, 5, 7], [2, 3, 5, 7]]
+    network(*batch(size=159, options=(4, 5, 7, 9))[:2])  # 4 x 16 rows: the distinct options
+    assert calls == [[4, 5, 7, 9], [4, 5, 7, 9]]
     calls.clear()
-    network(*batch(size=63, options=(2, 3, 5, 7))[:2])  # a 64-row table for 63 rows
-    network(*batch(size=31, options=(2,))[:2])  # fewer rows than twice the inputs: no unique
+    network(*batch(size=63, options=(4, 5, 7, 9))[:2])  # a 64-row table for 63 rows
+    network(*batch(size=31, options=(4,))[:2])  # fewer rows than twice the inputs: no unique
     assert calls == []
 
 
@@ -174,8 +174,8 @@ def test_rows_and_tables_can_be_forced(monkeypatch):
     workers(CONFIGS[0], "rows").policy_network(*batch()[:2])
     assert calls == []
     workers(CONFIGS[0], "registered").policy_network(*batch(size=3)[:2])
-    workers(CONFIGS[0], "distinct").policy_network(*batch(size=3, options=(5,))[:2])
-    assert calls == [slice(0, 8), slice(0, 8), [5], [5]]
+    workers(CONFIGS[0], "distinct").policy_network(*batch(size=3, options=(7,))[:2])
+    assert calls == [slice(0, 10), slice(0, 10), [7], [7]]
 
 
 def test_unknown_table_evaluation_raises():

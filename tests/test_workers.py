@@ -18,9 +18,10 @@ MULTIHEAD_GLOBAL = WorkerConfig(architecture="multihead", trunk_sharing="global"
 CONFIGS = [SEPARATE, MULTIHEAD, MULTIHEAD_GLOBAL]
 
 
-def registry_with(starts, targets, *, explore_regions=(0,)):
+def registry_with(starts, targets):
+    """Exploration options 0..3 (one per region), then navigation ``starts -> targets`` from id 4
+    (in (start, target) order: pass them sorted to get ids 4, 5, ... in that order)."""
     registry = OptionRegistry(num_regions=4, capacity=16)
-    registry.register_exploration(torch.tensor(explore_regions))
     registry.register_navigation(torch.tensor(starts), torch.tensor(targets))
     return registry
 
@@ -32,8 +33,8 @@ def workers_for(registry, config):
 
 def test_parameter_counts_of_the_thesis_example():
     """8x8, 4 options, 16 inputs, 64 hidden, 4 actions: 2128 vs 5392 (§3.3, 60.5% fewer)."""
+    # The four exploration options (ids 0..3) are never counted: they have no trained network.
     registry = OptionRegistry(num_regions=4, capacity=16)
-    registry.register_exploration(torch.arange(4))  # never counted: they have no trained network
     registry.register_navigation(torch.tensor([0, 0]), torch.tensor([1, 2]))
     registry.register_task(torch.tensor([0, 0]), torch.tensor([0, 1]), torch.tensor([1, 2]))
     for config in (MULTIHEAD, MULTIHEAD_GLOBAL):
@@ -61,7 +62,7 @@ def test_actor_and_value_on_batches_of_option_ids(config, batch_shape):
     td = TensorDict(
         {
             "local_cell": torch.randint(16, batch_shape),
-            "option": torch.randint(3, batch_shape),
+            "option": torch.tensor([0, 4, 5])[torch.randint(3, batch_shape)],
         },
         batch_size=batch_shape,
     )
@@ -84,7 +85,7 @@ def test_exploration_options_act_uniformly_without_gradient(config):
     registry = registry_with([0], [1])
     workers = workers_for(registry, config)
     cells = torch.arange(16)
-    explore = torch.zeros(16, dtype=torch.long)
+    explore = torch.arange(16) % 4  # the exploration options of the four regions
     logits = workers.policy_network(cells, explore)
     assert torch.equal(logits, torch.zeros(16, 4))
     logits.sum().backward()
@@ -97,15 +98,15 @@ def gradient_rows(parameter):
 
 @pytest.mark.parametrize("config", CONFIGS)
 def test_gradients_reach_only_the_options_in_the_batch_and_their_trunk(config):
-    registry = registry_with([0, 0, 1, 2], [1, 2, 0, 3])  # ids: explore 0, then 1..4
+    registry = registry_with([0, 0, 1, 2], [1, 2, 0, 3])  # ids: explore 0..3, then 4..7
     workers = workers_for(registry, config)
-    options = torch.tensor([1, 3, 3, 1])  # 0->1 (region 0) and 1->0 (region 1)
+    options = torch.tensor([4, 6, 6, 4])  # 0->1 (region 0) and 1->0 (region 1)
     out = workers.policy_network(torch.tensor([0, 5, 9, 15]), options)
     out.square().sum().backward()
     network = workers.policy_network
     for layer in network.head.layers:
-        assert gradient_rows(layer.weight) == [1, 3]
-    expected_trunks = {"separate": [1, 3], "multihead": [0, 1]}[config.architecture]
+        assert gradient_rows(layer.weight) == [4, 6]
+    expected_trunks = {"separate": [4, 6], "multihead": [0, 1]}[config.architecture]
     if config.trunk_sharing == "global" and config.architecture == "multihead":
         expected_trunks = [0]
     for layer in network.trunk.layers:
@@ -167,10 +168,11 @@ def test_a2c_trains_every_used_head_and_only_those(config):
     loss = a2c_loss(workers)
     optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
     before = head_snapshot(workers)
-    train(loss, optimizer, worker_batch(workers, torch.tensor([1, 2, 4])))
+    # 0->1, 0->2 and 2->3; 1->0 (id 6) is registered but not in the batch
+    train(loss, optimizer, worker_batch(workers, torch.tensor([4, 5, 7])))
     for old, new in zip(before, head_snapshot(workers)):
         changed = (old != new).flatten(1).any(1)
-        assert changed.nonzero().flatten().tolist() == [1, 2, 4]
+        assert changed.nonzero().flatten().tolist() == [4, 5, 7]
 
 
 @pytest.mark.parametrize("config", CONFIGS)
@@ -179,7 +181,7 @@ def test_a_new_option_leaves_the_others_untouched_and_trains(config):
     workers = workers_for(registry, config)
     loss = a2c_loss(workers)
     optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
-    train(loss, optimizer, worker_batch(workers, torch.tensor([1, 2])), iterations=2)
+    train(loss, optimizer, worker_batch(workers, torch.tensor([4, 5])), iterations=2)
     parameters = {name: p.detach().clone() for name, p in workers.named_parameters()}
     optimizer_state = [
         {key: value.clone() for key, value in optimizer.state[p].items()}
@@ -188,7 +190,7 @@ def test_a_new_option_leaves_the_others_untouched_and_trains(config):
     ]
 
     new = registry.register_navigation(torch.tensor([1]), torch.tensor([0])).item()
-    assert registry.active[new]
+    assert new == 6 and registry.active[new]
 
     for name, p in workers.named_parameters():
         assert torch.equal(p, parameters[name]), name
@@ -209,7 +211,7 @@ def test_stage_input_is_optional():
     staged = workers_for(registry, WorkerConfig(use_stage=True))
     assert plain.actor.in_keys == ["local_cell", "option"]
     assert set(staged.actor.in_keys) == {"local_cell", "option", "stage"}
-    cells, options = torch.zeros(3, dtype=torch.long), torch.ones(3, dtype=torch.long)
+    cells, options = torch.zeros(3, dtype=torch.long), torch.full((3,), 4)  # navigation 0->1
     logits = staged.policy_network(cells, options, torch.arange(3))
     assert not torch.allclose(logits[0], logits[1]) and not torch.allclose(logits[1], logits[2])
     assert staged.parameter_count()["policy"] == (19 * 64 + 64) + 260
@@ -224,7 +226,7 @@ def test_state_dict_round_trip(config):
         OptionRegistry(num_regions=4, capacity=16), config, num_cells=16, num_actions=4
     )
     restored.load_state_dict(workers.state_dict())
-    cells, options = torch.arange(16), torch.arange(16) % 3
+    cells, options = torch.arange(16), torch.tensor([0, 4, 5])[torch.arange(16) % 3]
     assert torch.equal(
         restored.policy_network(cells, options), workers.policy_network(cells, options)
     )
@@ -244,3 +246,23 @@ def test_state_dict_round_trip(config):
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         WorkerConfig(**kwargs)
+
+
+def test_set_keys_renames_the_inputs_and_outputs_of_actor_and_value():
+    workers = workers_for(registry_with([0], [1]), SEPARATE)
+    networks = workers.policy_network, workers.value_network
+    workers.set_keys(local_cell="cell", option="skill", state_value="value")
+    assert (workers.policy_network, workers.value_network) == networks  # same networks
+    assert workers.actor.in_keys == ["cell", "skill"]
+    assert workers.value.in_keys == ["cell", "skill"] and workers.value.out_keys == ["value"]
+    td = TensorDict({"cell": torch.tensor([3, 7]), "skill": torch.tensor([4, 0])}, [2])
+    workers.value(workers.actor(td))
+    assert {"action", "action_log_prob", "logits", "value"} <= set(td.keys())
+    assert "state_value" not in td.keys() and "option" not in td.keys()
+    torch.testing.assert_close(td["logits"], workers.policy_network(td["cell"], td["skill"]))
+
+
+def test_set_keys_rejects_unknown_names():
+    workers = workers_for(registry_with([0], [1]), SEPARATE)
+    with pytest.raises(ValueError, match=r"\['bogus'\].*accepted: \[.*'local_cell'"):
+        workers.set_keys(bogus="x")
