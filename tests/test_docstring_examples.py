@@ -31,5 +31,6 @@ def test_examples_are_found_in_every_subpackage():
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples_run(name):
-    results = doctest.testmod(importlib.import_module(name))
+    # globs={}: each example runs as if pasted into a fresh interpreter, without the module's names
+    results = doctest.testmod(importlib.import_module(name), globs={})
     assert results.attempted > 0 and results.failed == 0

@@ -8,12 +8,13 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
 from torchrl_hrl.modules import (
     HierarchicalPolicy,
+    MissingOptionStateError,
+    OptionDiscovery,
     OptionRegistry,
     OptionTermination,
     OptionWorkers,
     TabularManager,
     WorkerConfig,
-    completed_options,
 )
 from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION
 
@@ -39,7 +40,7 @@ def build(architecture="multihead", size=8, seed=0):
             compression,
             InitTracker(),
             policy.primer(batch_size=(B,)),
-            OptionTermination(registry),
+            OptionTermination(),
         ),
     )
     return env, policy, workers
@@ -65,8 +66,11 @@ def run(request):
     registry = policy.manager.registry
     sizes = []
 
+    discovery = OptionDiscovery(registry)
+
     def learn(batch):
-        policy.manager.update(**completed_options(batch))
+        discovery(batch)
+        policy.manager.update(**policy.manager.completed_options(batch))
         sizes.append(registry.num_options)
 
     batches = collect(env, policy, batches=4, on_batch=learn)
@@ -129,19 +133,44 @@ def test_manager_learns_from_collected_options(run):
     assert policy.manager.q_table.count_nonzero() > 0
 
 
-def test_in_place_manager_changes_reach_the_running_collector():
+def test_in_place_changes_reach_the_running_collector():
+    """Options discovered after a batch, and a Q-table written after it, steer the next batch
+    of the same collector (a single-process Collector runs the very policy object)."""
     env, policy, _ = build("multihead")
     manager, registry = policy.manager, policy.manager.registry
+    discovery = OptionDiscovery(registry)
+    snapshot = {}
 
-    def prefer_exploration(batch):
+    def prefer_trained_options(batch):
+        if snapshot:
+            return
+        discovery(batch)
         manager.epsilon_min = 0.0
         manager.episodes.fill_(10_000)
-        manager.q_table.copy_((registry.kind == EXPLORATION).float().expand_as(manager.q_table))
+        manager.q_table.copy_((registry.kind != EXPLORATION).float().expand_as(manager.q_table))
+        snapshot["available"] = registry.available.clone()
+        snapshot["trained"] = registry.kind != EXPLORATION
 
-    first, second = collect(env, policy, batches=2, on_batch=prefer_exploration)
-    new_in_second = second["option_steps"] == 0
-    assert (registry.kind[second["option"][new_in_second]] == EXPLORATION).all()
-    assert (registry.kind[first["option"]] != EXPLORATION).any()
+    first, second = collect(env, policy, batches=2, on_batch=prefer_trained_options)
+    # before any discovery only the exploration options exist
+    assert (registry.kind[first["option"]] == EXPLORATION).all()
+    new = second["option_steps"] == 0
+    stage, region = second["option_start_stage"][new], second["option_start_region"][new]
+    has_trained = (snapshot["available"][stage, region] & snapshot["trained"]).any(-1)
+    chosen_trained = registry.kind[second["option"][new]] != EXPLORATION
+    assert has_trained.any()
+    assert torch.equal(chosen_trained, has_trained)
+
+
+def test_policy_without_its_option_state_names_what_is_missing():
+    """The policy on an env without the option transforms: one error naming the keys."""
+    _, policy, _ = build("multihead")
+    bare = TransformedEnv(
+        KeyDoorTreasureEnv(size=8, batch_size=(B,), seed=0),
+        RegionCompression(size=8, region_size=4),
+    )
+    with pytest.raises(MissingOptionStateError, match="is_init.*option_end.*OptionTermination"):
+        policy(bare.reset())
 
 
 def test_policy_round_trips_through_state_dict(run):

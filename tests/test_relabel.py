@@ -376,24 +376,12 @@ def test_env_row_batches_may_hold_any_subset_of_the_rows():
     assert relabeler.pending_steps == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RuntimeError,
-    reason="library bug: OptionSegmentRelabeler._with_carry expands batch[:, :1] ([B, 1]) to "
-    "[max(env_row) + 1, max_option_steps]",
-)
 def test_the_first_env_row_batch_may_skip_rows():
     relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
     relabeler(batch([step(NAV_0_1, 0, cell=1)], [step(NAV_0_1, 0, cell=2)], env_rows=[0, 2]))
     assert relabeler.pending_steps == 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RuntimeError,
-    reason="library bug: OptionSegmentRelabeler._with_carry grows the carry with "
-    "TensorDict.expand(extra, -1), which does not take -1",
-)
 def test_a_later_env_row_batch_may_bring_new_rows():
     relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
     relabeler(batch([step(NAV_0_1, 0, cell=1)], env_rows=[0]))

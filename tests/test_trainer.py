@@ -18,7 +18,7 @@ from torchrl_hrl.trainers import (
     TrainConfig,
     evaluate,
 )
-from torchrl_hrl.trainers import trainer as trainer_module
+from torchrl_hrl.trainers import evaluation as evaluation_module
 
 
 def tiny_config(**overrides) -> TrainConfig:
@@ -44,17 +44,17 @@ def without_wall_time(summary: dict) -> dict:
 
 
 def test_same_seed_gives_the_same_episodes(tmp_path: Path):
-    first = HRLTrainer(tiny_config(), tmp_path / "a").train()
-    second = HRLTrainer(tiny_config(), tmp_path / "b").train()
+    first = HRLTrainer.from_config(tiny_config(), tmp_path / "a").train()
+    second = HRLTrainer.from_config(tiny_config(), tmp_path / "b").train()
     assert episode_rows(tmp_path / "a") == episode_rows(tmp_path / "b")
     assert without_wall_time(first) == without_wall_time(second)
-    other = HRLTrainer(tiny_config(seed=1), tmp_path / "c")
+    other = HRLTrainer.from_config(tiny_config(seed=1), tmp_path / "c")
     other.train()
     assert episode_rows(tmp_path / "c") != episode_rows(tmp_path / "a")
 
 
 def test_outputs_of_a_run(tmp_path: Path):
-    summary = HRLTrainer(tiny_config(), tmp_path).train()
+    summary = HRLTrainer.from_config(tiny_config(), tmp_path).train()
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved == json.loads(json.dumps(summary))
     for key in (
@@ -80,9 +80,9 @@ def test_outputs_of_a_run(tmp_path: Path):
 
 
 def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
-    uninterrupted = HRLTrainer(tiny_config(), tmp_path / "whole").train()
+    uninterrupted = HRLTrainer.from_config(tiny_config(), tmp_path / "whole").train()
 
-    killed = HRLTrainer(tiny_config(), tmp_path / "killed")
+    killed = HRLTrainer.from_config(tiny_config(), tmp_path / "killed")
     process = killed._process
 
     def process_then_die(batch, wall_s):
@@ -96,7 +96,9 @@ def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
         killed.train()
     assert 6 <= len(episode_rows(tmp_path / "killed")) < 16
 
-    resumed = HRLTrainer(tiny_config(resume=str(tmp_path / "killed")), tmp_path / "killed")
+    resumed = HRLTrainer.from_config(
+        tiny_config(resume=str(tmp_path / "killed")), tmp_path / "killed"
+    )
     summary = resumed.train()
     assert without_wall_time(summary) == without_wall_time(uninterrupted)
     assert episode_rows(tmp_path / "killed") == episode_rows(tmp_path / "whole")
@@ -108,29 +110,29 @@ def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
 
 
 def test_resume_refuses_a_mismatched_checkpoint(tmp_path: Path):
-    HRLTrainer(tiny_config(episodes=4), tmp_path).train()
+    HRLTrainer.from_config(tiny_config(episodes=4), tmp_path).train()
     config = tiny_config(resume=str(tmp_path))
     config.worker.architecture = "multihead"
     with pytest.raises(CheckpointError, match="architecture='separate'.*architecture='multihead'"):
-        HRLTrainer(config, tmp_path / "other")
+        HRLTrainer.from_config(config, tmp_path / "other")
 
 
 def test_greedy_evaluation_from_a_checkpoint(tmp_path: Path, monkeypatch):
-    HRLTrainer(tiny_config(), tmp_path).train()
+    HRLTrainer.from_config(tiny_config(), tmp_path).train()
     rows = evaluate(tmp_path, episodes=3)
     assert len(rows) == 3
     for row in rows:
         assert 0 <= row["task_reward"] <= 3 and 1 <= row["steps"] <= 300
     calls = []
-    choose = trainer_module.set_exploration_type
+    choose = evaluation_module.set_exploration_type
 
     def record(kind):
         calls.append(kind)
         return choose(kind)
 
-    monkeypatch.setattr(trainer_module, "set_exploration_type", record)
+    monkeypatch.setattr(evaluation_module, "set_exploration_type", record)
     evaluate(tmp_path, episodes=1)
-    assert calls == [trainer_module.ExplorationType.DETERMINISTIC]
+    assert calls == [evaluation_module.ExplorationType.DETERMINISTIC]
 
 
 def random_policy_steps(size: int, episodes: int) -> float:
@@ -139,15 +141,20 @@ def random_policy_steps(size: int, episodes: int) -> float:
     rollout = env.rollout(300, break_when_any_done=False)
     done = rollout["next", "done"].squeeze(-1)
     first = done & (done.cumsum(-1) == 1)
-    return float(rollout["next", "step_count"][first].float().mean())
+    return float(rollout["next", "elapsed_steps"][first].float().mean())
 
 
-def test_training_learns_on_a_small_grid(tmp_path: Path):
+@pytest.mark.parametrize("kind", ["single", "multisync", "multiasync"])
+def test_training_learns_on_a_small_grid(tmp_path: Path, kind: str):
+    """With one process and with two collector workers (options discovered on the learner
+    reach the workers through the weight sync): the last episodes are solved, in under half
+    the steps of a random policy."""
     torch.manual_seed(0)
     baseline = random_policy_steps(size=8, episodes=64)
     config = tiny_config(episodes=160, checkpoint_every=0)
     config.env.num_envs = 16
-    HRLTrainer(config, tmp_path).train()
+    config.collector.kind = kind
+    HRLTrainer.from_config(config, tmp_path).train()
     rows = episode_rows(tmp_path)
     last = rows[-20:]
     assert sum(int(r["solved"]) for r in last) >= 19
@@ -163,6 +170,6 @@ def test_thesis_protocol_targets(tmp_path: Path, size: int, architecture: str):
     config = TrainConfig(env=EnvConfig(size=size, num_envs=16 if size == 8 else 32))
     config.worker.architecture = architecture
     config.logger.progress = False
-    summary = HRLTrainer(config, tmp_path).train()
+    summary = HRLTrainer.from_config(config, tmp_path).train()
     assert summary["final100_solve_rate"] == 1.0
     assert summary["final100_steps_ratio"] <= 1.4

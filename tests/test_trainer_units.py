@@ -33,7 +33,7 @@ def fake_batch(done_at: dict[tuple[int, int], dict], shape=(3, 5)) -> TensorDict
         "terminated": torch.zeros(b, t, 1, dtype=torch.bool),
         "has_key": torch.zeros(b, t, dtype=torch.bool),
         "door_open": torch.zeros(b, t, dtype=torch.bool),
-        "step_count": torch.zeros(b, t, dtype=torch.long),
+        "elapsed_steps": torch.zeros(b, t, dtype=torch.long),
         "optimal_steps": torch.zeros(b, t, dtype=torch.long),
     }
     for (grid, time), episode in done_at.items():
@@ -41,7 +41,7 @@ def fake_batch(done_at: dict[tuple[int, int], dict], shape=(3, 5)) -> TensorDict
         nxt["terminated"][grid, time] = episode["solved"]
         nxt["has_key"][grid, time] = episode["key"]
         nxt["door_open"][grid, time] = episode["door"]
-        nxt["step_count"][grid, time] = episode["steps"]
+        nxt["elapsed_steps"][grid, time] = episode["steps"]
         nxt["optimal_steps"][grid, time] = episode["optimal"]
     return TensorDict({"next": nxt}, batch_size=shape)
 

@@ -58,7 +58,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
       ``(z, e)`` (``+1``, registered if new), unless it already is that option.
 
     The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
-    :class:`~torchrl_hrl.modules.OptionTermination` rewards with. Every written transition
+    :class:`~torchrl_hrl.modules.WorkerReward` rewards the acted option with. Every written transition
     carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")`` set to the
     id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return from that step
     to the end of the segment (computed vectorised, once, when the segment is written), and
@@ -225,9 +225,9 @@ class OptionSegmentRelabeler(SetKeysMixin):
     ) -> tuple[TensorDictBase, Tensor]:
         """Prepends each row's unfinished segment (right-aligned, padded at the front)."""
         num_rows = batch.shape[0] if rows is None else int(rows.max()) + 1
+        width = self.max_option_steps
         if self._carry is None:
-            width = self.max_option_steps
-            self._carry = torch.zeros_like(batch[:, :1]).expand(num_rows, width).clone()
+            self._carry = self._empty_carry(batch, num_rows)
             self._carry_valid = torch.zeros(num_rows, width, dtype=torch.bool, device=batch.device)
         held = self._carry.shape[0]
         if rows is None and held != num_rows:
@@ -235,18 +235,18 @@ class OptionSegmentRelabeler(SetKeysMixin):
                 f"batch has {num_rows} env rows but the held-over segments come from {held}; "
                 "call reset() when the number of envs changes."
             )
-        if num_rows > held:  # a row id not seen before: room for it
-            extra = num_rows - held
-            self._carry = torch.cat(
-                [self._carry, torch.zeros_like(self._carry[:1]).expand(extra, -1).clone()]
-            )
+        if num_rows > held:  # row ids not seen before: room for them
+            self._carry = torch.cat([self._carry, self._empty_carry(batch, num_rows - held)])
             self._carry_valid = torch.cat(
-                [self._carry_valid, self._carry_valid[:1].expand(extra, -1).logical_and(False)]
+                [self._carry_valid, self._carry_valid.new_zeros(num_rows - held, width)]
             )
         carry = self._carry if rows is None else self._carry[rows]
         carry_valid = self._carry_valid if rows is None else self._carry_valid[rows]
         valid = torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
         return torch.cat([carry, batch], 1), torch.cat([carry_valid, valid], 1)
+
+    def _empty_carry(self, batch: TensorDictBase, rows: int) -> TensorDictBase:
+        return torch.zeros_like(batch[:1, :1]).expand(rows, self.max_option_steps).clone()
 
     def _keep_unfinished(self, data: TensorDictBase, unfinished: Tensor, rows: Tensor | None):
         width = self.max_option_steps

@@ -36,6 +36,7 @@ class TorchPrioritizedSampler(Sampler):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl_hrl.data import TorchPrioritizedSampler
         >>> rb = TensorDictReplayBuffer(
         ...     storage=LazyTensorStorage(8),
         ...     sampler=TorchPrioritizedSampler(8, alpha=1.0, beta=0.5),

@@ -14,6 +14,8 @@ def steps_to_segment_end(end: Tensor) -> Tensor:
     end of a row belong to no finished segment and get ``T`` or more.
 
     Examples:
+        >>> import torch
+        >>> from torchrl_hrl.data import steps_to_segment_end
         >>> steps_to_segment_end(torch.tensor([[False, True, False, False, True, False]]))
         tensor([[1, 0, 2, 1, 0, 7]])
     """
@@ -32,6 +34,8 @@ def segment_returns(reward: Tensor, end: Tensor, gamma: float) -> Tensor:
     ``reward2go`` does the work; steps after a row's last end sum to the row's last step.
 
     Examples:
+        >>> import torch
+        >>> from torchrl_hrl.data import segment_returns
         >>> reward = torch.tensor([[1.0, 1.0, 2.0, 0.0]])
         >>> segment_returns(reward, torch.tensor([[False, True, False, True]]), gamma=0.5)
         tensor([[1.5000, 1.0000, 2.0000, 0.0000]])

@@ -80,6 +80,7 @@ def make_sil_buffer(
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.data import make_sil_buffer
         >>> buffer = make_sil_buffer(capacity=100, batch_size=8)
         >>> _ = buffer.extend(TensorDict({"sil_return": torch.rand(20, 1)}, [20]))
         >>> sample = buffer.sample()

@@ -76,7 +76,7 @@ class RegionCompression(StateCompression):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv
+        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=16, batch_size=(4,)),
         ...                      RegionCompression(size=16, region_size=4))
         >>> env.reset()["region"].shape

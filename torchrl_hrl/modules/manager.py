@@ -46,7 +46,6 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
     starts (``is_init``) it picks a new option among those the registry makes available in
     ``(stage, region)``: uniformly at random with probability :attr:`epsilon`, else greedily with
     ties broken uniformly at random. Elsewhere the running option and its carried state are kept.
-    A region without any option gets its exploration option on the fly, so there is always one.
 
     Under a non-random exploration type (``set_exploration_type(ExplorationType.DETERMINISTIC)``
     and the like) it acts greedily and avoids exploration options unless nothing else is available.

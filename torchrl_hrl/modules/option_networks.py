@@ -42,6 +42,8 @@ class StackedLinear(nn.Module):
     layers absent from ``index`` get exactly zero gradient.
 
     Examples:
+        >>> import torch
+        >>> from torchrl_hrl.modules import StackedLinear
         >>> layer = StackedLinear(count=3, in_features=2, out_features=5)
         >>> layer(torch.ones(4, 2), torch.tensor([0, 2, 2, 1])).shape
         torch.Size([4, 5])

@@ -129,7 +129,15 @@ class OptionRegistry(nn.Module):
             "available", torch.zeros(num_stages, num_regions, capacity, dtype=torch.bool)
         )
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
-        self.register_exploration(torch.arange(num_regions))
+        # the exploration options, ids 0 .. num_regions - 1, written directly (no owner check:
+        # a registry may be built under torch.device("meta"))
+        regions = torch.arange(num_regions, device=self.count.device)
+        self.explore_ids.copy_(regions)
+        self.kind[:num_regions] = EXPLORATION
+        self.start_region[:num_regions] = regions
+        self.active[:num_regions] = True
+        self.available[:, regions, regions] = True
+        self.count.fill_(num_regions)
 
     @property
     def num_options(self) -> int:
