@@ -58,8 +58,8 @@ class OptionSegmentRelabeler(SetKeysMixin):
       ``(z, e)`` (``+1``, registered if new), unless it already is that option.
 
     The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
-    :class:`~torchrl_hrl.modules.WorkerReward` rewards the acted option with. Every written transition
-    carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")`` set to the
+    :class:`~torchrl_hrl.modules.WorkerReward` rewards the acted option with. Every written
+    transition carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")`` set to the
     id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return from that step
     to the end of the segment (computed vectorised, once, when the segment is written), and
     ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the acted option.
