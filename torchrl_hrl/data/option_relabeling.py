@@ -59,10 +59,11 @@ class OptionSegmentRelabeler(SetKeysMixin):
 
     The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
     :class:`~torchrl_hrl.modules.WorkerReward` rewards the acted option with. Every written
-    transition carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")`` set to the
-    id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return from that step
-    to the end of the segment (computed vectorised, once, when the segment is written), and
-    ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the acted option.
+    transition carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")``
+    set to the id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return
+    from that step to the end of the segment (computed vectorised, once, when the segment is
+    written), and ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the
+    acted option.
 
     Args:
         registry (OptionRegistry): the options; relabelled options are registered here.
