@@ -3,25 +3,45 @@
 from __future__ import annotations
 
 import abc
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
+from torchrl_hrl import keys
+from torchrl_hrl.keys import SetKeysMixin
 
-class StateCompression(Transform, abc.ABC):
+
+class StateCompression(SetKeysMixin, Transform, abc.ABC):
     """Interface of a compression: ``position -> (region, local_cell)``.
 
     Subclasses implement :meth:`compress` and the two sizes; this base class turns that into a
     TorchRL transform. It writes ``region`` and ``local_cell`` next to ``position`` on env
     outputs (reset and step) and, called directly, on any tensordict holding ``position`` and
-    optionally ``("next", "position")``, e.g. replay-buffer samples.
+    optionally ``("next", "position")``, e.g. replay-buffer samples. ``set_keys`` renames the
+    three keys.
     """
 
-    def __init__(self, position_key: str = "position") -> None:
-        super().__init__(in_keys=[position_key], out_keys=["region", "local_cell"])
-        self.position_key = position_key
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of a compression (change with ``set_keys``): reads ``position``, writes
+        ``region`` and ``local_cell``."""
+
+        position: NestedKey = keys.POSITION
+        region: NestedKey = keys.REGION
+        local_cell: NestedKey = keys.LOCAL_CELL
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._keys_changed()
+
+    def _keys_changed(self) -> None:
+        k = self.tensor_keys
+        self.in_keys = [k.position]
+        self.out_keys = [k.region, k.local_cell]
 
     @property
     @abc.abstractmethod
@@ -38,9 +58,10 @@ class StateCompression(Transform, abc.ABC):
         """Map long ``[*, 2]`` positions ``(x, y)`` to long ``[*]`` region and local cell."""
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        region, local_cell = self.compress(next_tensordict.get(self.position_key))
-        next_tensordict.set("region", region)
-        next_tensordict.set("local_cell", local_cell)
+        k = self.tensor_keys
+        region, local_cell = self.compress(next_tensordict.get(k.position))
+        next_tensordict.set(k.region, region)
+        next_tensordict.set(k.local_cell, local_cell)
         return next_tensordict
 
     def _reset(
@@ -50,15 +71,16 @@ class StateCompression(Transform, abc.ABC):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._call(tensordict)
-        if ("next", self.position_key) in tensordict.keys(include_nested=True):
+        if ("next", self.tensor_keys.position) in tensordict.keys(include_nested=True):
             self._call(tensordict.get("next"))
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        position = observation_spec[self.position_key]
+        k = self.tensor_keys
+        position = observation_spec[k.position]
         shape, device = position.shape[:-1], position.device
-        observation_spec["region"] = Categorical(self.num_regions, shape=shape, device=device)
-        observation_spec["local_cell"] = Categorical(
+        observation_spec[k.region] = Categorical(self.num_regions, shape=shape, device=device)
+        observation_spec[k.local_cell] = Categorical(
             self.cells_per_region, shape=shape, device=device
         )
         return observation_spec
@@ -83,7 +105,7 @@ class RegionCompression(StateCompression):
         torch.Size([4])
     """
 
-    def __init__(self, size: int = 8, region_size: int = 4, position_key: str = "position") -> None:
+    def __init__(self, size: int = 8, region_size: int = 4) -> None:
         if not isinstance(size, int) or size < 1:
             raise ValueError(f"size must be a positive integer, got {size!r}")
         if not isinstance(region_size, int) or region_size < 1 or size % region_size:
@@ -92,7 +114,7 @@ class RegionCompression(StateCompression):
                 f"region_size must divide size={size} to tile the grid; allowed values "
                 f"{divisors}, got {region_size!r}"
             )
-        super().__init__(position_key)
+        super().__init__()
         self.size = size
         self.region_size = region_size
 
@@ -110,7 +132,7 @@ class RegionCompression(StateCompression):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         # a tiling smaller than the env's grid would write region ids outside the spec
-        high = getattr(observation_spec[self.position_key].space, "high", None)
+        high = getattr(observation_spec[self.tensor_keys.position].space, "high", None)
         if high is not None and int(high.max()) >= self.size:
             raise ValueError(
                 f"size must cover the env's grid (positions reach {int(high.max())}): "

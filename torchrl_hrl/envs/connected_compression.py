@@ -107,11 +107,10 @@ class ConnectedRegionCompression(RegionCompression):
         size: int = 8,
         region_size: int = 4,
         max_parts: int = 2,
-        position_key: str = "position",
     ) -> None:
         if not isinstance(max_parts, int) or max_parts < 1:
             raise ValueError(f"max_parts must be an integer >= 1, got {max_parts!r}")
-        super().__init__(size=size, region_size=region_size, position_key=position_key)
+        super().__init__(size=size, region_size=region_size)
         self.max_parts = max_parts
         self._table: torch.Tensor | None = None  # region id per grid and cell, [n, size, size]
         self._layout: torch.Tensor | None = None  # the layout tensors the table was built from
