@@ -258,6 +258,8 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
             track_traj_ids=False,  # nothing reads ("collector", "traj_ids"); ~8% of collection
             **common,
         )
+    # one torch thread in the learner and in each worker: the networks are tiny
+    common |= {"num_threads": 1, "num_sub_threads": 1}
     workers = collector_cfg.workers
     per_worker = num_envs // workers
     factories = [
