@@ -6,10 +6,13 @@ cost, under the same model name ("Intel Xeon Processor", a VM). The two probes b
 number on that: a Python loop (interpreter speed) and one multiplication that records a
 gradient (the fixed cost of one small torch operation, which dominates updates of these tiny
 networks). Compare a benchmark's figures across machines only together with these.
+
+    python benchmarks/machine_info.py    # that line alone, on one torch thread as the benchmarks
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import statistics
@@ -67,3 +70,11 @@ def describe_machine() -> str:
         f"3M-iteration Python loop {python_loop_ms():.0f} ms, "
         f"grad-recording multiply {grad_op_us():.1f} us"
     )
+
+
+if __name__ == "__main__":
+    argparse.ArgumentParser(
+        description="Print the machine line the benchmarks start with."
+    ).parse_args()
+    torch.set_num_threads(1)
+    print(describe_machine())

@@ -1,10 +1,12 @@
 """Collector frames per second with the hierarchical policy (manager + option workers).
 
-Runs ``torchrl.collectors.Collector`` over the batched Key-Door-Treasure env with the training
-stack of the trainer's ``build_agent`` (compression, option termination, primer,
-``HierarchicalPolicy``) for B = 64, 256, 1024,
-both worker architectures, 8x8 and 16x16, one torch thread, and prints a Markdown table of the
-median of 5 runs. Only acting is timed (no learning step). A plain tiny MLP policy on the bare env
+Runs the recipe's one-process collector (``make_collector`` with ``collector.kind="single"``)
+over the env stack of ``make_env`` (compression, ``InitTracker``, option-state primer,
+``OptionTermination``, ``EnvRowIndex``) with the ``HierarchicalPolicy`` of ``make_agent``, for
+B = 64, 256, 1024, both worker architectures, 8x8 and 16x16, one torch thread, and prints a
+Markdown table of the median of 5 runs. Only acting is timed: no learning step, so no option
+discovery or worker reward either (the learner computes both from the collected batches;
+``collector_kinds.py`` times them with the updates). A plain tiny MLP policy on the bare env
 is measured alongside as the reference the option machinery is compared against (the numbers
 move with the machine's load; the ratio moves less). ``--quick`` runs a short check.
 
@@ -23,12 +25,12 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.distributions import Categorical
 from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import ProbabilisticActor
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.modules import WorkerConfig
-from torchrl_hrl.trainers.agent import build_agent
-from torchrl_hrl.trainers.config import EnvConfig, TrainConfig
+from torchrl_hrl.trainers import CollectorConfig, EnvConfig, TrainConfig, make_agent, make_collector
 
 BATCH_SIZES = (64, 256, 1024)
 ARCHITECTURES = ("separate", "multihead")
@@ -47,34 +49,43 @@ class PositionMLP(nn.Module):
         return self.mlp(position.to(torch.float32))
 
 
-def env_and_policy(*, size: int, policy: str, batch: int):
-    """The trainer's ``build_agent`` stack, or the bare env with a plain MLP policy (baseline)."""
+def make_baseline_collector(*, size: int, batch: int, steps: int) -> Collector:
+    """The bare env with a plain MLP policy, collected as ``make_collector`` collects."""
+    env = KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0)
+    module = TensorDictModule(PositionMLP(4), in_keys=["position"], out_keys=["logits"])
+    actor = ProbabilisticActor(
+        module, in_keys=["logits"], distribution_class=Categorical, return_log_prob=True
+    )
+    return Collector(
+        env,
+        actor,
+        frames_per_batch=batch * steps,
+        total_frames=-1,
+        exploration_type=ExplorationType.RANDOM,
+        track_traj_ids=False,
+        auto_register_policy_transforms=False,  # the MLP needs none of the option stack's
+    )
+
+
+def make_policy_collector(*, size: int, policy: str, batch: int, steps: int) -> Collector:
+    """The recipe's one-process collector of the hierarchical policy, or the baseline's."""
     if policy == BASELINE:
-        env = KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0)
-        module = TensorDictModule(PositionMLP(4), in_keys=["position"], out_keys=["logits"])
-        actor = ProbabilisticActor(
-            module, in_keys=["logits"], distribution_class=Categorical, return_log_prob=True
-        )
-        return env, actor
-    config = TrainConfig(env=EnvConfig(size=size), worker=WorkerConfig(architecture=policy))
-    agent = build_agent(config, num_envs=batch)
-    return agent.env, agent.policy
+        return make_baseline_collector(size=size, batch=batch, steps=steps)
+    config = TrainConfig(
+        env=EnvConfig(size=size, num_envs=batch),
+        worker=WorkerConfig(architecture=policy),
+        collector=CollectorConfig(steps_per_batch=steps),
+    )
+    return make_collector(config, make_agent(config).policy)
 
 
 def frames_per_second(*, size: int, policy: str, batch: int, steps: int, batches: int) -> float:
     """Frames per second of one collector run, its first (warm-up) batch excluded."""
-    env, actor = env_and_policy(size=size, policy=policy, batch=batch)
-    collector = Collector(
-        env,
-        actor,
-        frames_per_batch=batch * steps,
-        total_frames=batch * steps * (batches + 1),
-        auto_register_policy_transforms=False,
-    )
+    collector = make_policy_collector(size=size, policy=policy, batch=batch, steps=steps)
     iterator = iter(collector)
     next(iterator)
     start = time.perf_counter()
-    frames = sum(batch_td.numel() for batch_td in iterator)
+    frames = sum(next(iterator).numel() for _ in range(batches))
     elapsed = time.perf_counter() - start
     collector.shutdown()
     return frames / elapsed

@@ -31,7 +31,7 @@ def run_once(size: int, architecture: str, seed: int, episodes: int) -> dict:
     config.logger.progress = False
     config.logger.backend = "none"
     with tempfile.TemporaryDirectory() as run_dir:
-        return HRLTrainer(config, run_dir).train()
+        return HRLTrainer.from_config(config, run_dir).train()
 
 
 def main() -> None:

@@ -8,13 +8,14 @@ Times, with one torch thread, the median of 20 runs (after warm-up) of
   + Adam step;
 - a write: ``OptionSegmentRelabeler`` on that batch + ``buffer.extend``,
 on the 8x8 setting (4 regions, 16 cells per region) with every navigation option registered.
-The SIL update is also split into its parts. The losses are built as ``HRLTrainer`` builds
+The SIL update is also split into its parts. The losses are built as ``make_losses`` builds
 them; Adam is the fused CPU kernel (``fused=True``): the default multi-tensor Adam costs ~2 ms
 more per step on these stacked option tensors.
 
 Then, for the real setting, it trains the default 8x8 run (``TrainConfig()``) for
-``--episodes`` episodes per architecture and times ``HRLTrainer.sil_update`` on that run's own
-buffer, networks and optimiser (which also clips the gradient norm).
+``--episodes`` episodes per architecture (``HRLTrainer.from_config``) and times
+``HRLUpdater.sil_update`` on that run's own buffer, networks and optimiser (which also clips the
+gradient norm).
 
 Prints Markdown tables of wall and CPU milliseconds; ``--quick`` runs 3 repeats instead of 20
 and trains 100 episodes.
@@ -119,7 +120,7 @@ def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, floa
     while len(buffer) < CAPACITY:
         buffer.extend(relabeler(collector_batch(registry)))
 
-    # as HRLTrainer builds it: the networks used in place, no functional parameter copies
+    # as make_losses builds it: the networks used in place, no functional parameter copies
     sil = SILLoss(workers.actor, workers.value, functional=False)
     critic = RelabeledValueLoss(workers.value)
     a2c = make_worker_a2c_loss(workers.actor, workers.value)
@@ -167,17 +168,18 @@ def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, floa
 
 
 def trained_run_sil_update(architecture: str, repeats: int, episodes: int) -> dict:
-    """``HRLTrainer.sil_update`` timed on a default 8x8 run after ``episodes`` episodes."""
+    """``HRLUpdater.sil_update`` timed on a default 8x8 run after ``episodes`` episodes."""
     config = TrainConfig.from_dict(
         {"worker": {"architecture": architecture}, "episodes": episodes, "checkpoint_every": 0}
     )
     config.logger.progress = False
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = HRLTrainer(config, run_dir)
+        trainer = HRLTrainer.from_config(config, run_dir)
         trainer.train()
-        options = trainer.buffer.sample()["option"]
-        wall, cpu = median_ms(trainer.sil_update, repeats)
-    registry = trainer.agent.registry
+        updater = trainer.updater
+        options = updater.buffer.sample()["option"]
+        wall, cpu = median_ms(updater.sil_update, repeats)
+    registry = updater.agent.registry
     return {
         "option slots": registry.capacity,
         "options": registry.num_options,
@@ -208,7 +210,7 @@ def main() -> None:
             for wall, cpu in (results[arch][row] for arch in ARCHITECTURES)
         )
         print(f"| {row} | {cells} |")
-    print(f"\nHRLTrainer.sil_update on the default 8x8 run after {episodes} episodes:")
+    print(f"\nHRLUpdater.sil_update on the default 8x8 run after {episodes} episodes:")
     trained = {arch: trained_run_sil_update(arch, repeats, episodes) for arch in ARCHITECTURES}
     columns = list(trained[ARCHITECTURES[0]])
     print("| architecture | " + " | ".join(columns) + " |")
