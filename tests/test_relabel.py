@@ -49,8 +49,9 @@ def step(
     next_cell=0,
     start_region=None,
     stage=0,
+    steps=0,
 ):
-    """One transition; ``end`` marks the last step of its option."""
+    """One transition, the option's ``steps``-th; ``end`` marks the last step of its option."""
     next_region = region if next_region is None else next_region
     return {
         "local_cell": cell,
@@ -60,8 +61,10 @@ def step(
         "stage": stage,
         "option_start_region": region if start_region is None else start_region,
         "option_start_stage": stage,
+        "option_steps": steps,
         ("next", "local_cell"): next_cell,
         ("next", "option"): option,
+        ("next", "option_steps"): steps + 1,
         ("next", "region"): next_region,
         ("next", "stage"): stage + (event in (1, 2)),
         ("next", "event"): event,
@@ -343,12 +346,12 @@ def test_env_row_batches_may_hold_any_subset_of_the_rows():
         )
     )
     assert first.batch_size == (0,) and relabeler.pending_steps == 3
-    relabeler(batch([step(NAV_0_1, 0, cell=31)], env_rows=[2]))
+    relabeler(batch([step(NAV_0_1, 0, cell=31, steps=1)], env_rows=[2]))
     assert relabeler.pending_steps == 4
     third = relabeler(
         batch(
-            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=11)],
-            [step(NAV_0_1, 0, cell=21)],
+            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=11, steps=1)],
+            [step(NAV_0_1, 0, cell=21, steps=1)],
             env_rows=[0, 1],
         )
     )
@@ -356,8 +359,8 @@ def test_env_row_batches_may_hold_any_subset_of_the_rows():
     assert relabeler.pending_steps == 4  # rows 1 and 2: two steps each
     fourth = relabeler(
         batch(
-            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=32)],
-            [step(NAV_0_1, 0, 2, reward=-0.1, end=True, cell=22)],
+            [step(NAV_0_1, 0, 1, reward=0.8, end=True, cell=32, steps=2)],
+            [step(NAV_0_1, 0, 2, reward=-0.1, end=True, cell=22, steps=2)],
             env_rows=[2, 1],
         )
     )
@@ -387,6 +390,32 @@ def test_a_later_env_row_batch_may_bring_new_rows():
     relabeler(batch([step(NAV_0_1, 0, cell=1)], env_rows=[0]))
     relabeler(batch([step(NAV_0_1, 0, cell=2)], env_rows=[1]))
     assert relabeler.pending_steps == 2
+
+
+def test_an_env_row_segment_whose_next_steps_never_arrived_is_dropped():
+    """Row 0's second batch does not continue its held-over step (an asynchronous collector
+    dropped the batch in between): the step is dropped and counted, the new one is kept."""
+    relabeler = OptionSegmentRelabeler(_registry(), gamma=G)
+    relabeler(batch([step(NAV_0_1, 0, cell=1)], [step(NAV_0_1, 0, cell=2)], env_rows=[0, 1]))
+    written = relabeler(
+        batch(
+            [step(NAV_0_1, 0, cell=3, steps=3)],
+            [step(NAV_0_1, 0, cell=4, steps=1)],
+            env_rows=[0, 1],
+        )
+    )
+    assert written.shape[0] == 0
+    assert relabeler.dropped_steps == 1
+    assert relabeler.pending_steps == 3  # row 0: the new step; row 1: both steps
+    written = relabeler(
+        batch(
+            [step(NAV_0_1, 0, 1, cell=5, steps=4, end=True, reward=0.8)],
+            [step(NAV_0_1, 0, 1, cell=6, steps=2, end=True, reward=0.8)],
+            env_rows=[0, 1],
+        )
+    )
+    cells = sorted(written["local_cell"].tolist())
+    assert cells == [2, 3, 4, 5, 6]  # cell 1 was dropped with its lost continuation
 
 
 def test_stored_keys_follow_set_keys():

@@ -104,10 +104,10 @@ class OptionSegmentRelabeler(SetKeysMixin):
         """Keys read and written by :class:`OptionSegmentRelabeler` (change with ``set_keys``).
 
         Stored from the root: ``local_cell``, ``option``, ``action``, ``region``, ``stage``,
-        ``option_start_region``, ``option_start_stage``; from ``"next"``: ``local_cell``,
-        ``option``, ``region``, ``stage``, ``event``, ``worker_reward``, ``option_end``,
-        ``option_terminated``. Written: ``sil_return`` and ``relabeled``. Read when present:
-        ``env_row``.
+        ``option_start_region``, ``option_start_stage``, ``option_steps``; from ``"next"``:
+        ``local_cell``, ``option``, ``option_steps``, ``region``, ``stage``, ``event``,
+        ``worker_reward``, ``option_end``, ``option_terminated``. Written: ``sil_return`` and
+        ``relabeled``. Read when present: ``env_row``.
         """
 
         local_cell: NestedKey = keys.LOCAL_CELL
@@ -117,6 +117,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         stage: NestedKey = keys.STAGE
         option_start_region: NestedKey = keys.OPTION_START_REGION
         option_start_stage: NestedKey = keys.OPTION_START_STAGE
+        option_steps: NestedKey = keys.OPTION_STEPS
         event: NestedKey = keys.EVENT
         worker_reward: NestedKey = keys.WORKER_REWARD
         option_end: NestedKey = keys.OPTION_END
@@ -143,14 +144,15 @@ class OptionSegmentRelabeler(SetKeysMixin):
         self.rewards = rewards
         self._carry: TensorDictBase | None = None
         self._carry_valid: Tensor | None = None
+        self.dropped_steps = 0
 
     @property
     def stored_keys(self) -> tuple[NestedKey, ...]:
         """The keys every written transition carries (besides ``sil_return``, ``relabeled``)."""
         k = self.tensor_keys
         root = (k.local_cell, k.option, k.action, k.region, k.stage)
-        root += (k.option_start_region, k.option_start_stage)
-        nxt = (k.local_cell, k.option, k.region, k.stage, k.event)
+        root += (k.option_start_region, k.option_start_stage, k.option_steps)
+        nxt = (k.local_cell, k.option, k.option_steps, k.region, k.stage, k.event)
         nxt += (k.worker_reward, k.option_end, k.option_terminated)
         return (*root, *(("next", key) for key in nxt))
 
@@ -189,7 +191,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         k = self.tensor_keys
         row = batch.get(k.env_row, None)
         rows = None if row is None else row[:, 0]
-        data, valid = self._with_carry(batch.select(*self.stored_keys), rows)
+        data, valid = self._with_carry(batch.select(*self.stored_keys), rows, batch[:, 0])
         end = data["next", k.option_end].squeeze(-1) & valid
         steps_to_end = steps_to_segment_end(end)
         finished = valid & (steps_to_end < end.shape[-1])
@@ -222,9 +224,15 @@ class OptionSegmentRelabeler(SetKeysMixin):
         return self._write(data, returns, trained, relabels)
 
     def _with_carry(
-        self, batch: TensorDictBase, rows: Tensor | None
+        self, batch: TensorDictBase, rows: Tensor | None, first: TensorDictBase
     ) -> tuple[TensorDictBase, Tensor]:
-        """Prepends each row's unfinished segment (right-aligned, padded at the front)."""
+        """Prepends each row's unfinished segment (right-aligned, padded at the front).
+
+        With row ids, a held-over segment that the row's first step does not continue (another
+        option, or another step count: the steps in between never arrived, as when an
+        asynchronous collector drops a batch the learner was too slow to take) is dropped and
+        counted in :attr:`dropped_steps`; it cannot be completed.
+        """
         num_rows = batch.shape[0] if rows is None else int(rows.max()) + 1
         width = self.max_option_steps
         if self._carry is None:
@@ -241,8 +249,18 @@ class OptionSegmentRelabeler(SetKeysMixin):
             self._carry_valid = torch.cat(
                 [self._carry_valid, self._carry_valid.new_zeros(num_rows - held, width)]
             )
-        carry = self._carry if rows is None else self._carry[rows]
-        carry_valid = self._carry_valid if rows is None else self._carry_valid[rows]
+        if rows is None:
+            carry, carry_valid = self._carry, self._carry_valid
+        else:
+            carry, carry_valid = self._carry[rows], self._carry_valid[rows]
+            k = self.tensor_keys
+            continues = (carry["next", k.option][:, -1] == first[k.option]) & (
+                carry["next", k.option_steps][:, -1] == first[k.option_steps]
+            )
+            lost = carry_valid & ~continues.unsqueeze(-1)
+            if lost.any():
+                self.dropped_steps += int(lost.sum())
+                carry_valid = carry_valid & ~lost
         valid = torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
         return torch.cat([carry, batch], 1), torch.cat([carry_valid, valid], 1)
 

@@ -179,7 +179,9 @@ class CollectorConfig:
     steps_per_batch: int = 4
     # "single" (one process; a resumed run continues exactly), "multisync" (workers processes,
     # one batch of all of them per update) or "multiasync" (each worker's batch as it comes;
-    # not reproducible)
+    # not reproducible, and a worker whose batch waits over 1 s for the learner collects a new
+    # one in its place: those frames are never seen, and the option steps cut off by it are
+    # counted in the logged relabel_dropped_steps)
     kind: str = "single"
     workers: int = 2  # processes of a multi-process collector; must divide env.num_envs
 

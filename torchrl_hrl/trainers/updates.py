@@ -89,6 +89,8 @@ class HRLUpdater:
         return figures | {
             "epsilon": agent.manager.epsilon,
             "options": float(agent.registry.num_options),
+            # option steps whose continuation an asynchronous collector dropped
+            "relabel_dropped_steps": float(self.relabeler.dropped_steps),
         }
 
     def _step_optimizer(self, loss: torch.Tensor) -> None:
