@@ -18,6 +18,7 @@ from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollecto
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType
+from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_hrl import keys
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
@@ -244,8 +245,8 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
     """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
     ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
     ``MultiAsyncCollector``: each worker's batch as it comes). Every iteration yields
-    ``[rows, steps_per_batch]`` batches; multi-process workers get the weights (registry and
-    Q-table included) from ``collector.update_policy_weights_()``."""
+    ``[rows, steps_per_batch]`` batches; multi-process workers keep their own copy of the
+    weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
     steps = collector_cfg.steps_per_batch
     common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
@@ -258,8 +259,14 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
             track_traj_ids=False,  # nothing reads ("collector", "traj_ids"); ~8% of collection
             **common,
         )
-    # one torch thread in the learner and in each worker: the networks are tiny
-    common |= {"num_threads": 1, "num_sub_threads": 1}
+    common |= {
+        # one torch thread in the learner and in each worker: the networks are tiny
+        "num_threads": 1,
+        "num_sub_threads": 1,
+        # workers act on their own copy of the weights, replaced only by
+        # update_policy_weights_(): never a mix of two versions of the registry
+        "weight_sync_schemes": {"policy": SharedMemWeightSyncScheme(atomic=True)},
+    }
     workers = collector_cfg.workers
     per_worker = num_envs // workers
     factories = [
