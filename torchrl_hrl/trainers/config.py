@@ -184,6 +184,19 @@ class CollectorConfig:
     # counted in the logged relabel_dropped_steps)
     kind: str = "single"
     workers: int = 2  # processes of a multi-process collector; must divide env.num_envs
+    # steps of every grid between two option discoveries on the learner, dividing
+    # steps_per_batch; None: 1 with kind=single (a new option is usable at the next step, as
+    # when discovery ran inside the env step), steps_per_batch with the multi-process kinds
+    # (each discovery costs a weight sync); multiasync needs steps_per_batch (its batches come
+    # from one worker at a time)
+    steps_per_discovery: int | None = None
+
+    @property
+    def discovery_steps(self) -> int:
+        """:attr:`steps_per_discovery` with its default resolved."""
+        if self.steps_per_discovery is not None:
+            return self.steps_per_discovery
+        return 1 if self.kind == "single" else self.steps_per_batch
 
     def __post_init__(self) -> None:
         _check(
@@ -199,6 +212,20 @@ class CollectorConfig:
             self.kind,
         )
         _check(self.workers >= 1, "collector.workers", "must be >= 1", self.workers)
+        if self.steps_per_discovery is not None:
+            _check(
+                self.steps_per_discovery >= 1
+                and self.steps_per_batch % self.steps_per_discovery == 0,
+                "collector.steps_per_discovery",
+                f"must divide collector.steps_per_batch={self.steps_per_batch}",
+                self.steps_per_discovery,
+            )
+            _check(
+                self.kind != "multiasync" or self.steps_per_discovery == self.steps_per_batch,
+                "collector.steps_per_discovery",
+                "must equal collector.steps_per_batch with kind=multiasync",
+                self.steps_per_discovery,
+            )
 
 
 @dataclass

@@ -245,10 +245,11 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
     """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
     ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
     ``MultiAsyncCollector``: each worker's batch as it comes). Every iteration yields
-    ``[rows, steps_per_batch]`` batches; multi-process workers keep their own copy of the
+    ``[rows, discovery_steps]`` batches, which the trainer gathers into learning batches of
+    ``steps_per_batch`` steps; multi-process workers keep their own copy of the
     weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
-    steps = collector_cfg.steps_per_batch
+    steps = collector_cfg.discovery_steps
     common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
     if collector_cfg.kind == "single":
         env = make_env(config, num_envs=num_envs)

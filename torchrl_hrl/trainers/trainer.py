@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Protocol
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.collectors import BaseCollector, Collector, MultiCollector
 from tqdm import tqdm
 
@@ -57,10 +58,13 @@ class SingleCollectorState:
 class HRLTrainer:
     """Runs a collector and an :class:`HRLUpdater` until ``episodes`` episodes have finished.
 
-    Per collected batch: record the episodes that ended, one round of updates, the figures to
-    the logger and, with a multi-process collector, the new weights (registry and Q-table
-    included) to its workers. Everything needed to continue (the updater's state, the episode
-    log, counters, RNG, and the acting side's ``acting_state`` when given) is checkpointed
+    The collector yields ``[B, discovery_steps]`` parts; after each the updater discovers the
+    options it reveals (and a multi-process collector's workers get the new weights, registry
+    and Q-table included), so a new option is usable ``discovery_steps`` steps after it was
+    seen. Every ``steps_per_batch`` steps the parts form one learning batch: record the episodes
+    that ended, one round of updates, the figures to the logger. Everything needed to continue
+    (the updater's state, the episode log, counters, RNG, and the acting side's
+    ``acting_state`` when given) is checkpointed
     atomically at batch boundaries every ``checkpoint_every`` episodes and at the end;
     :meth:`load` continues a run. With ``acting_state`` (one-process collection) a resumed run
     ends exactly as the uninterrupted one would; without it the resumed run starts fresh
@@ -69,6 +73,8 @@ class HRLTrainer:
     Args:
         collector: yields ``[B, T]`` batches from the policy of ``updater.agent``.
         updater: learns from each batch.
+        steps_per_batch: steps of a learning batch, a multiple of the collector's ``T``;
+            ``None``: the collector's batches as they are.
 
     Keyword Args:
         run_dir: where ``episodes.csv``, ``summary.json``, logs and the checkpoint go.
@@ -92,6 +98,7 @@ class HRLTrainer:
         collector: BaseCollector,
         updater: HRLUpdater,
         *,
+        steps_per_batch: int | None = None,
         run_dir: str | Path,
         episodes: int,
         checkpoint_every: int = 250,
@@ -107,6 +114,7 @@ class HRLTrainer:
             raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}.")
         self.collector = collector
         self.updater = updater
+        self.steps_per_batch = steps_per_batch
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.checkpoint_every = checkpoint_every
@@ -146,6 +154,7 @@ class HRLTrainer:
         trainer = cls(
             collector,
             updater,
+            steps_per_batch=config.collector.steps_per_batch,
             run_dir=run_dir,
             episodes=config.episodes,
             checkpoint_every=config.checkpoint_every,
@@ -172,10 +181,10 @@ class HRLTrainer:
         )
         next_checkpoint = self._next_checkpoint()
         start = time.perf_counter() - self.wall_before
-        batches = iter(self.collector)
+        parts = iter(self.collector)
         try:
             while not self.episodes.full:
-                batch = next(batches)
+                batch = self._next_batch(parts)
                 new_rows = self._process(batch, time.perf_counter() - start)
                 self._write_rows(episodes_file, new_rows)
                 progress.update(len(new_rows))
@@ -197,13 +206,26 @@ class HRLTrainer:
         self.collector.shutdown()
         return summary
 
+    def _next_batch(self, parts) -> TensorDictBase:
+        """One learning batch from the collector's parts, discovering after each part."""
+        gathered, steps = [], 0
+        while True:
+            part = next(parts)
+            self.updater.discover(part)
+            if self.syncs_weights:
+                self.collector.update_policy_weights_()
+            steps += part.shape[-1]
+            if not gathered and (self.steps_per_batch is None or steps >= self.steps_per_batch):
+                return part  # one part: used as it is, no copy
+            gathered.append(part.clone())  # the collector writes its next part in place
+            if steps >= self.steps_per_batch:
+                return torch.cat(gathered, dim=part.ndim - 1)
+
     def _process(self, batch, wall_s: float) -> list[dict]:
         self.env_steps += batch.numel()
         self.batches += 1
         new_rows = self.episodes.record(batch, wall_s)
-        figures = self.updater.update(batch, episodes=self.episodes.count)
-        if self.syncs_weights:
-            self.collector.update_policy_weights_()
+        figures = self.updater.learn(batch, episodes=self.episodes.count)
         if self.logger is not None:
             figures["episodes"] = float(self.episodes.count)
             self.logger.log(figures, step=self.env_steps)

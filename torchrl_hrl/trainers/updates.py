@@ -73,11 +73,19 @@ class HRLUpdater:
         self.buffer.load_state_dict(state["buffer"])
         self.relabeler.load_state_dict(state["relabeler"])
 
+    def discover(self, batch: TensorDictBase) -> None:
+        """Registers the options a collected batch (or part of one) reveals."""
+        self.agent.discovery(batch)
+
     def update(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
         """All updates of one collected batch; ``episodes`` finished so far drive epsilon.
         Returns the figures to log."""
+        self.discover(batch)
+        return self.learn(batch, episodes=episodes)
+
+    def learn(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
+        """The updates of :meth:`update` after discovery (the batch's options are known)."""
         agent = self.agent
-        agent.discovery(batch)
         agent.worker_reward(batch)
         agent.manager.episodes.fill_(episodes)
         agent.manager.update(**agent.manager.completed_options(batch))
