@@ -212,13 +212,14 @@ class HRLTrainer:
         while True:
             part = next(parts)
             self.updater.discover(part)
-            if self.syncs_weights:
-                self.collector.update_policy_weights_()
             steps += part.shape[-1]
-            if not gathered and (self.steps_per_batch is None or steps >= self.steps_per_batch):
+            last = self.steps_per_batch is None or steps >= self.steps_per_batch
+            if not last and self.syncs_weights:  # after the last part, the updates come first
+                self.collector.update_policy_weights_()
+            if last and not gathered:
                 return part  # one part: used as it is, no copy
             gathered.append(part.clone())  # the collector writes its next part in place
-            if steps >= self.steps_per_batch:
+            if last:
                 return torch.cat(gathered, dim=part.ndim - 1)
 
     def _process(self, batch, wall_s: float) -> list[dict]:
@@ -226,6 +227,8 @@ class HRLTrainer:
         self.batches += 1
         new_rows = self.episodes.record(batch, wall_s)
         figures = self.updater.learn(batch, episodes=self.episodes.count)
+        if self.syncs_weights:
+            self.collector.update_policy_weights_()
         if self.logger is not None:
             figures["episodes"] = float(self.episodes.count)
             self.logger.log(figures, step=self.env_steps)
