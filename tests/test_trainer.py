@@ -12,6 +12,7 @@ import torch
 from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.trainers import (
     CheckpointError,
+    CollectorConfig,
     EnvConfig,
     HRLTrainer,
     ReplayConfig,
@@ -173,3 +174,36 @@ def test_thesis_protocol_targets(tmp_path: Path, size: int, architecture: str):
     summary = HRLTrainer.from_config(config, tmp_path).train()
     assert summary["final100_solve_rate"] == 1.0
     assert summary["final100_steps_ratio"] <= 1.4
+
+
+def test_one_process_discovers_after_every_step_and_learns_every_batch(tmp_path: Path):
+    """The collector yields one step per part; each part goes to discovery, and four parts,
+    in order, make one learning batch."""
+    config = tiny_config()
+    assert config.collector.discovery_steps == 1
+    trainer = HRLTrainer.from_config(config, tmp_path)
+    discovered = []
+    discover = trainer.updater.discover
+    trainer.updater.discover = lambda part: (discovered.append(part.shape), discover(part))
+    parts = iter(trainer.collector)
+    first, second = trainer._next_batch(parts), trainer._next_batch(parts)
+    trainer.collector.shutdown()
+    steps = config.collector.steps_per_batch
+    assert discovered == [torch.Size([4, 1])] * (2 * steps)
+    assert first.shape == second.shape == torch.Size([4, steps])
+    # consecutive steps: the option state carried from each step's "next" to the following one
+    for batch in (first, second):
+        for t in range(steps - 1):
+            running = ~batch["next", "option_end"][:, t].squeeze(-1)
+            assert torch.equal(
+                batch["option"][:, t + 1][running], batch["next", "option"][:, t][running]
+            )
+            assert torch.equal(batch["position"][:, t + 1], batch["next", "position"][:, t])
+
+
+def test_steps_per_discovery_must_divide_the_batch():
+    with pytest.raises(ValueError, match="collector.steps_per_discovery"):
+        TrainConfig(collector=CollectorConfig(steps_per_batch=4, steps_per_discovery=3))
+    with pytest.raises(ValueError, match="multiasync"):
+        CollectorConfig(kind="multiasync", steps_per_batch=4, steps_per_discovery=1)
+    assert CollectorConfig(kind="multisync").discovery_steps == 4
