@@ -8,10 +8,11 @@ with 256 grids, and for ``steps_per_batch`` 4 (the recipe's) and 32, it builds t
 (``MultiAsyncCollector``), the multi kinds with ``--workers`` processes. It measures frames/s
 two ways:
 
-* collect: iterating the collector, no learning; the multi kinds send the weights
-  (``update_policy_weights_()``) after each batch, as training does;
-* train: the same plus ``HRLUpdater.update`` on each batch (discovery, worker reward, manager,
-  A2C, relabelling, SIL and critic updates), i.e. the training loop's frames/s.
+* collect: ``HRLTrainer.collect_batch``, the collector's parts with option discovery after each
+  (every step in one process, every batch with the multi kinds), no learning; the multi kinds
+  send the weights (``update_policy_weights_()``) after each batch, as training does;
+* train: the same plus ``HRLUpdater.learn`` on each batch (worker reward, manager, A2C,
+  relabelling, SIL and critic updates), i.e. the training loop's frames/s.
 
 Each setting runs the kinds one after the other, one run per kind for both modes, collection
 first (so it acts with the untrained policy, as a run starts). The kinds cannot take turns
@@ -68,11 +69,12 @@ class KindRun:
     episodes: int = 0
 
     def step(self, *, learn: bool) -> int:
-        """One batch as the training loop handles it (minus logging); returns its frames."""
-        batch = next(self.batches)
+        """One learning batch as the training loop handles it (minus logging): its parts
+        collected with discovery after each; with ``learn``, the updates. Returns its frames."""
+        batch = self.trainer.collect_batch(self.batches)
         if learn:
             self.episodes += int(batch["next", "done"].sum())
-            self.trainer.updater.update(batch, episodes=self.episodes)
+            self.trainer.updater.learn(batch, episodes=self.episodes)
         if self.trainer.syncs_weights:
             self.trainer.collector.update_policy_weights_()
         return batch.numel()

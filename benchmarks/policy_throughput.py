@@ -74,7 +74,8 @@ def make_policy_collector(*, size: int, policy: str, batch: int, steps: int) -> 
     config = TrainConfig(
         env=EnvConfig(size=size, num_envs=batch),
         worker=WorkerConfig(architecture=policy),
-        collector=CollectorConfig(steps_per_batch=steps),
+        # whole batches of `steps` steps: acting alone, no per-step hand-over for discovery
+        collector=CollectorConfig(steps_per_batch=steps, steps_per_discovery=steps),
     )
     return make_collector(config, make_agent(config).policy)
 

@@ -186,7 +186,7 @@ def test_one_process_discovers_after_every_step_and_learns_every_batch(tmp_path:
     discover = trainer.updater.discover
     trainer.updater.discover = lambda part: (discovered.append(part.shape), discover(part))
     parts = iter(trainer.collector)
-    first, second = trainer._next_batch(parts), trainer._next_batch(parts)
+    first, second = trainer.collect_batch(parts), trainer.collect_batch(parts)
     trainer.collector.shutdown()
     steps = config.collector.steps_per_batch
     assert discovered == [torch.Size([4, 1])] * (2 * steps)

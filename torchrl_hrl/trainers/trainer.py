@@ -184,7 +184,7 @@ class HRLTrainer:
         parts = iter(self.collector)
         try:
             while not self.episodes.full:
-                batch = self._next_batch(parts)
+                batch = self.collect_batch(parts)
                 new_rows = self._process(batch, time.perf_counter() - start)
                 self._write_rows(episodes_file, new_rows)
                 progress.update(len(new_rows))
@@ -206,7 +206,7 @@ class HRLTrainer:
         self.collector.shutdown()
         return summary
 
-    def _next_batch(self, parts) -> TensorDictBase:
+    def collect_batch(self, parts) -> TensorDictBase:
         """One learning batch from the collector's parts, discovering after each part."""
         gathered, steps = [], 0
         while True:
