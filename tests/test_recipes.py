@@ -33,6 +33,14 @@ def composed(*overrides: str):
         return compose(config_name="train", overrides=list(overrides))
 
 
+def test_collector_kind_and_workers_are_config_choices():
+    config = OmegaConf.to_object(composed("collector.kind=multisync", "collector.workers=4"))
+    assert (config.collector.kind, config.collector.workers) == ("multisync", 4)
+    assert config.collector.discovery_steps == config.collector.steps_per_batch
+    with pytest.raises(ValueError, match="collector.workers.*divide env.num_envs=16"):
+        OmegaConf.to_object(composed("collector.kind=multisync", "collector.workers=3"))
+
+
 def test_groups_compose_into_a_validated_train_config():
     config = OmegaConf.to_object(composed("env=kdt16", "worker=multihead", "seed=3"))
     assert isinstance(config, TrainConfig)
@@ -47,6 +55,9 @@ def test_groups_compose_into_a_validated_train_config():
         ("loss.lr=-0.001", "loss.lr"),
         ("worker.architecture=transformer", "architecture"),
         ("manager.epsilon_decay=1.5", "manager.epsilon_decay"),
+        ("collector.kind=threads", "collector.kind"),
+        ("collector.workers=0", "collector.workers"),
+        ("collector.steps_per_discovery=3", "collector.steps_per_discovery"),
     ],
 )
 def test_bad_values_stop_before_training_naming_the_key(override: str, key: str):
