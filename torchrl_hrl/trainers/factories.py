@@ -94,7 +94,8 @@ def make_env(
     ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
 
     Transforms, in order: compression, ``InitTracker``, option-state primer,
-    ``OptionTermination``, and ``EnvRowIndex`` (rows ``stream * num_envs + b``). Picklable
+    ``OptionTermination``, and with ``collector.kind="multiasync"`` ``EnvRowIndex`` (rows
+    ``stream * num_envs + b``, which tell the relabeller whose batch it gets). Picklable
     through ``functools.partial``, as multi-process collectors need.
     """
     env_cfg, manager_cfg = config.env, config.manager
@@ -119,8 +120,9 @@ def make_env(
         InitTracker(),
         option_state_primer(batch_size=(num_envs,)),
         OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
-        EnvRowIndex(first_row=stream * num_envs),
     )
+    if config.collector.kind == "multiasync":
+        transforms.append(EnvRowIndex(first_row=stream * num_envs))
     return TransformedEnv(base_env, transforms)
 
 

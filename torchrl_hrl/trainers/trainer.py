@@ -208,19 +208,23 @@ class HRLTrainer:
 
     def collect_batch(self, parts) -> TensorDictBase:
         """One learning batch from the collector's parts, discovering after each part."""
-        gathered, steps = [], 0
+        batch, steps = None, 0
         while True:
             part = next(parts)
             self.updater.discover(part)
-            steps += part.shape[-1]
-            last = self.steps_per_batch is None or steps >= self.steps_per_batch
+            length = part.shape[-1]
+            last = self.steps_per_batch is None or steps + length >= self.steps_per_batch
             if not last and self.syncs_weights:  # after the last part, the updates come first
                 self.collector.update_policy_weights_()
-            if last and not gathered:
+            if last and batch is None:
                 return part  # one part: used as it is, no copy
-            gathered.append(part.clone())  # the collector writes its next part in place
+            if batch is None:  # the collector writes its next part in place: copy each one
+                shape = (*part.shape[:-1], self.steps_per_batch)
+                batch = part[..., :1].expand(shape).clone()
+            batch[..., steps : steps + length] = part
+            steps += length
             if last:
-                return torch.cat(gathered, dim=part.ndim - 1)
+                return batch
 
     def _process(self, batch, wall_s: float) -> list[dict]:
         self.env_steps += batch.numel()
