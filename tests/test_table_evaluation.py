@@ -146,11 +146,12 @@ def count_table_calls(monkeypatch):
 
 def test_auto_takes_the_smallest_table_that_has_no_more_rows_than_the_batch(monkeypatch):
     calls = count_table_calls(monkeypatch)
-    network = workers(CONFIGS[0], "auto").policy_network  # 10 registered options, 16 cells
-    network(*batch(size=160, options=(4, 5, 7, 9))[:2])  # 10 x 16 rows: the registered table
-    assert calls == [slice(0, 10), slice(0, 10)]  # trunk and head
+    # 10 registered options, the first 4 exploration (zeros, outside the table), 16 cells
+    network = workers(CONFIGS[0], "auto").policy_network
+    network(*batch(size=96, options=(4, 5, 7, 9))[:2])  # 6 x 16 rows: the registered table
+    assert calls == [slice(4, 10), slice(4, 10)]  # trunk and head
     calls.clear()
-    network(*batch(size=159, options=(4, 5, 7, 9))[:2])  # 4 x 16 rows: the distinct options
+    network(*batch(size=95, options=(4, 5, 7, 9))[:2])  # 4 x 16 rows: the distinct options
     assert calls == [[4, 5, 7, 9], [4, 5, 7, 9]]
     calls.clear()
     network(*batch(size=63, options=(4, 5, 7, 9))[:2])  # a 64-row table for 63 rows
@@ -175,7 +176,7 @@ def test_rows_and_tables_can_be_forced(monkeypatch):
     assert calls == []
     workers(CONFIGS[0], "registered").policy_network(*batch(size=3)[:2])
     workers(CONFIGS[0], "distinct").policy_network(*batch(size=3, options=(7,))[:2])
-    assert calls == [slice(0, 10), slice(0, 10), [7], [7]]
+    assert calls == [slice(4, 10), slice(4, 10), [7], [7]]
 
 
 def test_unknown_table_evaluation_raises():

@@ -9,8 +9,9 @@ Policy and value are separate networks, each with its own trunk, as in the thesi
 The input is one-hot (the local cell, optionally with the task stage), so an option's network is
 a function of a few dozen input values. A large batch (a replay sample, an A2C batch) is
 therefore evaluated as a table: each option once on every input value, by batched matrix
-products, then one gather of the batch's rows. The table spans the registered options (ids
-``0 .. n-1``, views of the weights) or, when that is too many, the batch's distinct options; a
+products, then one gather of the batch's rows. The table spans the registered options past the
+exploration ones (ids ``num_regions .. n-1``, views of the weights; exploration rows are zeros)
+or, when that is too many, the batch's distinct options; a
 small batch (one collector step) is evaluated row by row. All ways give the same outputs and
 gradients.
 """
@@ -160,9 +161,14 @@ class OptionNetwork(nn.Module):
         # count, a device-to-host copy.
         if mode == "auto" and rows < 2 * num_inputs:
             return None
-        registered = self.registry.num_options
-        if mode == "registered" or (mode == "auto" and 0 < registered * num_inputs <= rows):
-            return slice(0, registered), option
+        # ids below num_regions are the exploration options, whose outputs are zeros: the
+        # registered table starts after them and their rows get a negative place
+        first, registered = self.registry.num_regions, self.registry.num_options
+        trained = registered - first
+        if trained > 0 and (
+            mode == "registered" or (mode == "auto" and trained * num_inputs <= rows)
+        ):
+            return slice(first, registered), option - first
         options, inverse = torch.unique(option, return_inverse=True)
         if mode == "auto" and options.numel() * num_inputs > rows:
             return None
@@ -199,7 +205,9 @@ class OptionNetwork(nn.Module):
                 if self.config.use_stage
                 else local_cell
             )
-            out = values.flatten(0, 1).index_select(0, inverse * self.num_inputs + value_index)
+            row = inverse.clamp_min(0) * self.num_inputs + value_index
+            out = values.flatten(0, 1).index_select(0, row)
+            out = out.masked_fill((inverse < 0).unsqueeze(-1), 0.0)
         return out.reshape(*batch_shape, out.shape[-1])
 
     def parameter_count(self, *, active_only: bool = True) -> int:
