@@ -36,7 +36,7 @@ from machine_info import describe_machine, load_average
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
+from torchrl_hrl.modules import OptionKind, OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.trainers import HRLTrainer, TrainConfig
 
@@ -57,13 +57,14 @@ def make_registry() -> OptionRegistry:
 
 def collector_batch(registry: OptionRegistry) -> TensorDict:
     """A [GRIDS, STEPS] batch of navigation options, each ending after OPTION_STEPS steps."""
-    navigation = (registry.kind == 1).nonzero().squeeze(-1)
+    navigation = (registry.kind == OptionKind.NAVIGATION).nonzero().squeeze(-1)
     segment = torch.arange(STEPS) // OPTION_STEPS
     option = navigation[torch.randint(len(navigation), (GRIDS, segment[-1] + 1))][:, segment]
     end = ((torch.arange(STEPS) % OPTION_STEPS) == OPTION_STEPS - 1).expand(GRIDS, STEPS)
     region = registry.start_region[option]
     next_region = torch.where(end, torch.randint(NUM_REGIONS, (GRIDS, STEPS)), region)
     zeros = torch.zeros(GRIDS, STEPS, dtype=torch.long)
+    steps = (torch.arange(STEPS) % OPTION_STEPS).expand(GRIDS, STEPS)
     return TensorDict(
         {
             "local_cell": torch.randint(NUM_CELLS, (GRIDS, STEPS)),
@@ -73,9 +74,11 @@ def collector_batch(registry: OptionRegistry) -> TensorDict:
             "stage": zeros,
             "option_start_region": region,
             "option_start_stage": zeros,
+            "option_steps": steps,
             "next": {
                 "local_cell": torch.randint(NUM_CELLS, (GRIDS, STEPS)),
                 "option": option,
+                "option_steps": steps + 1,
                 "region": next_region,
                 "stage": zeros,
                 "event": zeros,
