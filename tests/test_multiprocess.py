@@ -27,6 +27,7 @@ def config(kind: str = "single") -> TrainConfig:
     run = TrainConfig(env=EnvConfig(size=8, num_envs=GRIDS), seed=0)
     run.collector.kind = kind
     run.collector.steps_per_batch = STEPS
+    run.collector.steps_per_discovery = STEPS  # the same parts from every collector
     return run
 
 
