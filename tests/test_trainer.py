@@ -207,3 +207,13 @@ def test_steps_per_discovery_must_divide_the_batch():
     with pytest.raises(ValueError, match="multiasync"):
         CollectorConfig(kind="multiasync", steps_per_batch=4, steps_per_discovery=1)
     assert CollectorConfig(kind="multisync").discovery_steps == 4
+
+
+def test_multisync_runs_are_reproducible(tmp_path: Path):
+    """Each collector worker seeds torch from the run's seed and its stream, so a
+    multi-process run gives the same episodes every time."""
+    config = tiny_config(checkpoint_every=0)
+    config.collector.kind = "multisync"
+    HRLTrainer.from_config(config, tmp_path / "a").train()
+    HRLTrainer.from_config(config, tmp_path / "b").train()
+    assert episode_rows(tmp_path / "a") == episode_rows(tmp_path / "b")

@@ -88,10 +88,16 @@ class EnvRowIndex(Transform):
 
 
 def make_env(
-    config: TrainConfig, *, num_envs: int | None = None, stream: int = 0
+    config: TrainConfig,
+    *,
+    num_envs: int | None = None,
+    stream: int = 0,
+    seed_process: bool = False,
 ) -> TransformedEnv:
     """The env stack of one actor: ``num_envs`` grids sharing the layout drawn from
     ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
+    ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
+    collector worker's policy then samples the same actions in every run.
 
     Transforms, in order: compression, ``InitTracker``, option-state primer,
     ``OptionTermination``, and with ``collector.kind="multiasync"`` ``EnvRowIndex`` (rows
@@ -100,6 +106,8 @@ def make_env(
     """
     env_cfg, manager_cfg = config.env, config.manager
     num_envs = num_envs or env_cfg.num_envs
+    if seed_process:
+        torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
     base_env = KeyDoorTreasureEnv(
         size=env_cfg.size,
         batch_size=(num_envs,),
@@ -273,7 +281,8 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
     workers = collector_cfg.workers
     per_worker = num_envs // workers
     factories = [
-        partial(make_env, config, num_envs=per_worker, stream=index) for index in range(workers)
+        partial(make_env, config, num_envs=per_worker, stream=index, seed_process=True)
+        for index in range(workers)
     ]
     if collector_cfg.kind == "multisync":
         return MultiSyncCollector(
