@@ -49,7 +49,6 @@ CAPACITY, BATCH = 10_000, 512
 def make_registry() -> OptionRegistry:
     """Exploration of every region and navigation between every pair of regions."""
     registry = OptionRegistry(num_regions=NUM_REGIONS, capacity=64)
-    registry.register_exploration(torch.arange(NUM_REGIONS))
     start, target = torch.cartesian_prod(torch.arange(NUM_REGIONS), torch.arange(NUM_REGIONS)).T
     registry.register_navigation(start[start != target], target[start != target])
     return registry

@@ -19,7 +19,7 @@ def test_starts_with_one_exploration_option_per_region():
     registry = OptionRegistry(num_regions=4, capacity=8)
     assert registry.num_options == 4
     assert registry.kind[:4].tolist() == [EXPLORATION] * 4 and (registry.kind[4:] == UNUSED).all()
-    assert registry.explore_ids.tolist() == [0, 1, 2, 3]
+    assert registry.exploration_id(torch.arange(4)).tolist() == [0, 1, 2, 3]
     assert registry.start_region[:4].tolist() == [0, 1, 2, 3]
     assert registry.active[:4].all() and not registry.active[4:].any()
     # Each region's exploration option is available in every stage of that region only.
@@ -48,7 +48,6 @@ def test_observe_registers_what_a_batch_reveals_once():
     # explore 0..3 (from the start); navigation 0->1, 0->2; task (0, key), (1, door)
     assert registry.num_options == 8
     assert registry.kind[:8].tolist() == [EXPLORATION] * 4 + [NAVIGATION] * 2 + [TASK] * 2
-    assert registry.explore_ids.tolist() == [0, 1, 2, 3]
     assert registry.navigation_id(tensor(0, 0, 1), tensor(1, 2, 0)).tolist() == [4, 5, -1]
     assert registry.task_id(tensor(0, 1, 1), tensor(1, 2, 1)).tolist() == [6, 7, -1]
     assert registry.start_region[:8].tolist() == [0, 1, 2, 3, 0, 0, 0, 1]
@@ -72,8 +71,6 @@ def test_ids_follow_discovery_order_and_are_never_reused():
     ids = registry.register_navigation(tensor(1, 3, 0, 1), tensor(0, 2, 1, 0))
     assert ids.tolist() == [6, 4, 5, 6]  # new ones sorted by (start, target): 0->1, then 1->0
     assert registry.register_task(tensor(2), tensor(0), tensor(3)).item() == 7
-    # Exploration options exist from the start: registering one again returns its id.
-    assert registry.register_exploration(tensor(2)).item() == 2
     assert registry.num_options == 8
 
 
@@ -84,7 +81,6 @@ def test_lookups_keep_the_batch_shape():
     ids = registry.register_navigation(start, target)
     assert ids.shape == (2, 2)
     assert torch.equal(registry.navigation_id(start, target), ids)
-    assert registry.register_exploration(torch.zeros(3, 1, 2, dtype=torch.long)).shape == (3, 1, 2)
 
 
 def test_availability_per_stage_and_region():
@@ -163,7 +159,6 @@ def test_bad_sizes_raise(kwargs, match):
     [
         lambda r: r.register_navigation(tensor(0), tensor(1)),
         lambda r: r.register_task(tensor(0), tensor(0), tensor(1)),
-        lambda r: r.register_exploration(tensor(0)),
         lambda r: r.observe(tensor(0), tensor(1), tensor(0), tensor(0)),
     ],
 )

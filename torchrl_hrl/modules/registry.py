@@ -89,7 +89,6 @@ class OptionRegistry(nn.Module):
     active: Tensor
     navigation_ids: Tensor
     task_ids: Tensor
-    explore_ids: Tensor
     available: Tensor
     count: Tensor
 
@@ -124,7 +123,6 @@ class OptionRegistry(nn.Module):
         self.register_buffer("active", torch.zeros(capacity, dtype=torch.bool))
         self.register_buffer("navigation_ids", unset(num_regions, num_regions))
         self.register_buffer("task_ids", unset(num_regions, num_events + 1))
-        self.register_buffer("explore_ids", unset(num_regions))
         self.register_buffer(
             "available", torch.zeros(num_stages, num_regions, capacity, dtype=torch.bool)
         )
@@ -132,7 +130,6 @@ class OptionRegistry(nn.Module):
         # the exploration options, ids 0 .. num_regions - 1, written directly (no owner check:
         # a registry may be built under torch.device("meta"))
         regions = torch.arange(num_regions, device=self.count.device)
-        self.explore_ids.copy_(regions)
         self.kind[:num_regions] = EXPLORATION
         self.start_region[:num_regions] = regions
         self.active[:num_regions] = True
@@ -143,12 +140,6 @@ class OptionRegistry(nn.Module):
     def num_options(self) -> int:
         """Number of options discovered so far."""
         return int(self.count)
-
-    def register_exploration(self, region: Tensor) -> Tensor:
-        """Registers the exploration option of every region in ``region``; returns their ids."""
-        return self._register(
-            EXPLORATION, self.explore_ids.unsqueeze(-1), region, torch.zeros_like(region)
-        )
 
     def register_navigation(self, start: Tensor, target: Tensor) -> Tensor:
         """Registers navigation options ``start -> target``; returns their ids."""
@@ -199,9 +190,11 @@ class OptionRegistry(nn.Module):
         """Id of the task option ``(region, event)``, -1 where it is not discovered."""
         return self.task_ids[region, event]
 
-    def exploration_id(self, region: Tensor) -> Tensor:
-        """Id of the exploration option of ``region``, -1 where it is not discovered."""
-        return self.explore_ids[region]
+    @staticmethod
+    def exploration_id(region: Tensor) -> Tensor:
+        """Id of the exploration option of ``region``: the region's own id (all are registered
+        at construction)."""
+        return region
 
     def _register(
         self,
@@ -232,17 +225,14 @@ class OptionRegistry(nn.Module):
         self.kind[new_ids] = kind
         self.start_region[new_ids] = new_start
         self.active[new_ids] = True
-        if kind is EXPLORATION:
-            self.available[:, new_start, new_ids] = True
-        elif kind is NAVIGATION:
-            self.target[new_ids] = new_second
+        self.target[new_ids] = new_second
+        if kind is NAVIGATION:
             self.available[:, new_start, new_ids] = True
         else:
             # The stage of a task option is the one of its first observation in this batch.
             new_stage = torch.full_like(keys, self.num_stages).scatter_reduce(
                 0, inverse, stage[missing], reduce="amin"
             )
-            self.target[new_ids] = new_second
             self.task_stage[new_ids] = new_stage
             self.available[new_stage, new_start, new_ids] = True
         self.count += keys.numel()
