@@ -2,7 +2,7 @@
 
 Runs the recipe's one-process collector (``make_collector`` with ``collector.kind="single"``)
 over the env stack of ``make_env`` (compression, ``InitTracker``, option-state primer,
-``OptionTermination``, ``EnvRowIndex``) with the ``HierarchicalPolicy`` of ``make_agent``, for
+``OptionTermination``) with the ``HierarchicalPolicy`` of ``make_agent``, for
 B = 64, 256, 1024, both worker architectures, 8x8 and 16x16, one torch thread, and prints a
 Markdown table of the median of 5 runs. Only acting is timed: no learning step, so no option
 discovery or worker reward either (the learner computes both from the collected batches;

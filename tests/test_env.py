@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, RegionCompression
+from torchrl_hrl.envs import Action, EnvRowIndex, KeyDoorTreasureEnv, RegionCompression
 
 LAYOUT_TENSORS = ("wall_col", "door_row", "key_x", "key_y")
 STATE_TENSORS = (*LAYOUT_TENSORS, "start_x", "start_y", "x", "y", "has_key", "door_open")
@@ -349,3 +349,11 @@ def test_reset_with_an_empty_mask_changes_nothing(interaction):
     env.dynamics.reset(torch.zeros(4, dtype=torch.bool))
     after = snapshot(env)
     assert all(torch.equal(before[name], after[name]) for name in STATE_TENSORS)
+
+
+def test_env_row_index_numbers_the_grids_from_its_first_row():
+    env = TransformedEnv(KeyDoorTreasureEnv(size=8, batch_size=(3,), seed=0), EnvRowIndex(5))
+    check_env_specs(env)
+    rollout = env.rollout(4)
+    assert (rollout["env_row"] == torch.tensor([5, 6, 7]).unsqueeze(-1)).all()
+    assert (rollout["next", "env_row"] == rollout["env_row"]).all()

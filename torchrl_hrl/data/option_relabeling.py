@@ -44,7 +44,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
     last segment is kept and completed by the next batch, so nothing is lost at batch
     boundaries; segments never cross an episode end because an option ends with its episode.
     Rows are the batch's rows in order, or, when the batch holds ``env_row`` (the row's global
-    index, as :class:`~torchrl_hrl.trainers.factories.EnvRowIndex` writes it), those ids: then a
+    index, as :class:`~torchrl_hrl.envs.EnvRowIndex` writes it), those ids: then a
     batch may hold any subset of the rows, e.g. one worker's of an asynchronous collector.
     Every finished segment is written as:
 

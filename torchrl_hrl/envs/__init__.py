@@ -4,6 +4,7 @@ from torchrl_hrl.envs.codes import Action, Stage, TaskEvent
 from torchrl_hrl.envs.compression import RegionCompression, StateCompression
 from torchrl_hrl.envs.connected_compression import ConnectedRegionCompression, block_parts
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.env_row_index import EnvRowIndex
 from torchrl_hrl.envs.gym_env import KeyDoorTreasureGymEnv, register_envs
 from torchrl_hrl.envs.key_door_treasure import KeyDoorTreasureEnv
 from torchrl_hrl.envs.shortest_path import grid_distances, start_cost_map
@@ -13,6 +14,7 @@ register_envs()
 __all__ = [
     "Action",
     "ConnectedRegionCompression",
+    "EnvRowIndex",
     "KeyDoorTreasureConfig",
     "KeyDoorTreasureDynamics",
     "KeyDoorTreasureEnv",

@@ -14,7 +14,6 @@ from torchrl_hrl.trainers.episodes import EpisodeLog
 from torchrl_hrl.trainers.evaluation import evaluate, load_agent
 from torchrl_hrl.trainers.factories import (
     Agent,
-    EnvRowIndex,
     Losses,
     make_agent,
     make_collector,
@@ -33,7 +32,6 @@ __all__ = [
     "CheckpointError",
     "CollectorConfig",
     "EnvConfig",
-    "EnvRowIndex",
     "EpisodeLog",
     "HRLTrainer",
     "HRLUpdater",

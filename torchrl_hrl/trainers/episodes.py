@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_hrl import keys
+
 EPISODE_FIELDS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "wall_s")
 
 
@@ -33,21 +35,21 @@ class EpisodeLog:
     def record(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
         """Append the episodes that ended in ``batch`` (shape ``[B, T]``); return the new rows."""
         nxt = batch.get("next")
-        done = nxt.get("done").squeeze(-1)
+        done = nxt.get(keys.DONE).squeeze(-1)
         # time-major order: episodes that ended earlier in the batch are counted first
         t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
         wanted = max(self.limit - self.count, 0)
         t_index, b_index = t_index[:wanted], b_index[:wanted]
-        terminated = nxt.get("terminated").squeeze(-1)[b_index, t_index]
+        terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
         task_reward = (
-            nxt.get("has_key")[b_index, t_index].long()
-            + nxt.get("door_open")[b_index, t_index].long()
+            nxt.get(keys.HAS_KEY)[b_index, t_index].long()
+            + nxt.get(keys.DOOR_OPEN)[b_index, t_index].long()
             + terminated.long()
         )
         columns = {
             "task_reward": task_reward,
-            "steps": nxt.get("elapsed_steps")[b_index, t_index],
-            "optimal_steps": nxt.get("optimal_steps")[b_index, t_index],
+            "steps": nxt.get(keys.ELAPSED_STEPS)[b_index, t_index],
+            "optimal_steps": nxt.get(keys.OPTIMAL_STEPS)[b_index, t_index],
             "solved": terminated.long(),
         }
         columns = {k: v.tolist() for k, v in columns.items()}

@@ -8,6 +8,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from torchrl_hrl import keys
 from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from torchrl_hrl.trainers.config import TrainConfig
 from torchrl_hrl.trainers.episodes import EpisodeLog
@@ -38,9 +39,9 @@ def evaluate(run_dir: str | Path, *, episodes: int = 10) -> list[dict]:
             break_when_any_done=False,
             break_when_all_done=True,
         )
-    done = rollout.get(("next", "done"))
+    done = rollout.get(("next", keys.DONE))
     first_done = done & (done.cumsum(-2) == 1)  # each grid's first episode only
-    rollout.set(("next", "done"), first_done)
+    rollout.set(("next", keys.DONE), first_done)
     log = EpisodeLog(limit=episodes)
     log.record(rollout, wall_s=0.0)
     return log.rows

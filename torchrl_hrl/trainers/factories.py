@@ -13,17 +13,15 @@ from dataclasses import dataclass
 from functools import partial
 
 import torch
-from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
-from torchrl.data import Composite, Unbounded
-from torchrl.envs import Compose, InitTracker, Transform, TransformedEnv
+from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from torchrl_hrl import keys
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import (
     ConnectedRegionCompression,
+    EnvRowIndex,
     KeyDoorTreasureConfig,
     KeyDoorTreasureEnv,
     RegionCompression,
@@ -43,8 +41,6 @@ from torchrl_hrl.modules import (
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.trainers.config import TrainConfig
 
-ENV_ROW = keys.ENV_ROW
-
 # Seeds of the env streams of collector workers 1, 2, ... (worker 0 uses the run's seed as is,
 # so a single-process run is unchanged); the layout is always drawn from the run's seed.
 _STREAM_SEED_STRIDE = 1_000_003
@@ -57,34 +53,6 @@ def make_compression(config: TrainConfig) -> StateCompression:
     return compression_class[config.env.compression](
         size=config.env.size, region_size=config.env.region_size
     )
-
-
-class EnvRowIndex(Transform):
-    """Writes ``env_row`` int64 ``[B]``: the global index of each grid over all collector
-    workers (``first_row + b``), so batches of an asynchronous collector, which come from one
-    worker at a time, can be matched to their rows."""
-
-    def __init__(self, first_row: int) -> None:
-        super().__init__(in_keys=[], out_keys=[ENV_ROW])
-        self.first_row = first_row
-
-    def _rows(self, tensordict: TensorDictBase) -> torch.Tensor:
-        (rows,) = tensordict.batch_size
-        return torch.arange(self.first_row, self.first_row + rows, device=tensordict.device)
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict.set(ENV_ROW, self._rows(next_tensordict))
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        observation_spec[ENV_ROW] = Unbounded(
-            shape=observation_spec.shape, dtype=torch.long, device=observation_spec.device
-        )
-        return observation_spec
 
 
 def make_env(
