@@ -14,8 +14,10 @@ from functools import partial
 
 import torch
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType
+from torchrl.objectives import A2CLoss
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
@@ -147,11 +149,12 @@ def make_agent(config: TrainConfig) -> Agent:
         workers=workers.to(config.device),
         policy=policy,
         discovery=OptionDiscovery(registry),
-        worker_reward=WorkerReward(registry, rewards=option_rewards(config)),
+        worker_reward=WorkerReward(registry, rewards=make_option_rewards(config)),
     )
 
 
-def option_rewards(config: TrainConfig) -> OptionRewards:
+def make_option_rewards(config: TrainConfig) -> OptionRewards:
+    """The end bonuses of ``config.manager``, shared by the worker reward and the relabeller."""
     manager_cfg = config.manager
     return OptionRewards(
         success=manager_cfg.success_reward,
@@ -164,12 +167,13 @@ def option_rewards(config: TrainConfig) -> OptionRewards:
 class Losses:
     """The three worker losses, all over the same networks."""
 
-    a2c: torch.nn.Module
+    a2c: A2CLoss
     sil: SILLoss
     critic: RelabeledValueLoss
 
 
 def make_losses(config: TrainConfig, agent: Agent) -> Losses:
+    """A2C (GAE over option segments), SIL and the relabelled critic, as ``config.loss`` says."""
     loss_cfg, workers = config.loss, agent.workers
     return Losses(
         a2c=make_worker_a2c_loss(
@@ -200,7 +204,9 @@ def make_optimizer(config: TrainConfig, agent: Agent) -> torch.optim.Optimizer:
     )
 
 
-def make_replay(config: TrainConfig, agent: Agent):
+def make_replay(
+    config: TrainConfig, agent: Agent
+) -> tuple[TensorDictReplayBuffer, OptionSegmentRelabeler]:
     """The prioritised SIL buffer and the relabeller that fills it."""
     buffer = make_sil_buffer(
         capacity=config.replay.capacity,
@@ -213,7 +219,7 @@ def make_replay(config: TrainConfig, agent: Agent):
         agent.registry,
         max_option_steps=config.manager.option_max_steps,
         gamma=config.loss.gamma,
-        rewards=option_rewards(config),
+        rewards=make_option_rewards(config),
     )
     return buffer, relabeler
 
