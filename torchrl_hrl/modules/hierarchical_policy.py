@@ -25,7 +25,7 @@ def option_state_primer(
     """
     keys = OptionStateKeys() if keys is None else keys
     batch_size = torch.Size(batch_size)
-    dtypes = {key: torch.long for key in OptionStateKeys(*keys.names()).names()}
+    dtypes = {key: torch.long for key in keys.names()}
     dtypes[keys.option_return] = torch.float32
     specs = {key: Unbounded(shape=batch_size, dtype=dtype) for key, dtype in dtypes.items()}
     return TensorDictPrimer(Composite(specs, shape=batch_size))
@@ -85,4 +85,4 @@ class HierarchicalPolicy(TensorDictSequential):
 
     def primer(self, batch_size: Sequence[int]) -> TensorDictPrimer:
         """The option state this policy's manager reads (:func:`option_state_primer`)."""
-        return option_state_primer(batch_size, self.manager.state_keys)
+        return option_state_primer(batch_size, self.manager.tensor_keys)

@@ -149,9 +149,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
 
     def _keys_changed(self) -> None:
         k = self.tensor_keys
-        self.state_keys = OptionStateKeys(*k.names())
-        self.in_keys = [k.stage, k.region, k.is_init, k.option_end, *self.state_keys.names()]
-        self.out_keys = self.state_keys.names()
+        self.in_keys = [k.stage, k.region, k.is_init, k.option_end, *k.names()]
+        self.out_keys = k.names()
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self.tensor_keys

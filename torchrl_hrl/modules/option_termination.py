@@ -78,7 +78,7 @@ class OptionTermination(SetKeysMixin, Transform):
 
     def _keys_changed(self) -> None:
         k = self.tensor_keys
-        state = OptionStateKeys(*k.names()).names()
+        state = k.names()
         self.in_keys = [k.region, k.event, *state]
         self.out_keys = [*state, k.option_end, k.option_terminated]
 
