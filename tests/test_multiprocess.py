@@ -111,5 +111,9 @@ def test_collector_workers_discover_and_act_with_the_learners_options(single_pro
     batches = learn(make_collector(run, agent.policy), agent)
     rows = GRIDS if kind == "multisync" else GRIDS // 2
     assert batches[0].batch_size == torch.Size([rows, STEPS])
-    assert discovered(agent) == discovered(reference)
+    kinds, moves = discovered(agent)
+    if kind == "multisync":  # reproducible: the very options of one process
+        assert (kinds, moves) == discovered(reference)
+    else:  # batches in arrival order, one worker's at a time: the same kinds, not the same moves
+        assert kinds == discovered(reference)[0] and len(moves) >= 4
     assert OptionKind.NAVIGATION in acted_kinds(agent, batches)
