@@ -11,28 +11,43 @@ figure 4.1).
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+if TYPE_CHECKING:
+    import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
-from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
-
-from torchrl_hrl.envs import TaskEvent  # noqa: E402
-from torchrl_hrl.envs.rendering import render_ascii, render_rgb  # noqa: E402
-from torchrl_hrl.modules import OptionKind  # noqa: E402
-from torchrl_hrl.trainers import evaluate, load_agent  # noqa: E402
+# torch, torchrl and matplotlib are imported only once the arguments are checked, so a bad
+# argument is refused at once, before anything is loaded or written.
 
 TILE = 16
 
 
-def record_rollout(run_dir: Path) -> tuple[list[np.ndarray], list[str], list[str], int]:
-    """One greedy episode: RGB frames, ASCII frames, a caption per frame, and the region size."""
-    config, agent, env = load_agent(run_dir, num_envs=1)
+def pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def record_rollout(
+    run_dir: Path, checkpoint: dict
+) -> tuple[list[np.ndarray], list[str], list[str], int]:
+    """One greedy episode of the run's ``checkpoint``: RGB frames, ASCII frames, a caption per
+    frame, and the region size."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_hrl.envs import TaskEvent
+    from torchrl_hrl.envs.rendering import render_ascii, render_rgb
+    from torchrl_hrl.modules import OptionKind
+    from torchrl_hrl.trainers.evaluation import load_agent
+
+    config, agent, env = load_agent(run_dir, num_envs=1, checkpoint=checkpoint)
     dynamics = env.base_env.dynamics
     frames, texts, captions = (
         [render_rgb(dynamics, 0, TILE)],
@@ -78,6 +93,9 @@ def draw_regions(ax, size: int, region_size: int) -> None:
 
 
 def save_gif(frames, captions, region_size: int, path: Path) -> None:
+    plt = pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
     size = frames[0].shape[0] // TILE
     fig, ax = plt.subplots(figsize=(4, 4.4))
     image = ax.imshow(frames[0])
@@ -94,6 +112,7 @@ def save_gif(frames, captions, region_size: int, path: Path) -> None:
 
 
 def save_strip(frames, captions, region_size: int, path: Path, columns: int = 8) -> None:
+    plt = pyplot()
     size = frames[0].shape[0] // TILE
     rows = -(-len(frames) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(2 * columns, 2.2 * rows), squeeze=False)
@@ -108,18 +127,71 @@ def save_strip(frames, captions, region_size: int, path: Path, columns: int = 8)
     plt.close(fig)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line on stderr (no usage block), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer of 1 or more, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
+
+
+def output_problem(option: str, path: Path, suffix: str) -> str | None:
+    """Why ``path`` cannot be written by ``option`` (its directory is never created)."""
+    if path.suffix.lower() != suffix:
+        return f"{option} {path}: the file name must end in {suffix}"
+    if path.is_dir():
+        return f"{option} {path}: is a directory (allowed: a file in an existing directory)"
+    directory = path.parent
+    if not directory.is_dir():
+        return (
+            f"{option} {path}: directory {directory} does not exist "
+            "(allowed: a file in an existing directory; none is created)"
+        )
+    if not os.access(directory, os.W_OK):
+        return f"{option} {path}: directory {directory} is not writable"
+    return None
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
-    )
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     parser.add_argument("run_dir", type=Path, help="a run directory holding checkpoint.pt")
-    parser.add_argument("--episodes", type=int, default=10, help="greedy episodes to run")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=10, help="greedy episodes to run (1 or more)"
+    )
     parser.add_argument("--gif", type=Path, default=None, help="save one rollout as a GIF")
     parser.add_argument("--png", type=Path, default=None, help="save one rollout as a PNG strip")
     parser.add_argument("--quiet", action="store_true", help="no ASCII replay")
     args = parser.parse_args()
+    if not args.run_dir.is_dir():
+        what = "not a directory" if args.run_dir.exists() else "no such directory"
+        parser.error(f"run_dir {args.run_dir}: {what} (allowed: a run directory)")
+    for option, path, suffix in (("--gif", args.gif, ".gif"), ("--png", args.png, ".png")):
+        if path is not None and (problem := output_problem(option, path, suffix)):
+            parser.error(problem)
+
+    import numpy as np
+    import torch
+
+    from torchrl_hrl.trainers import CheckpointError
+    from torchrl_hrl.trainers.evaluation import evaluate, read_checkpoint
+
     torch.set_num_threads(1)
-    rows = evaluate(args.run_dir, episodes=args.episodes)
+    try:  # read once: the evaluation and the replay use the same checkpoint
+        checkpoint = read_checkpoint(args.run_dir)
+        rows = evaluate(args.run_dir, episodes=args.episodes, checkpoint=checkpoint)
+        frames, texts, captions, region_size = record_rollout(args.run_dir, checkpoint)
+    except CheckpointError as error:  # missing, corrupt, or not an agent of this version
+        print(f"checkpoint error: {error}", file=sys.stderr)
+        sys.exit(2)
     solved = sum(r["solved"] for r in rows)
     ratio = np.mean([r["steps"] / max(r["optimal_steps"], 1) for r in rows])
     print(
@@ -127,7 +199,6 @@ def main() -> None:
         f"{np.mean([r['task_reward'] for r in rows]):.2f}, mean steps "
         f"{np.mean([r['steps'] for r in rows]):.1f}, steps / optimal {ratio:.2f}"
     )
-    frames, texts, captions, region_size = record_rollout(args.run_dir)
     if not args.quiet:
         for text, caption in zip(texts, captions):
             print(f"{caption}\n{text}\n")

@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
+import math
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -24,6 +27,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+# The columns of episodes.csv: torchrl_hrl.trainers.episodes.EPISODE_FIELDS, written out here so
+# that plotting does not import torch (tests/test_evaluate_plot_errors.py checks they agree).
+EPISODE_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "wall_s")
+INTEGER_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved")
 SUMMARY_COLUMNS = (
     "final100_reward",
     "final100_steps",
@@ -36,26 +43,122 @@ SUMMARY_COLUMNS = (
     "value_params",
     "options",
 )
+RUN_FILES = ("summary.json", "episodes.csv")
+
+
+class BadRun(Exception):
+    """A run directory that cannot be plotted; the message says why, in one line."""
+
+
+def fail(message: str):
+    print(f"plot.py: error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
-    """Run directories under ``paths`` (a run itself, or any directory containing runs)."""
-    runs = []
+    """Run directories under ``paths`` (a run itself, or any directory containing runs): every
+    directory holding summary.json or episodes.csv, finished or not, each once."""
+    runs = {}
     for path in paths:
-        if not path.exists():
-            raise SystemExit(f"{path}: no such directory")
-        runs += sorted({p.parent for p in path.rglob("summary.json")})
+        if not path.is_dir():
+            what = "not a directory" if path.exists() else "no such directory"
+            fail(f"{path}: {what} (allowed: a run directory or a directory of runs)")
+        for name in RUN_FILES:
+            for found in path.rglob(name):
+                runs.setdefault(found.parent.resolve(), found.parent)
     if not runs:
-        raise SystemExit(f"no summary.json under {', '.join(map(str, paths))}")
-    return runs
+        fail(f"no run (summary.json or episodes.csv) under {', '.join(map(str, paths))}")
+    return sorted(runs.values())
+
+
+def read_text(path: Path) -> str:
+    data = path.read_bytes()
+    if b"\x00" in data:
+        line = data[: data.index(b"\x00")].count(b"\n") + 1
+        raise BadRun(f"{path.name} has NUL bytes (line {line})")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise BadRun(f"{path.name} is not UTF-8 text (byte {error.start})") from None
+
+
+def load_summary(path: Path) -> dict:
+    if not path.is_file():
+        raise BadRun("no summary.json (the run has not finished)")
+    try:
+        summary = json.loads(read_text(path))
+    except json.JSONDecodeError as error:
+        raise BadRun(f"summary.json is not valid JSON ({error.msg}, line {error.lineno})") from None
+    if not isinstance(summary, dict):
+        raise BadRun("summary.json is not a JSON object")
+    config = summary.get("config")
+    config = config if isinstance(config, dict) else {}
+    env, worker = config.get("env"), config.get("worker")
+    if not isinstance(env, dict) or not isinstance(env.get("size"), int):
+        raise BadRun("summary.json has no integer config.env.size")
+    if not isinstance(worker, dict) or not isinstance(worker.get("architecture"), str):
+        raise BadRun("summary.json has no config.worker.architecture")
+    for column in ("episodes", *SUMMARY_COLUMNS):
+        value = summary.get(column)
+        if column == "episodes_to_solve" and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BadRun(f"summary.json: {column} is not a number (found {value!r})")
+    return summary
+
+
+def load_episodes(path: Path) -> dict[str, np.ndarray]:
+    """The columns of episodes.csv; every row must have the six fields, as numbers, episodes
+    numbered 1, 2, 3, ... (a glued, cut or repeated row is refused, not plotted)."""
+    if not path.is_file():
+        raise BadRun("no episodes.csv")
+    reader = csv.reader(io.StringIO(read_text(path), newline=""))
+    header = next(reader, None)
+    if header is None:
+        raise BadRun("episodes.csv is empty (no header)")
+    if tuple(header) != EPISODE_COLUMNS:
+        raise BadRun(
+            f"episodes.csv header is {','.join(header)!r}, expected {','.join(EPISODE_COLUMNS)!r}"
+        )
+    rows = []
+    for row in reader:
+        where = f"episodes.csv line {reader.line_num}"
+        if len(row) != len(EPISODE_COLUMNS):
+            raise BadRun(f"{where}: {len(row)} fields, expected {len(EPISODE_COLUMNS)}")
+        values = []
+        for column, text in zip(EPISODE_COLUMNS, row):
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise BadRun(f"{where}: {column}={text!r} is not a number")
+            if column in INTEGER_COLUMNS and (value < 0 or not value.is_integer()):
+                raise BadRun(f"{where}: {column}={text!r} is not a whole number >= 0")
+            values.append(value)
+        if values[0] != len(rows) + 1:
+            raise BadRun(
+                f"{where}: episode {int(values[0])}, expected {len(rows) + 1} "
+                "(episodes are numbered 1, 2, 3, ... without gaps or repeats)"
+            )
+        rows.append(values)
+    if not rows:
+        raise BadRun("episodes.csv has only the header (no finished episode)")
+    table = np.array(rows)
+    return {column: table[:, i] for i, column in enumerate(EPISODE_COLUMNS)}
 
 
 def load_run(run: Path) -> dict:
-    summary = json.loads((run / "summary.json").read_text())
-    with open(run / "episodes.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    columns = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
-    return {"dir": run, "summary": summary, "episodes": columns}
+    """summary.json and episodes.csv of a finished run; :class:`BadRun` says what is wrong."""
+    summary = load_summary(run / "summary.json")
+    episodes = load_episodes(run / "episodes.csv")
+    rows = len(episodes["episode"])
+    if summary["episodes"] != rows:
+        raise BadRun(
+            f"summary.json counts {summary['episodes']} episodes but episodes.csv has {rows} "
+            "(files of different runs, or a run resumed and stopped)"
+        )
+    return {"dir": run, "summary": summary, "episodes": episodes}
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -156,19 +259,50 @@ def markdown_tables(groups) -> str:
     return "\n".join(lines) + "\n"
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line on stderr (no usage block), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer of 1 or more, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
-    )
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     parser.add_argument("paths", nargs="+", type=Path, help="run or sweep directories")
     parser.add_argument(
         "--out", type=Path, default=None, help="output directory (default: the first path)"
     )
-    parser.add_argument("--window", type=int, default=10, help="smoothing window in episodes")
+    parser.add_argument(
+        "--window", type=positive_int, default=10, help="smoothing window in episodes (1 or more)"
+    )
     args = parser.parse_args()
+    candidates = find_runs(args.paths)
     out = args.out or args.paths[0]
-    out.mkdir(parents=True, exist_ok=True)
-    groups = group_runs([load_run(run) for run in find_runs(args.paths)])
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out}: not a directory")
+    runs = []
+    for run in candidates:
+        try:
+            runs.append(load_run(run))
+        except BadRun as error:
+            print(f"plot.py: skipping run {run}: {error}", file=sys.stderr)
+    if not runs:
+        fail(
+            f"no complete run to plot under {', '.join(map(str, args.paths))} "
+            f"({len(candidates)} skipped)"
+        )
+    out.mkdir(parents=True, exist_ok=True)  # the inputs are good: the output directory asked for
+    groups = group_runs(runs)
     written = []
     for size in sorted({size for size, _ in groups}):
         written.append(

@@ -3,42 +3,70 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hrl import keys
-from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from torchrl_hrl.trainers.config import TrainConfig
 from torchrl_hrl.trainers.episodes import EpisodeLog
 from torchrl_hrl.trainers.factories import Agent, make_agent, make_env
 
 
-def load_agent(run_dir: str | Path, *, num_envs: int) -> tuple[TrainConfig, Agent, TransformedEnv]:
+def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
+    """The checkpoint of a run directory; :class:`CheckpointError` (one line) when it is missing
+    or unreadable."""
+    return load_checkpoint(Path(run_dir) / CHECKPOINT_NAME)
+
+
+def load_agent(
+    run_dir: str | Path, *, num_envs: int, checkpoint: dict[str, Any] | None = None
+) -> tuple[TrainConfig, Agent, TransformedEnv]:
     """The trained agent of a run's checkpoint, and a fresh env of ``num_envs`` grids with the
-    run's layout (it is drawn from the run's seed)."""
-    state = load_checkpoint(Path(run_dir) / CHECKPOINT_NAME)
-    config = TrainConfig.from_dict(state["config"])
-    agent = make_agent(config)
-    learner = state["learner"]
-    agent.registry.load_state_dict(learner["registry"])
-    agent.manager.load_state_dict(learner["manager"])
-    agent.workers.load_state_dict(learner["workers"])
+    run's layout (it is drawn from the run's seed).
+
+    ``checkpoint``: the run's checkpoint already read by :func:`read_checkpoint` (a caller that
+    builds several agents reads it once, so they all come from the same file even while the run
+    is still writing checkpoints). A checkpoint whose config or weights do not make an agent
+    raises :class:`CheckpointError` naming the file.
+    """
+    state = read_checkpoint(run_dir) if checkpoint is None else checkpoint
+    try:
+        config = TrainConfig.from_dict(state["config"])
+        agent = make_agent(config)
+        learner = state["learner"]
+        agent.registry.load_state_dict(learner["registry"])
+        agent.manager.load_state_dict(learner["manager"])
+        agent.workers.load_state_dict(learner["workers"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise CheckpointError(
+            f"{Path(run_dir) / CHECKPOINT_NAME}: checkpoint does not hold a usable agent "
+            f"({type(error).__name__}: {reason})"
+        ) from None
     return config, agent, make_env(config, num_envs=num_envs)
 
 
-def evaluate(run_dir: str | Path, *, episodes: int = 10) -> list[dict]:
+def evaluate(
+    run_dir: str | Path, *, episodes: int = 10, checkpoint: dict[str, Any] | None = None
+) -> list[dict]:
     """Greedy episodes (no epsilon, no exploration option, the most likely action) of a run's
-    checkpoint, one per grid; returns their episode rows (as in ``episodes.csv``)."""
-    config, agent, env = load_agent(run_dir, num_envs=episodes)
+    checkpoint, one per grid; returns their episode rows (as in ``episodes.csv``).
+
+    Raises:
+        ValueError: ``episodes`` is below 1.
+        CheckpointError: the run's checkpoint is missing, unreadable or holds no usable agent.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}.")
+    config, agent, env = load_agent(run_dir, num_envs=episodes, checkpoint=checkpoint)
+    # every grid's first episode ends within max_steps steps; done grids are reset and go on (a
+    # finished grid is never stepped again), only the first episode of each is counted
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        rollout = env.rollout(
-            config.env.max_steps,
-            agent.policy,
-            break_when_any_done=False,
-            break_when_all_done=True,
-        )
+        rollout = env.rollout(config.env.max_steps, agent.policy, break_when_any_done=False)
     done = rollout.get(("next", keys.DONE))
     first_done = done & (done.cumsum(-2) == 1)  # each grid's first episode only
     rollout.set(("next", keys.DONE), first_done)

@@ -1,0 +1,245 @@
+"""Bad input to recipes/evaluate.py and recipes/plot.py: one line on stderr naming the file or
+argument, exit code 2, nothing written; a sweep's broken runs are skipped one warning each."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_hrl.trainers.episodes import EPISODE_FIELDS
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+
+
+def run_recipe(script: str, *args: object) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(RECIPES / script), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def tree(root: Path) -> set[Path]:
+    return set(root.rglob("*"))
+
+
+def one_line_error(result: subprocess.CompletedProcess, *names: object) -> str:
+    """The single stderr line of a refused command, which must name every one of ``names``."""
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr[-2000:]
+    for name in names:
+        assert str(name) in lines[0]
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- evaluate.py
+def test_evaluate_refuses_a_missing_run_dir(tmp_path: Path):
+    missing = tmp_path / "no-run"
+    line = one_line_error(run_recipe("evaluate.py", missing), missing)
+    assert "no such directory" in line
+    assert tree(tmp_path) == set()
+
+
+@pytest.mark.parametrize("content", [None, b"\x00 truncated"], ids=["missing", "corrupt"])
+def test_evaluate_refuses_a_missing_or_corrupt_checkpoint(tmp_path: Path, content: bytes | None):
+    run = tmp_path / "run"
+    run.mkdir()
+    if content is not None:
+        (run / "checkpoint.pt").write_bytes(content)
+    before = tree(tmp_path)
+    result = run_recipe("evaluate.py", run, "--gif", tmp_path / "rollout.gif")
+    line = one_line_error(result, run / "checkpoint.pt")
+    assert line.startswith("checkpoint error: ")
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("episodes", ["0", "-3", "two"])
+def test_evaluate_refuses_fewer_than_one_episode(tmp_path: Path, episodes: str):
+    (tmp_path / "checkpoint.pt").write_bytes(b"never read")
+    before = tree(tmp_path)
+    result = run_recipe("evaluate.py", tmp_path, "--episodes", episodes)
+    line = one_line_error(result, "--episodes", episodes)
+    assert "1 or more" in line
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize(
+    ("option", "name", "reason"),
+    [
+        ("--gif", "missing/rollout.gif", "does not exist"),
+        ("--png", "missing/deeper/strip.png", "does not exist"),
+        ("--gif", "rollout.png", "must end in .gif"),
+        ("--png", ".", "must end in .png"),
+    ],
+)
+def test_evaluate_refuses_an_output_it_cannot_write(
+    tmp_path: Path, option: str, name: str, reason: str
+):
+    (tmp_path / "checkpoint.pt").write_bytes(b"never read")
+    before = tree(tmp_path)
+    target = tmp_path / name
+    line = one_line_error(run_recipe("evaluate.py", tmp_path, option, target), option, target)
+    assert reason in line
+    assert tree(tmp_path) == before  # no directory made for it
+
+
+# ----------------------------------------------------------------------------- plot.py
+def test_plot_reads_the_columns_the_trainer_writes():
+    sys.path.insert(0, str(RECIPES))
+    try:
+        import plot
+    finally:
+        sys.path.remove(str(RECIPES))
+    assert plot.EPISODE_COLUMNS == EPISODE_FIELDS
+
+
+def episode_rows(count: int) -> list[dict]:
+    return [
+        {
+            "episode": i,
+            "task_reward": i % 4,
+            "steps": 40 - i,
+            "optimal_steps": 12,
+            "solved": int(i % 4 == 3),
+            "wall_s": round(0.1 * i, 4),
+        }
+        for i in range(1, count + 1)
+    ]
+
+
+def write_run(run: Path, count: int = 12, *, summary: bool = True, episodes: bool = True) -> Path:
+    """summary.json and episodes.csv as a finished training run writes them."""
+    run.mkdir(parents=True)
+    if episodes:
+        with open(run / "episodes.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=EPISODE_FIELDS)
+            writer.writeheader()
+            writer.writerows(episode_rows(count))
+    if summary:
+        figures = {
+            "episodes": count,
+            "env_steps": 30 * count,
+            "wall_s": 1.5,
+            "final100_reward": 1.5,
+            "final100_steps": 33.5,
+            "final100_steps_ratio": 2.8,
+            "final100_solve_rate": 0.25,
+            "episodes_to_solve": None,
+            "policy_params": 100,
+            "value_params": 50,
+            "options": 7,
+        }
+        config = {"env": {"size": 8}, "worker": {"architecture": "separate"}}
+        (run / "summary.json").write_text(json.dumps({**figures, "config": config}))
+    return run
+
+
+def rewrite_csv(run: Path, edit) -> None:
+    path = run / "episodes.csv"
+    path.write_bytes(edit(path.read_bytes()))
+
+
+def replace_line(number: int, new: bytes):
+    def edit(data: bytes) -> bytes:
+        lines = data.split(b"\r\n")
+        lines[number - 1] = new
+        return b"\r\n".join(lines)
+
+    return edit
+
+
+# each kind of broken run: how to break a good one, and the reason the warning gives
+BROKEN = {
+    "unfinished": (lambda run: (run / "summary.json").unlink(), "no summary.json"),
+    "no-episodes": (lambda run: (run / "episodes.csv").unlink(), "no episodes.csv"),
+    "header-only": (
+        lambda run: rewrite_csv(run, lambda data: data.split(b"\r\n")[0] + b"\r\n"),
+        "only the header",
+    ),
+    "empty-csv": (lambda run: rewrite_csv(run, lambda data: b""), "episodes.csv is empty"),
+    "nul-bytes": (
+        lambda run: rewrite_csv(run, lambda data: data[:60] + b"\x00" * 40 + data[60:]),
+        "NUL bytes",
+    ),
+    "glued-rows": (
+        lambda run: rewrite_csv(run, replace_line(4, b"3,3,37,12,1,0.34,3,7,12,0,0.4")),
+        "line 4: 11 fields",
+    ),
+    "short-row": (lambda run: rewrite_csv(run, replace_line(5, b"4,0,36")), "line 5: 3 fields"),
+    "non-numeric": (
+        lambda run: rewrite_csv(run, replace_line(3, b"2,2,x38,12,0,0.2")),
+        "line 3: steps='x38' is not a number",
+    ),
+    "repeated-episode": (
+        lambda run: rewrite_csv(run, replace_line(3, b"1,2,38,12,0,0.2")),
+        "line 3: episode 1, expected 2",
+    ),
+    "other-header": (
+        lambda run: rewrite_csv(run, replace_line(1, b"episode,reward,steps,optimal,solved,wall")),
+        "episodes.csv header",
+    ),
+    "cut-summary": (
+        lambda run: (run / "summary.json").write_text('{"episodes": 12, "conf'),
+        "summary.json is not valid JSON",
+    ),
+    "other-run-summary": (
+        lambda run: rewrite_csv(run, lambda data: data.rsplit(b"\r\n", 3)[0] + b"\r\n"),
+        "summary.json counts 12 episodes but episodes.csv has 10",
+    ),
+}
+
+
+def test_plot_skips_each_broken_run_of_a_sweep_and_plots_the_rest(tmp_path: Path):
+    sweep, out = tmp_path / "sweep", tmp_path / "plots"
+    write_run(sweep / "good")
+    for name, (breaking, _) in BROKEN.items():
+        breaking(write_run(sweep / name))
+    result = run_recipe("plot.py", sweep, "--out", out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    warnings = result.stderr.strip().splitlines()
+    assert len(warnings) == len(BROKEN), result.stderr
+    for name, (_, reason) in BROKEN.items():
+        line = next(w for w in warnings if f"{sweep / name}:" in w)
+        assert line.startswith("plot.py: skipping run ") and reason in line, line
+    for figure in ("reward_8x8.png", "steps_8x8.png", "results.md"):
+        assert (out / figure).stat().st_size > 0
+    results = (out / "results.md").read_text()
+    assert "| 8x8 | separate | 1 |" in results and "| good |" in results
+
+
+def test_plot_of_only_broken_runs_stops_without_writing(tmp_path: Path):
+    sweep, out = tmp_path / "sweep", tmp_path / "plots"
+    BROKEN["header-only"][0](write_run(sweep / "killed"))
+    before = tree(tmp_path)
+    result = run_recipe("plot.py", sweep, "--out", out)
+    assert result.returncode == 2
+    warning, error = result.stderr.strip().splitlines()
+    assert str(sweep / "killed") in warning and "only the header" in warning
+    assert error.startswith("plot.py: error: no complete run") and str(sweep) in error
+    assert tree(tmp_path) == before
+
+
+def test_plot_refuses_a_missing_path_and_creates_nothing(tmp_path: Path):
+    write_run(tmp_path / "good")
+    missing = tmp_path / "no-sweep"
+    result = run_recipe("plot.py", tmp_path / "good", missing, "--out", tmp_path / "plots")
+    assert "no such directory" in one_line_error(result, missing)
+    assert not missing.exists() and not (tmp_path / "plots").exists()
+    one_line_error(run_recipe("plot.py", missing), missing)
+    assert not missing.exists()
+
+
+@pytest.mark.parametrize("window", ["0", "-1"])
+def test_plot_refuses_a_window_below_one(tmp_path: Path, window: str):
+    write_run(tmp_path / "good")
+    result = run_recipe("plot.py", tmp_path, "--window", window, "--out", tmp_path / "plots")
+    assert "1 or more" in one_line_error(result, "--window", window)
+    assert not (tmp_path / "plots").exists()
