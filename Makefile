@@ -17,10 +17,13 @@ setup: $(STAMP)
 
 RUN := runs/kdt8-separate-seed0
 
-# the main job: 1000 episodes of 8x8 with separate worker networks, then the plots
-train: setup
-	$(PY) recipes/train.py hydra.run.dir=$(RUN)
+# the main job: 1000 episodes of 8x8 with separate worker networks, then the plots; a second
+# `make train` only plots (the run is there), and a killed one says how to resume it
+train: setup $(RUN)/summary.json
 	$(PY) recipes/plot.py $(RUN)
+
+$(RUN)/summary.json: | setup
+	$(PY) recipes/train.py hydra.run.dir=$(RUN)
 
 demo: setup
 	$(PY) recipes/demo.py

@@ -1,6 +1,7 @@
 """Hydra config groups of the recipes, built from the library's structured configs."""
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hrl.modules import WorkerConfig
 from torchrl_hrl.trainers import (
@@ -12,6 +13,7 @@ from torchrl_hrl.trainers import (
     ReplayConfig,
     TrainConfig,
 )
+from torchrl_hrl.trainers.run_directory import config_digest
 
 GROUPS = {
     "env": {
@@ -32,7 +34,20 @@ GROUPS = {
 }
 
 
+def run_digest(*, _root_: DictConfig) -> str:
+    """``${run_digest:}``: the digest of the composed config (all but its ``hydra`` node)."""
+    config = {}
+    for key in _root_:
+        if key != "hydra":
+            node = _root_[key]
+            config[key] = (
+                OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+            )
+    return config_digest(config)
+
+
 def register_configs() -> None:
+    OmegaConf.register_new_resolver("run_digest", run_digest, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
     for group, options in GROUPS.items():

@@ -3,18 +3,31 @@
     python recipes/train.py                                   # 8x8, separate networks, seed 0
     python recipes/train.py env=kdt16 worker=multihead seed=3
     python recipes/train.py -m env=kdt8,kdt16 worker=separate,multihead seed=0,1,2,3,4
-    python recipes/train.py resume=runs/kdt8-separate-seed0    # continue a killed run
+    python recipes/train.py resume=runs/kdt8-separate-seed0-1a2b3c4d   # continue a run
     python recipes/train.py collector.kind=multisync collector.workers=2  # two env processes
 
-Every run directory gets episodes.csv (one row per episode), summary.json, logs/ and
-checkpoint.pt. Config groups: env, worker, manager, loss, replay, collector, logger (see
-recipes/config_store.py; every field is documented in torchrl_hrl/trainers/config.py).
+A run directory is ``runs/<env>-<worker>-seed<seed>-<digest>``, the digest being eight hex
+digits of the whole config, so runs that differ in any value never share one (sweeps too, under
+``multirun/<time>/``). It gets episodes.csv (one row per episode), summary.json, config.yaml,
+logs/ and checkpoint.pt, and a .lock while a process writes it. A directory that holds a run is
+refused unless ``resume=<dir>`` (continue it; see torchrl_hrl/trainers/resume_policy.py for
+what may change) or ``overwrite=true`` (replace it). Ctrl-C or SIGTERM stop the run at the
+next batch with a checkpoint. Config groups: env, worker, manager, loss, replay, collector,
+logger (see recipes/config_store.py; every field is documented in
+torchrl_hrl/trainers/config.py).
+
+Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
+key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
+cannot be resumed); 1 a non-finite update stopped the run (its last checkpoint resumes);
+128 + N stopped by signal N after writing a checkpoint.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import hydra
@@ -23,29 +36,82 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hrl.trainers import CheckpointError, HRLTrainer, TrainConfig
+from torchrl_hrl.trainers.preflight import check_machine
+from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
+from torchrl_hrl.trainers.run_directory import (
+    CONFIG_YAML,
+    RunDirectoryError,
+    open_run_directory,
+)
+from torchrl_hrl.trainers.trainer import TrainingInterrupted
+from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 
 sys.path.insert(0, str(Path(__file__).parent))
+from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
 
 register_configs()
 
 
+def refuse(message: str) -> None:
+    print(message, file=sys.stderr)
+    sys.exit(2)
+
+
+def remove_if_empty(directory: Path) -> None:
+    """Hydra creates the run directory before the run starts: a refused run leaves none."""
+    try:
+        directory.rmdir()
+    except OSError:  # missing or holding something: not ours to remove
+        pass
+
+
+def write_config(run_dir: Path, config: TrainConfig) -> None:
+    """``config.yaml``: the config the run continues with, written atomically."""
+    tmp = run_dir / f".{CONFIG_YAML}.{os.getpid()}.tmp"
+    tmp.write_text(OmegaConf.to_yaml(OmegaConf.create(asdict(config))))
+    os.replace(tmp, run_dir / CONFIG_YAML)
+
+
 @hydra.main(version_base="1.3", config_path="config", config_name="train")
 def main(cfg: DictConfig) -> dict:
+    hydra_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        config: TrainConfig = OmegaConf.to_object(cfg)
-    except ValueError as error:
-        # a bad value: stop before anything is built, naming the key
-        print(f"config error: {error}", file=sys.stderr)
-        sys.exit(2)
+        config: TrainConfig = validated_config(cfg)
+        check_machine(config)
+    except ValueError as error:  # a bad value: stop before anything is built, naming the key
+        remove_if_empty(hydra_dir)
+        refuse(f"config error: {error}")
     torch.set_num_threads(1)
-    run_dir = Path(config.resume) if config.resume else Path(HydraConfig.get().runtime.output_dir)
+    run_dir = Path(config.resume) if config.resume else hydra_dir
     try:
-        trainer = HRLTrainer.from_config(config, run_dir)
-    except CheckpointError as error:  # resume=<dir> with a missing, corrupt or other run's file
-        print(f"checkpoint error: {error}", file=sys.stderr)
-        sys.exit(2)
-    summary = trainer.train()
+        lock = open_run_directory(
+            run_dir, resume=config.resume is not None, overwrite=config.overwrite
+        )
+    except RunDirectoryError as error:
+        remove_if_empty(hydra_dir)
+        remove_if_empty(run_dir)
+        refuse(f"run directory error: {error}")
+    if hydra_dir != run_dir:
+        remove_if_empty(hydra_dir)
+    try:
+        try:
+            trainer = HRLTrainer.from_config(config, run_dir)
+        except CheckpointError as error:  # missing, corrupt or damaged checkpoint
+            refuse(f"checkpoint error: {error}")
+        except ResumeRefusedError as error:
+            refuse(f"config error: {error}")
+        write_config(run_dir, config)
+        try:
+            summary = trainer.train()
+        except TrainingInterrupted as stop:
+            print(str(stop), file=sys.stderr)
+            sys.exit(128 + stop.signal_number)
+        except NonFiniteUpdateError as error:
+            print(f"training error: {error}", file=sys.stderr)
+            sys.exit(1)
+    finally:
+        lock.release()
     printed = {k: v for k, v in summary.items() if k != "config"}
     print(json.dumps(printed, indent=2))
     print(f"run directory: {run_dir}")
@@ -53,4 +119,7 @@ def main(cfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
+    refusal = check_command_line(sys.argv[1:])
+    if refusal is not None:
+        refuse(refusal)
     main()

@@ -11,7 +11,6 @@ import torch
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.trainers import (
-    CheckpointError,
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
@@ -20,6 +19,7 @@ from torchrl_hrl.trainers import (
     evaluate,
 )
 from torchrl_hrl.trainers import evaluation as evaluation_module
+from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
 
 
 def tiny_config(**overrides) -> TrainConfig:
@@ -112,10 +112,13 @@ def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
 
 def test_resume_refuses_a_mismatched_checkpoint(tmp_path: Path):
     HRLTrainer.from_config(tiny_config(episodes=4), tmp_path).train()
-    config = tiny_config(resume=str(tmp_path))
+    config = tiny_config(resume=str(tmp_path), episodes=4)
     config.worker.architecture = "multihead"
-    with pytest.raises(CheckpointError, match="architecture='separate'.*architecture='multihead'"):
+    with pytest.raises(
+        ResumeRefusedError, match=r"worker.architecture \('separate' -> 'multihead'\)"
+    ):
         HRLTrainer.from_config(config, tmp_path / "other")
+    assert not (tmp_path / "other").exists()
 
 
 def test_greedy_evaluation_from_a_checkpoint(tmp_path: Path, monkeypatch):

@@ -8,16 +8,20 @@ defaults:
   - replay: default
   - collector: default
   - logger: csv
+  - override hydra/job_logging: stdout  # no train.log: a run directory holds only the run
   - _self_
 
 seed: 0
 episodes: 1000
 
 hydra:
+  output_subdir: null  # the recipe writes config.yaml itself, once the run is accepted
   job:
     chdir: false
   run:
-    dir: runs/${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}
+    # run_digest: eight hex digits of the whole config (recipes/config_store.py), so two runs
+    # that differ in any value never share a directory
+    dir: runs/${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}
+    subdir: ${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}

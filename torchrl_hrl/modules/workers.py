@@ -69,20 +69,20 @@ class WorkerConfig:
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
-                f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}."
+                f"worker.architecture must be one of {ARCHITECTURES}, got {self.architecture!r}."
             )
         if self.trunk_sharing not in TRUNK_SHARINGS:
             raise ValueError(
-                f"trunk_sharing must be one of {TRUNK_SHARINGS}, got {self.trunk_sharing!r}."
+                f"worker.trunk_sharing must be one of {TRUNK_SHARINGS}, got {self.trunk_sharing!r}."
             )
         if self.table_evaluation not in TABLE_EVALUATIONS:
             raise ValueError(
-                f"table_evaluation must be one of {TABLE_EVALUATIONS}, "
+                f"worker.table_evaluation must be one of {TABLE_EVALUATIONS}, "
                 f"got {self.table_evaluation!r}."
             )
         for name in ("hidden", "trunk_layers", "head_layers"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
+                raise ValueError(f"worker.{name} must be >= 1, got {getattr(self, name)}.")
 
 
 class OptionNetwork(nn.Module):

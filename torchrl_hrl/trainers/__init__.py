@@ -1,6 +1,11 @@
 """The collector-driven training loop, its configuration, checkpoints and evaluation."""
 
-from torchrl_hrl.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_hrl.trainers.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    remove_stale_temp_files,
+    save_checkpoint,
+)
 from torchrl_hrl.trainers.config import (
     CollectorConfig,
     EnvConfig,
@@ -23,9 +28,17 @@ from torchrl_hrl.trainers.factories import (
     make_optimizer,
     make_replay,
 )
+from torchrl_hrl.trainers.preflight import check_machine, estimate_memory
+from torchrl_hrl.trainers.resume_policy import ResumeRefusedError, ResumeRule, resume_changes
+from torchrl_hrl.trainers.run_directory import (
+    RunDirectoryError,
+    RunLock,
+    config_digest,
+    open_run_directory,
+)
 from torchrl_hrl.trainers.summary import episodes_to_solve, summarise
-from torchrl_hrl.trainers.trainer import HRLTrainer, SingleCollectorState
-from torchrl_hrl.trainers.updates import HRLUpdater
+from torchrl_hrl.trainers.trainer import HRLTrainer, SingleCollectorState, TrainingInterrupted
+from torchrl_hrl.trainers.updates import HRLUpdater, NonFiniteUpdateError
 
 __all__ = [
     "Agent",
@@ -39,10 +52,19 @@ __all__ = [
     "LossConfig",
     "Losses",
     "ManagerConfig",
+    "NonFiniteUpdateError",
     "ReplayConfig",
+    "ResumeRefusedError",
+    "ResumeRule",
+    "RunDirectoryError",
+    "RunLock",
     "SingleCollectorState",
     "TrainConfig",
+    "TrainingInterrupted",
+    "check_machine",
+    "config_digest",
     "episodes_to_solve",
+    "estimate_memory",
     "evaluate",
     "load_agent",
     "load_checkpoint",
@@ -53,6 +75,9 @@ __all__ = [
     "make_losses",
     "make_optimizer",
     "make_replay",
+    "open_run_directory",
+    "remove_stale_temp_files",
+    "resume_changes",
     "save_checkpoint",
     "summarise",
 ]

@@ -7,18 +7,30 @@ the thesis's table 4.1 unless a comment says otherwise (sources in ``docs/FIDELI
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
 
 from torchrl_hrl.modules.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
+DEVICE_TYPES = ("cpu", "cuda")
+SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
 
 def _check(condition: bool, key: str, message: str, value: object) -> None:
     if not condition:
         raise ValueError(f"{key} {message}, got {value!r}")
+
+
+def _check_finite(group: object, prefix: str) -> None:
+    """Every float field of a config group is a finite number (nan and inf pass range checks
+    written as comparisons only half the time, so they are refused first)."""
+    for item in fields(group):
+        value = getattr(group, item.name)
+        if isinstance(value, float):
+            _check(math.isfinite(value), f"{prefix}.{item.name}", "must be a finite number", value)
 
 
 @dataclass
@@ -40,6 +52,7 @@ class EnvConfig:
     bump_penalty: float = 0.0  # reward subtracted for a blocked move
 
     def __post_init__(self) -> None:
+        _check_finite(self, "env")
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
         _check(
             self.region_size >= 1 and self.size % self.region_size == 0,
@@ -92,6 +105,7 @@ class ManagerConfig:
     reference_update: bool = False  # reproduce the thesis code's SMDP update (docs/METHOD.md §3)
 
     def __post_init__(self) -> None:
+        _check_finite(self, "manager")
         if self.capacity is not None:
             _check(self.capacity >= 1, "manager.capacity", "must be >= 1 or null", self.capacity)
         for name in ("alpha", "gamma", "epsilon_init", "epsilon_decay", "epsilon_min"):
@@ -132,8 +146,10 @@ class LossConfig:
     critic_lambda: float | None = None  # TD(lambda) for the relabelled critic; None = TD(0)
 
     def __post_init__(self) -> None:
-        _check(self.lr > 0, "loss.lr", "must be > 0", self.lr)
-        _check(self.adam_eps > 0, "loss.adam_eps", "must be > 0", self.adam_eps)
+        _check_finite(self, "loss")
+        # above 1, Adam's first steps move the weights by more than their scale: the run diverges
+        _check(0 < self.lr <= 1, "loss.lr", "must be in (0, 1]", self.lr)
+        _check(0 < self.adam_eps <= 1, "loss.adam_eps", "must be in (0, 1]", self.adam_eps)
         _check(self.max_grad_norm >= 0, "loss.max_grad_norm", "must be >= 0", self.max_grad_norm)
         for name in ("gamma", "gae_lambda"):
             value = getattr(self, name)
@@ -163,6 +179,7 @@ class ReplayConfig:
     beta: float = 0.1  # importance-sampling correction ("bias correction")
 
     def __post_init__(self) -> None:
+        _check_finite(self, "replay")
         _check(self.capacity >= 1, "replay.capacity", "must be >= 1", self.capacity)
         _check(self.batch_size >= 1, "replay.batch_size", "must be >= 1", self.batch_size)
         _check(self.alpha >= 0, "replay.alpha", "must be >= 0", self.alpha)
@@ -260,10 +277,26 @@ class TrainConfig:
     episodes: int = 1000  # the run stops after exactly this many finished episodes
     checkpoint_every: int = 250  # episodes between checkpoints (and one at the end); 0 = end only
     resume: str | None = None  # a run directory to continue
-    device: str = "cpu"  # torch device of env, networks and buffer
+    # replace the run already in the run directory (without it, such a directory is refused)
+    overwrite: bool = False
+    device: str = "cpu"  # torch device of env, networks and buffer: "cpu", "cuda" or "cuda:N"
 
     def __post_init__(self) -> None:
+        _check(0 <= self.seed < SEED_LIMIT, "seed", f"must be in [0, {SEED_LIMIT - 1}]", self.seed)
         _check(self.episodes >= 1, "episodes", "must be >= 1", self.episodes)
+        device_type, _, index = self.device.partition(":")
+        _check(
+            device_type in DEVICE_TYPES and (not index or index.isdigit()),
+            "device",
+            f"must be one of {DEVICE_TYPES}, optionally with ':<index>'",
+            self.device,
+        )
+        _check(
+            not (self.resume is not None and self.overwrite),
+            "overwrite",
+            "cannot be combined with resume",
+            self.overwrite,
+        )
         if self.collector.kind != "single":
             _check(
                 self.env.num_envs % self.collector.workers == 0,

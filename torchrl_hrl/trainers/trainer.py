@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
@@ -15,7 +17,12 @@ from torchrl.collectors import BaseCollector, Collector, MultiCollector
 from tqdm import tqdm
 
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureDynamics
-from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+from torchrl_hrl.trainers.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    remove_stale_temp_files,
+    save_checkpoint,
+)
 from torchrl_hrl.trainers.config import TrainConfig
 from torchrl_hrl.trainers.episodes import EPISODE_FIELDS, EpisodeLog
 from torchrl_hrl.trainers.factories import (
@@ -25,12 +32,29 @@ from torchrl_hrl.trainers.factories import (
     make_optimizer,
     make_replay,
 )
+from torchrl_hrl.trainers.resume_policy import resume_changes
 from torchrl_hrl.trainers.scalar_logger import ScalarLogger
 from torchrl_hrl.trainers.summary import summarise
-from torchrl_hrl.trainers.updates import HRLUpdater
+from torchrl_hrl.trainers.updates import HRLUpdater, NonFiniteUpdateError
 
 EPISODES_CSV = "episodes.csv"
 SUMMARY_JSON = "summary.json"
+
+
+#: Signals that stop a run at the next batch boundary, with a checkpoint.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class TrainingInterrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped the run at a batch boundary; its checkpoint is written."""
+
+    def __init__(self, signal_number: int, episodes: int, checkpoint: Path) -> None:
+        self.signal_number = signal_number
+        name = signal.Signals(signal_number).name
+        super().__init__(
+            f"{name}: stopped after {episodes} episodes; checkpoint {checkpoint} written "
+            f"(resume={checkpoint.parent} continues the run)"
+        )
 
 
 class Stateful(Protocol):
@@ -64,10 +88,13 @@ class HRLTrainer:
     seen. Every ``steps_per_batch`` steps the parts form one learning batch: record the episodes
     that ended, one round of updates, the figures to the logger. Everything needed to continue
     (the updater's state, the episode log, counters, RNG, and the acting side's
-    ``acting_state`` when given) is checkpointed
-    atomically at batch boundaries every ``checkpoint_every`` episodes and at the end;
-    :meth:`load` continues a run. With ``acting_state`` (one-process collection) a resumed run
-    ends exactly as the uninterrupted one would; without it the resumed run starts fresh
+    ``acting_state`` when given) is checkpointed atomically at batch boundaries every
+    ``checkpoint_every`` episodes, at the end, and when SIGINT or SIGTERM arrive (the run then
+    stops at the batch boundary and raises :class:`TrainingInterrupted`); :meth:`load`
+    continues a run. A non-finite loss or gradient stops the run before its optimiser step
+    (:class:`NonFiniteUpdateError`, naming the update and the batch) with the last checkpoint
+    untouched. With ``acting_state`` (one-process collection) a resumed run ends exactly as the
+    uninterrupted one would; without it the resumed run starts fresh
     episodes and drops the unfinished option segments of the old ones.
 
     Args:
@@ -83,8 +110,8 @@ class HRLTrainer:
         logger: per-batch scalars; ``None`` logs nothing.
         progress: show a progress bar over episodes.
         acting_state: the collector's exact state, e.g. :class:`SingleCollectorState`.
-        identity: what a checkpoint must share with the run that loads it.
-        record: extra entries of ``summary.json`` (the recipe puts the config there).
+        record: extra entries of ``summary.json`` and of the checkpoint (the recipe puts the
+            config and the resume changes there).
 
     Examples:
         >>> from torchrl_hrl.trainers import HRLTrainer, TrainConfig
@@ -105,7 +132,6 @@ class HRLTrainer:
         logger: ScalarLogger | None = None,
         progress: bool = True,
         acting_state: Stateful | None = None,
-        identity: dict | None = None,
         record: dict | None = None,
     ) -> None:
         if episodes < 1:
@@ -121,18 +147,27 @@ class HRLTrainer:
         self.logger = logger
         self.progress = progress
         self.acting_state = acting_state
-        self.identity = identity or {}
         self.record = record or {}
         self.syncs_weights = isinstance(collector, MultiCollector)
         self.episodes = EpisodeLog(limit=episodes)
         self.env_steps = 0
         self.batches = 0
         self.wall_before = 0.0
+        self.stop_signal: int | None = None
 
     @classmethod
     def from_config(cls, config: TrainConfig, run_dir: str | Path) -> HRLTrainer:
-        """The recipe's run: every part built from ``config`` by the factories, and the
-        checkpoint of ``config.resume`` loaded when given."""
+        """The recipe's run: every part built from ``config`` by the factories. With
+        ``config.resume`` the checkpoint there is read and its config compared first (a change
+        :mod:`~torchrl_hrl.trainers.resume_policy` refuses raises before anything is built),
+        then loaded, with the continuable changes applied and recorded."""
+        saved, changes = None, []
+        if config.resume is not None:
+            saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)
+            done = len(saved["episodes"]["rows"])
+            changes = saved.get("changes", []) + resume_changes(
+                saved["config"], asdict(config), episode=done
+            )
         torch.manual_seed(config.seed)
         agent = make_agent(config)
         losses = make_losses(config, agent)
@@ -161,16 +196,30 @@ class HRLTrainer:
             logger=ScalarLogger(config.logger, Path(run_dir)),
             progress=config.logger.progress,
             acting_state=acting_state,
-            identity=run_identity(config, agent.registry.capacity),
-            record={"config": asdict(config)},
+            record={"config": asdict(config), "changes": changes},
         )
-        if config.resume is not None:
-            trainer.load(Path(config.resume) / CHECKPOINT_NAME)
+        if saved is not None:
+            trainer.load_state_dict(saved)
+            # the loaded optimiser and buffer carry the old settings: the new ones win
+            updater.apply_settings(
+                lr=config.loss.lr,
+                adam_eps=config.loss.adam_eps,
+                batch_size=config.replay.batch_size,
+                beta=config.replay.beta,
+            )
         return trainer
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict:
-        """Run until the episode budget is spent; returns the summary."""
+        """Run until the episode budget is spent; returns the summary.
+
+        Raises:
+            TrainingInterrupted: SIGINT or SIGTERM arrived; the checkpoint at the batch
+                boundary after it is written.
+            NonFiniteUpdateError: a loss or gradient was not finite; nothing of that batch was
+                applied or saved.
+        """
+        remove_stale_temp_files(self.run_dir)
         episodes_file = self._open_episode_csv()
         progress = tqdm(
             total=self.episodes.limit,
@@ -182,8 +231,12 @@ class HRLTrainer:
         next_checkpoint = self._next_checkpoint()
         start = time.perf_counter() - self.wall_before
         parts = iter(self.collector)
+        previous_handlers = self._catch_stop_signals()
         try:
             while not self.episodes.full:
+                if self.stop_signal is not None:
+                    self.wall_before = time.perf_counter() - start
+                    raise TrainingInterrupted(self.stop_signal, self.episodes.count, self.save())
                 batch = self.collect_batch(parts)
                 new_rows = self._process(batch, time.perf_counter() - start)
                 self._write_rows(episodes_file, new_rows)
@@ -195,6 +248,8 @@ class HRLTrainer:
                     self.save()
                     next_checkpoint = self._next_checkpoint()
         finally:
+            for number, handler in previous_handlers.items():
+                signal.signal(number, handler)
             progress.close()
             episodes_file.close()
         self.wall_before = time.perf_counter() - start
@@ -205,6 +260,24 @@ class HRLTrainer:
             self.logger.close()
         self.collector.shutdown()
         return summary
+
+    def _catch_stop_signals(self) -> dict[int, Any]:
+        """Turn SIGINT / SIGTERM into a stop at the next batch boundary (main thread only: a
+        trainer run in another thread keeps the process's handlers). A second signal while
+        stopping is left to the previous handler, so a hung run can still be killed."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+
+        def stop(number, frame) -> None:
+            if self.stop_signal is not None:
+                signal.signal(number, previous[number])
+                signal.raise_signal(number)
+            self.stop_signal = number
+
+        for number in STOP_SIGNALS:
+            signal.signal(number, stop)
+        return previous
 
     def collect_batch(self, parts) -> TensorDictBase:
         """One learning batch from the collector's parts, discovering after each part."""
@@ -230,7 +303,13 @@ class HRLTrainer:
         self.env_steps += batch.numel()
         self.batches += 1
         new_rows = self.episodes.record(batch, wall_s)
-        figures = self.updater.learn(batch, episodes=self.episodes.count)
+        try:
+            figures = self.updater.learn(batch, episodes=self.episodes.count)
+        except NonFiniteUpdateError as error:
+            raise NonFiniteUpdateError(
+                f"batch {self.batches} (env steps {self.env_steps}): {error}; the last "
+                f"checkpoint in {self.run_dir} is from before it"
+            ) from None
         if self.syncs_weights:
             self.collector.update_policy_weights_()
         if self.logger is not None:
@@ -283,7 +362,6 @@ class HRLTrainer:
     # ----------------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
         return {
-            "identity": self.identity,
             **self.record,
             "learner": self.updater.state_dict(),
             "acting": None if self.acting_state is None else self.acting_state.state_dict(),
@@ -300,8 +378,11 @@ class HRLTrainer:
         return save_checkpoint(self.state_dict(), self.run_dir / CHECKPOINT_NAME)
 
     def load(self, path: str | Path) -> None:
-        """Continue from a checkpoint; :class:`CheckpointError` names what does not match."""
-        state = load_checkpoint(path, expected=self.identity)
+        """Continue from a checkpoint file (:class:`CheckpointError`: one line on why not)."""
+        self.load_state_dict(load_checkpoint(path))
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s output."""
         self.updater.load_state_dict(state["learner"])
         if self.acting_state is not None and state["acting"] is not None:
             self.acting_state.load_state_dict(state["acting"])
@@ -316,21 +397,3 @@ class HRLTrainer:
         torch.set_rng_state(state["torch_rng"])
         if self.logger is not None:
             self.logger.truncate(step=self.env_steps)
-
-
-def run_identity(config: TrainConfig, capacity: int) -> dict:
-    """What a checkpoint of a recipe run must share with the run that loads it."""
-    return {
-        "size": config.env.size,
-        "region_size": config.env.region_size,
-        "compression": config.env.compression,
-        "num_envs": config.env.num_envs,
-        "interaction": config.env.interaction,
-        "architecture": config.worker.architecture,
-        "worker": asdict(config.worker),
-        "capacity": capacity,
-        "replay_capacity": config.replay.capacity,
-        "collector": config.collector.kind,
-        "collector_workers": config.collector.workers,
-        "seed": config.seed,
-    }

@@ -11,6 +11,11 @@ from torchrl_hrl.modules.registry import EXPLORATION
 from torchrl_hrl.trainers.factories import Agent, Losses
 
 
+class NonFiniteUpdateError(FloatingPointError):
+    """A loss or gradient norm was nan or inf: the optimiser step would have made every
+    parameter non-finite, so it is not taken."""
+
+
 class HRLUpdater:
     """Learns from ``[B, T]`` collector batches, in this order (the thesis's table 4.1 gives the
     counts): discover the options the batch reveals and write its worker reward; SMDP
@@ -73,6 +78,14 @@ class HRLUpdater:
         self.buffer.load_state_dict(state["buffer"])
         self.relabeler.load_state_dict(state["relabeler"])
 
+    def apply_settings(self, *, lr: float, adam_eps: float, batch_size: int, beta: float) -> None:
+        """Settings a loaded optimiser and buffer state bring back from a checkpoint, replaced
+        by the current run's (a resumed run's continuable changes)."""
+        for group in self.optimizer.param_groups:
+            group["lr"], group["eps"] = lr, adam_eps
+        self.buffer._batch_size = batch_size  # torchrl 0.15's ReplayBuffer has no setter for it
+        self.buffer.sampler.beta = beta
+
     def discover(self, batch: TensorDictBase) -> None:
         """Registers the options a collected batch (or part of one) reveals."""
         self.agent.discovery(batch)
@@ -85,6 +98,9 @@ class HRLUpdater:
 
     def learn(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
         """The updates of :meth:`update` after discovery (the batch's options are known)."""
+        # nothing to learn from, every loss of it would be nan (TensorDict.numel() is 1 for [B, 0])
+        if batch.batch_size.numel() == 0:
+            return {}
         agent = self.agent
         agent.worker_reward(batch)
         agent.manager.episodes.fill_(episodes)
@@ -101,14 +117,20 @@ class HRLUpdater:
             "relabel_dropped_steps": float(self.relabeler.dropped_steps),
         }
 
-    def _step_optimizer(self, loss: torch.Tensor) -> None:
+    def _step_optimizer(self, loss: torch.Tensor, update: str) -> None:
+        """Backward, clip and step; raises :class:`NonFiniteUpdateError` naming ``update``
+        before the step when the loss or the gradient norm is not finite."""
+        if not bool(torch.isfinite(loss)):
+            raise NonFiniteUpdateError(f"{update} update: loss is {float(loss.detach())}")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        if self.max_grad_norm > 0:
-            # the optimiser's own list of the workers' parameters: no module-tree walk per step
-            torch.nn.utils.clip_grad_norm_(
-                self.optimizer.param_groups[0]["params"], self.max_grad_norm
-            )
+        # the optimiser's own list of the workers' parameters: no module-tree walk per step;
+        # an infinite max_norm measures without clipping
+        max_norm = self.max_grad_norm if self.max_grad_norm > 0 else float("inf")
+        norm = torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], max_norm)
+        if not bool(torch.isfinite(norm)):
+            self.optimizer.zero_grad(set_to_none=True)
+            raise NonFiniteUpdateError(f"{update} update: gradient norm is {float(norm)}")
         self.optimizer.step()
 
     def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
@@ -127,7 +149,7 @@ class HRLUpdater:
         estimated = (a2c.tensor_keys.advantage, a2c.tensor_keys.value_target)
         out = a2c(batch.select(*a2c.in_keys, *estimated)[trained])
         loss = sum(value for key, value in out.items() if key.startswith("loss_"))
-        self._step_optimizer(loss)
+        self._step_optimizer(loss, "a2c")
         return {"a2c_loss": float(loss.detach()), "entropy": float(out.get("entropy", 0.0))}
 
     def sil_update(self) -> torch.Tensor:
@@ -136,7 +158,7 @@ class HRLUpdater:
         sample = self.buffer.sample()
         out = self.losses.sil(sample)
         loss = out["loss_sil_policy"] + out["loss_sil_value"]
-        self._step_optimizer(loss)
+        self._step_optimizer(loss, "sil")
         self.buffer.update_priority(sample.get("index"), out["priority"])
         return loss.detach()
 
@@ -150,7 +172,7 @@ class HRLUpdater:
             sil_loss = self.sil_update()
         for _ in range(self.critic_updates):
             critic_loss = self.losses.critic(self.buffer.sample())["loss_value"]
-            self._step_optimizer(critic_loss)
+            self._step_optimizer(critic_loss, "critic")
         # the last update's losses are the ones logged
         if sil_loss is not None:
             figures["sil_loss"] = float(sil_loss)

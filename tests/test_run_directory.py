@@ -1,0 +1,106 @@
+"""Run directories: the writer's lock, refusal of a directory holding a run, and config digests."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_hrl.trainers import TrainConfig
+from torchrl_hrl.trainers.run_directory import (
+    LOCK_NAME,
+    RunDirectoryError,
+    RunLock,
+    config_digest,
+    open_run_directory,
+)
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+sys.path.insert(0, str(RECIPES))
+from config_store import register_configs, run_digest  # noqa: E402
+
+register_configs()
+
+
+def dead_pid() -> int:
+    """The pid of a process that has exited."""
+    process = subprocess.Popen([sys.executable, "-c", "pass"])
+    process.wait()
+    return process.pid
+
+
+def test_a_second_writer_is_refused_naming_pid_and_host(tmp_path: Path):
+    with RunLock(tmp_path):
+        lock = json.loads((tmp_path / LOCK_NAME).read_text())
+        assert (lock["pid"], lock["host"]) == (os.getpid(), socket.gethostname())
+        with pytest.raises(RunDirectoryError, match=f"in use by pid {os.getpid()} on host"):
+            RunLock(tmp_path).acquire()
+    assert not (tmp_path / LOCK_NAME).exists()  # released
+    RunLock(tmp_path).acquire().release()
+
+
+def test_the_lock_of_a_dead_process_is_taken_over(tmp_path: Path):
+    stale = {"pid": dead_pid(), "host": socket.gethostname(), "started": 0.0}
+    (tmp_path / LOCK_NAME).write_text(json.dumps(stale))
+    lock = RunLock(tmp_path).acquire()
+    assert lock.took_over == stale
+    assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
+    lock.release()
+
+
+def test_a_lock_from_another_host_is_refused_with_how_to_clear_it(tmp_path: Path):
+    other = {"pid": dead_pid(), "host": "elsewhere", "started": 0.0}
+    (tmp_path / LOCK_NAME).write_text(json.dumps(other))
+    with pytest.raises(RunDirectoryError, match=f"host elsewhere.*remove {tmp_path / LOCK_NAME}"):
+        RunLock(tmp_path).acquire()
+
+
+def test_a_directory_holding_a_run_needs_resume_or_overwrite(tmp_path: Path):
+    (tmp_path / "episodes.csv").write_text("episode\n1\n")
+    (tmp_path / "summary.json").write_text("{}")
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirectoryError, match="holds a finished run; resume="):
+        open_run_directory(tmp_path, resume=False, overwrite=False)
+    assert (tmp_path / "episodes.csv").read_text() == "episode\n1\n"
+    assert not (tmp_path / LOCK_NAME).exists()
+    with pytest.raises(RunDirectoryError, match="no checkpoint.pt to resume from"):
+        open_run_directory(tmp_path, resume=True, overwrite=False)
+    lock = open_run_directory(tmp_path, resume=False, overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_NAME, "notes.txt"]
+    lock.release()
+
+
+def test_stale_checkpoint_temporaries_are_removed(tmp_path: Path):
+    (tmp_path / ".checkpoint.pt.abc123.tmp").write_bytes(b"half")
+    open_run_directory(tmp_path, resume=False, overwrite=False).release()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_digest_changes_with_every_value_but_not_with_how_the_command_runs():
+    base = asdict(TrainConfig())
+    digest = config_digest(base)
+    assert config_digest(asdict(TrainConfig(seed=1))) != digest
+    changed = asdict(TrainConfig())
+    changed["loss"]["lr"] = 0.01
+    assert config_digest(changed) != digest
+    changed = asdict(TrainConfig())
+    changed["env"]["slip"] = 0.3
+    assert config_digest(changed) != digest
+    same = asdict(TrainConfig(resume="runs/x"))
+    same["logger"]["progress"] = False
+    assert config_digest(same) == digest
+
+
+def test_the_recipe_digest_is_the_digest_of_the_built_config():
+    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["env=kdt16", "loss.lr=0.01"])
+    from omegaconf import OmegaConf
+
+    assert run_digest(_root_=cfg) == config_digest(asdict(OmegaConf.to_object(cfg)))

@@ -1,0 +1,193 @@
+"""The train recipe as a careful user meets it: refused commands write nothing and exit 2 with
+one line, runs never share a directory by accident, a second writer is stopped, and resume
+refuses what it cannot honour."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from torchrl_hrl.trainers.run_directory import LOCK_NAME
+
+ROOT = Path(__file__).resolve().parent.parent
+TRAIN = str(ROOT / "recipes" / "train.py")
+TINY = [
+    "episodes=6",
+    "env.num_envs=3",
+    "replay.batch_size=32",
+    "logger.progress=false",
+    "checkpoint_every=2",
+]
+
+
+def train(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, TRAIN, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        cwd=cwd,
+    )
+
+
+def snapshot(directory: Path) -> dict[str, bytes]:
+    """Every file under ``directory`` and its bytes."""
+    return {
+        str(p.relative_to(directory)): p.read_bytes() for p in directory.rglob("*") if p.is_file()
+    }
+
+
+def last_line(result: subprocess.CompletedProcess) -> str:
+    lines = [line for line in result.stderr.splitlines() if "[torchrl][INFO]" not in line]
+    assert len(lines) == 1, result.stderr[-2000:]
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("seed=-1", "seed must be in [0, 4294967295]"),
+        ("seed=18446744073709551616", "seed must be in [0, 4294967295]"),
+        ("seed=2^64", "cannot parse the override"),
+        ("loss.lr=inf", "loss.lr must be a finite number"),
+        ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
+        ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
+        ("manager.capacity=1", "manager.capacity must be >= 8"),
+        ("logger.backend=wandb", "needs the 'wandb' package"),
+        ("device=cuda:7", "CUDA device"),
+        ("device=foo", "device must be one of ('cpu', 'cuda')"),
+        ("+foo=1", "foo is not a config key (allowed: env, worker"),
+        ("+loss.lrr=0.5", "loss.lrr is not a config key (allowed: lr, adam_eps"),
+        ("loss.lrr=0.5", "loss.lrr is not a config key"),
+        ("env.size=4000", "needs about"),
+        ("episodes=0", "episodes must be >= 1"),
+        ("env.slip=0.1,0.3", "needs -m"),
+    ],
+)
+def test_a_refused_command_writes_nothing_and_says_why_in_one_line(
+    tmp_path: Path, override: str, message: str
+):
+    if override.startswith("logger.backend"):
+        pytest.importorskip("torch")  # the package check: only meaningful where wandb is absent
+        try:
+            import wandb  # noqa: F401
+
+            pytest.skip("wandb is installed here")
+        except ImportError:
+            pass
+    result = train(override, *TINY, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr[-2000:]
+    line = last_line(result)
+    assert line.startswith("config error: ") and message in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_runs_differing_in_any_value_get_their_own_directory_and_a_rerun_is_refused(
+    tmp_path: Path,
+):
+    first = train(*TINY, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    second = train(*TINY, "loss.lr=0.01", cwd=tmp_path)
+    assert second.returncode == 0, second.stderr[-2000:]
+    runs = sorted((tmp_path / "runs").iterdir())
+    assert len(runs) == 2 and all(r.name.startswith("kdt8-separate-seed0-") for r in runs)
+    before = snapshot(tmp_path)
+    again = train(*TINY, cwd=tmp_path)
+    assert again.returncode == 2
+    assert "holds a finished run; resume=" in last_line(again)
+    assert snapshot(tmp_path) == before  # nothing appended, replaced or added
+    replaced = train(*TINY, "overwrite=true", cwd=tmp_path)
+    assert replaced.returncode == 0, replaced.stderr[-2000:]
+    assert len(list((tmp_path / "runs").iterdir())) == 2
+
+
+def test_a_sweep_over_any_key_writes_every_job_to_its_own_directory(tmp_path: Path):
+    result = train("-m", "env.slip=0.1,0.3", *TINY[:-1], "episodes=3", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    (sweep,) = (tmp_path / "multirun").iterdir()
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert len(jobs) == 2
+    slips = {
+        json.loads((job / "summary.json").read_text())["config"]["env"]["slip"] for job in jobs
+    }
+    assert slips == {0.1, 0.3}
+
+
+def test_a_second_writer_is_stopped_in_one_line(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        lock = {"pid": holder.pid, "host": os.uname().nodename, "started": time.time()}
+        (run_dir / LOCK_NAME).write_text(json.dumps(lock))
+        result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+        assert result.returncode == 2
+        assert f"in use by pid {holder.pid}" in last_line(result)
+        assert sorted(p.name for p in run_dir.iterdir()) == [LOCK_NAME]
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder is gone: its lock is stale and the run goes ahead
+    result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert not (run_dir / LOCK_NAME).exists()
+
+
+def test_resume_refuses_identity_changes_and_shrinking_budgets_writing_nothing(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    assert train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path).returncode == 0
+    before = snapshot(tmp_path)
+    for change, message in [
+        ("env.slip=0.3", "resume cannot change env.slip (0.2 -> 0.3)"),
+        ("episodes=4", "resume cannot lower episodes (6 -> 4)"),
+        ("replay.capacity=500", "resume cannot change replay.capacity"),
+    ]:
+        result = train(*TINY, change, f"resume={run_dir}", cwd=tmp_path)
+        assert result.returncode == 2
+        assert message in last_line(result)
+        assert snapshot(tmp_path) == before  # Hydra's own directory for the command is gone too
+    grown = train(*TINY, "episodes=9", "loss.lr=0.002", f"resume={run_dir}", cwd=tmp_path)
+    assert grown.returncode == 0, grown.stderr[-2000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["episodes"] == 9
+    assert [(c["key"], c["episode"]) for c in summary["changes"]] == [
+        ("loss.lr", 6),
+        ("episodes", 6),
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
+    tmp_path: Path, stop: signal.Signals
+):
+    run_dir = tmp_path / "run"
+    args = [*TINY[:-1], "episodes=400", "checkpoint_every=0", f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(
+        [sys.executable, TRAIN, *args], cwd=tmp_path, stderr=subprocess.PIPE, text=True
+    )
+    episodes = run_dir / "episodes.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if episodes.exists() and len(episodes.read_text().splitlines()) > 4:
+            break
+        time.sleep(0.05)
+    process.send_signal(stop)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 128 + stop, stderr[-2000:]
+    lines = [line for line in stderr.splitlines() if "[torchrl][INFO]" not in line]
+    assert len(lines) == 1 and lines[0].startswith(f"{stop.name}: stopped after ")
+    done = len(episodes.read_text().splitlines()) - 1
+    assert f"stopped after {done} episodes" in lines[0]
+    assert (run_dir / "checkpoint.pt").is_file() and not (run_dir / LOCK_NAME).exists()
+    resumed = train(*args[:-1], f"resume={run_dir}", "episodes=" + str(done + 3), cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert json.loads((run_dir / "summary.json").read_text())["episodes"] == done + 3
