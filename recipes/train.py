@@ -59,11 +59,16 @@ def refuse(message: str) -> None:
 
 
 def remove_if_empty(directory: Path) -> None:
-    """Hydra creates the run directory before the run starts: a refused run leaves none."""
-    try:
-        directory.rmdir()
-    except OSError:  # missing or holding something: not ours to remove
-        pass
+    """Hydra creates the run directory (and its parents) before the job starts: a refused run,
+    or one resumed elsewhere, leaves none of them behind. Stops at the working directory."""
+    top = Path.cwd().resolve()
+    directory = directory.resolve()
+    while directory != top and top in directory.parents:
+        try:
+            directory.rmdir()
+        except OSError:  # missing or holding something: not ours to remove
+            return
+        directory = directory.parent
 
 
 def write_config(run_dir: Path, config: TrainConfig) -> None:

@@ -4,6 +4,7 @@ refuses what it cannot honour."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -75,15 +76,9 @@ def last_line(result: subprocess.CompletedProcess) -> str:
 def test_a_refused_command_writes_nothing_and_says_why_in_one_line(
     tmp_path: Path, override: str, message: str
 ):
-    if override.startswith("logger.backend"):
-        pytest.importorskip("torch")  # the package check: only meaningful where wandb is absent
-        try:
-            import wandb  # noqa: F401
-
-            pytest.skip("wandb is installed here")
-        except ImportError:
-            pass
-    result = train(override, *TINY, cwd=tmp_path)
+    if override.startswith("logger.backend") and importlib.util.find_spec("wandb"):
+        pytest.skip("wandb is installed here")
+    result = train(*TINY, override, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-2000:]
     line = last_line(result)
     assert line.startswith("config error: ") and message in line
@@ -170,7 +165,7 @@ def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
     tmp_path: Path, stop: signal.Signals
 ):
     run_dir = tmp_path / "run"
-    args = [*TINY[:-1], "episodes=400", "checkpoint_every=0", f"hydra.run.dir={run_dir}"]
+    args = [*TINY[:-1], "episodes=40", "checkpoint_every=0", f"hydra.run.dir={run_dir}"]
     process = subprocess.Popen(
         [sys.executable, TRAIN, *args], cwd=tmp_path, stderr=subprocess.PIPE, text=True
     )
@@ -185,9 +180,10 @@ def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
     assert process.returncode == 128 + stop, stderr[-2000:]
     lines = [line for line in stderr.splitlines() if "[torchrl][INFO]" not in line]
     assert len(lines) == 1 and lines[0].startswith(f"{stop.name}: stopped after ")
-    done = len(episodes.read_text().splitlines()) - 1
-    assert f"stopped after {done} episodes" in lines[0]
+    rows = episodes.read_text().splitlines()
+    assert 4 <= len(rows) - 1 < 40 and f"stopped after {len(rows) - 1} episodes" in lines[0]
     assert (run_dir / "checkpoint.pt").is_file() and not (run_dir / LOCK_NAME).exists()
-    resumed = train(*args[:-1], f"resume={run_dir}", "episodes=" + str(done + 3), cwd=tmp_path)
+    resumed = train(*args[:-1], f"resume={run_dir}", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert json.loads((run_dir / "summary.json").read_text())["episodes"] == done + 3
+    assert json.loads((run_dir / "summary.json").read_text())["episodes"] == 40
+    assert episodes.read_text().splitlines()[: len(rows)] == rows  # the episodes before it kept
