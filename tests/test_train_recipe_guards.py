@@ -187,3 +187,19 @@ def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert json.loads((run_dir / "summary.json").read_text())["episodes"] == 40
     assert episodes.read_text().splitlines()[: len(rows)] == rows  # the episodes before it kept
+
+
+def test_of_two_runs_started_at_once_in_one_directory_one_is_refused(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    command = [sys.executable, TRAIN, *TINY, f"hydra.run.dir={run_dir}"]
+    processes = [
+        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in processes]
+    codes = sorted(code for code, _ in results)
+    assert codes == [0, 2], results
+    refusal = next(err for code, err in results if code == 2)
+    assert "run directory error: " in refusal
+    rows = (run_dir / "episodes.csv").read_text().splitlines()
+    assert len(rows) == 7 and "\x00" not in "".join(rows)
