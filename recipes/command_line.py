@@ -10,6 +10,7 @@ one line, so the recipe can exit 2 before Hydra writes anything.
 from __future__ import annotations
 
 import itertools
+import sys
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_hrl.trainers import TrainConfig
 from torchrl_hrl.trainers.preflight import check_machine
+
+sys.path.insert(0, str(Path(__file__).parent))
+from config_store import register_configs  # noqa: E402
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 MULTIRUN_FLAGS = ("-m", "--multirun")
@@ -117,6 +121,7 @@ def check_command_line(argv: list[str]) -> str | None:
     """
     if any(arg.startswith("-") and arg not in MULTIRUN_FLAGS for arg in argv):
         return None
+    register_configs()
     multirun = any(arg in MULTIRUN_FLAGS for arg in argv)
     overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
     try:

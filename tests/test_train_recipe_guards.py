@@ -17,6 +17,9 @@ import pytest
 
 from torchrl_hrl.trainers.run_directory import LOCK_NAME
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "recipes"))
+from command_line import check_command_line  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "recipes" / "train.py")
 TINY = [
@@ -52,36 +55,50 @@ def last_line(result: subprocess.CompletedProcess) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize(
-    ("override", "message"),
-    [
-        ("seed=-1", "seed must be in [0, 4294967295]"),
-        ("seed=18446744073709551616", "seed must be in [0, 4294967295]"),
-        ("seed=2^64", "cannot parse the override"),
-        ("loss.lr=inf", "loss.lr must be a finite number"),
-        ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
-        ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
-        ("manager.capacity=1", "manager.capacity must be >= 8"),
-        ("logger.backend=wandb", "needs the 'wandb' package"),
-        ("device=cuda:7", "CUDA device"),
-        ("device=foo", "device must be one of ('cpu', 'cuda')"),
-        ("+foo=1", "foo is not a config key (allowed: env, worker"),
-        ("+loss.lrr=0.5", "loss.lrr is not a config key (allowed: lr, adam_eps"),
-        ("loss.lrr=0.5", "loss.lrr is not a config key"),
-        ("env.size=4000", "needs about"),
-        ("episodes=0", "episodes must be >= 1"),
-        ("env.slip=0.1,0.3", "needs -m"),
-    ],
-)
-def test_a_refused_command_writes_nothing_and_says_why_in_one_line(
-    tmp_path: Path, override: str, message: str
-):
-    if override.startswith("logger.backend") and importlib.util.find_spec("wandb"):
-        pytest.skip("wandb is installed here")
+REFUSALS = [
+    ("seed=-1", "seed must be in [0, 4294967295]"),
+    ("seed=18446744073709551616", "seed must be in [0, 4294967295]"),
+    ("seed=2^64", "cannot parse the override"),
+    ("loss.lr=inf", "loss.lr must be a finite number"),
+    ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
+    ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
+    ("manager.capacity=1", "manager.capacity must be >= 8"),
+    ("device=cuda:7", "CUDA device"),
+    ("device=foo", "device must be one of ('cpu', 'cuda')"),
+    ("+foo=1", "foo is not a config key (allowed: env, worker"),
+    ("+loss.lrr=0.5", "loss.lrr is not a config key (allowed: lr, adam_eps"),
+    ("loss.lrr=0.5", "loss.lrr is not a config key"),
+    ("worker=transformer", "Could not find 'worker/transformer'"),
+    ("env.size=4000", "needs about"),
+    ("episodes=0", "episodes must be >= 1"),
+    ("env.slip=0.1,0.3", "needs -m"),
+]
+
+
+@pytest.mark.parametrize(("override", "message"), REFUSALS)
+def test_every_bad_value_or_key_is_one_line_naming_it(override: str, message: str):
+    line = check_command_line([*TINY, override])
+    assert line is not None and line.startswith("config error: ") and message in line
+    assert "\n" not in line
+
+
+@pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")
+def test_a_missing_logger_package_is_named():
+    line = check_command_line([*TINY, "logger.backend=wandb"])
+    assert line is not None and "needs the 'wandb' package" in line
+
+
+def test_every_job_of_a_sweep_is_checked_before_any_runs():
+    assert check_command_line(["-m", *TINY, "env.slip=0.1,0.3"]) is None
+    line = check_command_line(["-m", *TINY, "env.slip=0.1,1.5"])
+    assert line is not None and "env.slip must be in [0, 1], got 1.5" in line
+
+
+@pytest.mark.parametrize("override", ["loss.lr=inf", "+loss.lrr=0.5", "env.size=4000"])
+def test_a_refused_command_writes_nothing_and_exits_2(tmp_path: Path, override: str):
     result = train(*TINY, override, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-2000:]
-    line = last_line(result)
-    assert line.startswith("config error: ") and message in line
+    assert last_line(result).startswith("config error: ")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -193,8 +210,7 @@ def test_of_two_runs_started_at_once_in_one_directory_one_is_refused(tmp_path: P
     run_dir = tmp_path / "run"
     command = [sys.executable, TRAIN, *TINY, f"hydra.run.dir={run_dir}"]
     processes = [
-        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
-        for _ in range(2)
+        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True) for _ in range(2)
     ]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in processes]
     codes = sorted(code for code, _ in results)
