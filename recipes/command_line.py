@@ -83,8 +83,14 @@ def validated_config(cfg: DictConfig) -> TrainConfig:
 
 
 def _first_line(error: BaseException) -> str:
-    """A Hydra / OmegaConf error as one line: its message's first line and its cause's."""
-    lines = [str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__]
+    """A Hydra / OmegaConf error as one line: its message's first line, the options Hydra lists
+    for an unknown group choice, and its cause's first line."""
+    text = str(error).strip()
+    lines = [text.splitlines()[0] if text else type(error).__name__]
+    if "Available options in" in text:
+        listed = text.split("Available options in", 1)[1].split("Config search path")[0]
+        group, _, options = listed.partition(":")
+        lines.append(f"(allowed for {group.strip()}: {', '.join(options.split())})")
     cause = error.__cause__
     if cause is not None and str(cause).strip():
         cause_line = str(cause).strip().splitlines()[0]

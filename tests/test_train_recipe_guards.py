@@ -68,7 +68,7 @@ REFUSALS = [
     ("+foo=1", "foo is not a config key (allowed: env, worker"),
     ("+loss.lrr=0.5", "loss.lrr is not a config key (allowed: lr, adam_eps"),
     ("loss.lrr=0.5", "loss.lrr is not a config key"),
-    ("worker=transformer", "Could not find 'worker/transformer'"),
+    ("worker=transformer", "'worker/transformer' (allowed for 'worker': multihead, separate)"),
     ("env.size=4000", "needs about"),
     ("episodes=0", "episodes must be >= 1"),
     ("env.slip=0.1,0.3", "needs -m"),
