@@ -3,6 +3,9 @@
 A :class:`KeyDoorTreasureDynamics` holds the state of ``num_grids`` grids as flat tensors and
 advances all of them with elementwise tensor operations; walls are computed from the layout
 (outer ring plus one inner column with a door), so no grid image is stored or indexed.
+:meth:`KeyDoorTreasureDynamics.step` is the raw transition function; the env front ends call
+:meth:`KeyDoorTreasureDynamics.check_step` first, which refuses actions that are not integers in
+``[0, num_actions)`` and grids whose episode finished and was not reset.
 """
 
 from __future__ import annotations
@@ -21,6 +24,27 @@ NUM_MOVES = len(MOVE_DX)
 
 INTERACTIONS = ("contact", "explicit")
 LAYOUTS = ("per_run", "per_episode")
+
+#: Values shown in an error message before the rest is elided.
+SHOWN_VALUES = 8
+
+
+def preview(values: list) -> str:
+    """``values`` as a list literal, cut after :data:`SHOWN_VALUES` entries."""
+    if len(values) <= SHOWN_VALUES:
+        return str(values)
+    return f"{str(values[:SHOWN_VALUES])[:-1]}, ... ({len(values)} in all)]"
+
+
+#: Integer dtypes that ``torch.aminmax`` does not take on CPU; checked as int64.
+WIDE_UNSIGNED = frozenset(
+    getattr(torch, name) for name in ("uint16", "uint32", "uint64") if hasattr(torch, name)
+)
+
+
+def is_integer_dtype(dtype: torch.dtype) -> bool:
+    """Integer tensors of any width and signedness; bool, floating and complex are not."""
+    return not (dtype.is_floating_point or dtype.is_complex or dtype == torch.bool)
 
 
 @dataclass(frozen=True)
@@ -67,6 +91,11 @@ class KeyDoorTreasureConfig:
     def num_actions(self) -> int:
         return len(Action) if self.interaction == "explicit" else NUM_MOVES
 
+    @property
+    def action_range(self) -> str:
+        """The valid actions, as error messages name them: ``"[0, 4) (interaction='contact')"``."""
+        return f"[0, {self.num_actions}) (interaction={self.interaction!r})"
+
 
 class KeyDoorTreasureDynamics:
     """State and transition function of ``num_grids`` Key-Door-Treasure grids.
@@ -76,7 +105,9 @@ class KeyDoorTreasureDynamics:
     in the left room; the goal is the bottom-right interior cell ``(size - 2, size - 2)``.
     ``start_x, start_y`` always hold the current episode's start cell; ``step_count`` (the env's
     ``elapsed_steps`` observation; the attribute keeps its name, which checkpoints store) counts
-    the steps of the current episode.
+    the steps of the current episode. :attr:`finished` tells which grids ended their episode
+    (goal reached or ``max_steps`` steps) and were not reset since; :meth:`check_step` refuses
+    to step them, and bad actions.
     Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed and
     number of grids give the same layouts and trajectories (draws are batched: grid 0 of four
     grids does not get the layout of a lone grid with the same seed).
@@ -107,6 +138,10 @@ class KeyDoorTreasureDynamics:
         self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
         self.step_count = zeros()
         self.event = zeros()
+        #: Bool ``[n]``: the grid's episode ended (terminated or truncated) and it was not reset
+        #: since; set by :meth:`step`, cleared by :meth:`reset`, recomputed by
+        #: :meth:`load_state_dict` (from :meth:`finished_in_state`, so checkpoints need no entry).
+        self.finished = zeros(torch.bool)
         self.start_cost = torch.zeros(n, config.size, config.size, dtype=torch.long, device=dev)
         self._dx = torch.tensor(MOVE_DX + (0, 0), device=dev)
         self._dy = torch.tensor(MOVE_DY + (0, 0), device=dev)
@@ -194,6 +229,7 @@ class KeyDoorTreasureDynamics:
         self.door_open.masked_fill_(mask, False)
         self.step_count.masked_fill_(mask, 0)
         self.event.masked_fill_(mask, TaskEvent.NONE)
+        self.finished.masked_fill_(mask, False)
 
     def is_wall(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Outer ring, or the inner wall column anywhere but the door row."""
@@ -201,12 +237,63 @@ class KeyDoorTreasureDynamics:
         outer = (x <= 0) | (y <= 0) | (x >= last) | (y >= last)
         return outer | ((x == self.wall_col) & (y != self.door_row))
 
+    def finished_in_state(self) -> torch.Tensor:
+        """Bool ``[n]``: the grids whose state shows an ended, not reset, episode.
+
+        The agent stands on the goal only once it has reached it (episodes start in the left
+        room), and ``step_count`` reaches ``max_steps`` only at truncation (reset zeroes it), so
+        the state tensors alone tell it; :attr:`finished` caches the answer.
+        """
+        goal = self.config.size - 2
+        at_goal = (self.x == goal) & (self.y == goal)
+        return at_goal | (self.step_count >= self.config.max_steps)
+
+    def check_step(self, action: torch.Tensor) -> None:
+        """Raise unless :meth:`step` may be given ``action`` (integers, ``[num_grids]``).
+
+        ``TypeError`` when ``action`` is not an integer tensor (floating point, bool and complex
+        are refused, whatever their values), ``ValueError`` when a value is outside
+        ``[0, num_actions)``, ``RuntimeError`` when a grid's episode :attr:`finished` and it was
+        not reset. When all is well it costs one ``aminmax`` of the actions and one ``any`` of
+        :attr:`finished` (three scalars read back).
+        """
+        cfg = self.config
+        if not is_integer_dtype(action.dtype):
+            raise TypeError(
+                f"action must be an integer tensor with values in {cfg.action_range}; got dtype "
+                f"{action.dtype}, values {preview(action.reshape(-1).tolist())}"
+            )
+        if action.dtype in WIDE_UNSIGNED:  # no aminmax for them on CPU
+            action = action.long()
+        low, high = torch.aminmax(action)
+        if low.item() < 0 or high.item() >= cfg.num_actions:
+            out_of_range = (action < 0) | (action >= cfg.num_actions)
+            grids = out_of_range.nonzero().squeeze(-1)
+            raise ValueError(
+                f"action must be in {cfg.action_range}; got {preview(action[grids].tolist())} "
+                f"at grid(s) {preview(grids.tolist())}"
+            )
+        if not self.finished.any().item():
+            return
+        # the cache can be stale only where state tensors were written by hand: trust the state
+        self.finished = self.finished & self.finished_in_state()
+        grids = self.finished.nonzero().squeeze(-1)
+        if grids.numel():
+            raise RuntimeError(
+                f"grid(s) {preview(grids.tolist())} finished their episode at step(s) "
+                f"{preview(self.step_count[grids].tolist())} and were not reset since; call "
+                "reset first (in TorchRL, reset them with the '_reset' mask, as rollout and "
+                "collectors do)"
+            )
+
     def step(self, action: torch.Tensor):
         """Advance every grid by one action.
 
         Returns ``(reward, terminated, truncated)``, float ``[n]`` and bool ``[n]`` twice; the
         task event of the step (a :class:`~torchrl_hrl.envs.codes.TaskEvent` value) is left in
-        ``self.event``.
+        ``self.event``. The raw rules: ``action`` is not checked and finished grids are stepped
+        like the others (planners and benchmarks use it as a transition function on states they
+        write themselves); the env front ends call :meth:`check_step` first.
         """
         cfg = self.config
         n_actions = cfg.num_actions
@@ -250,6 +337,7 @@ class KeyDoorTreasureDynamics:
             reward = reward - cfg.bump_penalty * bumped.float()
         self.step_count += 1
         truncated = (self.step_count >= cfg.max_steps) & ~goal
+        self.finished = goal | truncated
         return reward, goal, truncated
 
     def optimal_steps(self) -> torch.Tensor:
@@ -293,6 +381,7 @@ class KeyDoorTreasureDynamics:
                 )
             current.copy_(state[name])
         self.generator.set_state(state["generator"])
+        self.finished = self.finished_in_state()
 
     @property
     def stage(self) -> torch.Tensor:

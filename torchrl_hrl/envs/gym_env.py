@@ -10,7 +10,11 @@ import torch
 from gymnasium import spaces
 
 from torchrl_hrl.envs.codes import Stage
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.dynamics import (
+    KeyDoorTreasureConfig,
+    KeyDoorTreasureDynamics,
+    is_integer_dtype,
+)
 from torchrl_hrl.envs.rendering import render_ascii, render_rgb
 
 ENV_IDS = {
@@ -32,6 +36,15 @@ class KeyDoorTreasureGymEnv(gym.Env):
     :class:`~torchrl_hrl.envs.codes.Action` values and ``info["event"]`` a
     :class:`~torchrl_hrl.envs.codes.TaskEvent` value. Keyword arguments are those of
     :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
+
+    **Actions**: a Python int, a numpy integer or a 0-d integer array (or tensor) in
+    ``[0, action_space.n)`` (4, or 6 with ``interaction="explicit"``). ``step`` raises
+    ``TypeError`` for anything else (bool, float even when ``1.0``, complex, arrays with
+    elements) and ``ValueError`` for an integer out of range, naming the value and the range.
+
+    **Termination**: ``terminated`` when the goal is reached, ``truncated`` after ``max_steps``
+    steps. Gymnasium leaves stepping a finished episode undefined; here ``step`` raises
+    ``RuntimeError`` until :meth:`reset` is called, instead of paying rewards for it.
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -71,10 +84,40 @@ class KeyDoorTreasureGymEnv(gym.Env):
         self.dynamics.reset(self._everything)
         return self._obs(), {"optimal_steps": int(self.dynamics.optimal_steps()[0])}
 
+    def _action_index(self, action: Any) -> int:
+        """``action`` as an int, or the ``TypeError`` / ``ValueError`` that names it."""
+        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+            value = int(action)
+        elif (
+            isinstance(action, (np.ndarray, torch.Tensor))
+            and action.ndim == 0
+            and (
+                np.issubdtype(action.dtype, np.integer)
+                if isinstance(action, np.ndarray)
+                else is_integer_dtype(action.dtype)
+            )
+        ):
+            value = int(action.item())
+        else:
+            raise TypeError(
+                f"action must be an integer in {self.config.action_range}; got {action!r} "
+                f"of type {type(action).__name__}"
+            )
+        if not 0 <= value < self.config.num_actions:
+            raise ValueError(f"action must be in {self.config.action_range}; got {value}")
+        return value
+
     def step(self, action):
-        if not self.action_space.contains(action):
-            raise ValueError(f"action must be in {self.action_space}, got {action!r}")
-        reward, terminated, truncated = self.dynamics.step(torch.tensor([int(action)]))
+        action = torch.tensor([self._action_index(action)])
+        dyn = self.dynamics
+        if dyn.finished[0] and dyn.finished_in_state()[0]:
+            goal = self.config.size - 2
+            how = "terminated" if (int(dyn.x[0]), int(dyn.y[0])) == (goal, goal) else "truncated"
+            raise RuntimeError(
+                f"the episode finished at step {int(dyn.step_count[0])} ({how}) and was not "
+                "reset since; call reset() before step()"
+            )
+        reward, terminated, truncated = self.dynamics.step(action)
         info = {"event": int(self.dynamics.event[0])}
         return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 

@@ -30,7 +30,10 @@ class KeyDoorTreasureEnv(EnvBase):
 
     ``Categorical(4)``, or ``Categorical(6)`` with ``interaction="explicit"``; the values are
     :class:`~torchrl_hrl.envs.codes.Action`. With probability ``slip`` (0.2) the executed action
-    is drawn uniformly from the action set.
+    is drawn uniformly from the action set. ``action`` may be a tensor of any integer dtype;
+    :meth:`step` raises ``TypeError`` for a floating point, bool or complex one (even ``1.0``)
+    and ``ValueError`` for a value outside ``[0, 4)`` (``[0, 6)`` explicit), naming the values
+    and grids.
 
     ===  ======  ===================================================================
     Num  Name    Action
@@ -74,7 +77,10 @@ class KeyDoorTreasureEnv(EnvBase):
 
     ``terminated`` when the goal is reached; ``truncated`` after ``max_steps`` (300) steps
     (``done``, ``terminated``, ``truncated`` bool ``[B, 1]``). Grids are reset independently
-    through the ``"_reset"`` mask.
+    through the ``"_reset"`` mask. A grid whose episode ended must be reset before it is stepped
+    again: :meth:`step` raises ``RuntimeError`` naming the grids (and the step their episode
+    ended at) otherwise. ``rollout`` with ``break_when_any_done=False``, ``step_and_maybe_reset``
+    and TorchRL collectors reset done grids before their next step, so they never see it.
 
     **Registered Configurations**
 
@@ -224,6 +230,7 @@ class KeyDoorTreasureEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.dynamics.num_grids)
+        self.dynamics.check_step(action)
         reward, terminated, truncated = self.dynamics.step(action)
         terminated, truncated = terminated.unsqueeze(-1), truncated.unsqueeze(-1)
         return self._to_env(
