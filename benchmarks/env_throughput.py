@@ -4,7 +4,9 @@ For B = 1, 64, 256, 1024, 4096 and sizes 8 and 16, on one torch thread, the medi
 three ways of stepping the batched env with uniformly random actions:
 
 * ``dynamics.step``: the tensor rules alone (what a fused training loop would call);
-* ``env.step``: the raw batched TorchRL step (spec handling, tensordict in and out);
+* ``env.step``: the raw batched TorchRL step (spec handling, tensordict in and out), the grids
+  that finished reset through the ``_reset`` mask before their next step, as a collector does
+  (stepping a finished grid is an error);
 * ``env.rollout``: ``EnvBase.rollout`` with its random policy, ``step_mdp`` and auto-resets.
 
 Then the single-grid gymnasium env's steps per second and, when ``minigrid`` is installed
@@ -56,7 +58,11 @@ def batched_rates(size: int, batch: int, steps: int, repeats: int) -> dict[str, 
     def env_step() -> int:
         for action in actions:
             td["action"] = action
-            env.step(td)
+            done = env.step(td).get(("next", "done"))
+            if bool(done.any()):
+                td["_reset"] = done
+                env.reset(td)
+                td.pop("_reset", None)  # EnvBase.reset may have taken it
         return steps * batch
 
     def rollout() -> int:
@@ -65,6 +71,7 @@ def batched_rates(size: int, batch: int, steps: int, repeats: int) -> dict[str, 
 
     rates = {}
     for name, run in (("rules", rules), ("step", env_step), ("rollout", rollout)):
+        env.reset()  # the rules column leaves its grids long past their episodes' end
         run()  # warm-up
         env.reset()
         rates[name] = median_rate(run, repeats)
