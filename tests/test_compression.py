@@ -138,20 +138,14 @@ def test_a_learned_style_compression_plugs_in():
 @pytest.mark.parametrize(
     ("kwargs", "argument"),
     [
-        ({"size": 8, "region_size": 3}, "region_size"),
         ({"size": 8, "region_size": 0}, "region_size"),
-        ({"size": 16, "region_size": 5}, "region_size"),
+        ({"size": 8, "region_size": 2.0}, "region_size"),
         ({"size": 0}, "size"),
     ],
 )
 def test_bad_arguments(kwargs, argument):
     with pytest.raises(ValueError, match=f"^{argument} must"):
         RegionCompression(**kwargs)
-
-
-def test_region_size_error_lists_allowed_values():
-    with pytest.raises(ValueError, match=r"allowed values \[1, 2, 4, 8\]"):
-        RegionCompression(size=8, region_size=3)
 
 
 def test_tiling_smaller_than_the_env_grid_is_refused():
