@@ -63,10 +63,20 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}.")
     config, agent, env = load_agent(run_dir, num_envs=episodes, checkpoint=checkpoint)
-    # every grid's first episode ends within max_steps steps; done grids are reset and go on (a
-    # finished grid is never stepped again), only the first episode of each is counted
+    # Step until every grid has finished its first episode (at most max_steps steps), resetting
+    # the grids that finish (a finished grid is never stepped again); only each grid's first
+    # episode is counted. A greedy agent on a small grid ends in tens of steps, so stopping
+    # there rather than after max_steps is most of the evaluation's time.
+    steps, finished = [], torch.zeros(episodes, dtype=torch.bool)
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        rollout = env.rollout(config.env.max_steps, agent.policy, break_when_any_done=False)
+        td = env.reset()
+        for _ in range(config.env.max_steps):
+            step, td = env.step_and_maybe_reset(agent.policy(td))
+            steps.append(step)
+            finished |= step.get(("next", keys.DONE)).reshape(episodes)
+            if bool(finished.all()):
+                break
+    rollout = torch.stack(steps, dim=-1)
     done = rollout.get(("next", keys.DONE))
     first_done = done & (done.cumsum(-2) == 1)  # each grid's first episode only
     rollout.set(("next", keys.DONE), first_done)
