@@ -46,6 +46,9 @@ def test_groups_compose_into_a_validated_train_config():
     assert isinstance(config, TrainConfig)
     assert (config.env.size, config.worker.architecture, config.seed) == (16, "multihead", 3)
     assert OmegaConf.to_object(composed("env.size=12", "env.region_size=3")).env.size == 12
+    # the tiling takes ragged blocks; the connected parts need whole ones
+    ragged = ("env.size=10", "env.region_size=4", "env.compression=tiles")
+    assert OmegaConf.to_object(composed(*ragged)).env.region_size == 4
 
 
 @pytest.mark.parametrize(

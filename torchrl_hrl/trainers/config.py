@@ -38,7 +38,9 @@ class EnvConfig:
     """The Key-Door-Treasure grids and their compression."""
 
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis)
-    region_size: int = 4  # side of a compression block; must divide size
+    # side of a compression block; with "connected" it must divide size, with "tiles" a ragged
+    # last row / column of blocks are regions of their own
+    region_size: int = 4
     # "tiles": the thesis's k x k blocks; "connected": each block cut into its connected parts
     # (torchrl_hrl.envs.ConnectedRegionCompression), so a region never holds cells that cannot
     # reach each other inside it
@@ -54,10 +56,11 @@ class EnvConfig:
     def __post_init__(self) -> None:
         _check_finite(self, "env")
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
+        _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
-            self.region_size >= 1 and self.size % self.region_size == 0,
+            self.compression == "tiles" or self.size % self.region_size == 0,
             "env.region_size",
-            f"must divide env.size={self.size} (allowed: "
+            f"must divide env.size={self.size} with env.compression='connected' (allowed: "
             f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",
             self.region_size,
         )
