@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch is pinned in the same pip command as the package: an unpinned resolve pulls a multi-GB CUDA build
-	$(PY) -m pip install --quiet "torch==2.13.0" "torchrl==0.15.0" "tensordict==0.15.7" -e ".[dev]"
+	$(PY) -m pip install --quiet "torch==2.13.0" "torchrl==0.15.0" "tensordict==0.15.7" "minigrid==3.3.0" -e ".[dev]"
 	touch $(STAMP)
 
 setup: $(STAMP)
