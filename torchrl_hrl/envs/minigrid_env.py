@@ -1,0 +1,257 @@
+"""MiniGrid as integer state observations, batched through TorchRL.
+
+The hierarchical method compresses the agent's symbolic state (cell, carried object, doors), not
+pixels, so the wrapper here reads that state off the unwrapped MiniGrid env instead of MiniGrid's
+egocentric 7x7 image. :func:`make_minigrid_env` batches such grids into one TorchRL env.
+"""
+
+from __future__ import annotations
+
+from enum import Enum, IntEnum
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
+import numpy as np
+import torch
+from gymnasium import spaces
+from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
+from minigrid.core.world_object import Door
+from minigrid.minigrid_env import MiniGridEnv
+from torchrl.envs import EnvBase, GymWrapper
+
+DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
+
+
+class Layout(str, Enum):
+    """When a grid's layout is drawn: once per run (the thesis protocol) or at every episode."""
+
+    PER_RUN = "per_run"
+    PER_EPISODE = "per_episode"
+
+
+class DoorState(IntEnum):
+    """The ``door_state`` values; 0 pads the slots of doors the grid does not have."""
+
+    ABSENT = 0
+    OPEN = 1
+    CLOSED = 2
+    LOCKED = 3
+
+
+def door_state(door: Door) -> DoorState:
+    """One door's :class:`DoorState` (MiniGrid keeps it in two flags)."""
+    if door.is_open:
+        return DoorState.OPEN
+    return DoorState.LOCKED if door.is_locked else DoorState.CLOSED
+
+
+def layout_seeds(seed: int, num_envs: int) -> list[int]:
+    """One layout seed per grid, drawn from ``seed``; grid i's does not depend on ``num_envs``.
+
+    ``seed + i`` would give run 1's grid 0 the layout of run 0's grid 1.
+    """
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(num_envs)]
+
+
+class LayoutSeeding(gym.Wrapper):
+    """Seeds MiniGrid's layout generator: again at every reset (``per_run``) or at the first.
+
+    MiniGrid draws the grid, the agent's start and its direction from ``np_random`` in
+    ``reset``, so resetting with the same seed regenerates the same episode start; resetting
+    without one draws a new layout. A seed passed to :meth:`reset` replaces the layout seed.
+    Under ``per_run`` every reset restarts ``np_random``, which only matters for envs that also
+    draw from it while stepping (DynamicObstacles); DoorKey, FourRooms and MultiRoom do not.
+    """
+
+    def __init__(self, env: gym.Env, *, layout: Layout | str, seed: int) -> None:
+        super().__init__(env)
+        if layout not in {member.value for member in Layout}:
+            raise ValueError(
+                f"layout must be one of {[member.value for member in Layout]}, got {layout!r}"
+            )
+        self.layout = Layout(layout)
+        self.layout_seed = int(seed)
+        self._seeded = False
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        if seed is not None:
+            self.layout_seed, self._seeded = int(seed), False
+        if self.layout is Layout.PER_RUN or not self._seeded:
+            self._seeded = True
+            return self.env.reset(seed=self.layout_seed, options=options)
+        return self.env.reset(options=options)
+
+
+class MiniGridStateObservation(gym.ObservationWrapper):
+    """MiniGrid's agent state as integer observations, in place of the egocentric image.
+
+    ## Observation Space
+
+    A ``Dict`` of int64 entries, read from ``env.unwrapped`` after every reset and step:
+
+    | Key              | Space                        | Value                                  |
+    |------------------|------------------------------|----------------------------------------|
+    | `position`       | `Box(0, (W-1, H-1), (2,))`   | `agent_pos` as (x, y)                  |
+    | `direction`      | `Discrete(4)`                | `agent_dir`: 0 E, 1 S, 2 W, 3 N        |
+    | `carrying`       | `Discrete(12)`               | 0 nothing, else 1 + `OBJECT_TO_IDX`    |
+    | `carrying_color` | `Discrete(7)`                | 0 nothing, else 1 + `COLOR_TO_IDX`     |
+    | `door_state`     | `MultiDiscrete([4] * max_doors)` | a :class:`DoorState` per door slot |
+    | `doors_open`     | `Discrete(max_doors + 1)`    | how many doors are open                |
+    | `elapsed_steps`  | `Discrete(max_steps + 1)`    | MiniGrid's `step_count`                |
+
+    Door slots follow the doors in reading order of the grid at reset (top row first, left to
+    right); MiniGrid doors never move, so a slot names the same door for the whole episode (and
+    for the whole run under ``per_run`` layouts). Unused slots are ``DoorState.ABSENT``, so the
+    shape is the same for any MiniGrid env and layout. Together ``carrying``,
+    ``carrying_color`` and ``door_state`` are the task stage: which object is in hand (colour
+    decides which locked door a key opens) and which doors are open or still locked.
+
+    ## Speed
+
+    MiniGrid renders its 7x7 view in every ``step`` and ``reset`` (``gen_obs``, about half of
+    a DoorKey step), which this wrapper would discard. With ``drop_image=True`` (the default)
+    the unwrapped env's ``gen_obs`` is replaced on that instance by one that skips the image;
+    rendering is unaffected, but MiniGrid helpers that read the image (``agent_sees``) fail.
+
+    Args:
+        env: a MiniGrid env, possibly wrapped.
+        max_doors: door slots; :meth:`reset` raises ``ValueError`` on a grid with more doors.
+        drop_image: skip MiniGrid's image observation (see Speed).
+    """
+
+    def __init__(
+        self, env: gym.Env, *, max_doors: int = DEFAULT_MAX_DOORS, drop_image: bool = True
+    ) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        if not isinstance(base, MiniGridEnv):
+            raise TypeError(f"expected a MiniGrid env, got {type(base).__name__}")
+        if max_doors < 1:
+            raise ValueError(f"max_doors must be at least 1, got {max_doors}")
+        self.max_doors = max_doors
+        self.observation_space = spaces.Dict(
+            position=spaces.Box(
+                low=np.zeros(2, dtype=np.int64),
+                high=np.array([base.width - 1, base.height - 1], dtype=np.int64),
+                dtype=np.int64,
+            ),
+            direction=spaces.Discrete(4),
+            carrying=spaces.Discrete(1 + len(OBJECT_TO_IDX)),
+            carrying_color=spaces.Discrete(1 + len(COLOR_TO_IDX)),
+            door_state=spaces.MultiDiscrete(np.full(max_doors, len(DoorState), dtype=np.int64)),
+            doors_open=spaces.Discrete(max_doors + 1),
+            elapsed_steps=spaces.Discrete(base.max_steps + 1),
+        )
+        self._doors: list[Door] = []
+        if drop_image:
+            base.gen_obs = partial(_obs_without_image, base)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        grid = self.env.unwrapped.grid
+        self._doors = [cell for cell in grid.grid if isinstance(cell, Door)]
+        if len(self._doors) > self.max_doors:
+            raise ValueError(
+                f"this layout has {len(self._doors)} doors but max_doors={self.max_doors}; "
+                "pass a larger max_doors"
+            )
+        return self.observation(obs), info
+
+    def observation(self, observation: Any) -> dict[str, Any]:
+        base = self.env.unwrapped
+        held = base.carrying
+        doors = np.zeros(self.max_doors, dtype=np.int64)
+        doors[: len(self._doors)] = [door_state(door) for door in self._doors]
+        return {
+            "position": np.array(base.agent_pos, dtype=np.int64),
+            "direction": np.int64(base.agent_dir),
+            "carrying": np.int64(0 if held is None else 1 + OBJECT_TO_IDX[held.type]),
+            "carrying_color": np.int64(0 if held is None else 1 + COLOR_TO_IDX[held.color]),
+            "door_state": doors,
+            "doors_open": np.int64((doors == DoorState.OPEN).sum()),
+            "elapsed_steps": np.int64(base.step_count),
+        }
+
+
+def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
+    """MiniGrid's observation less the image, for wrappers that read the state themselves."""
+    return {"direction": env.agent_dir, "mission": env.mission}
+
+
+def make_minigrid_gym(
+    env_id: str,
+    *,
+    seed: int,
+    layout: Layout | str = Layout.PER_RUN,
+    max_doors: int = DEFAULT_MAX_DOORS,
+    drop_image: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> gym.Env:
+    """One MiniGrid grid with state observations and the given layout protocol.
+
+    ``env_kwargs`` go to ``gym.make`` (``max_steps``, for instance). The env checker is off: it
+    would compare the image-less MiniGrid observation with MiniGrid's own space.
+    """
+    env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
+    env = LayoutSeeding(env, layout=layout, seed=seed)
+    return MiniGridStateObservation(env, max_doors=max_doors, drop_image=drop_image)
+
+
+def make_minigrid_env(
+    env_id: str,
+    *,
+    num_envs: int,
+    seed: int,
+    layout: Layout | str = Layout.PER_RUN,
+    device: torch.device | str = "cpu",
+    max_doors: int = DEFAULT_MAX_DOORS,
+    env_kwargs: dict[str, Any] | None = None,
+) -> EnvBase:
+    """``num_envs`` MiniGrid grids as one batched TorchRL env, in this process.
+
+    The grids step in a gymnasium ``SyncVectorEnv`` with auto-reset disabled, wrapped by
+    TorchRL's ``GymWrapper``: TorchRL resets the finished grids through ``_reset``, as for its
+    own envs, and ``env.rollout(..., break_when_any_done=False)`` and collectors auto-reset.
+    Actions and scalar observations are plain int64 indices (``categorical_action_encoding``):
+    ``action``, ``direction`` etc. are ``[num_envs]``, ``position`` ``[num_envs, 2]`` and
+    ``door_state`` ``[num_envs, max_doors]``; actions are MiniGrid's ``Actions`` values.
+    Grid i's layout seed is ``layout_seeds(seed, num_envs)[i]``; under ``"per_run"`` every
+    reset regenerates the same grid, under ``"per_episode"`` MiniGrid draws a new one each
+    episode. Seed here: ``env.set_seed(s)`` would give grid i the layout seed ``s + i``.
+
+        >>> from torchrl_hrl.envs.minigrid_env import make_minigrid_env
+        >>> env = make_minigrid_env("MiniGrid-DoorKey-8x8-v0", num_envs=16, seed=0)
+        >>> rollout = env.rollout(5, break_when_any_done=False)
+        >>> rollout["position"].shape, rollout["door_state"].shape
+        (torch.Size([16, 5, 2]), torch.Size([16, 5, 6]))
+
+    Why one in-process vector env: MiniGrid steps in Python in tens of microseconds, less than
+    shipping a step between processes costs. On the 2-core development machine
+    (``benchmarks/minigrid_parallel.py``, 16 DoorKey-8x8 grids, random actions,
+    ``env.rollout`` frames/s) this ran at 19,900 frames/s, against 5,300 for a ``SerialEnv`` of
+    single-grid ``GymWrapper`` envs, 8,600 for a 2-worker ``ParallelEnv`` of 8-grid vector
+    envs (3,700 of 8-grid ``SerialEnv`` s), 2,500 for an ``AsyncVectorEnv`` and 4,300 for
+    TorchRL's ``GymEnv(id, num_envs=16)``. That last one also writes the reset observation
+    instead of the final one into ``("next", ...)`` of a finished step, which the disabled
+    auto-reset here avoids. Skipping MiniGrid's image (``drop_image``) is a 3x gain on its own.
+    """
+    seeds = layout_seeds(seed, num_envs)
+    makers = [
+        partial(
+            make_minigrid_gym,
+            env_id,
+            seed=s,
+            layout=layout,
+            max_doors=max_doors,
+            env_kwargs=env_kwargs,
+        )
+        for s in seeds
+    ]
+    vector = gym.vector.SyncVectorEnv(makers, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    return GymWrapper(vector, categorical_action_encoding=True, device=device)
