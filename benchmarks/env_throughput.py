@@ -9,8 +9,8 @@ three ways of stepping the batched env with uniformly random actions:
   (stepping a finished grid is an error);
 * ``env.rollout``: ``EnvBase.rollout`` with its random policy, ``step_mdp`` and auto-resets.
 
-Then the single-grid gymnasium env's steps per second and, when ``minigrid`` is installed
-(``pip install -e ".[bench]"``), stock MiniGrid DoorKey's for comparison. Prints Markdown.
+Then the single-grid gymnasium env's steps per second and stock MiniGrid DoorKey's (``minigrid``
+is a dependency) for comparison. Prints Markdown.
 
     python benchmarks/env_throughput.py [--quick] [--batch-sizes 4096] [--sizes 8]
 """

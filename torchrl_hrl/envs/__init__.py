@@ -1,5 +1,9 @@
 """Key-Door-Treasure environments, their action/event/stage codes, the state compressions and
-the stage-change events that let other envs use the method."""
+the stage-change events that let other envs use the method.
+
+MiniGrid lives in submodules, imported on demand (``minigrid`` costs a quarter second to
+import): :mod:`torchrl_hrl.envs.minigrid_env` (state observation, layouts, the batched TorchRL
+env) and :mod:`torchrl_hrl.envs.minigrid_shortest_path` (fewest actions to the goal)."""
 
 from torchrl_hrl.envs.codes import Action, Stage, TaskEvent
 from torchrl_hrl.envs.compression import (
