@@ -278,8 +278,20 @@ def test_collector_runs_the_batched_env():
     assert dones == 4 * 5
 
 
+def batched_grids(env) -> list[bytes]:
+    return [sub.unwrapped.grid.encode().tobytes() for sub in env._env.envs]
+
+
 def test_per_episode_batched_grids_differ():
-    env = make_minigrid_env(DOORKEY_8, num_envs=4, seed=0, layout="per_episode")
+    env = make_minigrid_env(DOORKEY_8, num_envs=4, seed=0, layout="per_episode", share_layout=False)
     env.reset()
-    grids = {sub.unwrapped.grid.encode().tobytes() for sub in env._env.envs}
-    assert len(grids) == 4
+    assert len(set(batched_grids(env))) == 4
+
+
+def test_shared_layout_gives_every_grid_the_runs_layout_and_seeds_differ_by_run():
+    env = make_minigrid_env(DOORKEY_8, num_envs=4, seed=0)
+    env.reset()
+    (grid,) = set(batched_grids(env))
+    other = make_minigrid_env(DOORKEY_8, num_envs=4, seed=1)
+    other.reset()
+    assert set(batched_grids(other)) != {grid}

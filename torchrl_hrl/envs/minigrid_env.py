@@ -209,6 +209,7 @@ def make_minigrid_env(
     num_envs: int,
     seed: int,
     layout: Layout | str = Layout.PER_RUN,
+    share_layout: bool = True,
     device: torch.device | str = "cpu",
     max_doors: int = DEFAULT_MAX_DOORS,
     env_kwargs: dict[str, Any] | None = None,
@@ -221,9 +222,13 @@ def make_minigrid_env(
     Actions and scalar observations are plain int64 indices (``categorical_action_encoding``):
     ``action``, ``direction`` etc. are ``[num_envs]``, ``position`` ``[num_envs, 2]`` and
     ``door_state`` ``[num_envs, max_doors]``; actions are MiniGrid's ``Actions`` values.
-    Grid i's layout seed is ``layout_seeds(seed, num_envs)[i]``; under ``"per_run"`` every
-    reset regenerates the same grid, under ``"per_episode"`` MiniGrid draws a new one each
-    episode. Seed here: ``env.set_seed(s)`` would give grid i the layout seed ``s + i``.
+    With ``share_layout`` (the thesis's protocol, as the Key-Door-Treasure env's
+    ``share_layout``) every grid gets the layout seed ``layout_seeds(seed, 1)[0]``: one
+    abstract graph of regions for the manager to learn. Without it grid i's layout seed is
+    ``layout_seeds(seed, num_envs)[i]``. Under ``"per_run"`` every reset regenerates the same
+    grid, under ``"per_episode"`` MiniGrid draws a new one each episode (shared grids then
+    share the stream of layouts). Seed here: ``env.set_seed(s)`` would give grid i the layout
+    seed ``s + i``.
 
         >>> from torchrl_hrl.envs.minigrid_env import make_minigrid_env
         >>> env = make_minigrid_env("MiniGrid-DoorKey-8x8-v0", num_envs=16, seed=0)
@@ -241,7 +246,7 @@ def make_minigrid_env(
     instead of the final one into ``("next", ...)`` of a finished step, which the disabled
     auto-reset here avoids. Skipping MiniGrid's image (``drop_image``) is a 3x gain on its own.
     """
-    seeds = layout_seeds(seed, num_envs)
+    seeds = layout_seeds(seed, 1) * num_envs if share_layout else layout_seeds(seed, num_envs)
     makers = [
         partial(
             make_minigrid_gym,
