@@ -20,14 +20,13 @@ auto-resets. The median of 5 rollouts after one warm-up, on one torch thread. Ro
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from collections.abc import Callable
 from functools import partial
 
 import gymnasium as gym
 import numpy as np
 import torch
+from env_throughput import median_rate
 from machine_info import describe_machine
 from torchrl.envs import EnvBase, GymEnv, GymWrapper, ParallelEnv, SerialEnv
 
@@ -41,16 +40,6 @@ REPEATS = 5
 BENCH_ID = "torchrl_hrl_bench/MiniGridState-v0"
 gym.register(BENCH_ID, entry_point="torchrl_hrl.envs.minigrid_env:make_minigrid_gym")
 DISABLED = gym.vector.AutoresetMode.DISABLED
-
-
-def median_rate(run: Callable[[], int], repeats: int) -> float:
-    """Median over ``repeats`` calls of (frames returned by ``run``) / (seconds it took)."""
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        frames = run()
-        rates.append(frames / (time.perf_counter() - start))
-    return statistics.median(rates)
 
 
 def single(env_id: str, seed: int) -> EnvBase:

@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+sys.path.insert(0, str(Path(__file__).parent))
+from arguments import OneLineParser, positive_int  # noqa: E402
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -125,23 +128,6 @@ def save_strip(frames, captions, region_size: int, path: Path, columns: int = 8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Argument errors as one line on stderr (no usage block), exit code 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer of 1 or more, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
-    return value
 
 
 def output_problem(option: str, path: Path, suffix: str) -> str | None:

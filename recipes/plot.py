@@ -23,6 +23,9 @@ from pathlib import Path
 
 import matplotlib
 
+sys.path.insert(0, str(Path(__file__).parent))
+from arguments import OneLineParser, positive_int  # noqa: E402
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -257,23 +260,6 @@ def markdown_tables(groups) -> str:
             f"{wall.min():.1f} | {wall.max():.1f} |"
         )
     return "\n".join(lines) + "\n"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Argument errors as one line on stderr (no usage block), exit code 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer of 1 or more, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
-    return value
 
 
 def main() -> None:
