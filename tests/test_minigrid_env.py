@@ -6,6 +6,7 @@ import copy
 
 import numpy as np
 import pytest
+import torch
 from minigrid.core.actions import Actions
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 from minigrid.minigrid_env import MiniGridEnv
@@ -94,7 +95,7 @@ def test_multiroom_doors_start_closed_and_open_one_toggle_each():
 
 def test_more_doors_than_slots_is_refused():
     env = make_minigrid_gym(MULTI_ROOM, seed=0, max_doors=2)
-    with pytest.raises(ValueError, match="5 doors but max_doors=2"):
+    with pytest.raises(ValueError, match="5 doors and 0 keys but max_doors=2"):
         env.reset()
 
 
@@ -235,7 +236,7 @@ def test_counts_from_the_current_state_not_the_episode_start():
 
 @pytest.mark.parametrize("env_id", ["MiniGrid-Unlock-v0", "MiniGrid-Dynamic-Obstacles-8x8-v0"])
 def test_envs_outside_the_model_are_refused(env_id):
-    env = make_minigrid_gym(env_id, seed=0)
+    env = make_minigrid_gym(env_id, seed=0, yardstick=False)
     env.reset()
     with pytest.raises(NotImplementedError, match="own step rules"):
         fewest_actions(env)
@@ -295,3 +296,50 @@ def test_shared_layout_gives_every_grid_the_runs_layout_and_seeds_differ_by_run(
     other = make_minigrid_env(DOORKEY_8, num_envs=4, seed=1)
     other.reset()
     assert set(batched_grids(other)) != {grid}
+
+
+# ---------------------------------------------------------------------- stage and yardstick
+def test_doorkey_stage_counts_the_key_then_the_door_and_never_goes_back():
+    env = make_minigrid_gym(DOORKEY_8, seed=2)
+    obs, _ = env.reset()
+    path = shortest_actions(env)
+    assert obs["stage"] == 0 and obs["optimal_steps"] == len(path)
+    stages = [step[0]["stage"] for step in replay(env, path[:-1])]
+    pickup, toggle = path.index(Actions.pickup), path.index(Actions.toggle)
+    assert stages[:pickup] == [0] * pickup and stages[pickup] == 1
+    assert stages[toggle - 1] == 1 and stages[toggle:] == [2] * (len(stages) - toggle)
+    obs = env.reset()[0]
+    assert obs["stage"] == 0  # a new episode starts from nothing
+    replay(env, path[: toggle + 1])  # the key in hand, the door just opened
+    closed = env.step(Actions.toggle)[0]  # close it again
+    assert closed["doors_open"] == 0 and closed["stage"] == 2
+    env.step(Actions.left)
+    dropped = env.step(Actions.drop)[0]
+    assert dropped["carrying"] == 0 and dropped["stage"] == 2  # progress never goes back
+
+
+def test_stage_events_of_the_batched_env_are_key_door_goal():
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_hrl.envs import StageEvents
+
+    env = TransformedEnv(
+        make_minigrid_env("MiniGrid-DoorKey-5x5-v0", num_envs=1, seed=1), StageEvents(3)
+    )
+    td = env.reset()
+    gym_env = env.base_env._env.envs[0]
+    events = []
+    for action in shortest_actions(gym_env):
+        td["action"] = torch.tensor([action])
+        td = env.step(td)
+        events.append(int(td["next", "event"]))
+        td = td["next"].exclude("reward", "done", "terminated", "truncated")
+    assert [e for e in events if e] == [1, 2, 3]  # key, door, goal
+    assert int(td["optimal_steps"]) == len(events)
+
+
+def test_four_rooms_stays_in_stage_zero():
+    env = make_minigrid_gym(FOUR_ROOMS, seed=0)
+    obs, _ = env.reset()
+    stages = {step[0]["stage"] for step in replay(env, shortest_actions(env))}
+    assert obs["stage"] == 0 and stages == {0}

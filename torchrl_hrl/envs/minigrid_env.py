@@ -7,7 +7,7 @@ egocentric 7x7 image. :func:`make_minigrid_env` batches such grids into one Torc
 
 from __future__ import annotations
 
-from enum import Enum, IntEnum
+from enum import Enum
 from functools import partial
 from typing import Any
 
@@ -17,9 +17,24 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
-from minigrid.core.world_object import Door
+from minigrid.core.world_object import Door, Key
 from minigrid.minigrid_env import MiniGridEnv
 from torchrl.envs import EnvBase, GymWrapper
+
+from torchrl_hrl.envs.minigrid_doors import DoorState, door_state
+from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions
+
+__all__ = [
+    "DEFAULT_MAX_DOORS",
+    "DoorState",
+    "Layout",
+    "LayoutSeeding",
+    "MiniGridStateObservation",
+    "door_state",
+    "layout_seeds",
+    "make_minigrid_env",
+    "make_minigrid_gym",
+]
 
 DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
 
@@ -29,22 +44,6 @@ class Layout(str, Enum):
 
     PER_RUN = "per_run"
     PER_EPISODE = "per_episode"
-
-
-class DoorState(IntEnum):
-    """The ``door_state`` values; 0 pads the slots of doors the grid does not have."""
-
-    ABSENT = 0
-    OPEN = 1
-    CLOSED = 2
-    LOCKED = 3
-
-
-def door_state(door: Door) -> DoorState:
-    """One door's :class:`DoorState` (MiniGrid keeps it in two flags)."""
-    if door.is_open:
-        return DoorState.OPEN
-    return DoorState.LOCKED if door.is_locked else DoorState.CLOSED
 
 
 def layout_seeds(seed: int, num_envs: int) -> list[int]:
@@ -101,7 +100,9 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     | `carrying_color` | `Discrete(7)`                | 0 nothing, else 1 + `COLOR_TO_IDX`     |
     | `door_state`     | `MultiDiscrete([4] * max_doors)` | a :class:`DoorState` per door slot |
     | `doors_open`     | `Discrete(max_doors + 1)`    | how many doors are open                |
+    | `stage`          | `Discrete(2 * max_doors + 1)` | keys held + doors opened, this episode |
     | `elapsed_steps`  | `Discrete(max_steps + 1)`    | MiniGrid's `step_count`                |
+    | `optimal_steps`  | `Box(0, 2**62, ())`          | fewest actions to the goal from reset  |
 
     Door slots follow the doors in reading order of the grid at reset (top row first, left to
     right); MiniGrid doors never move, so a slot names the same door for the whole episode (and
@@ -109,6 +110,15 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     shape is the same for any MiniGrid env and layout. Together ``carrying``,
     ``carrying_color`` and ``door_state`` are the task stage: which object is in hand (colour
     decides which locked door a key opens) and which doors are open or still locked.
+
+    ``stage`` is that progress as one number for the manager: how many distinct keys the agent
+    has held plus how many doors have been open, both since the episode's reset, so it never
+    goes back (a door closed again, a key dropped). On DoorKey it is 0, 1 (key in hand), 2
+    (door open), the Key-Door-Treasure stages; on MultiRoom the doors opened; on FourRooms
+    always 0. :class:`~torchrl_hrl.envs.StageEvents` turns its changes into task events.
+    ``optimal_steps`` (with ``yardstick=True``) is
+    :func:`~torchrl_hrl.envs.minigrid_shortest_path.fewest_actions` at reset, the episode's
+    shortest solution, for the steps ratio of the episode log.
 
     ## Speed
 
@@ -119,12 +129,20 @@ class MiniGridStateObservation(gym.ObservationWrapper):
 
     Args:
         env: a MiniGrid env, possibly wrapped.
-        max_doors: door slots; :meth:`reset` raises ``ValueError`` on a grid with more doors.
+        max_doors: door slots; :meth:`reset` raises ``ValueError`` on a grid with more doors
+            or more keys.
         drop_image: skip MiniGrid's image observation (see Speed).
+        yardstick: write ``optimal_steps`` (a breadth-first search at every reset, a few
+            milliseconds on 16x16; envs the search does not model raise at reset).
     """
 
     def __init__(
-        self, env: gym.Env, *, max_doors: int = DEFAULT_MAX_DOORS, drop_image: bool = True
+        self,
+        env: gym.Env,
+        *,
+        max_doors: int = DEFAULT_MAX_DOORS,
+        drop_image: bool = True,
+        yardstick: bool = True,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -144,9 +162,16 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             carrying_color=spaces.Discrete(1 + len(COLOR_TO_IDX)),
             door_state=spaces.MultiDiscrete(np.full(max_doors, len(DoorState), dtype=np.int64)),
             doors_open=spaces.Discrete(max_doors + 1),
+            stage=spaces.Discrete(2 * max_doors + 1),
             elapsed_steps=spaces.Discrete(base.max_steps + 1),
         )
+        self.yardstick = yardstick
+        if yardstick:
+            self.observation_space["optimal_steps"] = spaces.Box(0, 2**62, (), dtype=np.int64)
         self._doors: list[Door] = []
+        self._opened: set[int] = set()  # door slots open at some step of this episode
+        self._keys_held: set[int] = set()  # ids of the keys held in this episode
+        self._optimal_steps = 0
         if drop_image:
             base.gen_obs = partial(_obs_without_image, base)
 
@@ -156,11 +181,18 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         grid = self.env.unwrapped.grid
         self._doors = [cell for cell in grid.grid if isinstance(cell, Door)]
-        if len(self._doors) > self.max_doors:
+        keys = sum(isinstance(cell, Key) for cell in grid.grid)
+        if max(len(self._doors), keys) > self.max_doors:
             raise ValueError(
-                f"this layout has {len(self._doors)} doors but max_doors={self.max_doors}; "
-                "pass a larger max_doors"
+                f"this layout has {len(self._doors)} doors and {keys} keys but "
+                f"max_doors={self.max_doors}; pass a larger max_doors"
             )
+        self._opened, self._keys_held = set(), set()
+        if self.yardstick:
+            optimal = fewest_actions(self.env)
+            if optimal is None:
+                raise ValueError("this layout has no path to its goal")
+            self._optimal_steps = optimal
         return self.observation(obs), info
 
     def observation(self, observation: Any) -> dict[str, Any]:
@@ -168,15 +200,22 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         held = base.carrying
         doors = np.zeros(self.max_doors, dtype=np.int64)
         doors[: len(self._doors)] = [door_state(door) for door in self._doors]
-        return {
+        self._opened.update(np.flatnonzero(doors == DoorState.OPEN).tolist())
+        if isinstance(held, Key):
+            self._keys_held.add(id(held))
+        observation = {
             "position": np.array(base.agent_pos, dtype=np.int64),
             "direction": np.int64(base.agent_dir),
             "carrying": np.int64(0 if held is None else 1 + OBJECT_TO_IDX[held.type]),
             "carrying_color": np.int64(0 if held is None else 1 + COLOR_TO_IDX[held.color]),
             "door_state": doors,
             "doors_open": np.int64((doors == DoorState.OPEN).sum()),
+            "stage": np.int64(len(self._keys_held) + len(self._opened)),
             "elapsed_steps": np.int64(base.step_count),
         }
+        if self.yardstick:
+            observation["optimal_steps"] = np.array(self._optimal_steps, dtype=np.int64)
+        return observation
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
@@ -191,6 +230,7 @@ def make_minigrid_gym(
     layout: Layout | str = Layout.PER_RUN,
     max_doors: int = DEFAULT_MAX_DOORS,
     drop_image: bool = True,
+    yardstick: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
     """One MiniGrid grid with state observations and the given layout protocol.
@@ -200,7 +240,9 @@ def make_minigrid_gym(
     """
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
     env = LayoutSeeding(env, layout=layout, seed=seed)
-    return MiniGridStateObservation(env, max_doors=max_doors, drop_image=drop_image)
+    return MiniGridStateObservation(
+        env, max_doors=max_doors, drop_image=drop_image, yardstick=yardstick
+    )
 
 
 def make_minigrid_env(
@@ -212,6 +254,7 @@ def make_minigrid_env(
     share_layout: bool = True,
     device: torch.device | str = "cpu",
     max_doors: int = DEFAULT_MAX_DOORS,
+    yardstick: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> EnvBase:
     """``num_envs`` MiniGrid grids as one batched TorchRL env, in this process.
@@ -254,6 +297,7 @@ def make_minigrid_env(
             seed=s,
             layout=layout,
             max_doors=max_doors,
+            yardstick=yardstick,
             env_kwargs=env_kwargs,
         )
         for s in seeds

@@ -29,7 +29,7 @@ from minigrid.core.actions import Actions
 from minigrid.core.world_object import Ball, Box, Door, Floor, Goal, Key, Lava, Wall, WorldObj
 from minigrid.minigrid_env import MiniGridEnv
 
-from torchrl_hrl.envs.minigrid_env import DoorState, door_state
+from torchrl_hrl.envs.minigrid_doors import DoorState, door_state
 
 NOTHING = -1  # ``held`` when the hands are empty
 START_ITEM = -2  # ``held`` for the object already carried when the search starts
