@@ -173,8 +173,18 @@ def main() -> None:
     torch.set_num_threads(1)
     try:  # read once: the evaluation and the replay use the same checkpoint
         checkpoint = read_checkpoint(args.run_dir)
+        drawn = checkpoint["config"]["env"].get("name", "kdt") == "kdt"
+        if not drawn and (args.gif or args.png):
+            print(
+                "evaluate.py: error: --gif and --png draw Key-Door-Treasure runs only; this "
+                "run is MiniGrid",
+                file=sys.stderr,
+            )
+            sys.exit(2)
         rows = evaluate(args.run_dir, episodes=args.episodes, checkpoint=checkpoint)
-        frames, texts, captions, region_size = record_rollout(args.run_dir, checkpoint)
+        frames, texts, captions, region_size = (
+            record_rollout(args.run_dir, checkpoint) if drawn else ([], [], [], 0)
+        )
     except CheckpointError as error:  # missing, corrupt, or not an agent of this version
         print(f"checkpoint error: {error}", file=sys.stderr)
         sys.exit(2)

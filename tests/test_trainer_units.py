@@ -27,16 +27,15 @@ def fake_batch(done_at: dict[tuple[int, int], dict], shape=(3, 5)) -> TensorDict
     nxt = {
         "done": torch.zeros(b, t, 1, dtype=torch.bool),
         "terminated": torch.zeros(b, t, 1, dtype=torch.bool),
-        "has_key": torch.zeros(b, t, dtype=torch.bool),
-        "door_open": torch.zeros(b, t, dtype=torch.bool),
+        "stage": torch.zeros(b, t, dtype=torch.long),
         "elapsed_steps": torch.zeros(b, t, dtype=torch.long),
         "optimal_steps": torch.zeros(b, t, dtype=torch.long),
     }
     for (grid, time), episode in done_at.items():
         nxt["done"][grid, time] = True
         nxt["terminated"][grid, time] = episode["solved"]
-        nxt["has_key"][grid, time] = episode["key"]
-        nxt["door_open"][grid, time] = episode["door"]
+        # the Key-Door-Treasure stage: has_key + door_open
+        nxt["stage"][grid, time] = int(episode["key"]) + int(episode["door"])
         nxt["elapsed_steps"][grid, time] = episode["steps"]
         nxt["optimal_steps"][grid, time] = episode["optimal"]
     return TensorDict({"next": nxt}, batch_size=shape)

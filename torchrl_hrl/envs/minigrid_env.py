@@ -16,6 +16,7 @@ import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
 import numpy as np
 import torch
 from gymnasium import spaces
+from minigrid.core.actions import Actions
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 from minigrid.core.world_object import Door, Key
 from minigrid.minigrid_env import MiniGridEnv
@@ -26,6 +27,8 @@ from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions
 
 __all__ = [
     "DEFAULT_MAX_DOORS",
+    "MINIGRID_ACTIONS",
+    "grid_shape",
     "DoorState",
     "Layout",
     "LayoutSeeding",
@@ -37,6 +40,15 @@ __all__ = [
 ]
 
 DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
+MINIGRID_ACTIONS = len(Actions)  # left, right, forward, pickup, drop, toggle, done
+
+
+def grid_shape(env_id: str) -> tuple[int, int]:
+    """``(width, height)`` of a MiniGrid env id's grid, outer wall included."""
+    base = gym.make(env_id, disable_env_checker=True).unwrapped
+    if not isinstance(base, MiniGridEnv):
+        raise ValueError(f"{env_id} is not a MiniGrid env")
+    return base.width, base.height
 
 
 class Layout(str, Enum):

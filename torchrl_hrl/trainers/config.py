@@ -15,6 +15,7 @@ from torchrl_hrl.modules.workers import WorkerConfig
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
+ENV_NAMES = ("kdt", "minigrid")
 DEVICE_TYPES = ("cpu", "cuda")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
@@ -35,9 +36,14 @@ def _check_finite(group: object, prefix: str) -> None:
 
 @dataclass
 class EnvConfig:
-    """The Key-Door-Treasure grids and their compression."""
+    """The grids (Key-Door-Treasure, or a MiniGrid task) and their compression."""
 
-    size: int = 8  # grid side, outer wall included (8 and 16 in the thesis)
+    # "kdt": the package's Key-Door-Treasure grid; "minigrid": the MiniGrid task `id` through
+    # torchrl_hrl.envs.minigrid_env (its own grid size; compression "tiles"; slip, interaction,
+    # fixed_start and bump_penalty are Key-Door-Treasure's and must stay at their defaults)
+    name: str = "kdt"
+    id: str = "MiniGrid-DoorKey-8x8-v0"  # the MiniGrid env id, read with name=minigrid
+    size: int = 8  # grid side, outer wall included (8 and 16 in the thesis); kdt only
     # side of a compression block; with "connected" it must divide size, with "tiles" a ragged
     # last row / column of blocks are regions of their own
     region_size: int = 4
@@ -55,6 +61,24 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         _check_finite(self, "env")
+        _check(self.name in ENV_NAMES, "env.name", f"must be one of {ENV_NAMES}", self.name)
+        if self.name == "minigrid":
+            _check(
+                self.compression == "tiles",
+                "env.compression",
+                "must be 'tiles' with env.name=minigrid (the connected parts read the "
+                "Key-Door-Treasure walls)",
+                self.compression,
+            )
+            defaults = EnvConfig()
+            for key in ("slip", "interaction", "fixed_start", "bump_penalty"):
+                _check(
+                    getattr(self, key) == getattr(defaults, key),
+                    f"env.{key}",
+                    f"is a Key-Door-Treasure setting; with env.name=minigrid it must stay "
+                    f"{getattr(defaults, key)!r}",
+                    getattr(self, key),
+                )
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
         _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
@@ -94,7 +118,8 @@ class ManagerConfig:
 
     # options the registry can hold (fixed: shapes never change); None sizes it to the most this
     # env's rules can reveal: per region one exploration and four navigation options, plus task
-    # options for the three events, each seen from at most three regions
+    # options for each task event (three on Key-Door-Treasure), each seen from at most three
+    # regions
     capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
@@ -121,9 +146,9 @@ class ManagerConfig:
             self.option_max_steps,
         )
 
-    def option_capacity(self, num_regions: int) -> int:
+    def option_capacity(self, num_regions: int, num_events: int = 3) -> int:
         """``capacity``, or the bound that ``capacity=None`` stands for."""
-        return self.capacity if self.capacity is not None else 5 * num_regions + 9
+        return self.capacity if self.capacity is not None else 5 * num_regions + 3 * num_events
 
 
 @dataclass

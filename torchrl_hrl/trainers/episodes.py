@@ -16,9 +16,10 @@ EPISODE_FIELDS = ("episode", "task_reward", "steps", "optimal_steps", "solved", 
 class EpisodeLog:
     """Finished episodes in the order they ended (time step first, then grid index).
 
-    ``task_reward`` counts the sub-goals reached (key, door, goal; at most 3), without any bump
-    penalty. The log stops growing at ``limit`` episodes: the rest of a batch is ignored, so a
-    run records exactly ``limit`` episodes whatever the batch size.
+    ``task_reward`` counts the sub-goals reached: the final ``stage`` plus the goal (on
+    Key-Door-Treasure key, door, goal, at most 3), without any bump penalty. The log stops
+    growing at ``limit`` episodes: the rest of a batch is ignored, so a run records exactly
+    ``limit`` episodes whatever the batch size.
     """
 
     limit: int
@@ -41,11 +42,8 @@ class EpisodeLog:
         wanted = max(self.limit - self.count, 0)
         t_index, b_index = t_index[:wanted], b_index[:wanted]
         terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
-        task_reward = (
-            nxt.get(keys.HAS_KEY)[b_index, t_index].long()
-            + nxt.get(keys.DOOR_OPEN)[b_index, t_index].long()
-            + terminated.long()
-        )
+        # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
+        task_reward = nxt.get(keys.STAGE)[b_index, t_index].long() + terminated.long()
         columns = {
             "task_reward": task_reward,
             "steps": nxt.get(keys.ELAPSED_STEPS)[b_index, t_index],

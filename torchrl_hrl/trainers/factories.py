@@ -27,6 +27,8 @@ from torchrl_hrl.envs import (
     KeyDoorTreasureConfig,
     KeyDoorTreasureEnv,
     RegionCompression,
+    Stage,
+    StageEvents,
 )
 from torchrl_hrl.envs.compression import StateCompression
 from torchrl_hrl.modules import (
@@ -49,11 +51,51 @@ _STREAM_SEED_STRIDE = 1_000_003
 
 
 # ------------------------------------------------------------------------------------ env side
+@dataclass(frozen=True)
+class TaskShape:
+    """What the learner's tables are sized by: the env's task stages and its action count."""
+
+    num_stages: int  # stages; the task events are 1 .. num_stages (the last: the goal)
+    num_actions: int
+
+
+def task_shape(config: TrainConfig) -> TaskShape:
+    """The stages and actions of ``config.env``'s task."""
+    if config.env.name == "minigrid":
+        from torchrl_hrl.envs.minigrid_env import DEFAULT_MAX_DOORS, MINIGRID_ACTIONS
+
+        # the stage counts keys held and doors opened, each at most max_doors
+        return TaskShape(num_stages=2 * DEFAULT_MAX_DOORS + 1, num_actions=MINIGRID_ACTIONS)
+    rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
+    return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
+
+
 def make_compression(config: TrainConfig) -> StateCompression:
-    """The compression of ``config.env`` (stateless; the connected one reads the env's walls)."""
+    """The compression of ``config.env`` (stateless; the connected one reads the env's walls;
+    MiniGrid's tiling also gives the worker the agent's facing)."""
+    if config.env.name == "minigrid":
+        from torchrl_hrl.envs.minigrid_compression import oriented_tiling
+        from torchrl_hrl.envs.minigrid_env import grid_shape
+
+        width, height = grid_shape(config.env.id)
+        return oriented_tiling(width, height, config.env.region_size)
     compression_class = {"tiles": RegionCompression, "connected": ConnectedRegionCompression}
     return compression_class[config.env.compression](
         size=config.env.size, region_size=config.env.region_size
+    )
+
+
+def _make_minigrid_base(config: TrainConfig, num_envs: int):
+    """The batched MiniGrid env of ``config.env`` (one layout per run, drawn from the seed)."""
+    from torchrl_hrl.envs.minigrid_env import make_minigrid_env
+
+    return make_minigrid_env(
+        config.env.id,
+        num_envs=num_envs,
+        seed=config.seed,
+        layout=config.env.layout,
+        device=config.device,
+        env_kwargs={"max_steps": config.env.max_steps},
     )
 
 
@@ -78,6 +120,18 @@ def make_env(
     num_envs = num_envs or env_cfg.num_envs
     if seed_process:
         torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
+    if env_cfg.name == "minigrid":
+        # MiniGrid's per-run layout fixes the start too, so every stream is the same grid
+        transforms = Compose(
+            make_compression(config),
+            StageEvents(task_shape(config).num_stages),
+            InitTracker(),
+            option_state_primer(batch_size=(num_envs,)),
+            OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
+        )
+        if config.collector.kind == "multiasync":
+            transforms.append(EnvRowIndex(first_row=stream * num_envs))
+        return TransformedEnv(_make_minigrid_base(config, num_envs), transforms)
     base_env = KeyDoorTreasureEnv(
         size=env_cfg.size,
         batch_size=(num_envs,),
@@ -122,9 +176,12 @@ def make_agent(config: TrainConfig) -> Agent:
     """Registry, manager, workers and policy (on ``config.device``), plus the labellers."""
     manager_cfg = config.manager
     compression = make_compression(config)
+    task = task_shape(config)
     registry = OptionRegistry(
         num_regions=compression.num_regions,
-        capacity=manager_cfg.option_capacity(compression.num_regions),
+        capacity=manager_cfg.option_capacity(compression.num_regions, task.num_stages),
+        num_stages=task.num_stages,
+        num_events=task.num_stages,
     )
     manager = TabularManager(
         registry,
@@ -135,12 +192,11 @@ def make_agent(config: TrainConfig) -> Agent:
         epsilon_min=manager_cfg.epsilon_min,
         reference_update=manager_cfg.reference_update,
     )
-    env_rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
     workers = OptionWorkers(
         registry,
         config.worker,
         num_cells=compression.cells_per_region,
-        num_actions=env_rules.num_actions,
+        num_actions=task.num_actions,
     )
     policy = HierarchicalPolicy(manager, workers.actor).to(config.device)
     return Agent(

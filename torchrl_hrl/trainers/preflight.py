@@ -16,9 +16,8 @@ from pathlib import Path
 
 import torch
 
-from torchrl_hrl.envs.codes import Stage
 from torchrl_hrl.trainers.config import TrainConfig
-from torchrl_hrl.trainers.factories import make_compression
+from torchrl_hrl.trainers.factories import make_compression, task_shape
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
 
 #: Resident memory of the Python process with torch and torchrl loaded, before any run state.
@@ -47,10 +46,10 @@ class MemoryEstimate:
 def estimate_memory(config: TrainConfig, num_regions: int) -> MemoryEstimate:
     """Bytes of what grows with the grid: the tables are regions x capacity, and the capacity
     grows with the regions, so a grid twice as wide needs about sixteen times as much."""
-    capacity = config.manager.option_capacity(num_regions)
-    stages = len(Stage)
+    stages = task_shape(config).num_stages
+    capacity = config.manager.option_capacity(num_regions, stages)
     worker = config.worker
-    cells = config.env.region_size**2
+    cells = make_compression(config).cells_per_region
     inputs = cells + (stages if worker.use_stage else 0)
     hidden = worker.hidden
     trunk = inputs * hidden + hidden + (worker.trunk_layers - 1) * (hidden * hidden + hidden)
@@ -93,7 +92,7 @@ def check_machine(config: TrainConfig) -> None:
             f"not installed (pip install {package}, or logger.backend=csv or none)"
         )
     num_regions = make_compression(config).num_regions
-    capacity = config.manager.option_capacity(num_regions)
+    capacity = config.manager.option_capacity(num_regions, task_shape(config).num_stages)
     if capacity < num_regions:
         raise ValueError(
             f"manager.capacity must be >= {num_regions} (one exploration option per region of "

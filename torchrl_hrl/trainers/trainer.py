@@ -184,7 +184,9 @@ class HRLTrainer:
         )
         collector = make_collector(config, agent.policy)
         acting_state = None
-        if isinstance(collector, Collector):
+        # one process on Key-Door-Treasure: the env's whole state is its dynamics; a MiniGrid
+        # run resumes with fresh episodes (the gymnasium envs' state is not saved)
+        if isinstance(collector, Collector) and config.env.name == "kdt":
             acting_state = SingleCollectorState(collector, collector.env.base_env.dynamics)
         trainer = cls(
             collector,

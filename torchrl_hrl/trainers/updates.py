@@ -107,7 +107,7 @@ class HRLUpdater:
         agent.manager.update(**agent.manager.completed_options(batch))
         figures = self._a2c_update(batch)
         transitions = self.relabeler(batch)
-        if transitions.numel():
+        if transitions.batch_size.numel():  # TensorDict.numel() is 1 for an empty batch
             self.buffer.extend(transitions)
         figures |= self._replay_updates()
         return figures | {
