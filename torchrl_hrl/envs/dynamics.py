@@ -254,8 +254,8 @@ class KeyDoorTreasureDynamics:
         ``TypeError`` when ``action`` is not an integer tensor (floating point, bool and complex
         are refused, whatever their values), ``ValueError`` when a value is outside
         ``[0, num_actions)``, ``RuntimeError`` when a grid's episode :attr:`finished` and it was
-        not reset. When all is well it costs one ``aminmax`` of the actions and one ``any`` of
-        :attr:`finished` (three scalars read back).
+        not reset. When all is well it costs one ``aminmax`` of the actions, one ``any`` of
+        :attr:`finished` and one scalar read back (one device sync per step).
         """
         cfg = self.config
         if not is_integer_dtype(action.dtype):
@@ -266,15 +266,16 @@ class KeyDoorTreasureDynamics:
         if action.dtype in WIDE_UNSIGNED:  # no aminmax for them on CPU
             action = action.long()
         low, high = torch.aminmax(action)
-        if low.item() < 0 or high.item() >= cfg.num_actions:
+        out_of_range_any = (low < 0) | (high >= cfg.num_actions)
+        if not bool(out_of_range_any | self.finished.any()):  # the one read-back when all is well
+            return
+        if bool(out_of_range_any):
             out_of_range = (action < 0) | (action >= cfg.num_actions)
             grids = out_of_range.nonzero().squeeze(-1)
             raise ValueError(
                 f"action must be in {cfg.action_range}; got {preview(action[grids].tolist())} "
                 f"at grid(s) {preview(grids.tolist())}"
             )
-        if not self.finished.any().item():
-            return
         # the cache can be stale only where state tensors were written by hand: trust the state
         self.finished = self.finished & self.finished_in_state()
         grids = self.finished.nonzero().squeeze(-1)

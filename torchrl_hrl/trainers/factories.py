@@ -60,7 +60,8 @@ class TaskShape:
 
 
 def task_shape(config: TrainConfig) -> TaskShape:
-    """The stages and actions of ``config.env``'s task."""
+    """The stages and actions of ``config.env``'s task. (The MiniGrid modules are imported
+    here and below only when used: ``minigrid`` adds a quarter second to every import.)"""
     if config.env.name == "minigrid":
         from torchrl_hrl.envs.minigrid_env import DEFAULT_MAX_DOORS, MINIGRID_ACTIONS
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_hrl.envs.compression import StateCompression
 from torchrl_hrl.trainers.config import TrainConfig
 from torchrl_hrl.trainers.factories import make_compression, task_shape
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
@@ -43,13 +44,13 @@ class MemoryEstimate:
         return BASE_BYTES + int(PEAK_FACTOR * (self.q_table + self.option_tables + self.workers))
 
 
-def estimate_memory(config: TrainConfig, num_regions: int) -> MemoryEstimate:
+def estimate_memory(config: TrainConfig, compression: StateCompression) -> MemoryEstimate:
     """Bytes of what grows with the grid: the tables are regions x capacity, and the capacity
     grows with the regions, so a grid twice as wide needs about sixteen times as much."""
+    num_regions, cells = compression.num_regions, compression.cells_per_region
     stages = task_shape(config).num_stages
     capacity = config.manager.option_capacity(num_regions, stages)
     worker = config.worker
-    cells = make_compression(config).cells_per_region
     inputs = cells + (stages if worker.use_stage else 0)
     hidden = worker.hidden
     trunk = inputs * hidden + hidden + (worker.trunk_layers - 1) * (hidden * hidden + hidden)
@@ -91,14 +92,15 @@ def check_machine(config: TrainConfig) -> None:
             f"logger.backend={config.logger.backend!r} needs the {package!r} package, which is "
             f"not installed (pip install {package}, or logger.backend=csv or none)"
         )
-    num_regions = make_compression(config).num_regions
+    compression = make_compression(config)
+    num_regions = compression.num_regions
     capacity = config.manager.option_capacity(num_regions, task_shape(config).num_stages)
     if capacity < num_regions:
         raise ValueError(
             f"manager.capacity must be >= {num_regions} (one exploration option per region of "
             f"this compression) or null, got {capacity}"
         )
-    estimate, free = estimate_memory(config, num_regions), available_memory()
+    estimate, free = estimate_memory(config, compression), available_memory()
     if estimate.peak > free:
         raise ValueError(
             f"env.size={config.env.size} (with env.region_size={config.env.region_size}, "

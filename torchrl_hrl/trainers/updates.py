@@ -119,18 +119,19 @@ class HRLUpdater:
 
     def _step_optimizer(self, loss: torch.Tensor, update: str) -> None:
         """Backward, clip and step; raises :class:`NonFiniteUpdateError` naming ``update``
-        before the step when the loss or the gradient norm is not finite."""
-        if not bool(torch.isfinite(loss)):
-            raise NonFiniteUpdateError(f"{update} update: loss is {float(loss.detach())}")
+        instead of the step when the loss or the gradient norm is not finite."""
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         # the optimiser's own list of the workers' parameters: no module-tree walk per step;
         # an infinite max_norm measures without clipping
         max_norm = self.max_grad_norm if self.max_grad_norm > 0 else float("inf")
         norm = torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], max_norm)
-        if not bool(torch.isfinite(norm)):
+        loss = loss.detach()
+        if not bool(torch.isfinite(loss) & torch.isfinite(norm)):  # one read-back per update
             self.optimizer.zero_grad(set_to_none=True)
-            raise NonFiniteUpdateError(f"{update} update: gradient norm is {float(norm)}")
+            what = "loss" if not bool(torch.isfinite(loss)) else "gradient norm"
+            value = float(loss) if what == "loss" else float(norm)
+            raise NonFiniteUpdateError(f"{update} update: {what} is {value}")
         self.optimizer.step()
 
     def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
