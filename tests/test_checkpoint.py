@@ -12,10 +12,9 @@ import sys
 from collections import OrderedDict
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
-from tensordict import LazyStackedTensorDict, NonTensorData, TensorDict, TensorDictBase
+from tensordict import NonTensorData, TensorDict, TensorDictBase
 
 from torchrl_hrl.trainers import CheckpointError, LoggerConfig, load_checkpoint, save_checkpoint
 from torchrl_hrl.trainers import checkpoint as checkpoint_module
@@ -145,21 +144,12 @@ def assert_same(loaded, saved, where="state"):
     if isinstance(saved, TensorDictBase):
         assert loaded.batch_size == saved.batch_size and loaded.names == saved.names, where
         assert sorted(loaded.keys()) == sorted(saved.keys()), where
-        if isinstance(saved, LazyStackedTensorDict):
-            assert loaded.stack_dim == saved.stack_dim, where
-            for i, (a, b) in enumerate(zip(loaded.tensordicts, saved.tensordicts, strict=True)):
-                assert_same(a, b, f"{where}[{i}]")
-        else:
-            for key in saved.keys():
-                assert_same(loaded._get_str(key, None), saved._get_str(key, None), f"{where}/{key}")
+        for key in saved.keys():
+            assert_same(loaded._get_str(key, None), saved._get_str(key, None), f"{where}/{key}")
     elif isinstance(saved, NonTensorData):
         assert loaded.data == saved.data and loaded.batch_size == saved.batch_size, where
     elif isinstance(saved, torch.Tensor):
         assert loaded.dtype == saved.dtype and torch.equal(loaded, saved), where
-    elif isinstance(saved, np.ndarray):
-        assert loaded.dtype == saved.dtype and np.array_equal(loaded, saved), where
-    elif isinstance(saved, torch.Generator):
-        assert torch.equal(loaded.get_state(), saved.get_state()), where
     elif isinstance(saved, dict):
         assert list(loaded) == list(saved), where
         attributes = getattr(saved, "__dict__", {})  # e.g. the _metadata of a state_dict
@@ -180,7 +170,6 @@ def test_round_trip_of_tensordicts_rng_and_optimizer_state(tmp_path: Path):
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     model(torch.randn(4, 3)).sum().backward()
     optimizer.step()
-    generator = torch.Generator().manual_seed(5)
     carrier = TensorDict(
         {
             "position": torch.arange(8).reshape(4, 2),
@@ -194,12 +183,8 @@ def test_round_trip_of_tensordicts_rng_and_optimizer_state(tmp_path: Path):
         "identity": {"size": 8, "architecture": "separate", "capacity": None},
         "carrier": carrier,
         "named": TensorDict({"x": torch.zeros(2, 3)}, batch_size=[2, 3], names=["env", "time"]),
-        "stack": LazyStackedTensorDict.lazy_stack(
-            [TensorDict(a=torch.zeros(3)), TensorDict(a=torch.ones(5))], 0
-        ),
         "relabeler": {"carry": carrier["next"].clone(), "carry_valid": torch.ones(4, dtype=bool)},
         "torch_rng": torch.get_rng_state(),
-        "generator": generator,
         "optimizer": optimizer.state_dict(),
         "model": model.state_dict(),
         "plain": {
@@ -209,7 +194,6 @@ def test_round_trip_of_tensordicts_rng_and_optimizer_state(tmp_path: Path):
             "dtype": torch.float16,
             "inf": float("inf"),
         },
-        "numpy": {"scalar": np.float32(0.25), "int": np.int64(7), "array": np.arange(6.0)},
         "tagged": {checkpoint_module.TAG: "not an encoded value", "x": torch.ones(1)},
         "td_state": carrier.state_dict(),  # an OrderedDict whose _metadata load_state_dict reads
     }

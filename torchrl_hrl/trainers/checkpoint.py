@@ -13,10 +13,10 @@ unpickles anything, then reads the payload with ``torch.load(..., weights_only=T
 only rebuilds tensors and plain data (dicts, lists, tuples, sets, numbers, strings, ``None``,
 ``torch.Size`` / dtypes / devices) and refuses anything that would run code.
 
-Values ``weights_only`` refuses are stored as tagged plain dicts and rebuilt on load, so callers
-get back the objects they saved: tensordicts (nested, lazy stacks and non-tensor entries
-included), numpy arrays and scalars, and ``torch.Generator`` objects. Any other type is refused
-when saving (``TypeError`` naming where it is in the state), never discovered at resume time.
+Tensordicts (the collector's carrier, the relabeller's held-over steps), which ``weights_only``
+refuses, are stored as tagged plain dicts and rebuilt on load, so callers get back the objects
+they saved. Any other type is refused when saving (``TypeError`` naming where it is in the
+state), never discovered at resume time.
 """
 
 from __future__ import annotations
@@ -30,15 +30,8 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from tensordict import (
-    LazyStackedTensorDict,
-    NonTensorData,
-    NonTensorStack,
-    TensorDict,
-    TensorDictBase,
-)
+from tensordict import LazyStackedTensorDict, NonTensorData, TensorDict, TensorDictBase
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -273,22 +266,9 @@ def _encode(value: Any, where: str) -> Any:
             "data": _encode(value.data, f"{where}.data"),
             "batch_size": list(value.batch_size),
         }
-    if isinstance(value, np.ndarray) and value.dtype != object:
-        try:
-            array = torch.from_numpy(np.ascontiguousarray(value).copy())
-        except (TypeError, ValueError):  # a dtype torch has no tensors of (strings, dates...)
-            array = None
-        if array is not None:
-            return {TAG: "numpy", "array": array}
-    if isinstance(value, np.generic) and not isinstance(value, (np.object_, np.void)):
-        item = value.item()
-        if type(item) in _PLAIN_LEAVES:
-            return {TAG: "numpy_scalar", "dtype": value.dtype.str, "value": item}
-    if kind is torch.Generator:
-        return {TAG: "generator", "device": str(value.device), "state": value.get_state()}
     raise TypeError(
         f"a checkpoint cannot store {where} (a {kind.__module__}.{kind.__qualname__}): only "
-        "tensors, tensordicts, numpy values, generators and plain data"
+        "tensors, tensordicts and plain data"
     )
 
 
@@ -297,15 +277,8 @@ def _encode_tensordict(td: TensorDictBase, where: str) -> dict:
         "batch_size": list(td.batch_size),
         "device": None if td.device is None else str(td.device),
     }
-    if isinstance(td, LazyStackedTensorDict):
-        return {
-            TAG: "non_tensor_stack" if isinstance(td, NonTensorStack) else "lazy_stack",
-            "stack_dim": td.stack_dim,
-            "items": [_encode(item, f"{where}[{i}]") for i, item in enumerate(td.tensordicts)],
-            **common,
-        }
-    if not isinstance(td, TensorDict):  # another tensordict type: stored as a TensorDict
-        td = td.to_tensordict()
+    if isinstance(td, LazyStackedTensorDict) or not isinstance(td, TensorDict):
+        td = td.to_tensordict()  # a lazy stack or another tensordict type: stored dense
     return {
         TAG: "tensordict",
         "entries": {key: _encode(item, f"{where}/{key}") for key, item in td.items()},
@@ -361,29 +334,10 @@ def _decode_tensordict(value: dict) -> TensorDict:
     )
 
 
-def _decode_lazy_stack(value: dict) -> LazyStackedTensorDict:
-    stack = NonTensorStack if value[TAG] == "non_tensor_stack" else LazyStackedTensorDict
-    items = [_decode(item) for item in value["items"]]
-    if not items:
-        return stack(stack_dim=value["stack_dim"], batch_size=value["batch_size"])
-    return stack(*items, stack_dim=value["stack_dim"], device=_device(value))
-
-
-def _decode_generator(value: dict) -> torch.Generator:
-    generator = torch.Generator(device=value["device"])
-    generator.set_state(value["state"])
-    return generator
-
-
 _DECODERS = {
     "dict": _decode_dict,
     "tensordict": _decode_tensordict,
-    "lazy_stack": _decode_lazy_stack,
-    "non_tensor_stack": _decode_lazy_stack,
     "non_tensor": lambda value: NonTensorData(
         data=_decode(value["data"]), batch_size=value["batch_size"]
     ),
-    "numpy": lambda value: value["array"].numpy(),
-    "numpy_scalar": lambda value: np.dtype(value["dtype"]).type(value["value"]),
-    "generator": _decode_generator,
 }
