@@ -20,7 +20,7 @@ GROUPS = {
         "kdt8": EnvConfig(size=8, region_size=4, num_envs=16),
         "kdt16": EnvConfig(size=16, region_size=4, num_envs=32),
         # a MiniGrid task (env.id=MiniGrid-DoorKey-16x16-v0, ...), one layout per run
-        "minigrid": EnvConfig(name="minigrid", compression="tiles", region_size=4, num_envs=16),
+        "minigrid": EnvConfig(name="minigrid", region_size=4, num_envs=16),
     },
     "worker": {
         "separate": WorkerConfig(architecture="separate"),

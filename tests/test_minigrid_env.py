@@ -315,7 +315,19 @@ def test_doorkey_stage_counts_the_key_then_the_door_and_never_goes_back():
     assert closed["doors_open"] == 0 and closed["stage"] == 2
     env.step(Actions.left)
     dropped = env.step(Actions.drop)[0]
-    assert dropped["carrying"] == 0 and dropped["stage"] == 2  # progress never goes back
+    assert dropped["carrying"] == 0 and dropped["stage"] == 2  # an opened door stays counted
+
+
+def test_dropping_the_key_before_the_door_goes_back_to_stage_zero():
+    env = make_minigrid_gym(DOORKEY_8, seed=2)
+    env.reset()
+    path = shortest_actions(env)
+    pickup = path.index(Actions.pickup)
+    assert replay(env, path[: pickup + 1])[-1][0]["stage"] == 1
+    turned = env.step(Actions.left)[0]
+    dropped = env.step(Actions.drop)[0]
+    assert turned["stage"] == 1 and dropped["carrying"] == 0 and dropped["stage"] == 0
+    assert env.step(Actions.pickup)[0]["stage"] == 1  # the same key again
 
 
 def test_stage_events_of_the_batched_env_are_key_door_goal():

@@ -31,7 +31,12 @@ def minigrid_config(**overrides) -> TrainConfig:
     ("settings", "message"),
     [
         ({"name": "atari"}, "env.name must be one of"),
-        ({"name": "minigrid", "compression": "connected"}, "env.compression must be 'tiles'"),
+        (
+            {"name": "minigrid", "compression": "connected", "layout": "per_episode"},
+            "env.compression must be 'tiles' with env.layout=per_episode",
+        ),
+        ({"name": "kdt", "reward": "native"}, "env.reward must be 'events' with env.name=kdt"),
+        ({"name": "minigrid", "reward": "sparse"}, "env.reward must be one of"),
         ({"name": "minigrid", "compression": "tiles", "slip": 0.3}, "env.slip is a Key-Door"),
     ],
 )
@@ -71,7 +76,7 @@ def test_the_issues_command_line_is_accepted_and_a_tiny_one_runs(tmp_path: Path)
     assert (
         check_command_line(["env=minigrid", "env.id=MiniGrid-DoorKey-16x16-v0", "seed=3"]) is None
     )
-    line = check_command_line(["env=minigrid", "env.compression=connected"])
+    line = check_command_line(["env=minigrid", "env.layout=per_episode"])
     assert line is not None and "env.compression must be 'tiles'" in line
     result = subprocess.run(
         [

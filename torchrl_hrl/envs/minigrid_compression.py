@@ -1,8 +1,9 @@
-"""The block tiling of a MiniGrid grid, with the agent's facing in the worker's input.
+"""The block tilings of a MiniGrid grid, with the agent's facing in the worker's input.
 
 MiniGrid's actions turn the agent and move it forward, so where to go next from a cell depends
 on the direction the agent faces: the worker's local input is (cell in the block, direction),
-``cell * 4 + direction``, while the region (the manager's state) is the block alone.
+``cell * 4 + direction``, while the region (the manager's state) is the block alone
+(:func:`oriented_tiling`) or one connected part of it (:func:`connected_oriented_tiling`).
 """
 
 from __future__ import annotations
@@ -10,17 +11,19 @@ from __future__ import annotations
 from functools import partial
 
 import torch
+from torch import Tensor, nn
 
 from torchrl_hrl import keys
 from torchrl_hrl.envs.compression import CallableCompression, RegionCompression
+from torchrl_hrl.envs.connected_compression import block_parts
 
 DIRECTIONS = 4  # MiniGrid's agent_dir: 0 east, 1 south, 2 west, 3 north
 DIRECTION = "direction"  # the key of torchrl_hrl.envs.minigrid_env.MiniGridStateObservation
 
 
 def _oriented_blocks(
-    position: torch.Tensor, direction: torch.Tensor, *, tiling: RegionCompression
-) -> tuple[torch.Tensor, torch.Tensor]:
+    position: Tensor, direction: Tensor, *, tiling: RegionCompression
+) -> tuple[Tensor, Tensor]:
     region, cell = tiling.compress(position)
     return region, cell * DIRECTIONS + direction.long()
 
@@ -32,6 +35,63 @@ def oriented_tiling(width: int, height: int, region_size: int) -> CallableCompre
     return CallableCompression(
         partial(_oriented_blocks, tiling=tiling),
         num_regions=tiling.num_regions,
+        cells_per_region=tiling.cells_per_region * DIRECTIONS,
+        in_keys=[keys.POSITION, DIRECTION],
+    )
+
+
+class _RegionTable(nn.Module):
+    """``(position, direction) -> (region[y, x], cell * 4 + direction)`` from a fixed table."""
+
+    def __init__(self, region: Tensor, tiling: RegionCompression) -> None:
+        super().__init__()
+        self.register_buffer("region", region)
+        self.tiling = tiling
+
+    def forward(self, position: Tensor, direction: Tensor) -> tuple[Tensor, Tensor]:
+        _, cell = self.tiling.compress(position)
+        region = self.region.to(position.device)[position[..., 1], position[..., 0]]
+        return region, cell * DIRECTIONS + direction.long()
+
+
+def connected_oriented_tiling(passable: Tensor, region_size: int) -> CallableCompression:
+    """:func:`oriented_tiling` with every block cut into its connected parts.
+
+    A block that a wall crosses (DoorKey's inner wall, FourRooms' cross) holds cells that cannot
+    reach each other inside it; as one region, "reach this region" would not say which side the
+    agent gets to, and the manager's state would stop being Markov. Here each connected part of
+    a block (4-neighbour moves inside the block through passable cells; doors count as
+    passable) is a region of its own. Regions are numbered consecutively in order of block and
+    then of the part's first cell; walls map to region 0 (the agent never stands on one).
+
+    Args:
+        passable: bool ``[height, width]`` (``[y, x]``), the cells the agent can stand on in
+            some stage (:func:`~torchrl_hrl.envs.minigrid_env.passable_cells`). One layout:
+            the compression is only valid for runs whose grids all share it.
+        region_size: block side.
+    """
+    if passable.dim() != 2 or passable.dtype != torch.bool:
+        raise ValueError(
+            f"passable must be a bool [height, width] tensor, got {passable.dtype} "
+            f"{tuple(passable.shape)}"
+        )
+    height, width = passable.shape
+    tiling = RegionCompression(size=(width, height), region_size=region_size)
+    # block_parts labels a square grid of whole blocks: pad with walls
+    side = -(-max(width, height) // region_size) * region_size
+    padded = torch.zeros(side, side, dtype=torch.bool)
+    padded[:height, :width] = passable
+    part = block_parts(padded.unsqueeze(0), region_size)[0, :height, :width]
+    parts_per_block = int(part.max()) + 1
+    ys, xs = torch.meshgrid(torch.arange(height), torch.arange(width), indexing="ij")
+    block, _ = tiling.compress(torch.stack((xs, ys), -1))
+    key = torch.where(passable, block * parts_per_block + part, -1)
+    used = torch.unique(key[passable])
+    region = torch.searchsorted(used, key.clamp(min=0)).clamp(max=len(used) - 1)
+    region = torch.where(passable, region, 0)
+    return CallableCompression(
+        _RegionTable(region, tiling),
+        num_regions=len(used),
         cells_per_region=tiling.cells_per_region * DIRECTIONS,
         in_keys=[keys.POSITION, DIRECTION],
     )

@@ -18,7 +18,7 @@ import torch
 from gymnasium import spaces
 from minigrid.core.actions import Actions
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
-from minigrid.core.world_object import Door, Key
+from minigrid.core.world_object import Door, Key, Wall
 from minigrid.minigrid_env import MiniGridEnv
 from torchrl.envs import EnvBase, GymWrapper
 
@@ -37,6 +37,7 @@ __all__ = [
     "layout_seeds",
     "make_minigrid_env",
     "make_minigrid_gym",
+    "passable_cells",
 ]
 
 DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
@@ -112,7 +113,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     | `carrying_color` | `Discrete(7)`                | 0 nothing, else 1 + `COLOR_TO_IDX`     |
     | `door_state`     | `MultiDiscrete([4] * max_doors)` | a :class:`DoorState` per door slot |
     | `doors_open`     | `Discrete(max_doors + 1)`    | how many doors are open                |
-    | `stage`          | `Discrete(2 * max_doors + 1)` | keys held + doors opened, this episode |
+    | `stage`          | `Discrete(2 * max_doors + 1)` | sub-goals reached (see below)          |
     | `elapsed_steps`  | `Discrete(max_steps + 1)`    | MiniGrid's `step_count`                |
     | `optimal_steps`  | `Box(0, 2**62, ())`          | fewest actions to the goal from reset  |
 
@@ -123,11 +124,16 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     ``carrying_color`` and ``door_state`` are the task stage: which object is in hand (colour
     decides which locked door a key opens) and which doors are open or still locked.
 
-    ``stage`` is that progress as one number for the manager: how many distinct keys the agent
-    has held plus how many doors have been open, both since the episode's reset, so it never
-    goes back (a door closed again, a key dropped). On DoorKey it is 0, 1 (key in hand), 2
-    (door open), the Key-Door-Treasure stages; on MultiRoom the doors opened; on FourRooms
-    always 0. :class:`~torchrl_hrl.envs.StageEvents` turns its changes into task events.
+    ``stage`` is that progress as one number for the manager, the sub-goals reached: one per
+    door open at some step since the episode's reset (a door closed again still counts), one
+    more per such door that was locked (its key), and one while the agent carries a key that
+    opens a door still locked. On DoorKey it is 0, 1 (key in hand), 2 (door open), the
+    Key-Door-Treasure stages; on MultiRoom the doors opened; on FourRooms always 0. Dropping a
+    useful key goes back to the stage before the pickup, since that is where the task then
+    stands: counting every key ever held instead would leave the manager in "key in hand" with
+    the key on the floor (a random walk drops it within a few steps, ``drop`` being one
+    action in seven).
+    :class:`~torchrl_hrl.envs.StageEvents` turns its changes into task events.
     ``optimal_steps`` (with ``yardstick=True``) is
     :func:`~torchrl_hrl.envs.minigrid_shortest_path.fewest_actions` at reset, the episode's
     shortest solution, for the steps ratio of the episode log.
@@ -182,7 +188,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             self.observation_space["optimal_steps"] = spaces.Box(0, 2**62, (), dtype=np.int64)
         self._doors: list[Door] = []
         self._opened: set[int] = set()  # door slots open at some step of this episode
-        self._keys_held: set[int] = set()  # ids of the keys held in this episode
+        self._locked: set[int] = set()  # door slots locked at the episode's reset
         self._optimal_steps = 0
         if drop_image:
             base.gen_obs = partial(_obs_without_image, base)
@@ -199,7 +205,8 @@ class MiniGridStateObservation(gym.ObservationWrapper):
                 f"this layout has {len(self._doors)} doors and {keys} keys but "
                 f"max_doors={self.max_doors}; pass a larger max_doors"
             )
-        self._opened, self._keys_held = set(), set()
+        self._opened = set()
+        self._locked = {slot for slot, door in enumerate(self._doors) if door.is_locked}
         if self.yardstick:
             optimal = fewest_actions(self.env)
             if optimal is None:
@@ -213,8 +220,9 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         doors = np.zeros(self.max_doors, dtype=np.int64)
         doors[: len(self._doors)] = [door_state(door) for door in self._doors]
         self._opened.update(np.flatnonzero(doors == DoorState.OPEN).tolist())
-        if isinstance(held, Key):
-            self._keys_held.add(id(held))
+        useful_key = isinstance(held, Key) and any(
+            door.is_locked and door.color == held.color for door in self._doors
+        )
         observation = {
             "position": np.array(base.agent_pos, dtype=np.int64),
             "direction": np.int64(base.agent_dir),
@@ -222,12 +230,31 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             "carrying_color": np.int64(0 if held is None else 1 + COLOR_TO_IDX[held.color]),
             "door_state": doors,
             "doors_open": np.int64((doors == DoorState.OPEN).sum()),
-            "stage": np.int64(len(self._keys_held) + len(self._opened)),
+            "stage": np.int64(
+                len(self._opened) + len(self._opened & self._locked) + useful_key
+            ),
             "elapsed_steps": np.int64(base.step_count),
         }
         if self.yardstick:
             observation["optimal_steps"] = np.array(self._optimal_steps, dtype=np.int64)
         return observation
+
+
+def passable_cells(
+    env_id: str, *, seed: int, env_kwargs: dict[str, Any] | None = None
+) -> torch.Tensor:
+    """Bool ``[height, width]``: the cells that are not walls in the layout of ``seed`` under
+    ``per_run`` (the grid :func:`make_minigrid_env` with ``share_layout`` gives every grid).
+    Doors, keys and goals count as passable: the agent stands there in some stage."""
+    env = LayoutSeeding(
+        gym.make(env_id, disable_env_checker=True, **(env_kwargs or {})),
+        layout=Layout.PER_RUN,
+        seed=layout_seeds(seed, 1)[0],
+    )
+    env.reset()
+    grid = env.unwrapped.grid
+    walls = [isinstance(grid.get(x, y), Wall) for y in range(grid.height) for x in range(grid.width)]
+    return ~torch.tensor(walls).view(grid.height, grid.width)
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:

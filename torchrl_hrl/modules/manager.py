@@ -72,6 +72,9 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         reference_update (bool): reproduce the thesis code's update (bootstrap from the intended
             target region, no duration, stage before the option, no terminal); docs/METHOD.md §3.
             Defaults to ``False``.
+        credit_exploration (bool): :meth:`completed_options` also credits what an exploration
+            option achieved to the discovered option named by that outcome (see there).
+            Defaults to ``False``.
 
     Examples:
         >>> import torch
@@ -104,6 +107,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         is_init: NestedKey = keys.IS_INIT
         option_end: NestedKey = keys.OPTION_END
         terminated: NestedKey = keys.TERMINATED
+        event: NestedKey = keys.EVENT
 
     q_table: Tensor
     episodes: Tensor
@@ -118,6 +122,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         epsilon_decay: float = 0.95,
         epsilon_min: float = 0.005,
         reference_update: bool = False,
+        credit_exploration: bool = False,
     ) -> None:
         super().__init__()
         for name, value in (
@@ -136,6 +141,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         self.epsilon_decay = epsilon_decay
         self.epsilon_min = epsilon_min
         self.reference_update = reference_update
+        self.credit_exploration = credit_exploration
         self._keys_changed()
         self.register_buffer(
             "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
@@ -244,10 +250,18 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         Reads the transitions where ``("next", option_end)`` is set; the terminal flag is the
         env's ``("next", terminated)`` (no bootstrap after the goal; truncation bootstraps).
         Typical use: ``manager.update(**manager.completed_options(batch))``.
+
+        With ``credit_exploration`` an exploration option that caused a task event, or left its
+        region, also counts as a run of the discovered option that names that outcome (the task
+        option ``(region, event)``, else the navigation option to the region entered) when that
+        option is available where the exploration started: one more row, same return, duration
+        and next state. Without it a random walk that stumbles on a sub-goal raises only the
+        exploration option's value; the manager then keeps choosing the random walk, and the
+        task option, rarely run, never gets the experience that would train its worker.
         """
         k, nxt = self.tensor_keys, batch.get("next")
         ended = nxt.get(k.option_end).squeeze(-1)
-        return TensorDict(
+        completed = TensorDict(
             {
                 "stage": nxt.get(k.option_start_stage)[ended],
                 "region": nxt.get(k.option_start_region)[ended],
@@ -260,6 +274,24 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             },
             batch_size=[int(ended.sum())],
         )
+        if not self.credit_exploration:
+            return completed
+        return self._with_exploration_credit(completed, nxt.get(k.event)[ended])
+
+    def _with_exploration_credit(self, completed: TensorDict, event: Tensor) -> TensorDict:
+        registry = self.registry
+        region, next_region = completed["region"], completed["next_region"]
+        explored = registry.kind[completed["option"]] == EXPLORATION
+        task = registry.task_id(region, event.clamp(0, registry.num_events))
+        navigation = registry.navigation_id(region, next_region)
+        credited = torch.where(
+            event > 0, task, torch.where(next_region != region, navigation, -1)
+        )
+        valid = explored & (credited >= 0)
+        valid &= registry.available[completed["stage"], region, credited.clamp_min(0)]
+        copies = completed[valid]
+        copies.set("option", credited[valid])
+        return torch.cat([completed, copies])
 
 
 def _uniform_choice(mask: Tensor) -> Tensor:

@@ -16,6 +16,7 @@ LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
 ENV_NAMES = ("kdt", "minigrid")
+REWARDS = ("events", "native")
 DEVICE_TYPES = ("cpu", "cuda")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
@@ -39,16 +40,17 @@ class EnvConfig:
     """The grids (Key-Door-Treasure, or a MiniGrid task) and their compression."""
 
     # "kdt": the package's Key-Door-Treasure grid; "minigrid": the MiniGrid task `id` through
-    # torchrl_hrl.envs.minigrid_env (its own grid size; compression "tiles"; slip, interaction,
-    # fixed_start and bump_penalty are Key-Door-Treasure's and must stay at their defaults)
+    # torchrl_hrl.envs.minigrid_env (its own grid size; "connected" needs layout=per_run; slip,
+    # interaction, fixed_start and bump_penalty are Key-Door-Treasure's and stay at defaults)
     name: str = "kdt"
     id: str = "MiniGrid-DoorKey-8x8-v0"  # the MiniGrid env id, read with name=minigrid
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis); kdt only
-    # side of a compression block; with "connected" it must divide size, with "tiles" a ragged
-    # last row / column of blocks are regions of their own
+    # side of a compression block; with "connected" on kdt it must divide size, otherwise a
+    # ragged last row / column of blocks are regions of their own
     region_size: int = 4
     # "tiles": the thesis's k x k blocks; "connected": each block cut into its connected parts
-    # (torchrl_hrl.envs.ConnectedRegionCompression), so a region never holds cells that cannot
+    # (torchrl_hrl.envs.ConnectedRegionCompression; on MiniGrid
+    # minigrid_compression.connected_oriented_tiling), so a region never holds cells that cannot
     # reach each other inside it
     compression: str = "connected"
     num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
@@ -58,16 +60,19 @@ class EnvConfig:
     layout: str = "per_run"  # "per_run" (drawn from the seed) or "per_episode"
     fixed_start: bool = False  # keep the start cell of the layout for every episode
     bump_penalty: float = 0.0  # reward subtracted for a blocked move
+    # minigrid: "events" pays +1 per sub-goal and at the goal (torchrl_hrl.envs.EventReward), as
+    # Key-Door-Treasure does; "native" keeps MiniGrid's 1 - 0.9 * steps / max_steps at the goal
+    reward: str = "events"
 
     def __post_init__(self) -> None:
         _check_finite(self, "env")
         _check(self.name in ENV_NAMES, "env.name", f"must be one of {ENV_NAMES}", self.name)
         if self.name == "minigrid":
             _check(
-                self.compression == "tiles",
+                self.compression == "tiles" or self.layout == "per_run",
                 "env.compression",
-                "must be 'tiles' with env.name=minigrid (the connected parts read the "
-                "Key-Door-Treasure walls)",
+                "must be 'tiles' with env.layout=per_episode (the connected parts are cut along "
+                "the walls of the run's one layout)",
                 self.compression,
             )
             defaults = EnvConfig()
@@ -79,10 +84,24 @@ class EnvConfig:
                     f"{getattr(defaults, key)!r}",
                     getattr(self, key),
                 )
+        _check(
+            self.reward in REWARDS,
+            "env.reward",
+            f"must be one of {REWARDS}",
+            self.reward,
+        )
+        _check(
+            self.name == "minigrid" or self.reward == "events",
+            "env.reward",
+            "must be 'events' with env.name=kdt (its own reward already pays per sub-goal)",
+            self.reward,
+        )
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
         _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
-            self.compression == "tiles" or self.size % self.region_size == 0,
+            self.compression == "tiles"
+            or self.name == "minigrid"
+            or self.size % self.region_size == 0,
             "env.region_size",
             f"must divide env.size={self.size} with env.compression='connected' (allowed: "
             f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",
@@ -131,6 +150,9 @@ class ManagerConfig:
     wrong_region_reward: float = -0.1  # worker reward for leaving into another region
     task_reward: float = 1.0  # worker reward for the task event a task option aims for
     reference_update: bool = False  # reproduce the thesis code's SMDP update (docs/METHOD.md §3)
+    # also credit an exploration option's outcome (a task event, a region entered) to the
+    # discovered option that names it (TabularManager.completed_options)
+    credit_exploration: bool = False
 
     def __post_init__(self) -> None:
         _check_finite(self, "manager")

@@ -10,6 +10,7 @@ the registry, the Q-table and the worker networks as policy weights.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 from functools import partial
 
 import torch
@@ -24,6 +25,7 @@ from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import (
     ConnectedRegionCompression,
     EnvRowIndex,
+    EventReward,
     KeyDoorTreasureConfig,
     KeyDoorTreasureEnv,
     RegionCompression,
@@ -65,7 +67,8 @@ def task_shape(config: TrainConfig) -> TaskShape:
     if config.env.name == "minigrid":
         from torchrl_hrl.envs.minigrid_env import DEFAULT_MAX_DOORS, MINIGRID_ACTIONS
 
-        # the stage counts keys held and doors opened, each at most max_doors
+        # the stage counts doors opened, their keys and a useful key in hand: at most
+        # 2 * max_doors
         return TaskShape(num_stages=2 * DEFAULT_MAX_DOORS + 1, num_actions=MINIGRID_ACTIONS)
     rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
     return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
@@ -75,15 +78,26 @@ def make_compression(config: TrainConfig) -> StateCompression:
     """The compression of ``config.env`` (stateless; the connected one reads the env's walls;
     MiniGrid's tiling also gives the worker the agent's facing)."""
     if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid_compression import oriented_tiling
-        from torchrl_hrl.envs.minigrid_env import grid_shape
+        from torchrl_hrl.envs import minigrid_compression, minigrid_env
 
-        width, height = grid_shape(config.env.id)
-        return oriented_tiling(width, height, config.env.region_size)
+        if config.env.compression == "connected":
+            passable = minigrid_env.passable_cells(
+                config.env.id, seed=config.seed, env_kwargs=_minigrid_kwargs(config)
+            )
+            return minigrid_compression.connected_oriented_tiling(
+                passable, config.env.region_size
+            )
+        width, height = minigrid_env.grid_shape(config.env.id)
+        return minigrid_compression.oriented_tiling(width, height, config.env.region_size)
     compression_class = {"tiles": RegionCompression, "connected": ConnectedRegionCompression}
     return compression_class[config.env.compression](
         size=config.env.size, region_size=config.env.region_size
     )
+
+
+def _minigrid_kwargs(config: TrainConfig) -> dict[str, Any]:
+    """Keyword arguments of ``gym.make`` for ``config.env``'s MiniGrid task."""
+    return {"max_steps": config.env.max_steps}
 
 
 def _make_minigrid_base(config: TrainConfig, num_envs: int):
@@ -96,7 +110,7 @@ def _make_minigrid_base(config: TrainConfig, num_envs: int):
         seed=config.seed,
         layout=config.env.layout,
         device=config.device,
-        env_kwargs={"max_steps": config.env.max_steps},
+        env_kwargs=_minigrid_kwargs(config),
     )
 
 
@@ -126,6 +140,7 @@ def make_env(
         transforms = Compose(
             make_compression(config),
             StageEvents(task_shape(config).num_stages),
+            *([EventReward()] if env_cfg.reward == "events" else []),
             InitTracker(),
             option_state_primer(batch_size=(num_envs,)),
             OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
@@ -192,6 +207,7 @@ def make_agent(config: TrainConfig) -> Agent:
         epsilon_decay=manager_cfg.epsilon_decay,
         epsilon_min=manager_cfg.epsilon_min,
         reference_update=manager_cfg.reference_update,
+        credit_exploration=manager_cfg.credit_exploration,
     )
     workers = OptionWorkers(
         registry,

@@ -41,6 +41,7 @@ RESUME_RULES: dict[str, ResumeRule] = {
     "manager.wrong_region_reward": ResumeRule.IDENTITY,
     "manager.task_reward": ResumeRule.IDENTITY,
     "manager.reference_update": ResumeRule.IDENTITY,
+    "manager.credit_exploration": ResumeRule.IDENTITY,
     "loss": ResumeRule.CONTINUABLE,
     "replay.capacity": ResumeRule.REFUSED,  # the storage's size
     "replay.alpha": ResumeRule.REFUSED,  # the stored priorities carry the old exponent
