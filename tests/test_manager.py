@@ -237,6 +237,67 @@ def test_completed_options_reads_ended_transitions_of_a_batch():
     assert (done["next_stage"] == 2).all()
 
 
+def ended_options_batch(option, region, next_region, event, stage=0):
+    """A [n] batch whose every transition ends an option started in ``region`` at ``stage``."""
+    n = len(option)
+    return TensorDict(
+        {
+            "next": {
+                "option_end": torch.ones(n, 1, dtype=torch.bool),
+                "option_start_stage": torch.full((n,), stage),
+                "option_start_region": torch.tensor(region),
+                "option": torch.tensor(option),
+                "option_return": torch.full((n,), 0.5),
+                "option_steps": torch.full((n,), 3),
+                "stage": torch.full((n,), stage),
+                "region": torch.tensor(next_region),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "event": torch.tensor(event),
+            }
+        },
+        batch_size=[n],
+    )
+
+
+def test_exploration_outcomes_are_credited_to_the_options_naming_them():
+    registry = region_zero_registry()
+    batch = ended_options_batch(
+        # exploration into region 2; exploration causing the key event (it also left: the
+        # event wins); exploration into region 3 (no 0 -> 3 option); exploration staying;
+        # navigation 0 -> 1 that reached region 2 (not an exploration option: no credit)
+        option=[EXPLORE_0, EXPLORE_0, EXPLORE_0, EXPLORE_0, NAV_0_1],
+        region=[0, 0, 0, 0, 0],
+        next_region=[2, 1, 3, 0, 2],
+        event=[0, 1, 0, 0, 0],
+    )
+    plain = TabularManager(registry).completed_options(batch)
+    credited = TabularManager(registry, credit_exploration=True).completed_options(batch)
+    assert plain["option"].tolist() == [EXPLORE_0, EXPLORE_0, EXPLORE_0, EXPLORE_0, NAV_0_1]
+    assert credited["option"].tolist() == plain["option"].tolist() + [NAV_0_2, TASK_0_KEY]
+    copies = credited[5:]
+    assert copies["next_region"].tolist() == [2, 1]
+    assert (copies["option_return"] == 0.5).all() and (copies["duration"] == 3).all()
+
+
+def test_credit_needs_the_option_available_where_the_exploration_started():
+    registry = region_zero_registry()  # the key option exists in stage 0 only
+    batch = ended_options_batch(
+        option=[EXPLORE_0], region=[0], next_region=[0], event=[1], stage=1
+    )
+    credited = TabularManager(registry, credit_exploration=True).completed_options(batch)
+    assert credited["option"].tolist() == [EXPLORE_0]
+
+
+def test_credited_updates_raise_the_named_option_as_the_exploration_option():
+    registry = region_zero_registry()
+    manager = TabularManager(registry, credit_exploration=True)
+    batch = ended_options_batch(option=[EXPLORE_0], region=[0], next_region=[0], event=[1])
+    manager.update(**manager.completed_options(batch))
+    # both from 0: Q += 0.1 * (0.5 + 0.9**3 * max Q(stage 0, region 0) - 0), the max being 0
+    assert manager.q_table[0, 0, EXPLORE_0].item() == pytest.approx(0.05)
+    assert manager.q_table[0, 0, TASK_0_KEY].item() == pytest.approx(0.05)
+
+
 def test_state_dict_round_trip():
     registry = region_zero_registry()
     manager = TabularManager(registry)

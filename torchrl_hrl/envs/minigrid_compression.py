@@ -54,41 +54,62 @@ class _RegionTable(nn.Module):
         return region, cell * DIRECTIONS + direction.long()
 
 
-def connected_oriented_tiling(passable: Tensor, region_size: int) -> CallableCompression:
+def connected_oriented_tiling(
+    passable: Tensor, region_size: int, *, doorways: Tensor | None = None
+) -> CallableCompression:
     """:func:`oriented_tiling` with every block cut into its connected parts.
 
     A block that a wall crosses (DoorKey's inner wall, FourRooms' cross) holds cells that cannot
     reach each other inside it; as one region, "reach this region" would not say which side the
     agent gets to, and the manager's state would stop being Markov. Here each connected part of
-    a block (4-neighbour moves inside the block through passable cells; doors count as
-    passable) is a region of its own. Regions are numbered consecutively in order of block and
-    then of the part's first cell; walls map to region 0 (the agent never stands on one).
+    a block (4-neighbour moves inside the block through passable cells) is a region of its own,
+    and so is every doorway cell: a door joins two rooms only once it is open, so counting it
+    open would merge a block's two sides while the door is still locked. Regions are numbered
+    consecutively in order of block and then of the part's first cell; walls map to region 0
+    (the agent never stands on one).
 
     Args:
         passable: bool ``[height, width]`` (``[y, x]``), the cells the agent can stand on in
-            some stage (:func:`~torchrl_hrl.envs.minigrid_env.passable_cells`). One layout:
-            the compression is only valid for runs whose grids all share it.
+            some stage (:func:`~torchrl_hrl.envs.minigrid_env.layout_cells`). One layout: the
+            compression is only valid for runs whose grids all share it.
         region_size: block side.
+        doorways: bool ``[height, width]``, passable cells that are regions of their own
+            (doors); none by default.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_hrl.envs.minigrid_compression import connected_oriented_tiling
+        >>> passable = torch.ones(3, 6, dtype=torch.bool)
+        >>> passable[:, 1] = False  # a wall through the first block of 3 x 3
+        >>> doorways = torch.zeros(3, 6, dtype=torch.bool)
+        >>> passable[1, 1] = doorways[1, 1] = True  # with a door in it
+        >>> connected_oriented_tiling(passable, 3, doorways=doorways).num_regions
+        4
     """
-    if passable.dim() != 2 or passable.dtype != torch.bool:
-        raise ValueError(
-            f"passable must be a bool [height, width] tensor, got {passable.dtype} "
-            f"{tuple(passable.shape)}"
-        )
+    doorways = torch.zeros_like(passable) if doorways is None else doorways
+    for name, mask in (("passable", passable), ("doorways", doorways)):
+        if mask.dim() != 2 or mask.dtype != torch.bool:
+            raise ValueError(
+                f"{name} must be a bool [height, width] tensor, got {mask.dtype} "
+                f"{tuple(mask.shape)}"
+            )
+    if doorways.shape != passable.shape or bool((doorways & ~passable).any()):
+        raise ValueError("doorways must be passable cells of a mask shaped like passable")
     height, width = passable.shape
     tiling = RegionCompression(size=(width, height), region_size=region_size)
     # block_parts labels a square grid of whole blocks: pad with walls
     side = -(-max(width, height) // region_size) * region_size
     padded = torch.zeros(side, side, dtype=torch.bool)
-    padded[:height, :width] = passable
+    padded[:height, :width] = passable & ~doorways
     part = block_parts(padded.unsqueeze(0), region_size)[0, :height, :width]
-    parts_per_block = int(part.max()) + 1
+    # every doorway a part of its own, numbered after all wall-bounded parts by its cell index
+    cell_index = torch.arange(height * width).view(height, width)
+    part = torch.where(doorways, part.max() + 1 + cell_index, part)
     ys, xs = torch.meshgrid(torch.arange(height), torch.arange(width), indexing="ij")
     block, _ = tiling.compress(torch.stack((xs, ys), -1))
-    key = torch.where(passable, block * parts_per_block + part, -1)
+    key = torch.where(passable, block * (int(part.max()) + 1) + part, -1)
     used = torch.unique(key[passable])
-    region = torch.searchsorted(used, key.clamp(min=0)).clamp(max=len(used) - 1)
-    region = torch.where(passable, region, 0)
+    region = torch.where(passable, torch.searchsorted(used, key.clamp(min=0)), 0)
     return CallableCompression(
         _RegionTable(region, tiling),
         num_regions=len(used),

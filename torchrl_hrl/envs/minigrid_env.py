@@ -37,7 +37,7 @@ __all__ = [
     "layout_seeds",
     "make_minigrid_env",
     "make_minigrid_gym",
-    "passable_cells",
+    "layout_cells",
 ]
 
 DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
@@ -240,12 +240,13 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         return observation
 
 
-def passable_cells(
+def layout_cells(
     env_id: str, *, seed: int, env_kwargs: dict[str, Any] | None = None
-) -> torch.Tensor:
-    """Bool ``[height, width]``: the cells that are not walls in the layout of ``seed`` under
-    ``per_run`` (the grid :func:`make_minigrid_env` with ``share_layout`` gives every grid).
-    Doors, keys and goals count as passable: the agent stands there in some stage."""
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Bool ``[height, width]`` masks ``(passable, doors)`` of the layout of ``seed`` under
+    ``per_run`` (the grid :func:`make_minigrid_env` with ``share_layout`` gives every grid):
+    the cells that are not walls (doors, keys and goals included: the agent stands there in
+    some stage), and the door cells."""
     env = LayoutSeeding(
         gym.make(env_id, disable_env_checker=True, **(env_kwargs or {})),
         layout=Layout.PER_RUN,
@@ -253,8 +254,11 @@ def passable_cells(
     )
     env.reset()
     grid = env.unwrapped.grid
-    walls = [isinstance(grid.get(x, y), Wall) for y in range(grid.height) for x in range(grid.width)]
-    return ~torch.tensor(walls).view(grid.height, grid.width)
+    objects = [grid.get(x, y) for y in range(grid.height) for x in range(grid.width)]
+    walls = torch.tensor([isinstance(obj, Wall) for obj in objects])
+    doors = torch.tensor([isinstance(obj, Door) for obj in objects])
+    shape = (grid.height, grid.width)
+    return ~walls.view(shape), doors.view(shape)
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:

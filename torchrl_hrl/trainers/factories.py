@@ -9,6 +9,7 @@ the registry, the Q-table and the worker networks as policy weights.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 from functools import partial
@@ -81,11 +82,11 @@ def make_compression(config: TrainConfig) -> StateCompression:
         from torchrl_hrl.envs import minigrid_compression, minigrid_env
 
         if config.env.compression == "connected":
-            passable = minigrid_env.passable_cells(
+            passable, doors = minigrid_env.layout_cells(
                 config.env.id, seed=config.seed, env_kwargs=_minigrid_kwargs(config)
             )
             return minigrid_compression.connected_oriented_tiling(
-                passable, config.env.region_size
+                passable, config.env.region_size, doorways=doors
             )
         width, height = minigrid_env.grid_shape(config.env.id)
         return minigrid_compression.oriented_tiling(width, height, config.env.region_size)
@@ -214,6 +215,7 @@ def make_agent(config: TrainConfig) -> Agent:
         config.worker,
         num_cells=compression.cells_per_region,
         num_actions=task.num_actions,
+        in_features=worker_in_features(config),
     )
     policy = HierarchicalPolicy(manager, workers.actor).to(config.device)
     return Agent(
@@ -224,6 +226,27 @@ def make_agent(config: TrainConfig) -> Agent:
         discovery=OptionDiscovery(registry),
         worker_reward=WorkerReward(registry, rewards=make_option_rewards(config)),
     )
+
+
+def worker_in_features(config: TrainConfig) -> int | None:
+    """The width of the ``mlp`` workers' input: the features of ``config.worker.input_keys``
+    in the env's observation spec, past its batch dims. ``None`` for the one-hot encoder,
+    which the compression sizes."""
+    if config.worker.encoder != "mlp":
+        return None
+    env = make_env(config, num_envs=1)
+    spec = env.observation_spec
+    env.close()
+    available = list(spec.keys(True, True))
+    features = 0
+    for key in config.worker.input_keys:
+        if key not in available:
+            raise ValueError(
+                f"worker.input_keys: {key!r} is not an observation of this env; available: "
+                f"{sorted(map(str, available))}."
+            )
+        features += math.prod(spec[key].shape[spec.ndim :])
+    return features
 
 
 def make_option_rewards(config: TrainConfig) -> OptionRewards:
@@ -293,6 +316,7 @@ def make_replay(
         max_option_steps=config.manager.option_max_steps,
         gamma=config.loss.gamma,
         rewards=make_option_rewards(config),
+        worker_keys=agent.workers.actor.in_keys,
     )
     return buffer, relabeler
 
