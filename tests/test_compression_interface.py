@@ -12,6 +12,7 @@ from torchrl_hrl.envs import (
     CallableCompression,
     ConnectedRegionCompression,
     KeyDoorTreasureEnv,
+    ProgressReward,
     RegionCompression,
     Stage,
     StageEvents,
@@ -348,3 +349,30 @@ def test_renamed_reward_and_terminated_on_a_batch():
     events = StageEvents(num_stages=3).set_keys(reward="gain", terminated="solved", event="e")
     assert events(steps)["next", "e"].tolist() == [2, 3]
     assert events.in_keys == ["stage", "gain", "solved"] and events.out_keys == ["e"]
+
+
+# ------------------------------------------------------------------------ ProgressReward
+def test_progress_reward_pays_new_highs_and_the_goal_only():
+    step = TensorDict(
+        {
+            "progress": torch.tensor([0, 1, 1, 2, 2]),
+            "next": {
+                "progress": torch.tensor([1, 1, 1, 2, 2]),
+                # a sub-goal; nothing; the dropped key picked up again; the goal; a native
+                # MiniGrid reward without an event
+                "event": torch.tensor([1, 0, 1, 3, 0]),
+                "reward": torch.tensor([[0.0], [0.0], [0.0], [0.7], [0.5]]),
+            },
+        },
+        batch_size=[5],
+    )
+    out = ProgressReward(goal_event=3, scale=2.0)._step(step, step["next"])
+    assert out["reward"].squeeze(-1).tolist() == [2.0, 0.0, 0.0, 2.0, 0.0]
+    assert out["reward"].shape == (5, 1)
+
+
+def test_progress_reward_arguments():
+    with pytest.raises(ValueError, match="goal_event"):
+        ProgressReward(goal_event=0)
+    with pytest.raises(ValueError, match="scale"):
+        ProgressReward(goal_event=3, scale=float("nan"))

@@ -355,3 +355,16 @@ def test_four_rooms_stays_in_stage_zero():
     obs, _ = env.reset()
     stages = {step[0]["stage"] for step in replay(env, shortest_actions(env))}
     assert obs["stage"] == 0 and stages == {0}
+
+
+def test_progress_is_the_episodes_highest_stage():
+    env = make_minigrid_gym(DOORKEY_8, seed=2)
+    env.reset()
+    path = shortest_actions(env)
+    pickup = path.index(Actions.pickup)
+    picked = replay(env, path[: pickup + 1])[-1][0]
+    env.step(Actions.left)
+    dropped = env.step(Actions.drop)[0]
+    assert (picked["stage"], picked["progress"]) == (1, 1)
+    assert (dropped["stage"], dropped["progress"]) == (0, 1)
+    assert env.reset()[0]["progress"] == 0

@@ -35,7 +35,7 @@ def minigrid_config(**overrides) -> TrainConfig:
             {"name": "minigrid", "compression": "connected", "layout": "per_episode"},
             "env.compression must be 'tiles' with env.layout=per_episode",
         ),
-        ({"name": "kdt", "reward": "native"}, "env.reward must be 'events' with env.name=kdt"),
+        ({"name": "kdt", "reward": "native"}, "env.reward must be 'progress' with env.name=kdt"),
         ({"name": "minigrid", "reward": "sparse"}, "env.reward must be one of"),
         ({"name": "minigrid", "compression": "tiles", "slip": 0.3}, "env.slip is a Key-Door"),
     ],

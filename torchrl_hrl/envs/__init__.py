@@ -14,9 +14,9 @@ from torchrl_hrl.envs.compression import (
 from torchrl_hrl.envs.connected_compression import ConnectedRegionCompression, block_parts
 from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.env_row_index import EnvRowIndex
-from torchrl_hrl.envs.event_reward import EventReward
 from torchrl_hrl.envs.gym_env import KeyDoorTreasureGymEnv, register_envs
 from torchrl_hrl.envs.key_door_treasure import KeyDoorTreasureEnv
+from torchrl_hrl.envs.progress_reward import ProgressReward
 from torchrl_hrl.envs.shortest_path import grid_distances, start_cost_map
 from torchrl_hrl.envs.stage_events import StageEvents
 
@@ -27,11 +27,11 @@ __all__ = [
     "CallableCompression",
     "ConnectedRegionCompression",
     "EnvRowIndex",
-    "EventReward",
     "KeyDoorTreasureConfig",
     "KeyDoorTreasureDynamics",
     "KeyDoorTreasureEnv",
     "KeyDoorTreasureGymEnv",
+    "ProgressReward",
     "RegionCompression",
     "Stage",
     "StageEvents",

@@ -114,6 +114,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     | `door_state`     | `MultiDiscrete([4] * max_doors)` | a :class:`DoorState` per door slot |
     | `doors_open`     | `Discrete(max_doors + 1)`    | how many doors are open                |
     | `stage`          | `Discrete(2 * max_doors + 1)` | sub-goals reached (see below)          |
+    | `progress`       | `Discrete(2 * max_doors + 1)` | the highest `stage` of the episode     |
     | `elapsed_steps`  | `Discrete(max_steps + 1)`    | MiniGrid's `step_count`                |
     | `optimal_steps`  | `Box(0, 2**62, ())`          | fewest actions to the goal from reset  |
 
@@ -132,8 +133,10 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     useful key goes back to the stage before the pickup, since that is where the task then
     stands: counting every key ever held instead would leave the manager in "key in hand" with
     the key on the floor (a random walk drops it within a few steps, ``drop`` being one
-    action in seven).
-    :class:`~torchrl_hrl.envs.StageEvents` turns its changes into task events.
+    action in seven). ``progress``, the highest stage of the episode so far, never goes down:
+    :class:`~torchrl_hrl.envs.ProgressReward` pays its rises, so picking a dropped key up again
+    pays nothing. :class:`~torchrl_hrl.envs.StageEvents` turns the stage's changes into task
+    events.
     ``optimal_steps`` (with ``yardstick=True``) is
     :func:`~torchrl_hrl.envs.minigrid_shortest_path.fewest_actions` at reset, the episode's
     shortest solution, for the steps ratio of the episode log.
@@ -181,6 +184,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             door_state=spaces.MultiDiscrete(np.full(max_doors, len(DoorState), dtype=np.int64)),
             doors_open=spaces.Discrete(max_doors + 1),
             stage=spaces.Discrete(2 * max_doors + 1),
+            progress=spaces.Discrete(2 * max_doors + 1),
             elapsed_steps=spaces.Discrete(base.max_steps + 1),
         )
         self.yardstick = yardstick
@@ -189,6 +193,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         self._doors: list[Door] = []
         self._opened: set[int] = set()  # door slots open at some step of this episode
         self._locked: set[int] = set()  # door slots locked at the episode's reset
+        self._progress = 0  # the highest stage of this episode
         self._optimal_steps = 0
         if drop_image:
             base.gen_obs = partial(_obs_without_image, base)
@@ -207,6 +212,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             )
         self._opened = set()
         self._locked = {slot for slot, door in enumerate(self._doors) if door.is_locked}
+        self._progress = 0
         if self.yardstick:
             optimal = fewest_actions(self.env)
             if optimal is None:
@@ -223,6 +229,8 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         useful_key = isinstance(held, Key) and any(
             door.is_locked and door.color == held.color for door in self._doors
         )
+        stage = len(self._opened) + len(self._opened & self._locked) + useful_key
+        self._progress = max(self._progress, stage)
         observation = {
             "position": np.array(base.agent_pos, dtype=np.int64),
             "direction": np.int64(base.agent_dir),
@@ -230,9 +238,8 @@ class MiniGridStateObservation(gym.ObservationWrapper):
             "carrying_color": np.int64(0 if held is None else 1 + COLOR_TO_IDX[held.color]),
             "door_state": doors,
             "doors_open": np.int64((doors == DoorState.OPEN).sum()),
-            "stage": np.int64(
-                len(self._opened) + len(self._opened & self._locked) + useful_key
-            ),
+            "stage": np.int64(stage),
+            "progress": np.int64(self._progress),
             "elapsed_steps": np.int64(base.step_count),
         }
         if self.yardstick:

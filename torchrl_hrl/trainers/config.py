@@ -16,7 +16,7 @@ LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
 ENV_NAMES = ("kdt", "minigrid")
-REWARDS = ("events", "native")
+REWARDS = ("progress", "native")
 DEVICE_TYPES = ("cpu", "cuda")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
@@ -60,9 +60,9 @@ class EnvConfig:
     layout: str = "per_run"  # "per_run" (drawn from the seed) or "per_episode"
     fixed_start: bool = False  # keep the start cell of the layout for every episode
     bump_penalty: float = 0.0  # reward subtracted for a blocked move
-    # minigrid: "events" pays +1 per sub-goal and at the goal (torchrl_hrl.envs.EventReward), as
-    # Key-Door-Treasure does; "native" keeps MiniGrid's 1 - 0.9 * steps / max_steps at the goal
-    reward: str = "events"
+    # minigrid: "progress" pays +1 per new sub-goal and at the goal (torchrl_hrl.envs.
+    # ProgressReward), as Key-Door-Treasure does; "native": MiniGrid's 1 - 0.9 * steps / max_steps
+    reward: str = "progress"
 
     def __post_init__(self) -> None:
         _check_finite(self, "env")
@@ -91,9 +91,9 @@ class EnvConfig:
             self.reward,
         )
         _check(
-            self.name == "minigrid" or self.reward == "events",
+            self.name == "minigrid" or self.reward == "progress",
             "env.reward",
-            "must be 'events' with env.name=kdt (its own reward already pays per sub-goal)",
+            "must be 'progress' with env.name=kdt (its own reward already pays per sub-goal)",
             self.reward,
         )
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)

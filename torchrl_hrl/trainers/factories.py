@@ -26,9 +26,9 @@ from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import (
     ConnectedRegionCompression,
     EnvRowIndex,
-    EventReward,
     KeyDoorTreasureConfig,
     KeyDoorTreasureEnv,
+    ProgressReward,
     RegionCompression,
     Stage,
     StageEvents,
@@ -138,10 +138,12 @@ def make_env(
         torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
     if env_cfg.name == "minigrid":
         # MiniGrid's per-run layout fixes the start too, so every stream is the same grid
+        events = StageEvents(task_shape(config).num_stages)
+        rewards = [ProgressReward(events.goal_event)] if env_cfg.reward == "progress" else []
         transforms = Compose(
             make_compression(config),
-            StageEvents(task_shape(config).num_stages),
-            *([EventReward()] if env_cfg.reward == "events" else []),
+            events,
+            *rewards,
             InitTracker(),
             option_state_primer(batch_size=(num_envs,)),
             OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
