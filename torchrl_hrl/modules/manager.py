@@ -74,7 +74,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             Defaults to ``False``.
         credit_exploration (bool): :meth:`completed_options` also credits what an exploration
             option achieved to the discovered option named by that outcome (see there).
-            Defaults to ``False``.
+            Defaults to ``False`` (the thesis's update); the recipe's default turns it on.
 
     Examples:
         >>> import torch

@@ -151,8 +151,8 @@ class ManagerConfig:
     task_reward: float = 1.0  # worker reward for the task event a task option aims for
     reference_update: bool = False  # reproduce the thesis code's SMDP update (docs/METHOD.md §3)
     # also credit an exploration option's outcome (a task event, a region entered) to the
-    # discovered option that names it (TabularManager.completed_options)
-    credit_exploration: bool = False
+    # discovered option that names it (TabularManager.completed_options; docs/FIDELITY.md)
+    credit_exploration: bool = True
 
     def __post_init__(self) -> None:
         _check_finite(self, "manager")
