@@ -4,10 +4,11 @@
     python recipes/plot.py multirun/2026-12-12_14-00-00 --out docs/figures
 
 Each argument is a run directory (holding summary.json and episodes.csv) or a directory of
-them (a Hydra sweep). Runs are grouped by grid size and worker architecture; per group the
-per-episode task reward and steps are averaged over seeds (shaded: min to max over seeds),
-smoothed with a trailing mean, and the optimal steps are drawn for reference. Writes
-reward_<N>x<N>.png, steps_<N>x<N>.png and results.md (per-run table, wall-time table).
+them (a Hydra sweep). Runs are grouped by task (the Key-Door-Treasure grid size, or the
+MiniGrid env id) and worker architecture; per group the per-episode task reward and steps are
+averaged over seeds (shaded: min to max over seeds), smoothed with a trailing mean, and the
+optimal steps are drawn for reference. Writes reward_<task>.png, steps_<task>.png (<task>:
+<N>x<N>, or the MiniGrid id) and results.md (per-run table, wall-time table).
 """
 
 from __future__ import annotations
@@ -47,6 +48,26 @@ SUMMARY_COLUMNS = (
     "options",
 )
 RUN_FILES = ("summary.json", "episodes.csv")
+
+
+class Task(tuple):
+    """``(is_minigrid, size, name)`` of a run's env: sorts Key-Door-Treasure grids by size,
+    then MiniGrid ids."""
+
+    @classmethod
+    def of(cls, env: dict) -> Task:
+        if env.get("name", "kdt") == "minigrid":
+            return cls((True, 0, env["id"]))
+        return cls((False, env["size"], f"{env['size']}x{env['size']}"))
+
+    @property
+    def name(self) -> str:
+        """The grid column of the tables and the file stem of the figures."""
+        return self[2]
+
+    @property
+    def title(self) -> str:
+        return self.name if self[0] else f"Key-Door-Treasure {self.name}"
 
 
 class BadRun(Exception):
@@ -99,6 +120,8 @@ def load_summary(path: Path) -> dict:
     env, worker = config.get("env"), config.get("worker")
     if not isinstance(env, dict) or not isinstance(env.get("size"), int):
         raise BadRun("summary.json has no integer config.env.size")
+    if env.get("name", "kdt") == "minigrid" and not isinstance(env.get("id"), str):
+        raise BadRun("summary.json has no config.env.id for its MiniGrid env")
     if not isinstance(worker, dict) or not isinstance(worker.get("architecture"), str):
         raise BadRun("summary.json has no config.worker.architecture")
     for column in ("episodes", *SUMMARY_COLUMNS):
@@ -171,19 +194,19 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return (cumulative[1:] - cumulative[np.arange(len(values)) + 1 - counts]) / counts
 
 
-def group_runs(runs: list[dict]) -> dict[tuple[int, str], list[dict]]:
+def group_runs(runs: list[dict]) -> dict[tuple[Task, str], list[dict]]:
     groups = defaultdict(list)
     for run in runs:
         config = run["summary"]["config"]
-        groups[(config["env"]["size"], config["worker"]["architecture"])].append(run)
+        groups[(Task.of(config["env"]), config["worker"]["architecture"])].append(run)
     return dict(sorted(groups.items()))
 
 
-def plot_metric(groups, size: int, metric: str, label: str, window: int, out: Path) -> Path:
+def plot_metric(groups, task: Task, metric: str, label: str, window: int, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
     optimal = []
-    for (group_size, architecture), runs in groups.items():
-        if group_size != size:
+    for (group_task, architecture), runs in groups.items():
+        if group_task != task:
             continue
         length = min(len(r["episodes"][metric]) for r in runs)
         curves = np.stack([smooth(r["episodes"][metric][:length], window) for r in runs])
@@ -193,16 +216,16 @@ def plot_metric(groups, size: int, metric: str, label: str, window: int, out: Pa
         optimal += [smooth(r["episodes"]["optimal_steps"][:length], window) for r in runs]
     if metric == "steps" and optimal:
         ax.plot(np.mean(optimal, 0), "k--", linewidth=1, label="optimal steps")
-    if metric == "task_reward":
+    if metric == "task_reward" and not task[0]:  # Key-Door-Treasure's maximum
         ax.axhline(3, color="k", linestyle="--", linewidth=1, label="maximum")
     ax.set_xlabel("episode")
     ax.set_ylabel(f"{label} ({window}-episode mean)")
-    ax.set_title(f"Key-Door-Treasure {size}x{size}")
+    ax.set_title(task.title)
     if metric == "steps":
         ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    path = out / f"{'reward' if metric == 'task_reward' else 'steps'}_{size}x{size}.png"
+    path = out / f"{'reward' if metric == 'task_reward' else 'steps'}_{task.name}.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -215,7 +238,7 @@ def group_table(groups) -> list[str]:
         " | episodes to solve (mean, max) | wall s (mean) | policy params (mean) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (size, architecture), runs in groups.items():
+    for (task, architecture), runs in groups.items():
         s = [run["summary"] for run in runs]
         to_solve = [x["episodes_to_solve"] for x in s]
         solved = [x for x in to_solve if x is not None]
@@ -225,7 +248,7 @@ def group_table(groups) -> list[str]:
         )
         ratio = [x["final100_steps_ratio"] for x in s]
         lines.append(
-            f"| {size}x{size} | {architecture} | {len(s)} | "
+            f"| {task.name} | {architecture} | {len(s)} | "
             f"{min(x['final100_solve_rate'] for x in s):.2f} | "
             f"{np.mean(ratio):.3f}, {max(ratio):.3f} | "
             f"{np.mean([x['final100_steps'] for x in s]):.1f} | {to_solve_text} | "
@@ -253,10 +276,10 @@ def markdown_tables(groups) -> str:
         "| grid | architecture | seeds | wall time per run (s), mean | min | max |",
         "|---|---|---|---|---|---|",
     ]
-    for (size, architecture), runs in groups.items():
+    for (task, architecture), runs in groups.items():
         wall = np.array([r["summary"]["wall_s"] for r in runs])
         lines.append(
-            f"| {size}x{size} | {architecture} | {len(runs)} | {wall.mean():.1f} | "
+            f"| {task.name} | {architecture} | {len(runs)} | {wall.mean():.1f} | "
             f"{wall.min():.1f} | {wall.max():.1f} |"
         )
     return "\n".join(lines) + "\n"
@@ -290,11 +313,11 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)  # the inputs are good: the output directory asked for
     groups = group_runs(runs)
     written = []
-    for size in sorted({size for size, _ in groups}):
+    for task in sorted({task for task, _ in groups}):
         written.append(
-            plot_metric(groups, size, "task_reward", "total task reward", args.window, out)
+            plot_metric(groups, task, "task_reward", "total task reward", args.window, out)
         )
-        written.append(plot_metric(groups, size, "steps", "steps per episode", args.window, out))
+        written.append(plot_metric(groups, task, "steps", "steps per episode", args.window, out))
     table = markdown_tables(groups)
     (out / "results.md").write_text(table)
     written.append(out / "results.md")
