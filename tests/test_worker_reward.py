@@ -104,7 +104,15 @@ def test_step_limit_and_goal():
 def test_bump_penalty_is_kept():
     assert worker_reward(transition(NAV_0_1, next_region=0, reward=-0.1)) == -0.1
     assert worker_reward(transition(NAV_0_1, next_region=1, reward=-0.1)) == 0.7
-    assert worker_reward(transition(TASK_0_KEY, next_region=0, event=1, reward=0.9)) == 0.9
+
+
+def test_the_task_pay_is_replaced_by_the_bonus_whatever_it_is():
+    """The positive reward of an event step is the task's pay (1 on Key-Door-Treasure, 0 for a
+    sub-goal reached again under ProgressReward, MiniGrid's 1 - 0.9 t / T at the goal): the
+    task option's worker gets its bonus, never the bonus less the event count."""
+    for pay in (1.0, 0.0, 0.7):
+        reward = transition(TASK_0_KEY, next_region=0, event=1, reward=pay)
+        assert worker_reward(reward) == pytest.approx(1.0)
 
 
 def test_configurable_bonuses():

@@ -76,8 +76,10 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
     """Writes the worker-MDP reward ``("next", worker_reward)`` ``[*B, 1]`` of a collected batch.
 
     It is :func:`option_outcome` of the running option (its kind and target read from the
-    registry) plus the step's own penalty (the env reward minus its task-event part, e.g. a wall
-    bump). It runs on the learner because it reads the registry; the env side only ends options
+    registry) plus the step's own penalty: the negative part of the env reward (e.g. a wall
+    bump). The positive part is the task's pay for a sub-goal, which the option's end bonus
+    replaces; it is not the event count (``ProgressReward`` pays nothing for a sub-goal
+    reached again, MiniGrid's own reward less than 1 at the goal), so it is not subtracted. It runs on the learner because it reads the registry; the env side only ends options
     (:class:`~torchrl_hrl.modules.OptionTermination`).
 
     Args:
@@ -144,6 +146,6 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
             ended=nxt.get(k.option_end).squeeze(-1),
             rewards=self.rewards,
         )
-        penalty = reward - (event > 0).to(reward.dtype)
+        penalty = reward.clamp(max=0.0)
         nxt.set(k.worker_reward, (bonus + penalty).unsqueeze(-1))
         return tensordict
