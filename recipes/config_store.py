@@ -21,6 +21,15 @@ GROUPS = {
         "kdt16": EnvConfig(size=16, region_size=4, num_envs=32),
         # a MiniGrid task (env.id=MiniGrid-DoorKey-16x16-v0, ...), one layout per run
         "minigrid": EnvConfig(name="minigrid", region_size=4, num_envs=16),
+        # any gymnasium env (env.id=module:Id, env.compression=module:function); the default is
+        # the package's own grid through gymnasium (README, "Your own environment")
+        "gym": EnvConfig(
+            name="gym",
+            id="torchrl_hrl/KeyDoorTreasure-8x8-v0",
+            compression="torchrl_hrl.envs:RegionCompression",
+            reward="native",
+            num_envs=16,
+        ),
     },
     "worker": {
         "separate": WorkerConfig(architecture="separate"),

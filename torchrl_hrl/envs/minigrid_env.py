@@ -20,8 +20,9 @@ from minigrid.core.actions import Actions
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 from minigrid.core.world_object import Door, Key, Wall
 from minigrid.minigrid_env import MiniGridEnv
-from torchrl.envs import EnvBase, GymWrapper
+from torchrl.envs import EnvBase
 
+from torchrl_hrl.envs.gym_batch import batched_gym_env
 from torchrl_hrl.envs.minigrid_doors import DoorState, door_state
 from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions
 
@@ -352,5 +353,4 @@ def make_minigrid_env(
         )
         for s in seeds
     ]
-    vector = gym.vector.SyncVectorEnv(makers, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-    return GymWrapper(vector, categorical_action_encoding=True, device=device)
+    return batched_gym_env(makers, device=device)

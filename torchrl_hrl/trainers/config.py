@@ -15,7 +15,7 @@ from torchrl_hrl.modules.workers import WorkerConfig
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
-ENV_NAMES = ("kdt", "minigrid")
+ENV_NAMES = ("kdt", "minigrid", "gym")
 REWARDS = ("progress", "native")
 DEVICE_TYPES = ("cpu", "cuda")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
@@ -37,13 +37,17 @@ def _check_finite(group: object, prefix: str) -> None:
 
 @dataclass
 class EnvConfig:
-    """The grids (Key-Door-Treasure, or a MiniGrid task) and their compression."""
+    """The grids (Key-Door-Treasure, a MiniGrid task, or any gymnasium env) and their
+    compression."""
 
     # "kdt": the package's Key-Door-Treasure grid; "minigrid": the MiniGrid task `id` through
-    # torchrl_hrl.envs.minigrid_env (its own grid size; "connected" needs layout=per_run; slip,
-    # interaction, fixed_start and bump_penalty are Key-Door-Treasure's and stay at defaults)
+    # torchrl_hrl.envs.minigrid_env (its own grid size; "connected" needs layout=per_run);
+    # "gym": the gymnasium env `id` ("module:Id" imports module first), whose Dict observation
+    # holds the compression's inputs and an integer `stage` (docs/ARCHITECTURE.md, "Your own
+    # environment"). slip, interaction, fixed_start and bump_penalty are Key-Door-Treasure's:
+    # with another env they stay at their defaults
     name: str = "kdt"
-    id: str = "MiniGrid-DoorKey-8x8-v0"  # the MiniGrid env id, read with name=minigrid
+    id: str = "MiniGrid-DoorKey-8x8-v0"  # the env id, read with name=minigrid and name=gym
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis); kdt only
     # side of a compression block; with "connected" on kdt it must divide size, otherwise a
     # ragged last row / column of blocks are regions of their own
@@ -51,7 +55,8 @@ class EnvConfig:
     # "tiles": the thesis's k x k blocks; "connected": each block cut into its connected parts
     # (torchrl_hrl.envs.ConnectedRegionCompression; on MiniGrid
     # minigrid_compression.connected_oriented_tiling), so a region never holds cells that cannot
-    # reach each other inside it
+    # reach each other inside it; with name=gym "module:function", a function of no arguments
+    # returning the env's torchrl_hrl.envs.StateCompression
     compression: str = "connected"
     num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
     slip: float = 0.2  # probability of a uniformly random executed action
@@ -60,13 +65,22 @@ class EnvConfig:
     layout: str = "per_run"  # "per_run" (drawn from the seed) or "per_episode"
     fixed_start: bool = False  # keep the start cell of the layout for every episode
     bump_penalty: float = 0.0  # reward subtracted for a blocked move
-    # minigrid: "progress" pays +1 per new sub-goal and at the goal (torchrl_hrl.envs.
-    # ProgressReward), as Key-Door-Treasure does; "native": MiniGrid's 1 - 0.9 * steps / max_steps
+    # "progress" pays +1 per new sub-goal and at the goal (torchrl_hrl.envs.ProgressReward; the
+    # env must observe `progress`), as Key-Door-Treasure does; "native": the env's own reward
+    # (MiniGrid's 1 - 0.9 * steps / max_steps at the goal); kdt is always "progress"
     reward: str = "progress"
 
     def __post_init__(self) -> None:
         _check_finite(self, "env")
         _check(self.name in ENV_NAMES, "env.name", f"must be one of {ENV_NAMES}", self.name)
+        if self.name == "gym":
+            _check(
+                ":" in self.compression,
+                "env.compression",
+                "must be 'module:function' with env.name=gym (a function returning the env's "
+                "StateCompression)",
+                self.compression,
+            )
         if self.name == "minigrid":
             _check(
                 self.compression == "tiles" or self.layout == "per_run",
@@ -75,12 +89,13 @@ class EnvConfig:
                 "the walls of the run's one layout)",
                 self.compression,
             )
+        if self.name != "kdt":
             defaults = EnvConfig()
             for key in ("slip", "interaction", "fixed_start", "bump_penalty"):
                 _check(
                     getattr(self, key) == getattr(defaults, key),
                     f"env.{key}",
-                    f"is a Key-Door-Treasure setting; with env.name=minigrid it must stay "
+                    f"is a Key-Door-Treasure setting; with env.name={self.name} it must stay "
                     f"{getattr(defaults, key)!r}",
                     getattr(self, key),
                 )
@@ -91,7 +106,7 @@ class EnvConfig:
             self.reward,
         )
         _check(
-            self.name == "minigrid" or self.reward == "progress",
+            self.name != "kdt" or self.reward == "progress",
             "env.reward",
             "must be 'progress' with env.name=kdt (its own reward already pays per sub-goal)",
             self.reward,
@@ -100,7 +115,7 @@ class EnvConfig:
         _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
             self.compression == "tiles"
-            or self.name == "minigrid"
+            or self.name != "kdt"
             or self.size % self.region_size == 0,
             "env.region_size",
             f"must divide env.size={self.size} with env.compression='connected' (allowed: "
@@ -108,7 +123,7 @@ class EnvConfig:
             self.region_size,
         )
         _check(
-            self.compression in COMPRESSIONS,
+            self.compression in COMPRESSIONS or self.name == "gym",
             "env.compression",
             f"must be one of {COMPRESSIONS}",
             self.compression,

@@ -17,7 +17,9 @@ class EpisodeLog:
     """Finished episodes in the order they ended (time step first, then grid index).
 
     ``task_reward`` counts the sub-goals reached: the final ``stage`` plus the goal (on
-    Key-Door-Treasure key, door, goal, at most 3), without any bump penalty. The log stops
+    Key-Door-Treasure key, door, goal, at most 3), without any bump penalty. ``optimal_steps``
+    is the env's yardstick, 0 where it observes none (a gymnasium env of the user's: its steps
+    ratio is then the steps themselves). The log stops
     growing at ``limit`` episodes: the rest of a batch is ignored, so a run records exactly
     ``limit`` episodes whatever the batch size.
     """
@@ -44,10 +46,13 @@ class EpisodeLog:
         terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
         # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
         task_reward = nxt.get(keys.STAGE)[b_index, t_index].long() + terminated.long()
+        optimal = nxt.get(keys.OPTIMAL_STEPS, None)
+        optimal = torch.zeros_like(done, dtype=torch.long) if optimal is None else optimal
         columns = {
             "task_reward": task_reward,
-            "steps": nxt.get(keys.ELAPSED_STEPS)[b_index, t_index],
-            "optimal_steps": nxt.get(keys.OPTIMAL_STEPS)[b_index, t_index],
+            # torchrl's StepCounter writes [B, T, 1]
+            "steps": nxt.get(keys.ELAPSED_STEPS).reshape(done.shape)[b_index, t_index],
+            "optimal_steps": optimal.reshape(done.shape)[b_index, t_index],
             "solved": terminated.long(),
         }
         columns = {k: v.tolist() for k, v in columns.items()}

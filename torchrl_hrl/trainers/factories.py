@@ -9,19 +9,22 @@ the registry, the Q-table and the worker networks as policy weights.
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
-from typing import Any
 from functools import partial
+from typing import Any
 
+import gymnasium as gym
 import torch
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.envs import Compose, EnvBase, InitTracker, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import A2CLoss
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
+from torchrl_hrl import keys
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import (
     ConnectedRegionCompression,
@@ -34,6 +37,7 @@ from torchrl_hrl.envs import (
     StageEvents,
 )
 from torchrl_hrl.envs.compression import StateCompression
+from torchrl_hrl.envs.gym_batch import batched_gym_env
 from torchrl_hrl.modules import (
     HierarchicalPolicy,
     OptionDiscovery,
@@ -65,6 +69,8 @@ class TaskShape:
 def task_shape(config: TrainConfig) -> TaskShape:
     """The stages and actions of ``config.env``'s task. (The MiniGrid modules are imported
     here and below only when used: ``minigrid`` adds a quarter second to every import.)"""
+    if config.env.name == "gym":
+        return _gym_task_shape(_make_gym_base(config, num_envs=1), config.env.id)
     if config.env.name == "minigrid":
         from torchrl_hrl.envs.minigrid_env import DEFAULT_MAX_DOORS, MINIGRID_ACTIONS
 
@@ -75,9 +81,63 @@ def task_shape(config: TrainConfig) -> TaskShape:
     return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
 
 
+def _gym_task_shape(base: EnvBase, env_id: str) -> TaskShape:
+    """Stages and actions of a gymnasium env, read off its specs: ``stage`` and the action
+    must be discrete."""
+    specs = {"stage": base.observation_spec.get("stage", None), "action": base.action_spec}
+    counts = {}
+    for name, spec in specs.items():
+        if spec is None:
+            raise ValueError(
+                f"env.id={env_id}: its observation has no 'stage' key (it has "
+                f"{sorted(base.observation_spec.keys())}); observe the task stage as an integer "
+                "(0 when the task has no sub-goals)"
+            )
+        counts[name] = getattr(getattr(spec, "space", None), "n", None)
+        if not isinstance(counts[name], int):
+            raise ValueError(f"env.id={env_id}: its {name} space must be Discrete, got {spec}")
+    return TaskShape(num_stages=counts["stage"], num_actions=counts["action"])
+
+
+def _gym_compression(config: TrainConfig) -> StateCompression:
+    """``env.compression`` "module:function" of a gym run, called."""
+    module_name, _, function_name = config.env.compression.partition(":")
+    try:
+        function = getattr(importlib.import_module(module_name), function_name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(
+            f"env.compression={config.env.compression}: cannot import it ({error})"
+        ) from None
+    compression = function()
+    if not isinstance(compression, StateCompression):
+        raise ValueError(
+            f"env.compression={config.env.compression} returned {type(compression).__name__}, "
+            "not a torchrl_hrl.envs.StateCompression"
+        )
+    return compression
+
+
+def _make_gym_base(config: TrainConfig, num_envs: int) -> EnvBase:
+    """``num_envs`` of the gymnasium env ``config.env.id``, seeded from the run's seed."""
+    module_name, _, env_name = config.env.id.rpartition(":")
+    try:  # what gym.make("module:Id") does, with one-line errors
+        if module_name:
+            importlib.import_module(module_name)
+        gym.spec(env_name)
+    except (ImportError, gym.error.Error) as error:
+        raise ValueError(f"env.id={config.env.id}: {error}") from None
+    base = batched_gym_env(
+        [partial(gym.make, config.env.id)] * num_envs, device=config.device
+    )
+    base.set_seed(config.seed)
+    return base
+
+
 def make_compression(config: TrainConfig) -> StateCompression:
     """The compression of ``config.env`` (stateless; the connected one reads the env's walls;
-    MiniGrid's tiling also gives the worker the agent's facing)."""
+    MiniGrid's tiling also gives the worker the agent's facing; a gym run's is the user's)."""
+    if config.env.name == "gym":
+        return _gym_compression(config)
     if config.env.name == "minigrid":
         from torchrl_hrl.envs import minigrid_compression, minigrid_env
 
@@ -115,6 +175,37 @@ def _make_minigrid_base(config: TrainConfig, num_envs: int):
     )
 
 
+def _with_task_transforms(
+    config: TrainConfig, base: EnvBase, num_stages: int, stream: int
+) -> TransformedEnv:
+    """A MiniGrid or gymnasium ``base`` under the method's transforms: compression, task events
+    from the stage, the progress reward (``env.reward="progress"``), a step counter where the
+    env has none (it also truncates at ``env.max_steps``), then the option machinery."""
+    env_cfg, manager_cfg = config.env, config.manager
+    observed = set(base.observation_spec.keys())
+    events = StageEvents(num_stages)
+    transforms = Compose(make_compression(config), events)
+    if env_cfg.reward == "progress":
+        if keys.PROGRESS not in observed:
+            raise ValueError(
+                f"env.reward=progress: env.id={env_cfg.id} does not observe {keys.PROGRESS!r} "
+                "(the highest stage of the episode); set env.reward=native"
+            )
+        transforms.append(ProgressReward(events.goal_event))
+    if keys.ELAPSED_STEPS not in observed:
+        transforms.append(
+            StepCounter(max_steps=env_cfg.max_steps, step_count_key=keys.ELAPSED_STEPS)
+        )
+    transforms.append(InitTracker())
+    transforms.append(option_state_primer(batch_size=base.batch_size))
+    transforms.append(
+        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma)
+    )
+    if config.collector.kind == "multiasync":
+        transforms.append(EnvRowIndex(first_row=stream * base.batch_size[0]))
+    return TransformedEnv(base, transforms)
+
+
 def make_env(
     config: TrainConfig,
     *,
@@ -138,19 +229,12 @@ def make_env(
         torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
     if env_cfg.name == "minigrid":
         # MiniGrid's per-run layout fixes the start too, so every stream is the same grid
-        events = StageEvents(task_shape(config).num_stages)
-        rewards = [ProgressReward(events.goal_event)] if env_cfg.reward == "progress" else []
-        transforms = Compose(
-            make_compression(config),
-            events,
-            *rewards,
-            InitTracker(),
-            option_state_primer(batch_size=(num_envs,)),
-            OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
-        )
-        if config.collector.kind == "multiasync":
-            transforms.append(EnvRowIndex(first_row=stream * num_envs))
-        return TransformedEnv(_make_minigrid_base(config, num_envs), transforms)
+        base = _make_minigrid_base(config, num_envs)
+        return _with_task_transforms(config, base, task_shape(config).num_stages, stream)
+    if env_cfg.name == "gym":
+        base = _make_gym_base(config, num_envs)
+        num_stages = _gym_task_shape(base, env_cfg.id).num_stages
+        return _with_task_transforms(config, base, num_stages, stream)
     base_env = KeyDoorTreasureEnv(
         size=env_cfg.size,
         batch_size=(num_envs,),

@@ -18,7 +18,7 @@ import torch
 
 from torchrl_hrl.envs.compression import StateCompression
 from torchrl_hrl.trainers.config import TrainConfig
-from torchrl_hrl.trainers.factories import make_compression, task_shape
+from torchrl_hrl.trainers.factories import make_compression, make_env, task_shape
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
 
 #: Resident memory of the Python process with torch and torchrl loaded, before any run state.
@@ -92,6 +92,8 @@ def check_machine(config: TrainConfig) -> None:
             f"logger.backend={config.logger.backend!r} needs the {package!r} package, which is "
             f"not installed (pip install {package}, or logger.backend=csv or none)"
         )
+    if config.env.name == "gym":  # a user's env: its keys and spaces, before anything is written
+        make_env(config, num_envs=1).close()
     compression = make_compression(config)
     num_regions = compression.num_regions
     capacity = config.manager.option_capacity(num_regions, task_shape(config).num_stages)
