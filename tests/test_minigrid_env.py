@@ -368,3 +368,22 @@ def test_progress_is_the_episodes_highest_stage():
     assert (picked["stage"], picked["progress"]) == (1, 1)
     assert (dropped["stage"], dropped["progress"]) == (0, 1)
     assert env.reset()[0]["progress"] == 0
+
+
+def test_an_action_subset_renumbers_minigrids_actions():
+    from torchrl_hrl.envs.minigrid_env import MiniGridActionSubset
+    from torchrl_hrl.trainers.config import MINIGRID_ACTION_NAMES
+
+    assert MINIGRID_ACTION_NAMES == tuple(action.name for action in Actions)
+    subset = ["left", "right", "forward", "pickup", "toggle"]
+    env = make_minigrid_gym(DOORKEY_8, seed=2, actions=subset)
+    assert isinstance(env, MiniGridActionSubset) and env.action_space.n == 5
+    assert env.action(4) is Actions.toggle and env.action(3) is Actions.pickup
+    obs, _ = env.reset()
+    turned = env.step(1)[0]  # "right": the facing turns clockwise
+    assert turned["direction"] == (obs["direction"] + 1) % 4
+    batched = make_minigrid_env(DOORKEY_8, num_envs=2, seed=0, actions=subset)
+    assert batched.action_spec.space.n == 5
+    for bad in (["jump"], [], ["left", "left"]):
+        with pytest.raises(ValueError, match="distinct MiniGrid action names"):
+            make_minigrid_gym(DOORKEY_8, seed=2, actions=bad)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
-from torchrl_hrl.trainers.factories import make_agent, make_compression, task_shape
+from torchrl_hrl.trainers.factories import make_agent, make_compression, make_env, task_shape
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -37,6 +37,8 @@ def minigrid_config(**overrides) -> TrainConfig:
         ),
         ({"name": "kdt", "reward": "native"}, "env.reward must be 'progress' with env.name=kdt"),
         ({"name": "minigrid", "reward": "sparse"}, "env.reward must be one of"),
+        ({"name": "minigrid", "actions": ["left", "jump"]}, "env.actions must be distinct names"),
+        ({"name": "kdt", "actions": ["left"]}, "env.actions is a MiniGrid setting"),
         ({"name": "minigrid", "compression": "tiles", "slip": 0.3}, "env.slip is a Key-Door"),
     ],
 )
@@ -52,6 +54,11 @@ def test_the_learner_is_sized_by_the_minigrid_task():
     assert compression.cells_per_region == 16 * 4  # cell in the block x facing
     shape = task_shape(config)
     assert shape.num_actions == 7
+    subset = minigrid_config()
+    subset.env.actions = ["left", "right", "forward", "pickup", "toggle"]
+    assert task_shape(subset).num_actions == 5
+    td = make_agent(subset).policy(make_env(subset).reset())
+    assert td["logits"].shape[-1] == 5 and int(td["action"].max()) < 5
     agent = make_agent(config)
     assert agent.registry.num_stages == shape.num_stages
     assert agent.manager.q_table.shape[:2] == (shape.num_stages, 4)

@@ -7,6 +7,7 @@ egocentric 7x7 image. :func:`make_minigrid_env` batches such grids into one Torc
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import Enum
 from functools import partial
 from typing import Any
@@ -33,6 +34,7 @@ __all__ = [
     "DoorState",
     "Layout",
     "LayoutSeeding",
+    "MiniGridActionSubset",
     "MiniGridStateObservation",
     "door_state",
     "layout_seeds",
@@ -274,6 +276,36 @@ def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
     return {"direction": env.agent_dir, "mission": env.mission}
 
 
+class MiniGridActionSubset(gym.ActionWrapper):
+    """Only some of MiniGrid's actions, renumbered ``0 .. len(actions) - 1`` in the given order.
+
+    MiniGrid gives every task all seven actions. Some never help a task and one can undo its
+    progress: ``drop`` puts DoorKey's key down wherever the agent stands, and an option's
+    worker, which sees its cell and facing but not the key, cannot find it again. A subset such
+    as ``("left", "right", "forward", "pickup", "toggle")`` removes that (an env setting, so a
+    flat agent on the same stack gets the same actions).
+
+    Args:
+        env: a MiniGrid env, possibly wrapped.
+        actions: names of :class:`minigrid.core.actions.Actions` members, each at most once.
+    """
+
+    def __init__(self, env: gym.Env, actions: Sequence[str]) -> None:
+        super().__init__(env)
+        names = [action.name for action in Actions]
+        unknown = [name for name in actions if name not in names]
+        if unknown or not actions or len(set(actions)) != len(actions):
+            raise ValueError(
+                f"actions must be distinct MiniGrid action names out of {names}, got "
+                f"{list(actions)}"
+            )
+        self.actions = [Actions[name] for name in actions]
+        self.action_space = spaces.Discrete(len(self.actions))
+
+    def action(self, action: Any) -> Actions:
+        return self.actions[int(action)]
+
+
 def make_minigrid_gym(
     env_id: str,
     *,
@@ -282,18 +314,21 @@ def make_minigrid_gym(
     max_doors: int = DEFAULT_MAX_DOORS,
     drop_image: bool = True,
     yardstick: bool = True,
+    actions: Sequence[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
     """One MiniGrid grid with state observations and the given layout protocol.
 
-    ``env_kwargs`` go to ``gym.make`` (``max_steps``, for instance). The env checker is off: it
-    would compare the image-less MiniGrid observation with MiniGrid's own space.
+    ``actions`` keeps only those MiniGrid actions (:class:`MiniGridActionSubset`; ``None``: all
+    seven). ``env_kwargs`` go to ``gym.make`` (``max_steps``, for instance). The env checker is
+    off: it would compare the image-less MiniGrid observation with MiniGrid's own space.
     """
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
     env = LayoutSeeding(env, layout=layout, seed=seed)
-    return MiniGridStateObservation(
+    env = MiniGridStateObservation(
         env, max_doors=max_doors, drop_image=drop_image, yardstick=yardstick
     )
+    return env if actions is None else MiniGridActionSubset(env, actions)
 
 
 def make_minigrid_env(
@@ -306,6 +341,7 @@ def make_minigrid_env(
     device: torch.device | str = "cpu",
     max_doors: int = DEFAULT_MAX_DOORS,
     yardstick: bool = True,
+    actions: Sequence[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> EnvBase:
     """``num_envs`` MiniGrid grids as one batched TorchRL env, in this process.
@@ -349,6 +385,7 @@ def make_minigrid_env(
             layout=layout,
             max_doors=max_doors,
             yardstick=yardstick,
+            actions=actions,
             env_kwargs=env_kwargs,
         )
         for s in seeds

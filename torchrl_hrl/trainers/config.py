@@ -17,6 +17,9 @@ COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 COMPRESSIONS = ("tiles", "connected")
 ENV_NAMES = ("kdt", "minigrid", "gym")
 REWARDS = ("progress", "native")
+# MiniGrid's Actions by name, in its order (tests check them against minigrid; not imported here:
+# minigrid costs a quarter second to import)
+MINIGRID_ACTION_NAMES = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
 DEVICE_TYPES = ("cpu", "cuda")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
@@ -69,6 +72,9 @@ class EnvConfig:
     # env must observe `progress`), as Key-Door-Treasure does; "native": the env's own reward
     # (MiniGrid's 1 - 0.9 * steps / max_steps at the goal); kdt is always "progress"
     reward: str = "progress"
+    # minigrid: the actions the agent may take, by name (torchrl_hrl.envs.minigrid_env.
+    # MiniGridActionSubset); empty: all seven of MINIGRID_ACTION_NAMES
+    actions: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         _check_finite(self, "env")
@@ -81,6 +87,19 @@ class EnvConfig:
                 "StateCompression)",
                 self.compression,
             )
+        _check(
+            self.name == "minigrid" or not self.actions,
+            "env.actions",
+            "is a MiniGrid setting; with another env it must stay []",
+            self.actions,
+        )
+        _check(
+            all(a in MINIGRID_ACTION_NAMES for a in self.actions)
+            and len(set(self.actions)) == len(self.actions),
+            "env.actions",
+            f"must be distinct names out of {MINIGRID_ACTION_NAMES}",
+            self.actions,
+        )
         if self.name == "minigrid":
             _check(
                 self.compression == "tiles" or self.layout == "per_run",

@@ -76,7 +76,10 @@ def task_shape(config: TrainConfig) -> TaskShape:
 
         # the stage counts doors opened, their keys and a useful key in hand: at most
         # 2 * max_doors
-        return TaskShape(num_stages=2 * DEFAULT_MAX_DOORS + 1, num_actions=MINIGRID_ACTIONS)
+        return TaskShape(
+            num_stages=2 * DEFAULT_MAX_DOORS + 1,
+            num_actions=len(config.env.actions) or MINIGRID_ACTIONS,
+        )
     rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
     return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
 
@@ -171,6 +174,7 @@ def _make_minigrid_base(config: TrainConfig, num_envs: int):
         seed=config.seed,
         layout=config.env.layout,
         device=config.device,
+        actions=list(config.env.actions) or None,
         env_kwargs=_minigrid_kwargs(config),
     )
 
