@@ -17,6 +17,7 @@ collector batches to flat transitions, and the prioritised buffer stays a plain
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -73,6 +74,10 @@ class OptionSegmentRelabeler(SetKeysMixin):
             unfinished segment is at most this long. Defaults to ``6``.
         gamma (float): the worker discount. Defaults to ``0.99``.
         rewards (OptionRewards): the end bonuses, as given to ``OptionTermination``.
+        worker_keys (sequence of NestedKey): the keys the workers read (``workers.actor.in_keys``),
+            also stored at the root and in ``"next"``, so that replayed transitions feed
+            workers that read other observations than ``local_cell`` (an ``mlp`` encoder's
+            ``input_keys``). Defaults to none beyond :attr:`stored_keys`' own.
 
     Examples:
         >>> import torch
@@ -107,8 +112,9 @@ class OptionSegmentRelabeler(SetKeysMixin):
         Stored from the root: ``local_cell``, ``option``, ``action``, ``region``, ``stage``,
         ``option_start_region``, ``option_start_stage``, ``option_steps``; from ``"next"``:
         ``local_cell``, ``option``, ``option_steps``, ``region``, ``stage``, ``event``,
-        ``worker_reward``, ``option_end``, ``option_terminated``. Written: ``sil_return`` and
-        ``relabeled``. Read when present: ``env_row``.
+        ``worker_reward``, ``option_end``, ``option_terminated``; from both, the constructor's
+        ``worker_keys`` (not renamed here). Written: ``sil_return`` and ``relabeled``. Read when
+        present: ``env_row``.
         """
 
         local_cell: NestedKey = keys.LOCAL_CELL
@@ -134,6 +140,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         max_option_steps: int = 6,
         gamma: float = 0.99,
         rewards: OptionRewards = DEFAULT_OPTION_REWARDS,
+        worker_keys: Sequence[NestedKey] = (),
     ) -> None:
         if max_option_steps < 1:
             raise ValueError(f"max_option_steps must be >= 1, got {max_option_steps}.")
@@ -143,6 +150,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         self.max_option_steps = max_option_steps
         self.gamma = gamma
         self.rewards = rewards
+        self.worker_keys = tuple(worker_keys)
         self._carry: TensorDictBase | None = None
         self._carry_valid: Tensor | None = None
         self.dropped_steps = 0
@@ -155,6 +163,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         root += (k.option_start_region, k.option_start_stage, k.option_steps)
         nxt = (k.local_cell, k.option, k.option_steps, k.region, k.stage, k.event)
         nxt += (k.worker_reward, k.option_end, k.option_terminated)
+        root, nxt = (tuple(dict.fromkeys((*part, *self.worker_keys))) for part in (root, nxt))
         return (*root, *(("next", key) for key in nxt))
 
     def reset(self) -> None:

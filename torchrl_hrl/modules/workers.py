@@ -6,19 +6,22 @@ indexed by option id; the trunk by option id (``separate``), by the option's sta
 (``multihead``, ``trunk_sharing="region"``) or by nothing (``multihead``, ``"global"``).
 Policy and value are separate networks, each with its own trunk, as in the thesis's §3.3 count.
 
-The input is one-hot (the local cell, optionally with the task stage), so an option's network is
-a function of a few dozen input values. A large batch (a replay sample, an A2C batch) is
-therefore evaluated as a table: each option once on every input value, by batched matrix
-products, then one gather of the batch's rows. The table spans the registered options past the
-exploration ones (ids ``num_regions .. n-1``, views of the weights; exploration rows are zeros)
-or, when that is too many, the batch's distinct options; a
-small batch (one collector step) is evaluated row by row. All ways give the same outputs and
-gradients.
+Two encoders feed the trunk (``WorkerConfig.encoder``). ``"one_hot"`` reads the local cell,
+optionally with the task stage, as one-hot positions, so an option's network is a function of a
+few dozen input values. A large batch (a replay sample, an A2C batch) is then evaluated as a
+table: each option once on every input value, by batched matrix products, then one gather of the
+batch's rows. The table spans the registered options past the exploration ones (ids
+``num_regions .. n-1``, views of the weights; exploration rows are zeros) or, when that is too
+many, the batch's distinct options; a small batch (one collector step) is evaluated row by row.
+All ways give the same outputs and gradients. ``"mlp"`` reads any observation keys
+(``WorkerConfig.input_keys``) as one dense float vector; its inputs take too many values for a
+table, so every batch goes row by row.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -34,6 +37,7 @@ from torchrl_hrl.modules.registry import EXPLORATION, OptionRegistry
 ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
 TABLE_EVALUATIONS = ("auto", "registered", "distinct", "rows")
+ENCODERS = ("one_hot", "mlp")
 
 
 @dataclass
@@ -49,13 +53,22 @@ class WorkerConfig:
             layer adds a hidden layer of width ``hidden`` to every head.
         trunk_sharing (str): ``"region"`` (one trunk per start region) or ``"global"`` (one
             trunk); only read by ``multihead``.
-        use_stage (bool): append the one-hot task stage to the one-hot local cell input.
+        use_stage (bool): append the one-hot task stage to the one-hot local cell input
+            (``one_hot`` only; with ``mlp`` list ``stage`` in ``input_keys``).
         table_evaluation (str): ``"auto"`` evaluates a batch of at least twice as many rows as
             input values as a table over the registered options when that table has no more
             rows than the batch, else over the batch's distinct options when that one has no
             more rows than the batch; other batches row by row;
             ``"registered"``, ``"distinct"`` and ``"rows"`` force one way (under ``vmap`` every
-            way is row by row). Speed only: every way computes the same function.
+            way is row by row). Speed only: every way computes the same function. The ``mlp``
+            encoder has no table: ``"auto"`` or ``"rows"``, both row by row.
+        encoder (str): ``"one_hot"`` reads ``local_cell`` (and ``stage`` with ``use_stage``) as
+            one-hot positions; ``"mlp"`` reads the tensors at ``input_keys``, each cast to
+            float32 and flattened over its event dims (a ``[*B]`` key is one feature, a
+            ``[*B, 2]`` one two), concatenated in order: an env's own observations, without a
+            compression's ``local_cell``.
+        input_keys (list[str]): the observation keys the ``mlp`` encoder reads, e.g.
+            ``["position", "stage"]``; empty with ``one_hot``.
     """
 
     architecture: str = "separate"
@@ -65,6 +78,8 @@ class WorkerConfig:
     trunk_sharing: str = "region"
     use_stage: bool = False
     table_evaluation: str = "auto"
+    encoder: str = "one_hot"
+    input_keys: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
@@ -83,13 +98,42 @@ class WorkerConfig:
         for name in ("hidden", "trunk_layers", "head_layers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"worker.{name} must be >= 1, got {getattr(self, name)}.")
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"worker.encoder must be one of {ENCODERS}, got {self.encoder!r}.")
+        if self.encoder == "one_hot" and self.input_keys:
+            raise ValueError(
+                "worker.input_keys must be empty with worker.encoder='one_hot' (it reads "
+                f"local_cell), got {self.input_keys!r}."
+            )
+        if self.encoder == "mlp":
+            if not self.input_keys:
+                raise ValueError(
+                    "worker.input_keys must list the observation keys that worker.encoder='mlp' "
+                    "reads, got []."
+                )
+            if self.use_stage:
+                raise ValueError(
+                    "worker.use_stage is for worker.encoder='one_hot'; with 'mlp' list 'stage' in "
+                    "worker.input_keys instead."
+                )
+            if self.table_evaluation not in ("auto", "rows"):
+                raise ValueError(
+                    "worker.table_evaluation must be 'auto' or 'rows' with worker.encoder='mlp' "
+                    f"(a dense input has no table), got {self.table_evaluation!r}."
+                )
 
 
 class OptionNetwork(nn.Module):
-    """Maps ``(local_cell, option[, stage])`` to ``out_features`` outputs of that option.
+    """Maps an option's inputs to ``out_features`` outputs of that option.
 
-    Inputs of any batch shape ``[*B]``; the output is ``[*B, out_features]``. Exploration options
-    output zeros (uniform logits) and pass no gradient.
+    The inputs are the tensors at the workers' ``in_keys``, in that order: ``(local_cell,
+    option[, stage])`` with the ``one_hot`` encoder, ``(option, *input_keys)`` with ``mlp``; of
+    any batch shape ``[*B]`` (an ``mlp`` input ``[*B, *event]``). The output is
+    ``[*B, out_features]``. Exploration options output zeros (uniform logits) and pass no
+    gradient.
+
+    ``num_cells`` sizes the one-hot input and ``in_features`` (the width of the concatenated
+    ``input_keys``) the dense one; each is read by its encoder only.
     """
 
     def __init__(
@@ -97,24 +141,24 @@ class OptionNetwork(nn.Module):
         registry: OptionRegistry,
         config: WorkerConfig,
         *,
-        num_cells: int,
         out_features: int,
+        num_cells: int | None = None,
+        in_features: int | None = None,
     ) -> None:
         super().__init__()
         self.registry = registry
         self.config = config
-        self.num_cells = num_cells
-        num_stages = self.num_stages = registry.num_stages
-        in_features = num_cells + (num_stages if config.use_stage else 0)
-        self.num_inputs = num_cells * (num_stages if config.use_stage else 1)
-        # With the stage, every input value as the positions of its ones, [cell, num_cells +
-        # stage], numbered cell * num_stages + stage; without it the one-hot cells in order.
-        positions = None
-        if config.use_stage:
-            cells = torch.arange(num_cells).repeat_interleave(num_stages).unsqueeze(-1)
-            stages = num_cells + torch.arange(num_stages).repeat(num_cells).unsqueeze(-1)
-            positions = torch.cat([cells, stages], -1)
-        self.register_buffer("input_positions", positions, persistent=False)
+        one_hot = config.encoder == "one_hot"
+        if one_hot:
+            if num_cells is None:
+                raise ValueError("num_cells is required with worker.encoder='one_hot'.")
+            in_features = self._one_hot_inputs(num_cells)
+        elif in_features is None:
+            raise ValueError(
+                "in_features (the features of worker.input_keys) is required with "
+                "worker.encoder='mlp'."
+            )
+        self.in_features = in_features
         trunk_count = {
             "separate": registry.capacity,
             "region": registry.num_regions,
@@ -124,13 +168,28 @@ class OptionNetwork(nn.Module):
             count=trunk_count,
             sizes=[in_features] + [config.hidden] * config.trunk_layers,
             activate_output=True,
-            multi_hot_input=True,
+            multi_hot_input=one_hot,
         )
         self.head = StackedMLP(
             count=registry.capacity,
             sizes=[config.hidden] * config.head_layers + [out_features],
             activate_output=False,
         )
+
+    def _one_hot_inputs(self, num_cells: int) -> int:
+        """Sets up the table of the one-hot input values; returns the input's width."""
+        self.num_cells = num_cells
+        num_stages = self.num_stages = self.registry.num_stages
+        self.num_inputs = num_cells * (num_stages if self.config.use_stage else 1)
+        # With the stage, every input value as the positions of its ones, [cell, num_cells +
+        # stage], numbered cell * num_stages + stage; without it the one-hot cells in order.
+        positions = None
+        if self.config.use_stage:
+            cells = torch.arange(num_cells).repeat_interleave(num_stages).unsqueeze(-1)
+            stages = num_cells + torch.arange(num_stages).repeat(num_cells).unsqueeze(-1)
+            positions = torch.cat([cells, stages], -1)
+        self.register_buffer("input_positions", positions, persistent=False)
+        return num_cells + (num_stages if self.config.use_stage else 0)
 
     @property
     def _trunk_index_source(self) -> str:
@@ -186,7 +245,41 @@ class OptionNetwork(nn.Module):
             return trunks.index_select(0, starts)
         return trunks.expand(starts.numel(), -1, -1)
 
-    def forward(self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None) -> Tensor:
+    def forward(self, *inputs: Tensor) -> Tensor:
+        """Each row's outputs under its own option (``inputs`` as in the class docstring)."""
+        if self.config.encoder == "mlp":
+            option, *features = inputs
+            return self._forward_dense(option, features)
+        return self._forward_one_hot(*inputs)
+
+    def _rows(self, x: Tensor, option: Tensor) -> Tensor:
+        """Row ``n`` of ``x`` (one-hot positions or dense features) through the trunk and head
+        of option ``option[n]``; exploration rows are zeros."""
+        out = self.head(self.trunk(x, self._trunk_index(option)), option)
+        return out.masked_fill(self._is_exploration(option).unsqueeze(-1), 0.0)
+
+    def _forward_dense(self, option: Tensor, features: list[Tensor]) -> Tensor:
+        rows = option.numel()
+        # each key's event dims flattened (a [*B] key is one feature); explicit sizes, as
+        # reshape(rows, -1) is ambiguous for an empty batch
+        x = torch.cat(
+            [
+                feature.to(torch.float32).reshape(rows, math.prod(feature.shape[option.ndim :]))
+                for feature in features
+            ],
+            -1,
+        )
+        if x.shape[-1] != self.in_features:
+            raise ValueError(
+                f"worker.input_keys {self.config.input_keys} hold {x.shape[-1]} features, the "
+                f"network was built for in_features={self.in_features}."
+            )
+        out = self._rows(x, option.reshape(-1))
+        return out.reshape(*option.shape, out.shape[-1])
+
+    def _forward_one_hot(
+        self, local_cell: Tensor, option: Tensor, stage: Tensor | None = None
+    ) -> Tensor:
         batch_shape = option.shape
         option, local_cell = option.reshape(-1), local_cell.reshape(-1)
         table = self._table(option)
@@ -194,8 +287,7 @@ class OptionNetwork(nn.Module):
             hot = local_cell.unsqueeze(-1)
             if self.config.use_stage:
                 hot = torch.cat([hot, self.num_cells + stage.reshape(-1, 1)], -1)
-            out = self.head(self.trunk(hot, self._trunk_index(option)), option)
-            out = out.masked_fill(self._is_exploration(option).unsqueeze(-1), 0.0)
+            out = self._rows(hot, option)
         else:
             options, inverse = table
             values = self.head.forward_blocks(self._table_hidden(options), options)
@@ -258,9 +350,13 @@ class OptionWorkers(SetKeysMixin, nn.Module):
     :attr:`actor` is a :class:`~torchrl.modules.ProbabilisticActor` (categorical over
     ``num_actions``) writing ``action`` and ``action_log_prob``; :attr:`value` a
     :class:`~torchrl.modules.ValueOperator` writing ``state_value``. Both read ``local_cell``,
-    ``option`` (and ``stage`` when ``config.use_stage``), so TorchRL losses train them unchanged.
-    ``set_keys`` renames any of these keys; build the losses after it (it rebuilds the two
-    wrappers around the same networks).
+    ``option`` (and ``stage`` when ``config.use_stage``) with the ``one_hot`` encoder, and
+    ``option`` and ``config.input_keys`` with ``mlp``, so TorchRL losses train them unchanged.
+    ``set_keys`` renames any of these keys (``input_keys`` are named in the config); build the
+    losses after it (it rebuilds the two wrappers around the same networks).
+
+    ``num_cells`` (the ``local_cell`` values) sizes the ``one_hot`` input, ``in_features`` (the
+    features of ``input_keys`` together) the ``mlp`` one; the other encoder ignores it.
 
     Examples:
         >>> import torch
@@ -302,20 +398,30 @@ class OptionWorkers(SetKeysMixin, nn.Module):
         registry: OptionRegistry,
         config: WorkerConfig,
         *,
-        num_cells: int,
         num_actions: int,
+        num_cells: int | None = None,
+        in_features: int | None = None,
     ) -> None:
         super().__init__()
         self.config = config
 
         def network(out_features: int) -> OptionNetwork:
-            return OptionNetwork(registry, config, num_cells=num_cells, out_features=out_features)
+            return OptionNetwork(
+                registry,
+                config,
+                out_features=out_features,
+                num_cells=num_cells,
+                in_features=in_features,
+            )
 
         self._wrap(network(num_actions), network(1))
 
     def _wrap(self, policy_network: OptionNetwork, value_network: OptionNetwork) -> None:
-        k = self.tensor_keys
-        in_keys = [k.local_cell, k.option] + ([k.stage] if self.config.use_stage else [])
+        k, config = self.tensor_keys, self.config
+        if config.encoder == "mlp":
+            in_keys = [k.option, *config.input_keys]
+        else:
+            in_keys = [k.local_cell, k.option] + ([k.stage] if config.use_stage else [])
         self.actor = ProbabilisticActor(
             _OptionModule(policy_network, in_keys=in_keys, out_keys=[k.logits]),
             in_keys=[k.logits],
