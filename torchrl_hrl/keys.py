@@ -29,7 +29,7 @@ IS_INIT = "is_init"  # torchrl's InitTracker
 
 # --- written by the compression -------------------------------------------------------------
 REGION = "region"  # int64 [*B] abstract state
-LOCAL_CELL = "local_cell"  # int64 [*B] the worker's input: the cell inside the region
+LOCAL_CELL = "local_cell"  # int64 [*B] the cell inside the region (the one-hot workers' input)
 
 # --- the option state a policy carries (declared by option_state_primer) ---------------------
 OPTION = "option"  # int64 [*B] id of the running option

@@ -45,7 +45,8 @@ class HierarchicalPolicy(TensorDictSequential):
 
     Args:
         manager (TabularManager): chooses ``option`` where the previous one ended.
-        actor (ProbabilisticActor): the worker policy, reading ``local_cell`` and ``option``.
+        actor (ProbabilisticActor): the worker policy, reading its input keys (``local_cell`` by
+            default) and ``option``.
 
     Examples:
         >>> import torch

@@ -18,7 +18,12 @@ import torch
 
 from torchrl_hrl.envs.compression import StateCompression
 from torchrl_hrl.trainers.config import TrainConfig
-from torchrl_hrl.trainers.factories import make_compression, make_env, task_shape
+from torchrl_hrl.trainers.factories import (
+    make_compression,
+    make_env,
+    task_shape,
+    worker_in_features,
+)
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
 
 #: Resident memory of the Python process with torch and torchrl loaded, before any run state.
@@ -48,16 +53,18 @@ def estimate_memory(config: TrainConfig, compression: StateCompression) -> Memor
     """Bytes of what grows with the grid: the tables are regions x capacity, and the capacity
     grows with the regions, so a grid twice as wide needs about sixteen times as much."""
     num_regions, cells = compression.num_regions, compression.cells_per_region
-    stages = task_shape(config).num_stages
+    task = task_shape(config)
+    stages, actions = task.num_stages, task.num_actions
     capacity = config.manager.option_capacity(num_regions, stages)
     worker = config.worker
-    inputs = cells + (stages if worker.use_stage else 0)
+    # the one-hot input's width, or the mlp encoder's features
+    inputs = worker_in_features(config) or cells + (stages if worker.use_stage else 0)
     hidden = worker.hidden
     trunk = inputs * hidden + hidden + (worker.trunk_layers - 1) * (hidden * hidden + hidden)
     head_hidden = (worker.head_layers - 1) * (hidden * hidden + hidden)
-    # a policy head over at most 6 actions and a value head; the separate architecture's count,
-    # an upper bound of the multi-head one (which shares the trunk)
-    per_option = 2 * (trunk + head_hidden) + hidden * 6 + 6 + hidden + 1
+    # a policy head over the actions and a value head; the separate architecture's count, an
+    # upper bound of the multi-head one (which shares the trunk)
+    per_option = 2 * (trunk + head_hidden) + hidden * actions + actions + hidden + 1
     return MemoryEstimate(
         q_table=4 * stages * num_regions * capacity,
         option_tables=stages * num_regions * capacity + 8 * num_regions * num_regions,
