@@ -8,7 +8,8 @@ them (a Hydra sweep). Runs are grouped by task (the Key-Door-Treasure grid size,
 MiniGrid env id) and worker architecture; per group the per-episode task reward and steps are
 averaged over seeds (shaded: min to max over seeds), smoothed with a trailing mean, and the
 optimal steps are drawn for reference. Writes reward_<task>.png, steps_<task>.png (<task>:
-<N>x<N>, or the MiniGrid id) and results.md (per-run table, wall-time table).
+<N>x<N>, or the MiniGrid id and the size of an action subset) and results.md (per-run table,
+wall-time table).
 """
 
 from __future__ import annotations
@@ -51,19 +52,24 @@ RUN_FILES = ("summary.json", "episodes.csv")
 
 
 class Task(tuple):
-    """``(is_minigrid, size, name)`` of a run's env: sorts Key-Door-Treasure grids by size,
-    then MiniGrid ids."""
+    """``(is_minigrid, size, id, actions)`` of a run's env: sorts Key-Door-Treasure grids by
+    size, then MiniGrid ids; a MiniGrid action subset (``env.actions``) is a task of its own."""
 
     @classmethod
     def of(cls, env: dict) -> Task:
         if env.get("name", "kdt") == "minigrid":
-            return cls((True, 0, env["id"]))
-        return cls((False, env["size"], f"{env['size']}x{env['size']}"))
+            return cls((True, 0, env["id"], len(env.get("actions") or [])))
+        return cls((False, env["size"], f"{env['size']}x{env['size']}", 0))
 
     @property
     def name(self) -> str:
-        """The grid column of the tables and the file stem of the figures."""
-        return self[2]
+        """The grid column of the tables."""
+        return self[2] + (f" ({self[3]} actions)" if self[3] else "")
+
+    @property
+    def stem(self) -> str:
+        """The file stem of the figures."""
+        return self[2] + (f"-{self[3]}actions" if self[3] else "")
 
     @property
     def title(self) -> str:
@@ -225,7 +231,7 @@ def plot_metric(groups, task: Task, metric: str, label: str, window: int, out: P
         ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    path = out / f"{'reward' if metric == 'task_reward' else 'steps'}_{task.name}.png"
+    path = out / f"{'reward' if metric == 'task_reward' else 'steps'}_{task.stem}.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

@@ -115,7 +115,14 @@ def episode_rows(count: int) -> list[dict]:
     ]
 
 
-def write_run(run: Path, count: int = 12, *, summary: bool = True, episodes: bool = True) -> Path:
+def write_run(
+    run: Path,
+    count: int = 12,
+    *,
+    summary: bool = True,
+    episodes: bool = True,
+    env: dict | None = None,
+) -> Path:
     """summary.json and episodes.csv as a finished training run writes them."""
     run.mkdir(parents=True)
     if episodes:
@@ -137,7 +144,7 @@ def write_run(run: Path, count: int = 12, *, summary: bool = True, episodes: boo
             "value_params": 50,
             "options": 7,
         }
-        config = {"env": {"size": 8}, "worker": {"architecture": "separate"}}
+        config = {"env": env or {"size": 8}, "worker": {"architecture": "separate"}}
         (run / "summary.json").write_text(json.dumps({**figures, "config": config}))
     return run
 
@@ -213,6 +220,24 @@ def test_plot_skips_each_broken_run_of_a_sweep_and_plots_the_rest(tmp_path: Path
         assert (out / figure).stat().st_size > 0
     results = (out / "results.md").read_text()
     assert "| 8x8 | separate | 1 |" in results and "| good |" in results
+
+
+def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(tmp_path: Path):
+    sweep, out = tmp_path / "sweep", tmp_path / "plots"
+    doorkey = {"name": "minigrid", "id": "MiniGrid-DoorKey-8x8-v0", "size": 8}
+    write_run(sweep / "kdt")
+    write_run(sweep / "all-actions", env=doorkey)
+    write_run(sweep / "five-actions", env={**doorkey, "actions": ["left"] * 5})
+    result = run_recipe("plot.py", sweep, "--out", out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    for stem in ("8x8", "MiniGrid-DoorKey-8x8-v0", "MiniGrid-DoorKey-8x8-v0-5actions"):
+        assert (out / f"steps_{stem}.png").stat().st_size > 0
+    groups = [line.split(" | ")[0] for line in (out / "results.md").read_text().splitlines()]
+    assert groups[2:5] == [
+        "| 8x8",
+        "| MiniGrid-DoorKey-8x8-v0",
+        "| MiniGrid-DoorKey-8x8-v0 (5 actions)",
+    ]
 
 
 def test_plot_of_only_broken_runs_stops_without_writing(tmp_path: Path):
