@@ -299,7 +299,7 @@ def test_shared_layout_gives_every_grid_the_runs_layout_and_seeds_differ_by_run(
 
 
 # ---------------------------------------------------------------------- stage and yardstick
-def test_doorkey_stage_counts_the_key_then_the_door_and_follows_a_closed_door_back():
+def test_doorkey_stage_counts_the_key_then_the_door_and_never_goes_back():
     env = make_minigrid_gym(DOORKEY_8, seed=2)
     obs, _ = env.reset()
     path = shortest_actions(env)
@@ -311,13 +311,11 @@ def test_doorkey_stage_counts_the_key_then_the_door_and_follows_a_closed_door_ba
     obs = env.reset()[0]
     assert obs["stage"] == 0  # a new episode starts from nothing
     replay(env, path[: toggle + 1])  # the key in hand, the door just opened
-    closed = env.step(Actions.toggle)[0]  # close it again: the key opens no locked door now
-    assert closed["doors_open"] == 0 and closed["stage"] == 0 and closed["progress"] == 2
-    reopened = env.step(Actions.toggle)[0]
-    assert reopened["stage"] == 2 and reopened["progress"] == 2
+    closed = env.step(Actions.toggle)[0]  # close it again
+    assert closed["doors_open"] == 0 and closed["stage"] == 2
     env.step(Actions.left)
     dropped = env.step(Actions.drop)[0]
-    assert dropped["carrying"] == 0 and dropped["stage"] == 2  # the key is no longer needed
+    assert dropped["carrying"] == 0 and dropped["stage"] == 2  # an opened door stays counted
 
 
 def test_dropping_the_key_before_the_door_goes_back_to_stage_zero():

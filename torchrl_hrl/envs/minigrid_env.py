@@ -128,16 +128,14 @@ class MiniGridStateObservation(gym.ObservationWrapper):
     ``carrying_color`` and ``door_state`` are the task stage: which object is in hand (colour
     decides which locked door a key opens) and which doors are open or still locked.
 
-    ``stage`` is that progress as one number for the manager, the sub-goals in place: one per
-    open door, one more per open door that was locked at reset (its key), and one while the
-    agent carries a key that opens a door still locked. On DoorKey it is 0, 1 (key in hand), 2
-    (door open), the Key-Door-Treasure stages; on MultiRoom the open doors; on FourRooms always
-    0. Undoing a sub-goal goes back to where the task then stands: closing a door takes its
-    count away, dropping a useful key goes back to the stage before the pickup. Counting what
-    happened at some step instead would leave the manager in "door open" before a door the
-    agent closed again (a worker then walks into it for the rest of the episode; ``toggle``
-    both opens and closes) or in "key in hand" with the key on the floor (a random walk drops
-    it within a few steps, ``drop`` being one
+    ``stage`` is that progress as one number for the manager, the sub-goals reached: one per
+    door open at some step since the episode's reset (a door closed again still counts), one
+    more per such door that was locked (its key), and one while the agent carries a key that
+    opens a door still locked. On DoorKey it is 0, 1 (key in hand), 2 (door open), the
+    Key-Door-Treasure stages; on MultiRoom the doors opened; on FourRooms always 0. Dropping a
+    useful key goes back to the stage before the pickup, since that is where the task then
+    stands: counting every key ever held instead would leave the manager in "key in hand" with
+    the key on the floor (a random walk drops it within a few steps, ``drop`` being one
     action in seven). ``progress``, the highest stage of the episode so far, never goes down:
     :class:`~torchrl_hrl.envs.ProgressReward` pays its rises, so picking a dropped key up again
     pays nothing. :class:`~torchrl_hrl.envs.StageEvents` turns the stage's changes into task
@@ -196,6 +194,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         if yardstick:
             self.observation_space["optimal_steps"] = spaces.Box(0, 2**62, (), dtype=np.int64)
         self._doors: list[Door] = []
+        self._opened: set[int] = set()  # door slots open at some step of this episode
         self._locked: set[int] = set()  # door slots locked at the episode's reset
         self._progress = 0  # the highest stage of this episode
         self._optimal_steps = 0
@@ -214,6 +213,7 @@ class MiniGridStateObservation(gym.ObservationWrapper):
                 f"this layout has {len(self._doors)} doors and {keys} keys but "
                 f"max_doors={self.max_doors}; pass a larger max_doors"
             )
+        self._opened = set()
         self._locked = {slot for slot, door in enumerate(self._doors) if door.is_locked}
         self._progress = 0
         if self.yardstick:
@@ -228,11 +228,11 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         held = base.carrying
         doors = np.zeros(self.max_doors, dtype=np.int64)
         doors[: len(self._doors)] = [door_state(door) for door in self._doors]
-        open_now = set(np.flatnonzero(doors == DoorState.OPEN).tolist())
+        self._opened.update(np.flatnonzero(doors == DoorState.OPEN).tolist())
         useful_key = isinstance(held, Key) and any(
             door.is_locked and door.color == held.color for door in self._doors
         )
-        stage = len(open_now) + len(open_now & self._locked) + useful_key
+        stage = len(self._opened) + len(self._opened & self._locked) + useful_key
         self._progress = max(self._progress, stage)
         observation = {
             "position": np.array(base.agent_pos, dtype=np.int64),
