@@ -102,3 +102,14 @@ def test_the_readme_command_runs(tmp_path: Path):
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = (tmp_path / "runs").iterdir()
     assert run.name.startswith("gym-separate-seed0-")
+
+
+def test_the_readme_shows_the_example_as_it_is():
+    """Every code line of the README's "Your own environment" snippet is in the example file."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Your own environment", 1)[1]
+    snippet = section.split("```python", 1)[1].split("```", 1)[0]
+    example = {line.strip() for line in (EXAMPLES / "two_rooms.py").read_text().splitlines()}
+    shown = [line.strip() for line in snippet.splitlines() if line.strip()]
+    missing = [line for line in shown if line not in example]
+    assert len(shown) > 20 and not missing, missing
