@@ -87,7 +87,8 @@ def fail(message: str):
 
 def find_runs(paths: list[Path]) -> list[Path]:
     """Run directories under ``paths`` (a run itself, or any directory containing runs): every
-    directory holding summary.json or episodes.csv, finished or not, each once."""
+    directory holding summary.json or episodes.csv, finished or not, each once, except those
+    inside another run (its logger's ``logs/scalars/episodes.csv`` is not a run)."""
     runs = {}
     for path in paths:
         if not path.is_dir():
@@ -96,6 +97,7 @@ def find_runs(paths: list[Path]) -> list[Path]:
         for name in RUN_FILES:
             for found in path.rglob(name):
                 runs.setdefault(found.parent.resolve(), found.parent)
+    runs = {key: run for key, run in runs.items() if not any(p in runs for p in key.parents)}
     if not runs:
         fail(f"no run (summary.json or episodes.csv) under {', '.join(map(str, paths))}")
     return sorted(runs.values())

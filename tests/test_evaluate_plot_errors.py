@@ -240,6 +240,14 @@ def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(tmp_path
     ]
 
 
+def test_plot_does_not_take_a_runs_logger_files_for_runs(tmp_path: Path):
+    run = write_run(tmp_path / "sweep" / "run")
+    (run / "logs" / "scalars").mkdir(parents=True)
+    (run / "logs" / "scalars" / "episodes.csv").write_text("step,episodes\n1,1\n")
+    result = run_recipe("plot.py", tmp_path / "sweep", "--out", tmp_path / "plots")
+    assert result.returncode == 0 and result.stderr == "", result.stderr
+
+
 def test_plot_of_only_broken_runs_stops_without_writing(tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     BROKEN["header-only"][0](write_run(sweep / "killed"))
