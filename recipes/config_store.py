@@ -1,5 +1,7 @@
 """Hydra config groups of the recipes, built from the library's structured configs."""
 
+import re
+
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
@@ -57,8 +59,20 @@ def run_digest(*, _root_: DictConfig) -> str:
     return config_digest(config)
 
 
+def run_env(choice: str, *, _root_: DictConfig) -> str:
+    """``${run_env:<env group choice>}``: the choice, and for a MiniGrid or gymnasium env its id
+    (less a ``MiniGrid-`` prefix; ``/`` and ``:`` read ``_``), so that a directory says which
+    env it holds: ``kdt8``, ``minigrid-DoorKey-16x16-v0``, ``gym-two_rooms_TwoRooms-v0``."""
+    env = _root_["env"]
+    if env["name"] == "kdt":
+        return str(choice)
+    env_id = str(env["id"]).removeprefix("MiniGrid-")
+    return f"{choice}-{re.sub(r'[^A-Za-z0-9._-]', '_', env_id)}"
+
+
 def register_configs() -> None:
     OmegaConf.register_new_resolver("run_digest", run_digest, replace=True)
+    OmegaConf.register_new_resolver("run_env", run_env, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
     for group, options in GROUPS.items():

@@ -101,7 +101,7 @@ def test_the_readme_command_runs(tmp_path: Path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = (tmp_path / "runs").iterdir()
-    assert run.name.startswith("gym-separate-seed0-")
+    assert run.name.startswith("gym-two_rooms_TwoRooms-v0-separate-seed0-")
 
 
 def test_the_readme_shows_the_example_as_it_is():

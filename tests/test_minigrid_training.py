@@ -104,7 +104,7 @@ def test_the_issues_command_line_is_accepted_and_a_tiny_one_runs(tmp_path: Path)
     )
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = (tmp_path / "runs").iterdir()
-    assert run.name.startswith("minigrid-separate-seed0-")
+    assert run.name.startswith("minigrid-DoorKey-5x5-v0-separate-seed0-")
 
 
 def test_greedy_evaluation_of_a_minigrid_run(tmp_path: Path):

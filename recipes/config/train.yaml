@@ -19,9 +19,10 @@ hydra:
   job:
     chdir: false
   run:
-    # run_digest: eight hex digits of the whole config (recipes/config_store.py), so two runs
-    # that differ in any value never share a directory
-    dir: runs/${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
+    # run_env: the env group (and a MiniGrid or gymnasium env's id); run_digest: eight hex digits
+    # of the whole config (recipes/config_store.py), so two runs that differ in any value never
+    # share a directory
+    dir: runs/${run_env:${hydra:runtime.choices.env}}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:runtime.choices.env}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
+    subdir: ${run_env:${hydra:runtime.choices.env}}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
