@@ -281,9 +281,7 @@ def test_exploration_outcomes_are_credited_to_the_options_naming_them():
 
 def test_credit_needs_the_option_available_where_the_exploration_started():
     registry = region_zero_registry()  # the key option exists in stage 0 only
-    batch = ended_options_batch(
-        option=[EXPLORE_0], region=[0], next_region=[0], event=[1], stage=1
-    )
+    batch = ended_options_batch(option=[EXPLORE_0], region=[0], next_region=[0], event=[1], stage=1)
     credited = TabularManager(registry, credit_exploration=True).completed_options(batch)
     assert credited["option"].tolist() == [EXPLORE_0]
 

@@ -284,9 +284,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         explored = registry.kind[completed["option"]] == EXPLORATION
         task = registry.task_id(region, event.clamp(0, registry.num_events))
         navigation = registry.navigation_id(region, next_region)
-        credited = torch.where(
-            event > 0, task, torch.where(next_region != region, navigation, -1)
-        )
+        credited = torch.where(event > 0, task, torch.where(next_region != region, navigation, -1))
         valid = explored & (credited >= 0)
         valid &= registry.available[completed["stage"], region, credited.clamp_min(0)]
         copies = completed[valid]

@@ -79,7 +79,8 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
     registry) plus the step's own penalty: the negative part of the env reward (e.g. a wall
     bump). The positive part is the task's pay for a sub-goal, which the option's end bonus
     replaces; it is not the event count (``ProgressReward`` pays nothing for a sub-goal
-    reached again, MiniGrid's own reward less than 1 at the goal), so it is not subtracted. It runs on the learner because it reads the registry; the env side only ends options
+    reached again, MiniGrid's own reward less than 1 at the goal), so it is not subtracted. It
+    runs on the learner because it reads the registry; the env side only ends options
     (:class:`~torchrl_hrl.modules.OptionTermination`).
 
     Args:

@@ -133,9 +133,7 @@ class EnvConfig:
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
         _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
-            self.compression == "tiles"
-            or self.name != "kdt"
-            or self.size % self.region_size == 0,
+            self.compression == "tiles" or self.name != "kdt" or self.size % self.region_size == 0,
             "env.region_size",
             f"must divide env.size={self.size} with env.compression='connected' (allowed: "
             f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",

@@ -129,9 +129,7 @@ def _make_gym_base(config: TrainConfig, num_envs: int) -> EnvBase:
         gym.spec(env_name)
     except (ImportError, gym.error.Error) as error:
         raise ValueError(f"env.id={config.env.id}: {error}") from None
-    base = batched_gym_env(
-        [partial(gym.make, config.env.id)] * num_envs, device=config.device
-    )
+    base = batched_gym_env([partial(gym.make, config.env.id)] * num_envs, device=config.device)
     base.set_seed(config.seed)
     return base
 
