@@ -88,7 +88,7 @@ def test_doorkey_rooms_never_share_a_region():
         assert left and right and not left & right
 
 
-def test_the_table_follows_the_positions_device_and_rejects_bad_grids():
+def test_the_table_compresses_a_batch_and_rejects_bad_grids():
     compression = connected_oriented_tiling(torch.ones(4, 4, dtype=torch.bool), 2)
     td = TensorDict({"position": torch.tensor([[3, 1]]), "direction": torch.tensor([2])}, [1])
     assert compression(td)["region"].tolist() == [1]

@@ -12,10 +12,11 @@ from pathlib import Path
 import pytest
 import torch
 from omegaconf import OmegaConf
+from registries import registry_with
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
+from torchrl_hrl.modules import OptionWorkers, WorkerConfig
 from torchrl_hrl.modules.registry import NAVIGATION
 from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
 from torchrl_hrl.trainers.factories import worker_in_features
@@ -27,14 +28,6 @@ MULTIHEAD_GLOBAL = WorkerConfig(
     architecture="multihead", trunk_sharing="global", encoder="mlp", input_keys=KEYS
 )
 CONFIGS = [SEPARATE, MULTIHEAD, MULTIHEAD_GLOBAL]
-
-
-def registry_with(starts, targets):
-    """Exploration options 0..3 (one per region), then navigation ``starts -> targets`` from id 4
-    (pass them sorted by (start, target) to get ids 4, 5, ... in that order)."""
-    registry = OptionRegistry(num_regions=4, capacity=16)
-    registry.register_navigation(torch.tensor(starts), torch.tensor(targets))
-    return registry
 
 
 def workers_for(registry, config):

@@ -6,6 +6,7 @@ optimiser (never trained), gradients leaking across options, and new options dis
 
 import pytest
 import torch
+from registries import registry_with
 from tensordict import TensorDict
 from torchrl.objectives import A2CLoss
 from torchrl.objectives.utils import ValueEstimators
@@ -16,14 +17,6 @@ SEPARATE = WorkerConfig(architecture="separate")
 MULTIHEAD = WorkerConfig(architecture="multihead")
 MULTIHEAD_GLOBAL = WorkerConfig(architecture="multihead", trunk_sharing="global")
 CONFIGS = [SEPARATE, MULTIHEAD, MULTIHEAD_GLOBAL]
-
-
-def registry_with(starts, targets):
-    """Exploration options 0..3 (one per region), then navigation ``starts -> targets`` from id 4
-    (in (start, target) order: pass them sorted to get ids 4, 5, ... in that order)."""
-    registry = OptionRegistry(num_regions=4, capacity=16)
-    registry.register_navigation(torch.tensor(starts), torch.tensor(targets))
-    return registry
 
 
 def workers_for(registry, config):
