@@ -7,6 +7,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hrl.modules import WorkerConfig
 from torchrl_hrl.trainers import (
+    AgentConfig,
     CollectorConfig,
     EnvConfig,
     LoggerConfig,
@@ -21,6 +22,8 @@ GROUPS = {
     "env": {
         "kdt8": EnvConfig(size=8, region_size=4, num_envs=16),
         "kdt16": EnvConfig(size=16, region_size=4, num_envs=32),
+        "kdt24": EnvConfig(size=24, region_size=4, num_envs=32),
+        "kdt32": EnvConfig(size=32, region_size=4, num_envs=32),
         # a MiniGrid task (env.id=MiniGrid-DoorKey-16x16-v0, ...), one layout per run
         "minigrid": EnvConfig(name="minigrid", region_size=4, num_envs=16),
         # any gymnasium env (env.id=module:Id, env.compression=module:function); the default is
@@ -36,6 +39,12 @@ GROUPS = {
     "worker": {
         "separate": WorkerConfig(architecture="separate"),
         "multihead": WorkerConfig(architecture="multihead"),
+    },
+    "agent": {
+        "hrl": AgentConfig(kind="hrl"),
+        "flat_ppo": AgentConfig(kind="flat_ppo"),
+        # A2C's usual short rollouts and learning rate (the SIL paper's A2C settings)
+        "flat_sil": AgentConfig(kind="flat_sil", lr=7e-4, steps_per_batch=5),
     },
     "manager": {"default": ManagerConfig(), "reference": ManagerConfig(reference_update=True)},
     "loss": {"default": LossConfig()},
@@ -70,9 +79,16 @@ def run_env(choice: str, *, _root_: DictConfig) -> str:
     return f"{choice}-{re.sub(r'[^A-Za-z0-9._-]', '_', env_id)}"
 
 
+def run_agent(agent: str, worker: str) -> str:
+    """``${run_agent:<agent choice>,<worker choice>}``: the worker architecture for the
+    hierarchy (``separate``, ``multihead``), else the flat agent (``flat_ppo``)."""
+    return str(worker) if agent == "hrl" else str(agent)
+
+
 def register_configs() -> None:
     OmegaConf.register_new_resolver("run_digest", run_digest, replace=True)
     OmegaConf.register_new_resolver("run_env", run_env, replace=True)
+    OmegaConf.register_new_resolver("run_agent", run_agent, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
     for group, options in GROUPS.items():

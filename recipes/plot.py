@@ -34,8 +34,16 @@ import numpy as np  # noqa: E402
 
 # The columns of episodes.csv: torchrl_hrl.trainers.episodes.EPISODE_FIELDS, written out here so
 # that plotting does not import torch (tests/test_evaluate_plot_errors.py checks they agree).
-EPISODE_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "wall_s")
-INTEGER_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved")
+EPISODE_COLUMNS = (
+    "episode",
+    "task_reward",
+    "steps",
+    "optimal_steps",
+    "solved",
+    "wall_s",
+    "env_steps",
+)
+INTEGER_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "env_steps")
 SUMMARY_COLUMNS = (
     "final100_reward",
     "final100_steps",

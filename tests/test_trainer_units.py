@@ -86,6 +86,7 @@ def test_summarise_uses_the_last_hundred_episodes():
             "optimal_steps": 10,
             "solved": int(i >= 50),
             "wall_s": 0.0,
+            "env_steps": 10 * (i + 1),
         }
         for i in range(150)
     ]
@@ -97,6 +98,43 @@ def test_summarise_uses_the_last_hundred_episodes():
     # the window ending at episode 69 (50..69) holds one failure: 19/20 = 0.95 already passes
     assert summary["episodes_to_solve"] == 69
     assert summary["env_steps"] == 123 and summary["episodes"] == 150
+    # episodes 51..150 are the first 100 all solved; their mean ratio is 1.5, not above it
+    assert summary["env_steps_to_solve"] == summary["env_steps_to_ratio"] == 1500
+
+
+def test_env_steps_to_solve_and_to_ratio_golden_values():
+    log = EpisodeLog(limit=None)
+    solved = [0] * 10 + [1] * 130
+    steps = [300] * 10 + [40] * 100 + [12] * 30  # optimal 10: ratio 4.0, then 1.2
+    log.rows = [
+        {"solved": s, "steps": n, "optimal_steps": 10, "task_reward": 3 * s, "env_steps": 7 * i}
+        for i, (s, n) in enumerate(zip(solved, steps), start=1)
+    ]
+    summary = summarise(log, env_steps=7 * 140, wall_s=0.0)
+    # episodes 11..110 are the first 100 solved in a row
+    assert summary["env_steps_to_solve"] == 7 * 110
+    # the trailing-100 mean ratio is (100 - j) * 4.0 + j * 1.2 over 100 <= 1.5 from j = 90 on:
+    # the window ending at episode 110 + 90 = 200 is past the run, so never
+    assert summary["env_steps_to_ratio"] is None
+    log.rows += [dict(log.rows[-1], env_steps=7 * i) for i in range(141, 211)]
+    summary = summarise(log, env_steps=7 * 210, wall_s=0.0)
+    assert summary["env_steps_to_ratio"] == 7 * 200
+
+
+def test_episode_rows_count_the_env_steps_up_to_their_last_step():
+    log = EpisodeLog(limit=None)
+    rows = log.record(fake_batch({(2, 1): SOLVED, (0, 3): KEY_ONLY}), 0.0, env_steps=30)
+    # 3 grids step together: time 1 ends after 30 + 2 * 3 frames, time 3 after 30 + 4 * 3
+    assert [r["env_steps"] for r in rows] == [36, 42]
+
+
+def test_rows_from_before_the_env_steps_column_give_no_env_step_figures():
+    log = EpisodeLog(limit=None)
+    log.rows = [
+        {"solved": 1, "steps": 12, "optimal_steps": 10, "task_reward": 3} for _ in range(120)
+    ]
+    summary = summarise(log, env_steps=1000, wall_s=0.0)
+    assert summary["env_steps_to_solve"] is None and summary["final100_solve_rate"] == 1.0
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 defaults:
   - train_schema
   - env: kdt8
+  - agent: hrl  # or flat_ppo / flat_sil: the flat baselines on the same env and budget
   - worker: separate
   - manager: default
   - loss: default
@@ -22,7 +23,7 @@ hydra:
     # run_env: the env group (and a MiniGrid or gymnasium env's id); run_digest: eight hex digits
     # of the whole config (recipes/config_store.py), so two runs that differ in any value never
     # share a directory
-    dir: runs/${run_env:${hydra:runtime.choices.env}}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
+    dir: runs/${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${run_env:${hydra:runtime.choices.env}}-${hydra:runtime.choices.worker}-seed${seed}-${run_digest:}
+    subdir: ${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}

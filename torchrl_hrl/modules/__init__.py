@@ -1,5 +1,11 @@
 """Options, the tabular manager, the option workers and the hierarchical policy."""
 
+from torchrl_hrl.modules.flat_agent import (
+    DiscreteInput,
+    FlatActorCritic,
+    OneHotEncoder,
+    discrete_input,
+)
 from torchrl_hrl.modules.hierarchical_policy import HierarchicalPolicy, option_state_primer
 from torchrl_hrl.modules.manager import (
     MissingOptionStateError,
@@ -14,6 +20,10 @@ from torchrl_hrl.modules.registry import OptionKind, OptionRegistry, RegistryOwn
 from torchrl_hrl.modules.workers import OptionNetwork, OptionWorkers, WorkerConfig
 
 __all__ = [
+    "DiscreteInput",
+    "FlatActorCritic",
+    "OneHotEncoder",
+    "discrete_input",
     "HierarchicalPolicy",
     "MissingOptionStateError",
     "OptionDiscovery",

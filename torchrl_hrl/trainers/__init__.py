@@ -7,6 +7,8 @@ from torchrl_hrl.trainers.checkpoint import (
     save_checkpoint,
 )
 from torchrl_hrl.trainers.config import (
+    AgentConfig,
+    BudgetConfig,
     CollectorConfig,
     EnvConfig,
     LoggerConfig,
@@ -42,6 +44,8 @@ from torchrl_hrl.trainers.updates import HRLUpdater, NonFiniteUpdateError
 
 __all__ = [
     "Agent",
+    "AgentConfig",
+    "BudgetConfig",
     "CheckpointError",
     "CollectorConfig",
     "EnvConfig",

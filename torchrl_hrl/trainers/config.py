@@ -21,6 +21,7 @@ REWARDS = ("progress", "native")
 # minigrid costs a quarter second to import)
 MINIGRID_ACTION_NAMES = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
 DEVICE_TYPES = ("cpu", "cuda")
+AGENT_KINDS = ("hrl", "flat_ppo", "flat_sil")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
 
@@ -328,6 +329,105 @@ class CollectorConfig:
 
 
 @dataclass
+class AgentConfig:
+    """What learns: the hierarchy, or a flat baseline on the same env and budget.
+
+    "hrl" is this package's agent (its settings are the manager, worker, loss, replay and
+    collector groups; it reads only ``kind`` here). "flat_ppo" is TorchRL's ``ClipPPOLoss``
+    with GAE; "flat_sil" is TorchRL's ``A2CLoss`` plus :class:`~torchrl_hrl.objectives.SILLoss`
+    over the prioritised buffer of ``replay`` filled with whole episodes' returns (the flat
+    baseline of Steccanella et al.). A flat agent acts on a one-hot encoding of
+    ``input_keys`` with an MLP actor and critic, collecting ``steps_per_batch`` steps of
+    every grid per update with one process. The defaults are the PPO recipe of TorchRL's
+    tutorials; the recipe's ``agent=flat_sil`` option has A2C's (docs/RESULTS.md has the
+    tuning sweeps).
+    """
+
+    kind: str = "hrl"  # "hrl", "flat_ppo" or "flat_sil"
+    # observations the flat agent sees, one-hot encoded and concatenated; empty: the env's
+    # cell and stage (position, stage; on MiniGrid also direction), what the hierarchy sees
+    input_keys: list[str] = field(default_factory=list)
+    hidden_size: int = 64  # width of the actor's and the critic's hidden layers
+    num_layers: int = 2  # hidden layers of each
+    lr: float = 3e-4  # Adam learning rate
+    gamma: float = 0.99  # discount
+    gae_lambda: float = 0.95  # GAE lambda
+    entropy_coeff: float = 0.01  # entropy bonus
+    critic_coeff: float = 0.5  # value-loss weight
+    max_grad_norm: float = 0.5  # gradient clipping per update (0 disables it)
+    steps_per_batch: int = 128  # steps of every grid per update (frames: env.num_envs * this)
+    epochs: int = 4  # flat_ppo: passes over each batch
+    minibatches: int = 4  # flat_ppo: minibatches per pass
+    clip_epsilon: float = 0.2  # flat_ppo: the ratio clip
+    sil_updates: int = 4  # flat_sil: SIL updates per batch
+    sil_value_coeff: float = 0.01  # flat_sil: SIL value-loss weight
+
+    #: the fields each kind reads besides ``kind``
+    FLAT_FIELDS = (
+        "input_keys",
+        "hidden_size",
+        "num_layers",
+        "lr",
+        "gamma",
+        "gae_lambda",
+        "entropy_coeff",
+        "critic_coeff",
+        "max_grad_norm",
+        "steps_per_batch",
+    )
+    PPO_FIELDS = ("epochs", "minibatches", "clip_epsilon")
+    SIL_FIELDS = ("sil_updates", "sil_value_coeff")
+
+    def read_fields(self) -> tuple[str, ...]:
+        """The fields of this kind (the others must stay at their defaults)."""
+        if self.kind == "hrl":
+            return ()
+        own = self.PPO_FIELDS if self.kind == "flat_ppo" else self.SIL_FIELDS
+        return self.FLAT_FIELDS + own
+
+    def __post_init__(self) -> None:
+        _check_finite(self, "agent")
+        _check(self.kind in AGENT_KINDS, "agent.kind", f"must be one of {AGENT_KINDS}", self.kind)
+        read = self.read_fields()
+        for item in fields(self):
+            if item.name != "kind" and item.name not in read:
+                value = getattr(self, item.name)
+                default = item.default_factory() if callable(item.default_factory) else item.default
+                _check(
+                    value == default,
+                    f"agent.{item.name}",
+                    f"is not read with agent.kind={self.kind}; it must stay {default!r}",
+                    value,
+                )
+        for name in ("hidden_size", "num_layers", "steps_per_batch", "epochs", "minibatches"):
+            _check(getattr(self, name) >= 1, f"agent.{name}", "must be >= 1", getattr(self, name))
+        _check(0 < self.lr <= 1, "agent.lr", "must be in (0, 1]", self.lr)
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            _check(0.0 <= value <= 1.0, f"agent.{name}", "must be in [0, 1]", value)
+        for name in ("entropy_coeff", "critic_coeff", "max_grad_norm", "sil_value_coeff"):
+            value = getattr(self, name)
+            _check(value >= 0, f"agent.{name}", "must be >= 0", value)
+        _check(self.sil_updates >= 0, "agent.sil_updates", "must be >= 0", self.sil_updates)
+        _check(
+            0 < self.clip_epsilon < 1, "agent.clip_epsilon", "must be in (0, 1)", self.clip_epsilon
+        )
+
+
+@dataclass
+class BudgetConfig:
+    """A run's budget in env steps, besides its ``episodes``: whichever is spent first ends
+    it, at the end of a collected batch. A flat agent's failed episodes are ``env.max_steps``
+    long, so only an env-step budget compares agents fairly."""
+
+    env_steps: int | None = None  # None: no env-step budget
+
+    def __post_init__(self) -> None:
+        if self.env_steps is not None:
+            _check(self.env_steps >= 1, "budget.env_steps", "must be >= 1 or null", self.env_steps)
+
+
+@dataclass
 class LoggerConfig:
     """Where figures go besides ``episodes.csv`` and ``summary.json``."""
 
@@ -355,8 +455,12 @@ class TrainConfig:
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
     seed: int = 0  # seeds torch and the env (the layout is drawn from it)
-    episodes: int = 1000  # the run stops after exactly this many finished episodes
+    # the run stops after exactly this many finished episodes (or at budget.env_steps); null:
+    # no episode budget, budget.env_steps ends the run
+    episodes: int | None = 1000
     checkpoint_every: int = 250  # episodes between checkpoints (and one at the end); 0 = end only
     resume: str | None = None  # a run directory to continue
     # replace the run already in the run directory (without it, such a directory is refused)
@@ -365,7 +469,23 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check(0 <= self.seed < SEED_LIMIT, "seed", f"must be in [0, {SEED_LIMIT - 1}]", self.seed)
-        _check(self.episodes >= 1, "episodes", "must be >= 1", self.episodes)
+        if self.episodes is None:
+            _check(
+                self.budget.env_steps is not None,
+                "episodes",
+                "may be null only with a budget.env_steps",
+                self.episodes,
+            )
+        else:
+            _check(self.episodes >= 1, "episodes", "must be >= 1 or null", self.episodes)
+        if self.agent.kind != "hrl":
+            _check(
+                self.collector.kind == "single",
+                "collector.kind",
+                f"must be 'single' with agent.kind={self.agent.kind} (a flat agent collects "
+                "with one process)",
+                self.collector.kind,
+            )
         device_type, _, index = self.device.partition(":")
         _check(
             device_type in DEVICE_TYPES and (not index or index.isdigit()),
@@ -401,6 +521,8 @@ class TrainConfig:
             "replay": ReplayConfig,
             "collector": CollectorConfig,
             "logger": LoggerConfig,
+            "agent": AgentConfig,
+            "budget": BudgetConfig,
         }
         unknown = set(data) - {f for f in cls.__dataclass_fields__}
         if unknown:

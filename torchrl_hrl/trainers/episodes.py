@@ -9,7 +9,15 @@ from tensordict import TensorDictBase
 
 from torchrl_hrl import keys
 
-EPISODE_FIELDS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "wall_s")
+EPISODE_FIELDS = (
+    "episode",
+    "task_reward",
+    "steps",
+    "optimal_steps",
+    "solved",
+    "wall_s",
+    "env_steps",
+)
 
 
 @dataclass
@@ -19,12 +27,14 @@ class EpisodeLog:
     ``task_reward`` counts the sub-goals reached: the final ``stage`` plus the goal (on
     Key-Door-Treasure key, door, goal, at most 3), without any bump penalty. ``optimal_steps``
     is the env's yardstick, 0 where it observes none (a gymnasium env of the user's: its steps
-    ratio is then the steps themselves). The log stops
+    ratio is then the steps themselves). ``env_steps`` is the run's env steps when the episode
+    ended: every frame collected up to and including its last step (all ``B`` grids step
+    together, so a step ``t`` of a batch counts ``(t + 1) * B`` of its frames). The log stops
     growing at ``limit`` episodes: the rest of a batch is ignored, so a run records exactly
     ``limit`` episodes whatever the batch size.
     """
 
-    limit: int
+    limit: int | None  # None: no episode budget (the run's env-step budget ends it)
     rows: list[dict] = field(default_factory=list)
 
     @property
@@ -33,15 +43,16 @@ class EpisodeLog:
 
     @property
     def full(self) -> bool:
-        return self.count >= self.limit
+        return self.limit is not None and self.count >= self.limit
 
-    def record(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
-        """Append the episodes that ended in ``batch`` (shape ``[B, T]``); return the new rows."""
+    def record(self, batch: TensorDictBase, wall_s: float, env_steps: int = 0) -> list[dict]:
+        """Append the episodes that ended in ``batch`` (shape ``[B, T]``), ``env_steps`` frames
+        having been collected before it; return the new rows."""
         nxt = batch.get("next")
         done = nxt.get(keys.DONE).squeeze(-1)
         # time-major order: episodes that ended earlier in the batch are counted first
         t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
-        wanted = max(self.limit - self.count, 0)
+        wanted = len(t_index) if self.limit is None else max(self.limit - self.count, 0)
         t_index, b_index = t_index[:wanted], b_index[:wanted]
         terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
         # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
@@ -54,6 +65,7 @@ class EpisodeLog:
             "steps": nxt.get(keys.ELAPSED_STEPS).reshape(done.shape)[b_index, t_index],
             "optimal_steps": optimal.reshape(done.shape)[b_index, t_index],
             "solved": terminated.long(),
+            "env_steps": env_steps + (t_index + 1) * done.shape[0],
         }
         columns = {k: v.tolist() for k, v in columns.items()}
         new_rows = [

@@ -17,6 +17,7 @@ from typing import Any
 
 import gymnasium as gym
 import torch
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import Compose, EnvBase, InitTracker, StepCounter, TransformedEnv
@@ -182,11 +183,14 @@ def _with_task_transforms(
 ) -> TransformedEnv:
     """A MiniGrid or gymnasium ``base`` under the method's transforms: compression, task events
     from the stage, the progress reward (``env.reward="progress"``), a step counter where the
-    env has none (it also truncates at ``env.max_steps``), then the option machinery."""
+    env has none (it also truncates at ``env.max_steps``), then the option machinery. A flat
+    agent's env has the same events, reward and step counter, and neither the compression
+    nor the option machinery."""
     env_cfg, manager_cfg = config.env, config.manager
     observed = set(base.observation_spec.keys())
     events = StageEvents(num_stages)
-    transforms = Compose(make_compression(config), events)
+    options = config.agent.kind == "hrl"
+    transforms = Compose(make_compression(config), events) if options else Compose(events)
     if env_cfg.reward == "progress":
         if keys.PROGRESS not in observed:
             raise ValueError(
@@ -198,6 +202,8 @@ def _with_task_transforms(
         transforms.append(
             StepCounter(max_steps=env_cfg.max_steps, step_count_key=keys.ELAPSED_STEPS)
         )
+    if not options:
+        return TransformedEnv(base, transforms)
     transforms.append(InitTracker())
     transforms.append(option_state_primer(batch_size=base.batch_size))
     transforms.append(
@@ -214,7 +220,7 @@ def make_env(
     num_envs: int | None = None,
     stream: int = 0,
     seed_process: bool = False,
-) -> TransformedEnv:
+) -> EnvBase:
     """The env stack of one actor: ``num_envs`` grids sharing the layout drawn from
     ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
     ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
@@ -223,7 +229,9 @@ def make_env(
     Transforms, in order: compression, ``InitTracker``, option-state primer,
     ``OptionTermination``, and with ``collector.kind="multiasync"`` ``EnvRowIndex`` (rows
     ``stream * num_envs + b``, which tell the relabeller whose batch it gets). Picklable
-    through ``functools.partial``, as multi-process collectors need.
+    through ``functools.partial``, as multi-process collectors need. A flat agent
+    (``agent.kind`` other than "hrl") gets the env without the compression and the option
+    state: on Key-Door-Treasure the bare ``KeyDoorTreasureEnv``.
     """
     env_cfg, manager_cfg = config.env, config.manager
     num_envs = num_envs or env_cfg.num_envs
@@ -252,6 +260,8 @@ def make_env(
     )
     if stream > 0:  # same layout, another stream of slips and starts
         base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
+    if config.agent.kind != "hrl":
+        return base_env
     transforms = Compose(
         make_compression(config),
         InitTracker(),
@@ -410,15 +420,18 @@ def make_replay(
 
 
 # ------------------------------------------------------------------------------------ collection
-def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
+def make_collector(config: TrainConfig, policy: TensorDictModuleBase):
     """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
     ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
     ``MultiAsyncCollector``: each worker's batch as it comes). Every iteration yields
-    ``[rows, discovery_steps]`` batches, which the trainer gathers into learning batches of
+    ``[rows, discovery_steps]`` batches (a flat agent's: ``[rows, agent.steps_per_batch]``,
+    with one process), which the trainer gathers into learning batches of
     ``steps_per_batch`` steps; multi-process workers keep their own copy of the
     weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
-    steps = collector_cfg.discovery_steps
+    # a flat agent's batch is one collected part (it has no options to discover between parts)
+    flat = config.agent.kind != "hrl"
+    steps = config.agent.steps_per_batch if flat else collector_cfg.discovery_steps
     common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
     if collector_cfg.kind == "single":
         env = make_env(config, num_envs=num_envs)
@@ -427,6 +440,8 @@ def make_collector(config: TrainConfig, policy: HierarchicalPolicy):
             policy,
             frames_per_batch=num_envs * steps,
             track_traj_ids=False,  # nothing reads ("collector", "traj_ids"); ~8% of collection
+            # a flat agent's actor carries no state across steps: it needs no InitTracker
+            auto_register_policy_transforms=False,
             **common,
         )
     common |= {

@@ -12,7 +12,7 @@ recorded or refused, never mixed in silently.
 from __future__ import annotations
 
 import enum
-from dataclasses import fields, is_dataclass
+from dataclasses import asdict, fields, is_dataclass
 from typing import Any
 
 from torchrl_hrl.trainers.config import TrainConfig
@@ -54,6 +54,12 @@ RESUME_RULES: dict[str, ResumeRule] = {
     "logger.backend": ResumeRule.REFUSED,  # the logged scalars live in the old backend's files
     "logger.project": ResumeRule.REFUSED,
     "logger.progress": ResumeRule.CONTINUABLE,
+    "agent": ResumeRule.CONTINUABLE,  # a flat agent's learning settings
+    "agent.kind": ResumeRule.IDENTITY,
+    "agent.input_keys": ResumeRule.IDENTITY,  # the networks' inputs and shapes
+    "agent.hidden_size": ResumeRule.IDENTITY,
+    "agent.num_layers": ResumeRule.IDENTITY,
+    "budget.env_steps": ResumeRule.CONTINUABLE,  # and only upwards
     "episodes": ResumeRule.CONTINUABLE,  # and only upwards
     "checkpoint_every": ResumeRule.CONTINUABLE,
     "resume": ResumeRule.CONTINUABLE,  # the command, not the run
@@ -88,11 +94,23 @@ def rule_of(name: str) -> ResumeRule:
     return RESUME_RULES[name.split(".")[0]]
 
 
+#: Budgets, which a resumed run may only raise (None: no such budget, above any number).
+BUDGET_FIELDS = ("episodes", "budget.env_steps")
+
+
 def _leaf(config: dict[str, Any], name: str) -> Any:
+    """The value of a dotted field; a field the saved config predates has its default (the
+    value that run ran with)."""
     node: Any = config
     for part in name.split("."):
+        if part not in node:
+            return _leaf(asdict(TrainConfig()), name)
         node = node[part]
     return node
+
+
+def _lowered(old: int | None, new: int | None) -> bool:
+    return new is not None and (old is None or new < old)
 
 
 def resume_changes(saved: dict[str, Any], new: dict[str, Any], *, episode: int) -> list[dict]:
@@ -115,9 +133,9 @@ def resume_changes(saved: dict[str, Any], new: dict[str, Any], *, episode: int) 
                 f"resume cannot change {name} ({old!r} -> {value!r}): the saved state was built "
                 "for the old value"
             )
-        if name == "episodes" and value < old:
+        if name in BUDGET_FIELDS and _lowered(old, value):
             raise ResumeRefusedError(
-                f"resume cannot lower episodes ({old} -> {value}): episodes may only grow"
+                f"resume cannot lower {name} ({old} -> {value}): a budget may only grow"
             )
         changes.append({"episode": episode, "key": name, "old": old, "new": value})
     return changes

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from torchrl_hrl.trainers.episodes import EpisodeLog
+
+#: The steps ratio that counts as learnt (the targets of docs/RESULTS.md).
+TARGET_RATIO = 1.5
 
 
 def episodes_to_solve(
@@ -28,14 +33,38 @@ def episodes_to_solve(
     return last_fail + 1 + window
 
 
+def first_trailing_episode(
+    solved: torch.Tensor,
+    ratio: torch.Tensor,
+    *,
+    window: int = 100,
+    max_ratio: float = math.inf,
+) -> int | None:
+    """First episode (1-based) at which the trailing ``window`` episodes are all solved and
+    their mean steps ratio is at most ``max_ratio``; ``None`` if none is. Unlike
+    :func:`episodes_to_solve` the run need not stay there: this is when it first got there,
+    the figure that compares agents by the env steps they needed."""
+    if solved.numel() < window:
+        return None
+    all_solved = solved.double().unfold(0, window, 1).min(-1).values >= 1
+    good = all_solved & (ratio.double().unfold(0, window, 1).mean(-1) <= max_ratio)
+    hits = good.nonzero()
+    return int(hits[0]) + window if hits.numel() else None
+
+
 def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 100) -> dict:
-    """``summary.json`` figures: final-``final`` means, solve rate, steps ratio, solve episode."""
+    """``summary.json`` figures: final-``final`` means, solve rate, steps ratio, solve episode,
+    and the env steps at which the trailing 100 episodes were first all solved
+    (``env_steps_to_solve``) and also at most 1.5x the optimal steps
+    (``env_steps_to_ratio``); ``None`` where never."""
     if log.count == 0:
         raise ValueError("cannot summarise a run with no finished episode")
     tail = slice(max(log.count - final, 0), log.count)
     steps = log.column("steps")
     ratio = steps / log.column("optimal_steps").clamp_min(1)
     solved = log.column("solved")
+    # rows of a run resumed from before the env_steps column have no env-step figures
+    env_steps_at = log.column("env_steps") if all("env_steps" in r for r in log.rows) else None
     return {
         "episodes": log.count,
         "env_steps": int(env_steps),
@@ -45,4 +74,13 @@ def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 10
         "final100_steps_ratio": round(float(ratio[tail].mean()), 4),
         "final100_solve_rate": round(float(solved[tail].mean()), 4),
         "episodes_to_solve": episodes_to_solve(solved),
+        **{
+            f"env_steps_to_{name}": None
+            if episode is None or env_steps_at is None
+            else int(env_steps_at[episode - 1])
+            for name, episode in (
+                ("solve", first_trailing_episode(solved, ratio)),
+                ("ratio", first_trailing_episode(solved, ratio, max_ratio=TARGET_RATIO)),
+            )
+        },
     }

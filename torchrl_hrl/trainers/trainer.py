@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import signal
 import threading
 import time
@@ -32,6 +33,7 @@ from torchrl_hrl.trainers.factories import (
     make_optimizer,
     make_replay,
 )
+from torchrl_hrl.trainers.flat_factories import make_flat_agent, make_flat_updater
 from torchrl_hrl.trainers.resume_policy import resume_changes
 from torchrl_hrl.trainers.scalar_logger import ScalarLogger
 from torchrl_hrl.trainers.summary import summarise
@@ -79,8 +81,46 @@ class SingleCollectorState:
         self.dynamics.load_state_dict(state["dynamics"])
 
 
+class Updater(Stateful, Protocol):
+    """What the trainer asks of a learner (:class:`HRLUpdater`, and the flat baselines'
+    :class:`~torchrl_hrl.trainers.flat_updates.PPOUpdater` and ``FlatSILUpdater``)."""
+
+    def discover(self, batch: TensorDictBase) -> None:
+        """Register what a collected part reveals (the hierarchy's new options)."""
+
+    def learn(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
+        """All updates of one learning batch; returns the figures to log."""
+
+    def reset_running(self) -> None:
+        """Drop what belongs to the running episodes (a resume that starts fresh ones)."""
+
+    def progress_figures(self) -> dict:
+        """Shown on the progress bar."""
+
+    def summary_figures(self) -> dict:
+        """``policy_params``, ``value_params`` and ``options`` of ``summary.json``."""
+
+
+def _apply_resumed_settings(updater: Updater, config: TrainConfig) -> None:
+    """A resumed run's continuable optimiser and buffer settings over the loaded ones."""
+    if config.agent.kind == "hrl":
+        updater.apply_settings(
+            lr=config.loss.lr,
+            adam_eps=config.loss.adam_eps,
+            batch_size=config.replay.batch_size,
+            beta=config.replay.beta,
+        )
+    elif config.agent.kind == "flat_sil":
+        updater.apply_settings(
+            lr=config.agent.lr, batch_size=config.replay.batch_size, beta=config.replay.beta
+        )
+    else:
+        updater.apply_settings(lr=config.agent.lr)
+
+
 class HRLTrainer:
-    """Runs a collector and an :class:`HRLUpdater` until ``episodes`` episodes have finished.
+    """Runs a collector and an :class:`Updater` (the hierarchy's :class:`HRLUpdater` or a flat
+    baseline's) until ``episodes`` episodes have finished or ``env_steps`` are spent.
 
     The collector yields ``[B, discovery_steps]`` parts; after each the updater discovers the
     options it reveals (and a multi-process collector's workers get the new weights, registry
@@ -105,7 +145,10 @@ class HRLTrainer:
 
     Keyword Args:
         run_dir: where ``episodes.csv``, ``summary.json``, logs and the checkpoint go.
-        episodes: the run stops after exactly this many finished episodes.
+        episodes: the run stops after exactly this many finished episodes; ``None``: when
+            ``env_steps`` are spent.
+        env_steps: the run stops at the end of the batch that reaches this many env steps
+            (whichever of the two budgets is spent first); ``None``: no env-step budget.
         checkpoint_every: episodes between checkpoints (and one at the end); 0 = end only.
         logger: per-batch scalars; ``None`` logs nothing.
         progress: show a progress bar over episodes.
@@ -123,19 +166,23 @@ class HRLTrainer:
     def __init__(
         self,
         collector: BaseCollector,
-        updater: HRLUpdater,
+        updater: Updater,
         *,
         steps_per_batch: int | None = None,
         run_dir: str | Path,
-        episodes: int,
+        episodes: int | None,
+        env_steps: int | None = None,
         checkpoint_every: int = 250,
         logger: ScalarLogger | None = None,
         progress: bool = True,
         acting_state: Stateful | None = None,
         record: dict | None = None,
     ) -> None:
-        if episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {episodes}.")
+        if episodes is None and env_steps is None:
+            raise ValueError("a run needs a budget: episodes, env_steps or both.")
+        for name, value in (("episodes", episodes), ("env_steps", env_steps)):
+            if value is not None and value < 1:
+                raise ValueError(f"{name} must be >= 1 or None, got {value}.")
         if checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}.")
         self.collector = collector
@@ -150,6 +197,7 @@ class HRLTrainer:
         self.record = record or {}
         self.syncs_weights = isinstance(collector, MultiCollector)
         self.episodes = EpisodeLog(limit=episodes)
+        self.env_step_budget = env_steps
         self.env_steps = 0
         self.batches = 0
         self.wall_before = 0.0
@@ -169,31 +217,36 @@ class HRLTrainer:
                 saved["config"], asdict(config), episode=done
             )
         torch.manual_seed(config.seed)
-        agent = make_agent(config)
-        losses = make_losses(config, agent)
-        buffer, relabeler = make_replay(config, agent)
-        updater = HRLUpdater(
-            agent,
-            losses,
-            make_optimizer(config, agent),
-            buffer,
-            relabeler,
-            sil_updates=config.loss.sil_updates,
-            critic_updates=config.loss.critic_updates,
-            max_grad_norm=config.loss.max_grad_norm,
-        )
-        collector = make_collector(config, agent.policy)
+        if config.agent.kind == "hrl":
+            agent = make_agent(config)
+            updater = HRLUpdater(
+                agent,
+                make_losses(config, agent),
+                make_optimizer(config, agent),
+                *make_replay(config, agent),
+                sil_updates=config.loss.sil_updates,
+                critic_updates=config.loss.critic_updates,
+                max_grad_norm=config.loss.max_grad_norm,
+            )
+            policy, steps_per_batch = agent.policy, config.collector.steps_per_batch
+        else:
+            flat_agent = make_flat_agent(config)
+            updater = make_flat_updater(config, flat_agent)
+            policy, steps_per_batch = flat_agent.actor, None  # a batch is one collected part
+        collector = make_collector(config, policy)
         acting_state = None
         # one process on Key-Door-Treasure: the env's whole state is its dynamics; a MiniGrid
         # run resumes with fresh episodes (the gymnasium envs' state is not saved)
         if isinstance(collector, Collector) and config.env.name == "kdt":
-            acting_state = SingleCollectorState(collector, collector.env.base_env.dynamics)
+            base_env = getattr(collector.env, "base_env", collector.env)
+            acting_state = SingleCollectorState(collector, base_env.dynamics)
         trainer = cls(
             collector,
             updater,
-            steps_per_batch=config.collector.steps_per_batch,
+            steps_per_batch=steps_per_batch,
             run_dir=run_dir,
             episodes=config.episodes,
+            env_steps=config.budget.env_steps,
             checkpoint_every=config.checkpoint_every,
             logger=ScalarLogger(config.logger, Path(run_dir)),
             progress=config.logger.progress,
@@ -203,12 +256,7 @@ class HRLTrainer:
         if saved is not None:
             trainer.load_state_dict(saved)
             # the loaded optimiser and buffer carry the old settings: the new ones win
-            updater.apply_settings(
-                lr=config.loss.lr,
-                adam_eps=config.loss.adam_eps,
-                batch_size=config.replay.batch_size,
-                beta=config.replay.beta,
-            )
+            _apply_resumed_settings(updater, config)
         return trainer
 
     # ----------------------------------------------------------------------------- loop
@@ -235,7 +283,7 @@ class HRLTrainer:
         parts = iter(self.collector)
         previous_handlers = self._catch_stop_signals()
         try:
-            while not self.episodes.full:
+            while not self.budget_spent:
                 if self.stop_signal is not None:
                     self.wall_before = time.perf_counter() - start
                     raise TrainingInterrupted(self.stop_signal, self.episodes.count, self.save())
@@ -246,7 +294,7 @@ class HRLTrainer:
                 if new_rows:
                     progress.set_postfix(self._recent(new_rows))
                 self.wall_before = time.perf_counter() - start
-                if self.episodes.count >= next_checkpoint and not self.episodes.full:
+                if self.episodes.count >= next_checkpoint and not self.budget_spent:
                     self.save()
                     next_checkpoint = self._next_checkpoint()
         finally:
@@ -262,6 +310,12 @@ class HRLTrainer:
             self.logger.close()
         self.collector.shutdown()
         return summary
+
+    @property
+    def budget_spent(self) -> bool:
+        """The episode budget, or the env-step budget, is spent."""
+        budget = self.env_step_budget
+        return self.episodes.full or (budget is not None and self.env_steps >= budget)
 
     def _catch_stop_signals(self) -> dict[int, Any]:
         """Turn SIGINT / SIGTERM into a stop at the next batch boundary (main thread only: a
@@ -302,9 +356,9 @@ class HRLTrainer:
                 return batch
 
     def _process(self, batch, wall_s: float) -> list[dict]:
+        new_rows = self.episodes.record(batch, wall_s, env_steps=self.env_steps)
         self.env_steps += batch.numel()
         self.batches += 1
-        new_rows = self.episodes.record(batch, wall_s)
         try:
             figures = self.updater.learn(batch, episodes=self.episodes.count)
         except NonFiniteUpdateError as error:
@@ -324,14 +378,13 @@ class HRLTrainer:
         return {
             "reward": f"{sum(r['task_reward'] for r in recent) / len(recent):.2f}",
             "steps": f"{sum(r['steps'] for r in recent) / len(recent):.1f}",
-            "eps": f"{self.updater.agent.manager.epsilon:.3f}",
-            "options": self.updater.agent.registry.num_options,
+            **self.updater.progress_figures(),
         }
 
     def _next_checkpoint(self) -> int:
         every = self.checkpoint_every
         if every == 0:
-            return self.episodes.limit
+            return math.inf
         return (self.episodes.count // every + 1) * every
 
     def _open_episode_csv(self):
@@ -351,13 +404,9 @@ class HRLTrainer:
             handle.flush()
 
     def summary(self) -> dict:
-        agent = self.updater.agent
-        params = agent.workers.parameter_count()
         return {
             **summarise(self.episodes, env_steps=self.env_steps, wall_s=self.wall_before),
-            "policy_params": params["policy"],
-            "value_params": params["value"],
-            "options": agent.registry.num_options,
+            **self.updater.summary_figures(),
             **self.record,
         }
 
@@ -388,8 +437,8 @@ class HRLTrainer:
         self.updater.load_state_dict(state["learner"])
         if self.acting_state is not None and state["acting"] is not None:
             self.acting_state.load_state_dict(state["acting"])
-        else:  # fresh episodes: the held-over option segments belong to the old ones
-            self.updater.relabeler.reset()
+        else:  # fresh episodes: what the updater holds of the old ones is dropped
+            self.updater.reset_running()
         if self.syncs_weights:
             self.collector.update_policy_weights_()
         self.episodes.load_state_dict(state["episodes"])

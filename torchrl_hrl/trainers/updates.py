@@ -16,6 +16,26 @@ class NonFiniteUpdateError(FloatingPointError):
     parameter non-finite, so it is not taken."""
 
 
+def step_optimizer(
+    optimizer: torch.optim.Optimizer, loss: torch.Tensor, update: str, *, max_grad_norm: float
+) -> None:
+    """Backward, clip and step; raises :class:`NonFiniteUpdateError` naming ``update``
+    instead of the step when the loss or the gradient norm is not finite."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    # the optimiser's own list of the parameters: no module-tree walk per step; an infinite
+    # max_norm measures without clipping
+    max_norm = max_grad_norm if max_grad_norm > 0 else float("inf")
+    norm = torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], max_norm)
+    loss = loss.detach()
+    if not bool(torch.isfinite(loss) & torch.isfinite(norm)):  # one read-back per update
+        optimizer.zero_grad(set_to_none=True)
+        what = "loss" if not bool(torch.isfinite(loss)) else "gradient norm"
+        value = float(loss) if what == "loss" else float(norm)
+        raise NonFiniteUpdateError(f"{update} update: {what} is {value}")
+    optimizer.step()
+
+
 class HRLUpdater:
     """Learns from ``[B, T]`` collector batches, in this order (the thesis's table 4.1 gives the
     counts): discover the options the batch reveals and write its worker reward; SMDP
@@ -90,6 +110,25 @@ class HRLUpdater:
         """Registers the options a collected batch (or part of one) reveals."""
         self.agent.discovery(batch)
 
+    def reset_running(self) -> None:
+        """Drop what belongs to the running episodes (a resumed run that starts fresh ones):
+        the option segments held over for relabelling."""
+        self.relabeler.reset()
+
+    def progress_figures(self) -> dict:
+        """Shown on the progress bar besides the episodes' reward and steps."""
+        agent = self.agent
+        return {"eps": f"{agent.manager.epsilon:.3f}", "options": agent.registry.num_options}
+
+    def summary_figures(self) -> dict:
+        """``summary.json``'s entries about the agent: its size and its options."""
+        params = self.agent.workers.parameter_count()
+        return {
+            "policy_params": params["policy"],
+            "value_params": params["value"],
+            "options": self.agent.registry.num_options,
+        }
+
     def update(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
         """All updates of one collected batch; ``episodes`` finished so far drive epsilon.
         Returns the figures to log."""
@@ -118,21 +157,7 @@ class HRLUpdater:
         }
 
     def _step_optimizer(self, loss: torch.Tensor, update: str) -> None:
-        """Backward, clip and step; raises :class:`NonFiniteUpdateError` naming ``update``
-        instead of the step when the loss or the gradient norm is not finite."""
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        # the optimiser's own list of the workers' parameters: no module-tree walk per step;
-        # an infinite max_norm measures without clipping
-        max_norm = self.max_grad_norm if self.max_grad_norm > 0 else float("inf")
-        norm = torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], max_norm)
-        loss = loss.detach()
-        if not bool(torch.isfinite(loss) & torch.isfinite(norm)):  # one read-back per update
-            self.optimizer.zero_grad(set_to_none=True)
-            what = "loss" if not bool(torch.isfinite(loss)) else "gradient norm"
-            value = float(loss) if what == "loss" else float(norm)
-            raise NonFiniteUpdateError(f"{update} update: {what} is {value}")
-        self.optimizer.step()
+        step_optimizer(self.optimizer, loss, update, max_grad_norm=self.max_grad_norm)
 
     def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE over the whole ``[B, T]`` batch, then the A2C loss on the trained options' steps."""
