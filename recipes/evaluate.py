@@ -173,6 +173,15 @@ def main() -> None:
     torch.set_num_threads(1)
     try:  # read once: the evaluation and the replay use the same checkpoint
         checkpoint = read_checkpoint(args.run_dir)
+        kind = checkpoint["config"].get("agent", {}).get("kind", "hrl")
+        if kind != "hrl":
+            print(
+                f"evaluate.py: error: {args.run_dir} is a flat baseline (agent.kind={kind}); "
+                "evaluate.py replays the hierarchy's options (its episodes.csv and summary.json "
+                "hold the flat agent's figures)",
+                file=sys.stderr,
+            )
+            sys.exit(2)
         drawn = checkpoint["config"]["env"].get("name", "kdt") == "kdt"
         if not drawn and (args.gif or args.png):
             print(

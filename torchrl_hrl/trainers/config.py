@@ -39,6 +39,19 @@ def _check_finite(group: object, prefix: str) -> None:
             _check(math.isfinite(value), f"{prefix}.{item.name}", "must be a finite number", value)
 
 
+def _check_unchanged(group: object, default: object, prefix: str, kind: str) -> None:
+    """Every field of ``group`` at its ``default``: a group that ``agent.kind`` does not read."""
+    for item in fields(group):
+        value = getattr(group, item.name)
+        _check(
+            value == getattr(default, item.name),
+            f"{prefix}.{item.name}",
+            f"is not read with agent.kind={kind} (its settings are agent.*); it must stay "
+            f"{getattr(default, item.name)!r}",
+            value,
+        )
+
+
 @dataclass
 class EnvConfig:
     """The grids (Key-Door-Treasure, a MiniGrid task, or any gymnasium env) and their
@@ -479,6 +492,18 @@ class TrainConfig:
         else:
             _check(self.episodes >= 1, "episodes", "must be >= 1 or null", self.episodes)
         if self.agent.kind != "hrl":
+            # the hierarchy's groups: a flat agent would ignore them, so a change is refused
+            ignored = {"worker": WorkerConfig, "manager": ManagerConfig, "loss": LossConfig}
+            if self.agent.kind == "flat_ppo":
+                ignored["replay"] = ReplayConfig
+            for name, group in ignored.items():
+                _check_unchanged(getattr(self, name), group(), name, self.agent.kind)
+            _check(
+                self.collector.steps_per_batch == CollectorConfig().steps_per_batch,
+                "collector.steps_per_batch",
+                f"is the hierarchy's; with agent.kind={self.agent.kind} set agent.steps_per_batch",
+                self.collector.steps_per_batch,
+            )
             _check(
                 self.collector.kind == "single",
                 "collector.kind",

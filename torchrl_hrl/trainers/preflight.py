@@ -24,6 +24,7 @@ from torchrl_hrl.trainers.factories import (
     task_shape,
     worker_in_features,
 )
+from torchrl_hrl.trainers.flat_factories import make_flat_agent
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
 
 #: Resident memory of the Python process with torch and torchrl loaded, before any run state.
@@ -99,6 +100,9 @@ def check_machine(config: TrainConfig) -> None:
             f"logger.backend={config.logger.backend!r} needs the {package!r} package, which is "
             f"not installed (pip install {package}, or logger.backend=csv or none)"
         )
+    if config.agent.kind != "hrl":  # its env and its input keys; it has no tables to size
+        make_flat_agent(config)
+        return
     if config.env.name == "gym":  # a user's env: its keys and spaces, before anything is written
         make_env(config, num_envs=1).close()
     compression = make_compression(config)
