@@ -7,7 +7,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hrl.modules import WorkerConfig
 from torchrl_hrl.trainers import (
-    AgentConfig,
     CollectorConfig,
     EnvConfig,
     LoggerConfig,
@@ -16,6 +15,7 @@ from torchrl_hrl.trainers import (
     ReplayConfig,
     TrainConfig,
 )
+from torchrl_hrl.trainers.config import AGENT_KINDS, agent_preset
 from torchrl_hrl.trainers.run_directory import config_digest
 
 GROUPS = {
@@ -40,12 +40,7 @@ GROUPS = {
         "separate": WorkerConfig(architecture="separate"),
         "multihead": WorkerConfig(architecture="multihead"),
     },
-    "agent": {
-        "hrl": AgentConfig(kind="hrl"),
-        "flat_ppo": AgentConfig(kind="flat_ppo"),
-        # A2C's usual short rollouts and learning rate (the SIL paper's A2C settings)
-        "flat_sil": AgentConfig(kind="flat_sil", lr=7e-4, steps_per_batch=5),
-    },
+    "agent": {kind: agent_preset(kind) for kind in AGENT_KINDS},
     "manager": {"default": ManagerConfig(), "reference": ManagerConfig(reference_update=True)},
     "loss": {"default": LossConfig()},
     "replay": {"default": ReplayConfig()},

@@ -352,8 +352,8 @@ class AgentConfig:
     baseline of Steccanella et al.). A flat agent acts on a one-hot encoding of
     ``input_keys`` with an MLP actor and critic, collecting ``steps_per_batch`` steps of
     every grid per update with one process. The defaults are the PPO recipe of TorchRL's
-    tutorials; the recipe's ``agent=flat_sil`` option has A2C's (docs/RESULTS.md has the
-    tuning sweeps).
+    tutorials; :func:`agent_preset` (the recipe's ``agent=flat_sil``) has A2C's
+    (docs/RESULTS.md has the tuning sweeps).
     """
 
     kind: str = "hrl"  # "hrl", "flat_ppo" or "flat_sil"
@@ -425,6 +425,14 @@ class AgentConfig:
         _check(
             0 < self.clip_epsilon < 1, "agent.clip_epsilon", "must be in (0, 1)", self.clip_epsilon
         )
+
+
+def agent_preset(kind: str) -> AgentConfig:
+    """The recipe's ``agent=<kind>`` option: A2C's short rollouts and learning rate for
+    "flat_sil" (the SIL paper's A2C settings), the class defaults otherwise."""
+    if kind == "flat_sil":
+        return AgentConfig(kind=kind, lr=7e-4, steps_per_batch=5)
+    return AgentConfig(kind=kind)
 
 
 @dataclass

@@ -56,9 +56,19 @@ def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 10
     """``summary.json`` figures: final-``final`` means, solve rate, steps ratio, solve episode,
     and the env steps at which the trailing 100 episodes were first all solved
     (``env_steps_to_solve``) and also at most 1.5x the optimal steps
-    (``env_steps_to_ratio``); ``None`` where never."""
-    if log.count == 0:
-        raise ValueError("cannot summarise a run with no finished episode")
+    (``env_steps_to_ratio``); ``None`` where never (and every figure of a run that finished
+    no episode)."""
+    if log.count == 0:  # an env-step budget spent before any episode ended
+        figures = ("reward", "steps", "steps_ratio", "solve_rate")
+        return {
+            "episodes": 0,
+            "env_steps": int(env_steps),
+            "wall_s": round(float(wall_s), 3),
+            **{f"final100_{name}": None for name in figures},
+            "episodes_to_solve": None,
+            "env_steps_to_solve": None,
+            "env_steps_to_ratio": None,
+        }
     tail = slice(max(log.count - final, 0), log.count)
     steps = log.column("steps")
     ratio = steps / log.column("optimal_steps").clamp_min(1)
