@@ -14,7 +14,7 @@ from tensordict import TensorDict
 
 from torchrl_hrl.data import EpisodeReturns
 from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.modules import DiscreteInput, FlatActorCritic, OneHotEncoder, discrete_input
+from torchrl_hrl.modules import DiscreteInput, OneHotEncoder, discrete_input
 from torchrl_hrl.trainers import (
     AgentConfig,
     BudgetConfig,
