@@ -1,15 +1,27 @@
-"""Figures and tables of finished runs: the thesis's figures 4.2-4.5 and table 4.2.
+"""Figures and tables of finished runs: the thesis's figures 4.2-4.5 and table 4.2, and the
+comparison of the hierarchy with the flat baselines by the env steps they needed.
 
     python recipes/plot.py runs/kdt8-separate-seed0
     python recipes/plot.py multirun/2026-12-12_14-00-00 --out docs/figures
 
 Each argument is a run directory (holding summary.json and episodes.csv) or a directory of
 them (a Hydra sweep). Runs are grouped by task (the Key-Door-Treasure grid size, or the
-MiniGrid env id) and worker architecture; per group the per-episode task reward and steps are
-averaged over seeds (shaded: min to max over seeds), smoothed with a trailing mean, and the
-optimal steps are drawn for reference. Writes reward_<task>.png, steps_<task>.png (<task>:
-<N>x<N>, or the MiniGrid id and the size of an action subset) and results.md (per-run table,
-wall-time table).
+MiniGrid env id) and agent label: the worker architecture of a hierarchy (``separate``,
+``multihead``), the agent kind of a flat baseline (``flat_ppo``, ``flat_sil``). Per task
+(<task>: <N>x<N>, or the MiniGrid id and the size of an action subset) it writes
+
+* reward_<task>.png, steps_<task>.png: per episode, the task reward and the steps averaged over
+  seeds (shaded: min to max over seeds), smoothed with a trailing mean of --window episodes,
+  the optimal steps drawn for reference;
+* solve_<task>.png, ratio_<task>.png: against env steps, the trailing-100 solve rate and mean
+  steps ratio (steps / optimal steps) of each seed, averaged over seeds (shaded: a 95%
+  bootstrap interval of that mean), with the targets 1.0 and 1.5 drawn. Runs whose
+  episodes.csv predates its env_steps column are on the per-episode figures only;
+
+and results.md (also printed): a comparison table (env steps to solve and to a steps ratio of
+1.5, from summary.json: median and bootstrap interval over the seeds that got there; final-100
+solve rate and steps ratio: mean and bootstrap interval over seeds), the sweep's wall time,
+a per-group table, a per-run table and a wall-time table.
 """
 
 from __future__ import annotations
@@ -43,6 +55,8 @@ EPISODE_COLUMNS = (
     "wall_s",
     "env_steps",
 )
+# episodes.csv of runs written before the env_steps column: plotted per episode only
+LEGACY_EPISODE_COLUMNS = EPISODE_COLUMNS[:-1]
 INTEGER_COLUMNS = ("episode", "task_reward", "steps", "optimal_steps", "solved", "env_steps")
 SUMMARY_COLUMNS = (
     "final100_reward",
@@ -56,6 +70,13 @@ SUMMARY_COLUMNS = (
     "value_params",
     "options",
 )
+# summary.json's env steps at which the trailing 100 episodes were first all solved (and also
+# at most TARGET_RATIO times the optimal steps); int, null (never) or absent (older runs)
+ENV_STEP_TARGETS = {"solve": "env_steps_to_solve", "ratio": "env_steps_to_ratio"}
+FLAT_KINDS = ("flat_ppo", "flat_sil")  # config.agent.kind of the flat baselines
+TRAILING = 100  # the window of the env-step figures, as of summary.json's final100_* figures
+TARGET_RATIO = 1.5  # torchrl_hrl.trainers.summary.TARGET_RATIO
+GRID_POINTS = 200  # env steps at which the seeds of a group are averaged
 RUN_FILES = ("summary.json", "episodes.csv")
 
 
@@ -122,6 +143,20 @@ def read_text(path: Path) -> str:
         raise BadRun(f"{path.name} is not UTF-8 text (byte {error.start})") from None
 
 
+def agent_label(config: dict) -> str:
+    """The group of a run besides its task: the worker architecture of a hierarchy, the agent
+    kind of a flat baseline (a summary without ``config.agent`` predates them: a hierarchy)."""
+    agent = config.get("agent", {"kind": "hrl"})
+    if not isinstance(agent, dict) or not isinstance(agent.get("kind"), str):
+        raise BadRun("summary.json has no config.agent.kind")
+    if agent["kind"] != "hrl":
+        return agent["kind"]
+    worker = config.get("worker")
+    if not isinstance(worker, dict) or not isinstance(worker.get("architecture"), str):
+        raise BadRun("summary.json has no config.worker.architecture")
+    return worker["architecture"]
+
+
 def load_summary(path: Path) -> dict:
     if not path.is_file():
         raise BadRun("no summary.json (the run has not finished)")
@@ -133,42 +168,57 @@ def load_summary(path: Path) -> dict:
         raise BadRun("summary.json is not a JSON object")
     config = summary.get("config")
     config = config if isinstance(config, dict) else {}
-    env, worker = config.get("env"), config.get("worker")
+    env = config.get("env")
     if not isinstance(env, dict) or not isinstance(env.get("size"), int):
         raise BadRun("summary.json has no integer config.env.size")
     if env.get("name", "kdt") == "minigrid" and not isinstance(env.get("id"), str):
         raise BadRun("summary.json has no config.env.id for its MiniGrid env")
-    if not isinstance(worker, dict) or not isinstance(worker.get("architecture"), str):
-        raise BadRun("summary.json has no config.worker.architecture")
+    agent_label(config)
     for column in ("episodes", *SUMMARY_COLUMNS):
         value = summary.get(column)
         if column == "episodes_to_solve" and value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise BadRun(f"summary.json: {column} is not a number (found {value!r})")
+    for column in ENV_STEP_TARGETS.values():
+        value = summary.get(column)
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 0
+        ):
+            raise BadRun(f"summary.json: {column} is not a whole number >= 0 or null ({value!r})")
     return summary
 
 
 def load_episodes(path: Path) -> dict[str, np.ndarray]:
-    """The columns of episodes.csv; every row must have the six fields, as numbers, episodes
-    numbered 1, 2, 3, ... (a glued, cut or repeated row is refused, not plotted)."""
+    """The columns of episodes.csv; every row must have the fields of its header (the current
+    one, or the legacy one without env_steps), as numbers, episodes numbered 1, 2, 3, ...,
+    env_steps never decreasing (a glued, cut or repeated row is refused, not plotted).
+
+    A run without env steps has no ``env_steps`` entry: a legacy file, or one of a run resumed
+    across the column's introduction, whose first rows have it blank."""
     if not path.is_file():
         raise BadRun("no episodes.csv")
     reader = csv.reader(io.StringIO(read_text(path), newline=""))
     header = next(reader, None)
     if header is None:
         raise BadRun("episodes.csv is empty (no header)")
-    if tuple(header) != EPISODE_COLUMNS:
+    columns = tuple(header)
+    if columns not in (EPISODE_COLUMNS, LEGACY_EPISODE_COLUMNS):
         raise BadRun(
-            f"episodes.csv header is {','.join(header)!r}, expected {','.join(EPISODE_COLUMNS)!r}"
+            f"episodes.csv header is {','.join(header)!r}, expected {','.join(EPISODE_COLUMNS)!r} "
+            f"(or the legacy {','.join(LEGACY_EPISODE_COLUMNS)!r})"
         )
     rows = []
+    last_env_steps = None  # of the last row that has them
     for row in reader:
         where = f"episodes.csv line {reader.line_num}"
-        if len(row) != len(EPISODE_COLUMNS):
-            raise BadRun(f"{where}: {len(row)} fields, expected {len(EPISODE_COLUMNS)}")
+        if len(row) != len(columns):
+            raise BadRun(f"{where}: {len(row)} fields, expected {len(columns)}")
         values = []
-        for column, text in zip(EPISODE_COLUMNS, row):
+        for column, text in zip(columns, row):
+            if column == "env_steps" and text == "" and last_env_steps is None:
+                values.append(math.nan)  # a row from before the column, in a resumed run
+                continue
             try:
                 value = float(text)
             except ValueError:
@@ -177,6 +227,13 @@ def load_episodes(path: Path) -> dict[str, np.ndarray]:
                 raise BadRun(f"{where}: {column}={text!r} is not a number")
             if column in INTEGER_COLUMNS and (value < 0 or not value.is_integer()):
                 raise BadRun(f"{where}: {column}={text!r} is not a whole number >= 0")
+            if column == "env_steps":
+                if last_env_steps is not None and value < last_env_steps:
+                    raise BadRun(
+                        f"{where}: env_steps={text!r} is below the previous row's "
+                        f"{last_env_steps:.0f} (env steps never decrease)"
+                    )
+                last_env_steps = value
             values.append(value)
         if values[0] != len(rows) + 1:
             raise BadRun(
@@ -187,7 +244,10 @@ def load_episodes(path: Path) -> dict[str, np.ndarray]:
     if not rows:
         raise BadRun("episodes.csv has only the header (no finished episode)")
     table = np.array(rows)
-    return {column: table[:, i] for i, column in enumerate(EPISODE_COLUMNS)}
+    episodes = {column: table[:, i] for i, column in enumerate(columns)}
+    if "env_steps" in episodes and np.isnan(episodes["env_steps"]).any():
+        del episodes["env_steps"]
+    return episodes
 
 
 def load_run(run: Path) -> dict:
@@ -200,7 +260,12 @@ def load_run(run: Path) -> dict:
             f"summary.json counts {summary['episodes']} episodes but episodes.csv has {rows} "
             "(files of different runs, or a run resumed and stopped)"
         )
-    return {"dir": run, "summary": summary, "episodes": episodes}
+    return {
+        "dir": run,
+        "summary": summary,
+        "episodes": episodes,
+        "label": agent_label(summary["config"]),
+    }
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -210,28 +275,76 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return (cumulative[1:] - cumulative[np.arange(len(values)) + 1 - counts]) / counts
 
 
+def bootstrap_interval(values, statistic, *, resamples=10_000, seed=0, level=0.95):
+    """Percentile bootstrap interval ``(low, high)`` of ``statistic`` (called as
+    ``statistic(array, axis=...)``, e.g. ``np.mean``, ``np.median``) over the first axis of
+    ``values``: the seeds, each a number or a row (a curve: one interval per column).
+
+    Deterministic for a given ``seed``; the ``resamples`` are drawn at once and reduced in
+    chunks. One value has the interval ``(value, value)``.
+
+    >>> bootstrap_interval([3.0, 3.0, 3.0], np.mean)
+    (3.0, 3.0)
+    >>> bootstrap_interval([0.0, 10.0], np.mean)  # means 0, 5, 10 with odds 1/4, 1/2, 1/4
+    (0.0, 10.0)
+    """
+    values = np.asarray(values, dtype=float)
+    if len(values) == 0:
+        raise ValueError("bootstrap_interval needs at least one value")
+    if len(values) == 1:
+        low = high = statistic(values, axis=0)
+    else:
+        index = np.random.default_rng(seed).integers(0, len(values), (resamples, len(values)))
+        chunk = max(1, 2**21 // values.size)  # about 16 MiB of resampled values at a time
+        stats = np.concatenate(
+            [statistic(values[index[i : i + chunk]], axis=1) for i in range(0, resamples, chunk)]
+        )
+        tail = 50 * (1 - level)
+        low, high = np.percentile(stats, [tail, 100 - tail], axis=0)
+    return (float(low), float(high)) if np.ndim(low) == 0 else (low, high)
+
+
 def group_runs(runs: list[dict]) -> dict[tuple[Task, str], list[dict]]:
+    """Runs by task and agent label: per task the hierarchies first, then the flat baselines."""
     groups = defaultdict(list)
     for run in runs:
-        config = run["summary"]["config"]
-        groups[(Task.of(config["env"]), config["worker"]["architecture"])].append(run)
-    return dict(sorted(groups.items()))
+        groups[(Task.of(run["summary"]["config"]["env"]), run["label"])].append(run)
+    return dict(sorted(groups.items(), key=lambda item: (item[0][0], *label_order(item[0][1]))))
+
+
+def label_order(label: str) -> tuple:
+    return (label in FLAT_KINDS, label)
+
+
+def colours(groups) -> dict[str, str]:
+    """One colour per agent label, the same in every figure."""
+    labels = sorted({label for _, label in groups}, key=label_order)
+    return {label: f"C{i}" for i, label in enumerate(labels)}
+
+
+def seeds_label(agent: str, runs: list) -> str:
+    return f"{agent} ({len(runs)} seed{'s' * (len(runs) != 1)})"
 
 
 def plot_metric(groups, task: Task, metric: str, label: str, window: int, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
+    colour = colours(groups)
     optimal = []
-    for (group_task, architecture), runs in groups.items():
+    for (group_task, agent), runs in groups.items():
         if group_task != task:
             continue
         length = min(len(r["episodes"][metric]) for r in runs)
         curves = np.stack([smooth(r["episodes"][metric][:length], window) for r in runs])
         x = np.arange(1, length + 1)
-        ax.plot(x, curves.mean(0), label=f"{architecture} ({len(runs)} seeds)")
-        ax.fill_between(x, curves.min(0), curves.max(0), alpha=0.2)
+        ax.plot(x, curves.mean(0), color=colour[agent], label=seeds_label(agent, runs))
+        ax.fill_between(x, curves.min(0), curves.max(0), color=colour[agent], alpha=0.2)
         optimal += [smooth(r["episodes"]["optimal_steps"][:length], window) for r in runs]
-    if metric == "steps" and optimal:
-        ax.plot(np.mean(optimal, 0), "k--", linewidth=1, label="optimal steps")
+    if metric == "steps" and optimal:  # per episode, over the runs that got that far
+        padded = np.full((len(optimal), max(map(len, optimal))), np.nan)
+        for row, curve in zip(padded, optimal):
+            row[: len(curve)] = curve
+        x = np.arange(1, padded.shape[1] + 1)
+        ax.plot(x, np.nanmean(padded, 0), "k--", linewidth=1, label="optimal steps")
     if metric == "task_reward" and not task[0]:  # Key-Door-Treasure's maximum
         ax.axhline(3, color="k", linestyle="--", linewidth=1, label="maximum")
     ax.set_xlabel("episode")
@@ -247,14 +360,129 @@ def plot_metric(groups, task: Task, metric: str, label: str, window: int, out: P
     return path
 
 
-def group_table(groups) -> list[str]:
-    """Per grid and architecture, over seeds: what the targets of docs/RESULTS.md are about."""
+def trailing(run: dict, metric: str) -> np.ndarray:
+    """Per episode, the run's trailing-100 solve rate or mean steps ratio (optimal >= 1)."""
+    episodes = run["episodes"]
+    if metric == "solve":
+        return smooth(episodes["solved"], TRAILING)
+    return smooth(episodes["steps"] / np.maximum(episodes["optimal_steps"], 1), TRAILING)
+
+
+def on_grid(env_steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """The step function ``values`` (one per episode, set when it ended at ``env_steps``) at
+    each point of ``grid``: the value of the last episode ended at or before it (NaN before the
+    first)."""
+    index = np.searchsorted(env_steps, grid, side="right") - 1
+    return np.where(index >= 0, values[np.maximum(index, 0)], np.nan)
+
+
+def env_step_curve(runs: list[dict], metric: str):
+    """``(grid, mean, low, high)`` over the seeds of a group that have env steps: the mean of
+    their curves on a common grid of env steps (0 to the shortest run's last episode) and its
+    bootstrap interval; NaN where some seed has not finished an episode yet."""
+    end = min(r["episodes"]["env_steps"][-1] for r in runs)
+    grid = np.linspace(0, end, GRID_POINTS)
+    curves = np.stack(
+        [on_grid(r["episodes"]["env_steps"], trailing(r, metric), grid) for r in runs]
+    )
+    mean, low, high = (np.full(GRID_POINTS, np.nan) for _ in range(3))
+    defined = np.isfinite(curves).all(0)
+    if defined.any():
+        mean[defined] = curves[:, defined].mean(0)
+        low[defined], high[defined] = bootstrap_interval(curves[:, defined], np.mean)
+    return grid, mean, low, high
+
+
+def plot_env_steps(groups, task: Task, metric: str, out: Path) -> Path | None:
+    """solve_<task>.png or ratio_<task>.png; None if no run of the task has env steps."""
+    colour = colours(groups)
+    drawn = {
+        agent: with_steps
+        for (group_task, agent), runs in groups.items()
+        if group_task == task and (with_steps := [r for r in runs if "env_steps" in r["episodes"]])
+    }
+    if not drawn:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for agent, runs in drawn.items():
+        grid, mean, low, high = env_step_curve(runs, metric)
+        ax.plot(grid, mean, color=colour[agent], label=seeds_label(agent, runs))
+        ax.fill_between(grid, low, high, color=colour[agent], alpha=0.2)
+    target = 1.0 if metric == "solve" else TARGET_RATIO
+    ax.axhline(target, color="k", linestyle="--", linewidth=1, label=f"target {target}")
+    ax.set_xlabel("env steps")
+    what = "solve rate" if metric == "solve" else "steps ratio (steps / optimal)"
+    ax.set_ylabel(f"{what} ({TRAILING}-episode mean)")
+    ax.set_title(f"{task.title}: mean over seeds, 95% bootstrap interval")
+    if metric == "ratio":
+        ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    path = out / f"{metric}_{task.stem}.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def env_steps_to(runs: list[dict], target: str) -> str:
+    """A comparison cell: the median over the seeds that reached ``target`` of summary.json's
+    env steps to it, its bootstrap interval, and how many seeds reached it; runs without the
+    figure (older summaries, or no env steps in episodes.csv) are counted apart as n/a."""
+    known = [
+        r["summary"][ENV_STEP_TARGETS[target]]
+        for r in runs
+        if ENV_STEP_TARGETS[target] in r["summary"] and "env_steps" in r["episodes"]
+    ]
+    if not known:
+        return "n/a"
+    reached = [x for x in known if x is not None]
+    unknown = f", {len(runs) - len(known)} n/a" if len(known) < len(runs) else ""
+    count = f"({len(reached)}/{len(known)} reached{unknown})"
+    if not reached:
+        return f"never {count}"
+    low, high = bootstrap_interval(reached, np.median)
+    return f"{np.median(reached):.0f} [{low:.0f}, {high:.0f}] {count}"
+
+
+def mean_interval(values: list[float], digits: int) -> str:
+    low, high = bootstrap_interval(values, np.mean)
+    return f"{np.mean(values):.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def comparison_table(groups) -> list[str]:
+    """Per task and agent, over seeds: the env steps each agent needed, and where it ended."""
     lines = [
-        "| grid | architecture | seeds | solve rate (min) | steps ratio (mean, max) | steps (mean)"
+        "| grid | agent | seeds | env steps to solve: median [95% CI] | env steps to ratio "
+        f"{TARGET_RATIO}: median [95% CI] | final-100 solve rate: mean [95% CI] | final-100 "
+        "steps ratio: mean [95% CI] | wall s (mean) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, agent), runs in groups.items():
+        s = [run["summary"] for run in runs]
+        lines.append(
+            f"| {task.name} | {agent} | {len(s)} | {env_steps_to(runs, 'solve')} | "
+            f"{env_steps_to(runs, 'ratio')} | "
+            f"{mean_interval([x['final100_solve_rate'] for x in s], 2)} | "
+            f"{mean_interval([x['final100_steps_ratio'] for x in s], 3)} | "
+            f"{np.mean([x['wall_s'] for x in s]):.1f} |"
+        )
+    return lines
+
+
+def total_wall(groups) -> str:
+    runs = [run for runs in groups.values() for run in runs]
+    wall = sum(run["summary"]["wall_s"] for run in runs)
+    return f"wall time of the {len(runs)} runs read, summed: {wall:.1f} s ({wall / 3600:.2f} h)"
+
+
+def group_table(groups) -> list[str]:
+    """Per grid and agent, over seeds: what the targets of docs/RESULTS.md are about."""
+    lines = [
+        "| grid | agent | seeds | solve rate (min) | steps ratio (mean, max) | steps (mean)"
         " | episodes to solve (mean, max) | wall s (mean) | policy params (mean) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, architecture), runs in groups.items():
+    for (task, agent), runs in groups.items():
         s = [run["summary"] for run in runs]
         to_solve = [x["episodes_to_solve"] for x in s]
         solved = [x for x in to_solve if x is not None]
@@ -264,7 +492,7 @@ def group_table(groups) -> list[str]:
         )
         ratio = [x["final100_steps_ratio"] for x in s]
         lines.append(
-            f"| {task.name} | {architecture} | {len(s)} | "
+            f"| {task.name} | {agent} | {len(s)} | "
             f"{min(x['final100_solve_rate'] for x in s):.2f} | "
             f"{np.mean(ratio):.3f}, {max(ratio):.3f} | "
             f"{np.mean([x['final100_steps'] for x in s]):.1f} | {to_solve_text} | "
@@ -276,6 +504,10 @@ def group_table(groups) -> list[str]:
 
 def markdown_tables(groups) -> str:
     lines = [
+        *comparison_table(groups),
+        "",
+        total_wall(groups),
+        "",
         *group_table(groups),
         "",
         "| run | " + " | ".join(SUMMARY_COLUMNS) + " |",
@@ -289,13 +521,13 @@ def markdown_tables(groups) -> str:
             )
     lines += [
         "",
-        "| grid | architecture | seeds | wall time per run (s), mean | min | max |",
+        "| grid | agent | seeds | wall time per run (s), mean | min | max |",
         "|---|---|---|---|---|---|",
     ]
-    for (task, architecture), runs in groups.items():
+    for (task, agent), runs in groups.items():
         wall = np.array([r["summary"]["wall_s"] for r in runs])
         lines.append(
-            f"| {task.name} | {architecture} | {len(runs)} | {wall.mean():.1f} | "
+            f"| {task.name} | {agent} | {len(runs)} | {wall.mean():.1f} | "
             f"{wall.min():.1f} | {wall.max():.1f} |"
         )
     return "\n".join(lines) + "\n"
@@ -308,7 +540,10 @@ def main() -> None:
         "--out", type=Path, default=None, help="output directory (default: the first path)"
     )
     parser.add_argument(
-        "--window", type=positive_int, default=10, help="smoothing window in episodes (1 or more)"
+        "--window",
+        type=positive_int,
+        default=10,
+        help="smoothing window in episodes of the per-episode figures (1 or more)",
     )
     args = parser.parse_args()
     candidates = find_runs(args.paths)
@@ -334,6 +569,12 @@ def main() -> None:
             plot_metric(groups, task, "task_reward", "total task reward", args.window, out)
         )
         written.append(plot_metric(groups, task, "steps", "steps per episode", args.window, out))
+        for metric in ("solve", "ratio"):
+            path = plot_env_steps(groups, task, metric, out)
+            if path is None:
+                print(f"no {metric}_{task.stem}.png: no run of {task.name} has env steps")
+            else:
+                written.append(path)
     table = markdown_tables(groups)
     (out / "results.md").write_text(table)
     written.append(out / "results.md")

@@ -102,6 +102,7 @@ def test_plot_reads_the_columns_the_trainer_writes():
 
 
 def episode_rows(count: int) -> list[dict]:
+    """Episode i takes 40 - i steps, one grid: it ends at env step 40 + 39 + ... + (40 - i)."""
     return [
         {
             "episode": i,
@@ -110,6 +111,7 @@ def episode_rows(count: int) -> list[dict]:
             "optimal_steps": 12,
             "solved": int(i % 4 == 3),
             "wall_s": round(0.1 * i, 4),
+            "env_steps": sum(40 - j for j in range(1, i + 1)),
         }
         for i in range(1, count + 1)
     ]
@@ -177,17 +179,25 @@ BROKEN = {
         "NUL bytes",
     ),
     "glued-rows": (
-        lambda run: rewrite_csv(run, replace_line(4, b"3,3,37,12,1,0.34,3,7,12,0,0.4")),
-        "line 4: 11 fields",
+        lambda run: rewrite_csv(run, replace_line(4, b"3,3,37,12,1,0.3,1144,0,36,12,0,0.4,150")),
+        "line 4: 13 fields",
     ),
     "short-row": (lambda run: rewrite_csv(run, replace_line(5, b"4,0,36")), "line 5: 3 fields"),
     "non-numeric": (
-        lambda run: rewrite_csv(run, replace_line(3, b"2,2,x38,12,0,0.2")),
+        lambda run: rewrite_csv(run, replace_line(3, b"2,2,x38,12,0,0.2,77")),
         "line 3: steps='x38' is not a number",
     ),
     "repeated-episode": (
-        lambda run: rewrite_csv(run, replace_line(3, b"1,2,38,12,0,0.2")),
+        lambda run: rewrite_csv(run, replace_line(3, b"1,2,38,12,0,0.2,77")),
         "line 3: episode 1, expected 2",
+    ),
+    "fractional-env-steps": (
+        lambda run: rewrite_csv(run, replace_line(3, b"2,2,38,12,0,0.2,77.5")),
+        "line 3: env_steps='77.5' is not a whole number >= 0",
+    ),
+    "decreasing-env-steps": (
+        lambda run: rewrite_csv(run, replace_line(4, b"3,3,37,12,1,0.3,70")),
+        "line 4: env_steps='70' is below the previous row's 77",
     ),
     "other-header": (
         lambda run: rewrite_csv(run, replace_line(1, b"episode,reward,steps,optimal,solved,wall")),
