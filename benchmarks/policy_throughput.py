@@ -1,4 +1,5 @@
-"""Collector frames per second with the hierarchical policy (manager + option workers).
+"""Collector frames per second with the hierarchical policy (manager + option workers) and the
+flat baselines' actor.
 
 Runs the recipe's one-process collector (``make_collector`` with ``collector.kind="single"``)
 over the env stack of ``make_env`` (compression, ``InitTracker``, option-state primer,
@@ -8,7 +9,10 @@ Markdown table of the median of 5 runs. Only acting is timed: no learning step, 
 discovery or worker reward either (the learner computes both from the collected batches;
 ``collector_kinds.py`` times them with the updates). A plain tiny MLP policy on the bare env
 is measured alongside as the reference the option machinery is compared against (the numbers
-move with the machine's load; the ratio moves less). ``--quick`` runs a short check.
+move with the machine's load; the ratio moves less). The flat baselines' actor (one-hot cell
+and stage, two hidden layers of 64, as ``agent=flat_ppo`` and ``agent=flat_sil`` build it, on
+the env ``make_env`` gives them) is compared with a plain MLP of its size (two hidden layers of
+64 over the raw cell coordinates). ``--quick`` runs a short check.
 
     python benchmarks/policy_throughput.py [--quick]
 """
@@ -30,29 +34,41 @@ from torchrl.modules import ProbabilisticActor
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.modules import WorkerConfig
-from torchrl_hrl.trainers import CollectorConfig, EnvConfig, TrainConfig, make_agent, make_collector
+from torchrl_hrl.trainers import (
+    AgentConfig,
+    CollectorConfig,
+    EnvConfig,
+    TrainConfig,
+    make_agent,
+    make_collector,
+)
+from torchrl_hrl.trainers.flat_factories import make_flat_agent
 
 BATCH_SIZES = (64, 256, 1024)
 ARCHITECTURES = ("separate", "multihead")
 SIZES = (8, 16)
 BASELINE = "plain MLP (no options)"
+FLAT = "flat agent"
+FLAT_BASELINE = "plain MLP 2x64"
 
 
 class PositionMLP(nn.Module):
-    """The baseline's tiny MLP: cell coordinates -> action logits."""
+    """The baselines' plain MLP: cell coordinates -> action logits, ``layers`` hidden layers."""
 
-    def __init__(self, num_actions: int) -> None:
+    def __init__(self, num_actions: int, layers: int = 1) -> None:
         super().__init__()
-        self.mlp = nn.Sequential(nn.Linear(2, 64), nn.Tanh(), nn.Linear(64, num_actions))
+        widths = [2] + [64] * layers
+        hidden = [m for i in range(layers) for m in (nn.Linear(widths[i], 64), nn.Tanh())]
+        self.mlp = nn.Sequential(*hidden, nn.Linear(64, num_actions))
 
     def forward(self, position: torch.Tensor) -> torch.Tensor:
         return self.mlp(position.to(torch.float32))
 
 
-def make_baseline_collector(*, size: int, batch: int, steps: int) -> Collector:
+def make_baseline_collector(*, size: int, batch: int, steps: int, layers: int) -> Collector:
     """The bare env with a plain MLP policy, collected as ``make_collector`` collects."""
     env = KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0)
-    module = TensorDictModule(PositionMLP(4), in_keys=["position"], out_keys=["logits"])
+    module = TensorDictModule(PositionMLP(4, layers), in_keys=["position"], out_keys=["logits"])
     actor = ProbabilisticActor(
         module, in_keys=["logits"], distribution_class=Categorical, return_log_prob=True
     )
@@ -69,8 +85,15 @@ def make_baseline_collector(*, size: int, batch: int, steps: int) -> Collector:
 
 def make_policy_collector(*, size: int, policy: str, batch: int, steps: int) -> Collector:
     """The recipe's one-process collector of the hierarchical policy, or the baseline's."""
-    if policy == BASELINE:
-        return make_baseline_collector(size=size, batch=batch, steps=steps)
+    if policy in (BASELINE, FLAT_BASELINE):
+        layers = 1 if policy == BASELINE else 2
+        return make_baseline_collector(size=size, batch=batch, steps=steps, layers=layers)
+    if policy == FLAT:
+        config = TrainConfig(
+            env=EnvConfig(size=size, num_envs=batch),
+            agent=AgentConfig(kind="flat_ppo", steps_per_batch=steps),
+        )
+        return make_collector(config, make_flat_agent(config).actor)
     config = TrainConfig(
         env=EnvConfig(size=size, num_envs=batch),
         worker=WorkerConfig(architecture=policy),
@@ -99,17 +122,18 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats, steps, batches = (1, 8, 2) if args.quick else (5, 32, 4)
 
-    policies = (*ARCHITECTURES, BASELINE)
+    policies = (*ARCHITECTURES, BASELINE, FLAT, FLAT_BASELINE)
+    ratios_of = {name: BASELINE for name in ARCHITECTURES} | {FLAT: FLAT_BASELINE}
     print(describe_machine())
-    print(f"frames/s, median of {repeats}; the three policies alternate within each repeat")
+    print(f"frames/s, median of {repeats}; the policies alternate within each repeat")
     print(
         "| grid | B | "
         + " | ".join(policies)
         + " | "
-        + " | ".join(f"{name} / plain" for name in ARCHITECTURES)
+        + " | ".join(f"{name} / {reference}" for name, reference in ratios_of.items())
         + " |"
     )
-    print("|---|---:|" + "---:|" * (len(policies) + len(ARCHITECTURES)))
+    print("|---|---:|" + "---:|" * (len(policies) + len(ratios_of)))
     for size in SIZES:
         for batch in BATCH_SIZES:
             runs = {policy: [] for policy in policies}
@@ -122,7 +146,9 @@ def main() -> None:
                     )
             median = {policy: statistics.median(values) for policy, values in runs.items()}
             speeds = " | ".join(f"{median[policy]:,.0f}" for policy in policies)
-            ratios = " | ".join(f"{median[name] / median[BASELINE]:.2f}" for name in ARCHITECTURES)
+            ratios = " | ".join(
+                f"{median[name] / median[reference]:.2f}" for name, reference in ratios_of.items()
+            )
             print(f"| {size}x{size} | {batch} | {speeds} | {ratios} |", flush=True)
     print(f"load average {load_average()} at the end")
 
