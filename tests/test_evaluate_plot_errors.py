@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_hrl.trainers.episodes import EPISODE_FIELDS
+from torchrl_hrl.trainers.summary import TARGET_RATIO
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
@@ -99,6 +100,8 @@ def test_plot_reads_the_columns_the_trainer_writes():
     finally:
         sys.path.remove(str(RECIPES))
     assert plot.EPISODE_COLUMNS == EPISODE_FIELDS
+    # the reference lines of the env-step figures are the summary's targets
+    assert plot.TARGET_RATIO == TARGET_RATIO
 
 
 def episode_rows(count: int) -> list[dict]:
