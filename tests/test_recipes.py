@@ -123,3 +123,40 @@ def test_train_recipe_refuses_a_corrupt_checkpoint_in_one_line(tmp_path: Path):
     assert result.returncode == 2
     message = result.stderr.strip().splitlines()[-1]
     assert message.startswith(f"checkpoint error: {tmp_path / 'checkpoint.pt'}: unreadable")
+
+
+def test_agent_options_compose_the_flat_baselines_and_their_settings():
+    ppo = OmegaConf.to_object(composed("agent=flat_ppo", "agent.lr=1e-3"))
+    assert (ppo.agent.kind, ppo.agent.lr, ppo.agent.steps_per_batch) == ("flat_ppo", 1e-3, 128)
+    sil = OmegaConf.to_object(composed("agent=flat_sil"))
+    assert (sil.agent.kind, sil.agent.lr, sil.agent.steps_per_batch) == ("flat_sil", 7e-4, 5)
+    budget = OmegaConf.to_object(composed("episodes=null", "budget.env_steps=5000"))
+    assert (budget.episodes, budget.budget.env_steps) == (None, 5000)
+    assert OmegaConf.to_object(composed("env=kdt32")).env.size == 32
+    with pytest.raises(ValueError, match="loss.entropy_coeff is not read with agent.kind"):
+        OmegaConf.to_object(composed("agent=flat_sil", "loss.entropy_coeff=0.1"))
+
+
+def test_a_flat_run_is_named_for_its_agent_and_plots_beside_the_hierarchy(tmp_path: Path):
+    flat = ["env.num_envs=3", "logger.progress=false", "episodes=null", "budget.env_steps=600"]
+    flat.append("agent.steps_per_batch=50")
+    train = subprocess.run(
+        [sys.executable, str(RECIPES / "train.py"), "agent=flat_ppo", *flat],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert train.returncode == 0, train.stderr[-2000:]
+    (run,) = (tmp_path / "runs").iterdir()
+    assert run.name.startswith("kdt8-flat_ppo-seed0-")
+    hrl = run_recipe(str(RECIPES / "train.py"), *TINY, f"hydra.run.dir={tmp_path}/runs/hrl")
+    assert hrl.returncode == 0, hrl.stderr[-2000:]
+    plot = run_recipe(str(RECIPES / "plot.py"), str(tmp_path / "runs"))
+    assert plot.returncode == 0, plot.stderr[-2000:]
+    table = (tmp_path / "runs" / "results.md").read_text()
+    assert "| 8x8 | separate |" in table and "| 8x8 | flat_ppo |" in table
+    evaluate = run_recipe(str(RECIPES / "evaluate.py"), str(run))
+    assert evaluate.returncode == 2
+    assert "is a flat baseline (agent.kind=flat_ppo)" in evaluate.stderr
