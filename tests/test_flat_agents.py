@@ -18,6 +18,7 @@ from torchrl_hrl.modules import DiscreteInput, OneHotEncoder, discrete_input
 from torchrl_hrl.trainers import (
     AgentConfig,
     BudgetConfig,
+    CollectorConfig,
     EnvConfig,
     HRLTrainer,
     LossConfig,
@@ -170,6 +171,12 @@ def test_a_non_finite_flat_loss_is_refused_before_the_step():
         (
             lambda: TrainConfig(agent=AgentConfig(kind="flat_ppo"), loss=LossConfig(lr=1e-3)),
             "loss.lr",
+        ),
+        (
+            lambda: TrainConfig(
+                agent=AgentConfig(kind="flat_sil"), collector=CollectorConfig(kind="multisync")
+            ),
+            "collector.kind",
         ),
     ],
 )
