@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from torchrl_hrl.envs.codes import Action, TaskEvent
@@ -47,6 +48,18 @@ def is_integer_dtype(dtype: torch.dtype) -> bool:
     return not (dtype.is_floating_point or dtype.is_complex or dtype == torch.bool)
 
 
+def task_seed(seed: int, task: int) -> int:
+    """Seed of task ``task``'s generator in the world of ``seed``: one ``uint64``.
+
+    It is the first word of ``numpy.random.SeedSequence(seed % 2**64, spawn_key=(task,))``, the
+    ``task``-th child of ``SeedSequence(seed).spawn(...)``: NumPy keeps that algorithm fixed, so
+    task ``K`` of a seed is the same on every machine, and distinct ``(seed, task)`` pairs give
+    unrelated streams.
+    """
+    sequence = np.random.SeedSequence(int(seed) % 2**64, spawn_key=(int(task),))
+    return int(sequence.generate_state(1, np.uint64)[0])
+
+
 @dataclass(frozen=True)
 class KeyDoorTreasureConfig:
     """Static parameters of the gridworld; validated on construction.
@@ -62,6 +75,11 @@ class KeyDoorTreasureConfig:
             ``layout="per_episode"`` the grids reset together share the newly drawn layout.
         fixed_start: the start cell is drawn with the layout instead of at every reset.
         bump_penalty: reward subtracted when a move is blocked (0 disables it).
+        task: ``None`` (one layout per seed, the goal in the bottom-right interior cell) or
+            ``K >= 0``: task ``K`` of the seed's world (see :class:`KeyDoorTreasureDynamics`);
+            needs ``layout="per_run"``.
+        keep_door: every task keeps task 0's door row, so only key and goal move (and the walls
+            stay identical); needs a ``task``.
     """
 
     size: int = 8
@@ -72,6 +90,8 @@ class KeyDoorTreasureConfig:
     share_layout: bool = False
     fixed_start: bool = False
     bump_penalty: float = 0.0
+    task: int | None = None
+    keep_door: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.size, int) or self.size < 5:
@@ -86,6 +106,18 @@ class KeyDoorTreasureConfig:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
         if not isinstance(self.bump_penalty, (int, float)) or self.bump_penalty < 0:
             raise ValueError(f"bump_penalty must be >= 0, got {self.bump_penalty!r}")
+        task = self.task
+        if task is not None and (not isinstance(task, int) or isinstance(task, bool) or task < 0):
+            raise ValueError(f"task must be None or an integer >= 0, got {task!r}")
+        if task is not None and self.layout != "per_run":
+            raise ValueError(
+                f"task={task!r} needs layout='per_run' (a task's layout is drawn once per seed), "
+                f"got layout={self.layout!r}"
+            )
+        if not isinstance(self.keep_door, bool):
+            raise ValueError(f"keep_door must be a bool, got {self.keep_door!r}")
+        if self.keep_door and task is None:
+            raise ValueError("keep_door=True needs a task (task=None draws one layout per seed)")
 
     @property
     def num_actions(self) -> int:
@@ -102,7 +134,8 @@ class KeyDoorTreasureDynamics:
 
     Layout per grid: ``wall_col`` (inner wall column, in ``[2, size - 3]``), ``door_row`` (in
     ``[1, size - 3]``, as MiniGrid's DoorKey draws it), ``key_x, key_y`` and the start cell, all
-    in the left room; the goal is the bottom-right interior cell ``(size - 2, size - 2)``.
+    in the left room, and the goal ``goal_x, goal_y``: the bottom-right interior cell
+    ``(size - 2, size - 2)`` with ``task=None``, a right-room cell drawn for the task otherwise.
     ``start_x, start_y`` always hold the current episode's start cell; ``step_count`` (the env's
     ``elapsed_steps`` observation; the attribute keeps its name, which checkpoints store) counts
     the steps of the current episode. :attr:`finished` tells which grids ended their episode
@@ -111,6 +144,18 @@ class KeyDoorTreasureDynamics:
     Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed and
     number of grids give the same layouts and trajectories (draws are batched: grid 0 of four
     grids does not get the layout of a lone grid with the same seed).
+
+    With ``config.task = K`` the layout is task ``K`` of a world: for the generator's seed ``s``
+    (``generator.initial_seed()`` when the layouts are drawn, i.e. the seed given to
+    :meth:`seed`), the world, ``wall_col``, is the first draw of a CPU ``torch.Generator``
+    seeded with ``s`` (the wall columns that ``task=None`` draws for ``s`` on CPU for as many
+    grids); ``door_row`` (in ``[1, size - 2]``, any interior row of the wall column), then the
+    key cell (left room), then the goal cell (right room, ``x > wall_col``) are drawn in that
+    order from a CPU generator seeded with :func:`task_seed` ``(s, K)``; with ``keep_door`` the
+    door row is task 0's. Both generators are private to the draw, so tasks are the same on
+    every device. The start cell (per episode, or with the layout when ``fixed_start``) and the
+    slips still come from ``generator``, which makes the same draws as with ``task=None`` (the
+    wall, door and key ones dropped): tasks of one seed see the same stream of starts and slips.
     """
 
     def __init__(
@@ -133,6 +178,7 @@ class KeyDoorTreasureDynamics:
 
         self.wall_col, self.door_row = zeros(), zeros()
         self.key_x, self.key_y = zeros(), zeros()
+        self.goal_x, self.goal_y = zeros() + config.size - 2, zeros() + config.size - 2
         self.start_x, self.start_y = zeros(), zeros()
         self.x, self.y = zeros(), zeros()
         self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
@@ -156,9 +202,18 @@ class KeyDoorTreasureDynamics:
         self.draw_layouts(everything)
         self.reset(everything)
 
-    def _uniform_index(self, count: torch.Tensor) -> torch.Tensor:
-        """One uniform integer in ``[0, count)`` per entry of ``count``."""
-        u = torch.rand(count.shape, generator=self.generator, device=self.device)
+    def _uniform_index(
+        self, count: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """One uniform integer in ``[0, count)`` per entry of ``count``.
+
+        From ``generator`` (on the device of ``count``) if given, else from :attr:`generator`.
+        """
+        if generator is None:
+            generator, device = self.generator, self.device
+        else:
+            device = count.device
+        u = torch.rand(count.shape, generator=generator, device=device)
         return torch.minimum((u * count).long(), count - 1)
 
     def _left_room_cell(self, wall_col: torch.Tensor, index: torch.Tensor):
@@ -167,7 +222,13 @@ class KeyDoorTreasureDynamics:
         return 1 + index % width, 1 + index // width
 
     def draw_layouts(self, mask: torch.Tensor) -> None:
-        """Draw wall column, door row, key cell (and fixed start) for the grids in ``mask``."""
+        """Draw wall column, door row, key cell, goal (and fixed start) for the grids in ``mask``.
+
+        With ``config.task`` set, the task's layout of the seed's world (see the class).
+        """
+        if self.config.task is not None:
+            self._draw_task_layouts(mask)
+            return
         size = self.config.size
         count = 1 if self.config.share_layout else self.num_grids
         ones = torch.ones(count, dtype=torch.long, device=self.device)
@@ -178,16 +239,65 @@ class KeyDoorTreasureDynamics:
         start_index = self._start_index(room, key_index)
         key_x, key_y = self._left_room_cell(wall_col, key_index)
         start_x, start_y = self._left_room_cell(wall_col, start_index)
-        for name, value in (
-            ("wall_col", wall_col),
-            ("door_row", door_row),
-            ("key_x", key_x),
-            ("key_y", key_y),
-            ("start_x", start_x),
-            ("start_y", start_y),
-        ):
+        self._write_layout(
+            mask,
+            wall_col=wall_col,
+            door_row=door_row,
+            key_x=key_x,
+            key_y=key_y,
+            goal_x=ones * (size - 2),
+            goal_y=ones * (size - 2),
+            start_x=start_x,
+            start_y=start_y,
+        )
+
+    def _draw_task_layouts(self, mask: torch.Tensor) -> None:
+        """Task ``config.task`` of the world of the generator's seed (see the class docstring)."""
+        cfg = self.config
+        size, seed = cfg.size, self.generator.initial_seed()
+        count = 1 if cfg.share_layout else self.num_grids
+        ones = torch.ones(count, dtype=torch.long)  # the layout draws run on CPU
+        world = torch.Generator().manual_seed(seed)
+        wall_col = 2 + self._uniform_index(ones * (size - 4), world)
+        # the env's stream makes (and drops) task=None's wall, door and key draws, so its start
+        # draws and slips follow the same stream as task=None's, and none reuses the world's draw
+        for _ in range(3):
+            torch.rand(count, generator=self.generator, device=self.device)
+
+        def task_generator(task: int) -> torch.Generator:
+            return torch.Generator().manual_seed(task_seed(seed, task))
+
+        tasks = task_generator(cfg.task)
+        door_row = 1 + self._uniform_index(ones * (size - 2), tasks)
+        if cfg.keep_door:  # task 0's door: the first draw of its stream
+            door_row = 1 + self._uniform_index(ones * (size - 2), task_generator(0))
+        key_index = self._uniform_index((wall_col - 1) * (size - 2), tasks)
+        right_width = size - 2 - wall_col
+        goal_index = self._uniform_index(right_width * (size - 2), tasks)
+        key_x, key_y = self._left_room_cell(wall_col, key_index)
+        goal_x, goal_y = wall_col + 1 + goal_index % right_width, 1 + goal_index // right_width
+        # the start comes from the env's own stream, as with task=None
+        wall_col, key_index = wall_col.to(self.device), key_index.to(self.device)
+        start_index = self._start_index((wall_col - 1) * (size - 2), key_index)
+        start_x, start_y = self._left_room_cell(wall_col, start_index)
+        self._write_layout(
+            mask,
+            wall_col=wall_col,
+            door_row=door_row,
+            key_x=key_x,
+            key_y=key_y,
+            goal_x=goal_x,
+            goal_y=goal_y,
+            start_x=start_x,
+            start_y=start_y,
+        )
+
+    def _write_layout(self, mask: torch.Tensor, **layout: torch.Tensor) -> None:
+        """Copy the drawn layout tensors (``[count]``) into the grids in ``mask``."""
+        for name, value in layout.items():
             current = getattr(self, name)
-            current.copy_(torch.where(mask, value.expand(self.num_grids), current))
+            value = value.to(self.device).expand(self.num_grids)
+            current.copy_(torch.where(mask, value, current))
         self.refresh_start_cost(mask)
 
     def refresh_start_cost(self, mask: torch.Tensor) -> None:
@@ -203,6 +313,8 @@ class KeyDoorTreasureDynamics:
             self.key_x[redrawn],
             self.key_y[redrawn],
             explicit=self.config.interaction == "explicit",
+            goal_x=self.goal_x[redrawn],
+            goal_y=self.goal_y[redrawn],
         )
 
     def _start_index(self, room: torch.Tensor, key_index: torch.Tensor) -> torch.Tensor:
@@ -241,12 +353,16 @@ class KeyDoorTreasureDynamics:
         """Bool ``[n]``: the grids whose state shows an ended, not reset, episode.
 
         The agent stands on the goal only once it has reached it (episodes start in the left
-        room), and ``step_count`` reaches ``max_steps`` only at truncation (reset zeroes it), so
-        the state tensors alone tell it; :attr:`finished` caches the answer.
+        room, the goal is in the right one), and ``step_count`` reaches ``max_steps`` only at
+        truncation (reset zeroes it), so the state tensors alone tell it; :attr:`finished`
+        caches the answer.
         """
-        goal = self.config.size - 2
-        at_goal = (self.x == goal) & (self.y == goal)
+        at_goal = self.at_goal()
         return at_goal | (self.step_count >= self.config.max_steps)
+
+    def at_goal(self) -> torch.Tensor:
+        """Bool ``[n]``: the agent stands on its grid's goal cell ``(goal_x, goal_y)``."""
+        return (self.x == self.goal_x) & (self.y == self.goal_y)
 
     def check_step(self, action: torch.Tensor) -> None:
         """Raise unless :meth:`step` may be given ``action`` (integers, ``[num_grids]``).
@@ -328,7 +444,7 @@ class KeyDoorTreasureDynamics:
         self.y.copy_(torch.where(moves, ty, self.y))
         self.has_key |= picks
         self.door_open |= opens
-        goal = (self.x == cfg.size - 2) & (self.y == cfg.size - 2)
+        goal = self.at_goal()
 
         event = torch.where(picks, TaskEvent.KEY, TaskEvent.NONE)
         event = torch.where(goal, TaskEvent.GOAL, torch.where(opens, TaskEvent.DOOR, event))
@@ -355,6 +471,8 @@ class KeyDoorTreasureDynamics:
         "door_row",
         "key_x",
         "key_y",
+        "goal_x",
+        "goal_y",
         "start_x",
         "start_y",
         "x",
@@ -372,7 +490,16 @@ class KeyDoorTreasureDynamics:
         state["generator"] = self.generator.get_state()
         return state
 
+    #: Entries that checkpoints written before tasks existed lack; their goal was the fixed one.
+    FIXED_GOAL_ENTRIES = ("goal_x", "goal_y")
+
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore :meth:`state_dict`; a state without ``goal_x, goal_y`` (written before tasks
+        existed) has the fixed goal ``(size - 2, size - 2)``."""
+        state = dict(state)
+        for name in self.FIXED_GOAL_ENTRIES:
+            if name not in state:
+                state[name] = torch.full_like(getattr(self, name), self.config.size - 2)
         for name in self.STATE_TENSORS:
             current = getattr(self, name)
             if state[name].shape != current.shape:

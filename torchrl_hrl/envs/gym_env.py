@@ -35,7 +35,9 @@ class KeyDoorTreasureGymEnv(gym.Env):
     :class:`~torchrl_hrl.envs.codes.Stage` value); actions are
     :class:`~torchrl_hrl.envs.codes.Action` values and ``info["event"]`` a
     :class:`~torchrl_hrl.envs.codes.TaskEvent` value. Keyword arguments are those of
-    :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
+    :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
+    included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", task=2)`` is task 2 of the
+    world of the seed given to ``reset(seed=...)``.
 
     **Actions**: a Python int, a numpy integer or a 0-d integer array (or tensor) in
     ``[0, action_space.n)`` (4, or 6 with ``interaction="explicit"``). ``step`` raises
@@ -111,8 +113,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
         action = torch.tensor([self._action_index(action)])
         dyn = self.dynamics
         if dyn.finished[0] and dyn.finished_in_state()[0]:
-            goal = self.config.size - 2
-            how = "terminated" if (int(dyn.x[0]), int(dyn.y[0])) == (goal, goal) else "truncated"
+            how = "terminated" if bool(dyn.at_goal()[0]) else "truncated"
             raise RuntimeError(
                 f"the episode finished at step {int(dyn.step_count[0])} ({how}) and was not "
                 "reset since; call reset() before step()"

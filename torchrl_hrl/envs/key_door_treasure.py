@@ -22,9 +22,10 @@ class KeyDoorTreasureEnv(EnvBase):
 
     A square grid of side ``size`` (outer wall ring included). An inner wall column splits it
     into two rooms and holds one locked door. The key and the agent start in the left room; the
-    treasure (goal) is the bottom-right interior cell. The agent must pick up the key, open the
-    door and reach the goal. Every grid of the batch is advanced by the same tensor operations
-    (no Python loop over grids) on any torch device. ``batch_size=()`` gives one unbatched grid.
+    treasure (goal) is in the right room: the bottom-right interior cell, unless a ``task`` is
+    given (see **Tasks**). The agent must pick up the key, open the door and reach the goal.
+    Every grid of the batch is advanced by the same tensor operations (no Python loop over
+    grids) on any torch device. ``batch_size=()`` gives one unbatched grid.
 
     **Action Space**
 
@@ -82,6 +83,37 @@ class KeyDoorTreasureEnv(EnvBase):
     ended at) otherwise. ``rollout`` with ``break_when_any_done=False``, ``step_and_maybe_reset``
     and TorchRL collectors reset done grids before their next step, so they never see it.
 
+    **Tasks**
+
+    A *world* and a sequence of *tasks* in it, for transfer experiments (16x16 maps whose tasks
+    keep the walls and move key, door and treasure, as in Steccanella et al. 2020). ``task=None``
+    (the default) draws one layout per seed with the goal at ``(size - 2, size - 2)``;
+    ``task=K`` (an int ``>= 0``) draws task ``K`` of the world of the seed:
+
+    ============  ===========================================  =====================================
+    part          task ``K`` of seed ``s``                     drawn from
+    ============  ===========================================  =====================================
+    wall column   the same for every ``K`` (the world)         a CPU ``torch.Generator`` seeded with
+                                                               ``s``: its first draw, the column
+                                                               ``task=None`` draws for ``s`` on CPU
+    door row      any interior row ``[1, size - 2]``; task     a CPU ``torch.Generator`` seeded with
+                  0's for every ``K`` with ``keep_door``       ``task_seed(s, K)``, in this order:
+                                                               door row, key cell, goal cell
+    key cell      left room ``x < wall_col``                   (same)
+    goal cell     right room ``x > wall_col``                  (same)
+    start cell    left room, not the key; per episode unless   the env's generator, as with
+                  ``fixed_start``                              ``task=None``
+    ============  ===========================================  =====================================
+
+    :func:`~torchrl_hrl.envs.dynamics.task_seed` ``(s, K)`` is the first ``uint64`` of
+    ``numpy.random.SeedSequence(s, spawn_key=(K,))``, so task ``K`` of a seed is the same on
+    every machine, device and run, and tasks ``0, 1, 2, ...`` of one seed share the wall column
+    (with ``keep_door=True`` the whole wall, door included: only key and goal move). Tasks need
+    ``layout="per_run"``; with ``share_layout=False`` every grid of the batch has its own world.
+    The goal is held per grid in ``dynamics.goal_x, goal_y`` (saved in ``state_dict``) and read
+    by the rules, ``optimal_steps`` and :meth:`render`. Transfer: build one env per task with
+    the same ``seed`` and ``task=0, 1, 2, ...``.
+
     **Registered Configurations**
 
     Gymnasium, single grid (see :mod:`torchrl_hrl.envs.gym_env`):
@@ -89,6 +121,10 @@ class KeyDoorTreasureEnv(EnvBase):
     - ``torchrl_hrl/KeyDoorTreasure-8x8-v0``
     - ``torchrl_hrl/KeyDoorTreasure-16x16-v0``
     - ``torchrl_hrl/KeyDoorTreasure-v0`` (takes ``size=``)
+
+    Every id takes the keyword arguments of
+    :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
+    included.
 
     **Differences from MiniGrid DoorKey**
 
@@ -104,6 +140,9 @@ class KeyDoorTreasureEnv(EnvBase):
         batch_size: ``()`` (one unbatched grid) or ``(B,)`` (``B`` grids); an int means ``(B,)``.
         slip, max_steps, interaction, layout, share_layout, fixed_start, bump_penalty: see
             :class:`~torchrl_hrl.envs.dynamics.KeyDoorTreasureConfig`.
+        task: ``None`` or the task index ``K >= 0`` (see **Tasks**); a negative or non-integer
+            task, or a task with ``layout="per_episode"``, raises ``ValueError``.
+        keep_door: with a ``task``, keep task 0's door row (only key and goal move).
         device: torch device of all tensors.
         seed: seed of the env's generator (layouts, starts, slips); random when ``None``.
 
@@ -129,6 +168,15 @@ class KeyDoorTreasureEnv(EnvBase):
         >>> nxt = env.step(td)["next"]
         >>> nxt["elapsed_steps"], nxt["reward"].shape
         (tensor(1), torch.Size([1]))
+
+        Tasks 0 and 1 of one world: same wall column, key and goal moved:
+
+        >>> first = KeyDoorTreasureEnv(size=16, seed=0, task=0).dynamics
+        >>> second = KeyDoorTreasureEnv(size=16, seed=0, task=1).dynamics
+        >>> bool(first.wall_col == second.wall_col)
+        True
+        >>> bool((first.goal_x > first.wall_col).all())
+        True
     """
 
     _supports_set_state = False
@@ -145,6 +193,8 @@ class KeyDoorTreasureEnv(EnvBase):
         share_layout: bool = False,
         fixed_start: bool = False,
         bump_penalty: float = 0.0,
+        task: int | None = None,
+        keep_door: bool = False,
         device: torch.device | str | None = None,
         seed: int | None = None,
     ) -> None:
@@ -160,6 +210,8 @@ class KeyDoorTreasureEnv(EnvBase):
             share_layout=share_layout,
             fixed_start=fixed_start,
             bump_penalty=bump_penalty,
+            task=task,
+            keep_door=keep_door,
         )
         super().__init__(device=device, batch_size=batch_size)
         # an unbatched env steps one grid and drops its batch dimension at the boundary

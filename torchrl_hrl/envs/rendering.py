@@ -35,7 +35,7 @@ def cell_kinds(dynamics: KeyDoorTreasureDynamics, index: int = 0) -> list[list[s
     walls = dyn.wall_grid()[index].cpu().numpy()
     size = dyn.config.size
     kinds = [["wall" if walls[y, x] else "floor" for x in range(size)] for y in range(size)]
-    kinds[size - 2][size - 2] = "goal"
+    kinds[int(dyn.goal_y[index])][int(dyn.goal_x[index])] = "goal"
     door_y, door_x = int(dyn.door_row[index]), int(dyn.wall_col[index])
     kinds[door_y][door_x] = "open_door" if bool(dyn.door_open[index]) else "door"
     if not bool(dyn.has_key[index]):

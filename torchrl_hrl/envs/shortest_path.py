@@ -46,24 +46,29 @@ def start_cost_map(
     key_x: torch.Tensor,
     key_y: torch.Tensor,
     explicit: bool,
+    goal_x: torch.Tensor | None = None,
+    goal_y: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Fewest actions start -> key -> door -> goal from every cell, for each layout.
 
     Args:
         walls: bool ``[n, size, size]`` (``[grid, y, x]``), the door cell not a wall.
         door_x, door_y, key_x, key_y: long ``[n]``; the cell west of the door is the only one
-            from which it is opened, the goal is ``(size - 2, size - 2)``.
+            from which it is opened.
         explicit: ``False`` for contact interaction (walking onto the key picks it up; the bump
             into the locked door opens it, one action, and the next enters the door cell);
             ``True`` for pickup/toggle actions (the key blocks; stand next to it to pick it up,
             one action; toggle from the cell west of the door, one action).
+        goal_x, goal_y: long ``[n]``, the goal cell (east of the door column); ``None`` means
+            the bottom-right interior cell ``(size - 2, size - 2)``.
 
     Returns:
         long ``[n, size, size]``; entries at walls or unreachable cells are meaningless.
     """
     n, size = walls.shape[0], walls.shape[-1]
     rows = torch.arange(n, device=walls.device)
-    goal = size - 2
+    if goal_x is None or goal_y is None:
+        goal_x = goal_y = torch.full((n,), size - 2, dtype=torch.long, device=walls.device)
     door_closed = walls.clone()
     door_closed[rows, door_y, door_x] = True
     # All searches of a layout run as one stacked batch: from the door with the door open, from
@@ -85,7 +90,7 @@ def start_cost_map(
     ).view(2 + from_x.shape[0], n, size, size)
     from_door, from_pre_door, from_sources = dist[0], dist[1], dist[2:]
     # one action into the door cell, then the way to the goal through the open door
-    to_goal = 1 + from_door[rows, goal, goal]
+    to_goal = 1 + from_door[rows, goal_y, goal_x]
     if not explicit:
         key_to_open = from_pre_door[rows, key_y, key_x] + 1
         return from_sources[0] + (key_to_open + to_goal).view(n, 1, 1)
