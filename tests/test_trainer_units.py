@@ -143,6 +143,10 @@ def test_rows_from_before_the_env_steps_column_give_no_env_step_figures():
         (lambda: EnvConfig(size=8, region_size=3), "env.region_size"),
         (lambda: EnvConfig(size=4), "env.size"),
         (lambda: EnvConfig(slip=1.5), "env.slip"),
+        (lambda: EnvConfig(task=-1), "env.task"),
+        (lambda: EnvConfig(task=1, layout="per_episode"), "env.layout"),
+        (lambda: EnvConfig(keep_door=True), "env.keep_door"),
+        (lambda: EnvConfig(name="minigrid", task=1), "env.task"),
         (lambda: LossConfig(lr=-1e-3), "loss.lr"),
         (lambda: ManagerConfig(alpha=2.0), "manager.alpha"),
         (lambda: TrainConfig(episodes=0), "episodes"),
@@ -170,3 +174,13 @@ def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypat
     monkeypatch.setattr(scalar_logger.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ImportError, match=f"logger.backend='{backend}' needs the '{backend}'"):
         scalar_logger.ScalarLogger(LoggerConfig(backend=backend), tmp_path)
+
+
+def test_a_task_reaches_the_env_and_keeps_the_world_of_the_seed():
+    from torchrl_hrl.trainers import make_env
+
+    envs = [make_env(TrainConfig(env=EnvConfig(task=k, num_envs=2))) for k in (0, 1)]
+    first, second = (env.base_env.dynamics for env in envs)
+    assert torch.equal(first.wall_col, second.wall_col)  # one world
+    moved = [not torch.equal(getattr(first, n), getattr(second, n)) for n in ("key_x", "goal_x")]
+    assert any(moved) or not torch.equal(first.goal_y, second.goal_y)

@@ -61,8 +61,8 @@ class EnvConfig:
     # torchrl_hrl.envs.minigrid_env (its own grid size; "connected" needs layout=per_run);
     # "gym": the gymnasium env `id` ("module:Id" imports module first), whose Dict observation
     # holds the compression's inputs and an integer `stage` (docs/ARCHITECTURE.md, "Your own
-    # environment"). slip, interaction, fixed_start and bump_penalty are Key-Door-Treasure's:
-    # with another env they stay at their defaults
+    # environment"). slip, interaction, fixed_start, bump_penalty, task and keep_door are
+    # Key-Door-Treasure's: with another env they stay at their defaults
     name: str = "kdt"
     id: str = "MiniGrid-DoorKey-8x8-v0"  # the env id, read with name=minigrid and name=gym
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis); kdt only
@@ -86,6 +86,11 @@ class EnvConfig:
     # env must observe `progress`), as Key-Door-Treasure does; "native": the env's own reward
     # (MiniGrid's 1 - 0.9 * steps / max_steps at the goal); kdt is always "progress"
     reward: str = "progress"
+    # kdt: task K of the seed's world (torchrl_hrl.envs.KeyDoorTreasureEnv, "Tasks": the wall
+    # column drawn from the seed, door, key and goal from the seed and K); null: the seed's one
+    # layout, goal in the bottom-right corner
+    task: int | None = None
+    keep_door: bool = False  # kdt with a task: every task keeps task 0's door row
     # minigrid: the actions the agent may take, by name (torchrl_hrl.envs.minigrid_env.
     # MiniGridActionSubset); empty: all seven of MINIGRID_ACTION_NAMES
     actions: list[str] = field(default_factory=list)
@@ -122,9 +127,23 @@ class EnvConfig:
                 "the walls of the run's one layout)",
                 self.compression,
             )
+        if self.task is not None:
+            _check(self.task >= 0, "env.task", "must be >= 0 or null", self.task)
+            _check(
+                self.layout == "per_run",
+                "env.layout",
+                "must be 'per_run' with an env.task (a task is one layout of the seed's world)",
+                self.layout,
+            )
+        _check(
+            self.task is not None or not self.keep_door,
+            "env.keep_door",
+            "needs an env.task (it keeps task 0's door row for every task)",
+            self.keep_door,
+        )
         if self.name != "kdt":
             defaults = EnvConfig()
-            for key in ("slip", "interaction", "fixed_start", "bump_penalty"):
+            for key in ("slip", "interaction", "fixed_start", "bump_penalty", "task", "keep_door"):
                 _check(
                     getattr(self, key) == getattr(defaults, key),
                     f"env.{key}",

@@ -257,6 +257,8 @@ def make_env(
         bump_penalty=env_cfg.bump_penalty,
         device=config.device,
         seed=config.seed,
+        task=env_cfg.task,
+        keep_door=env_cfg.keep_door,
     )
     if stream > 0:  # same layout, another stream of slips and starts
         base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
