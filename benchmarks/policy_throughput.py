@@ -11,8 +11,9 @@ discovery or worker reward either (the learner computes both from the collected 
 is measured alongside as the reference the option machinery is compared against (the numbers
 move with the machine's load; the ratio moves less). The flat baselines' actor (one-hot cell
 and stage, two hidden layers of 64, as ``agent=flat_ppo`` and ``agent=flat_sil`` build it, on
-the env ``make_env`` gives them) is compared with a plain MLP of its size (two hidden layers of
-64 over the raw cell coordinates). ``--quick`` runs a short check.
+the env ``make_env`` gives them) is compared with the same network written plainly
+(``F.one_hot`` of the cell into two hidden layers of 64, on the bare env). ``--quick`` runs a
+short check.
 
     python benchmarks/policy_throughput.py [--quick]
 """
@@ -49,26 +50,45 @@ ARCHITECTURES = ("separate", "multihead")
 SIZES = (8, 16)
 BASELINE = "plain MLP (no options)"
 FLAT = "flat agent"
-FLAT_BASELINE = "plain MLP 2x64"
+FLAT_BASELINE = "plain one-hot MLP 2x64"
 
 
 class PositionMLP(nn.Module):
-    """The baselines' plain MLP: cell coordinates -> action logits, ``layers`` hidden layers."""
+    """The plain baseline: cell coordinates -> action logits, one hidden layer of 64."""
 
-    def __init__(self, num_actions: int, layers: int = 1) -> None:
+    def __init__(self, num_actions: int) -> None:
         super().__init__()
-        widths = [2] + [64] * layers
-        hidden = [m for i in range(layers) for m in (nn.Linear(widths[i], 64), nn.Tanh())]
-        self.mlp = nn.Sequential(*hidden, nn.Linear(64, num_actions))
+        self.mlp = nn.Sequential(nn.Linear(2, 64), nn.Tanh(), nn.Linear(64, num_actions))
 
     def forward(self, position: torch.Tensor) -> torch.Tensor:
         return self.mlp(position.to(torch.float32))
 
 
-def make_baseline_collector(*, size: int, batch: int, steps: int, layers: int) -> Collector:
+class OneHotCellMLP(nn.Module):
+    """The flat agent's network written plainly: the cell one-hot (``F.one_hot``) into two
+    hidden layers of 64, the same layer sizes as the flat agent's actor (less the stage's
+    three units)."""
+
+    def __init__(self, size: int, num_actions: int) -> None:
+        super().__init__()
+        self.size = size
+        self.mlp = nn.Sequential(
+            nn.Linear(size * size, 64),
+            nn.Tanh(),
+            nn.Linear(64, 64),
+            nn.Tanh(),
+            nn.Linear(64, num_actions),
+        )
+
+    def forward(self, position: torch.Tensor) -> torch.Tensor:
+        cell = position[..., 0] * self.size + position[..., 1]
+        return self.mlp(nn.functional.one_hot(cell, self.size * self.size).float())
+
+
+def make_baseline_collector(*, size: int, batch: int, steps: int, network: nn.Module) -> Collector:
     """The bare env with a plain MLP policy, collected as ``make_collector`` collects."""
     env = KeyDoorTreasureEnv(size=size, batch_size=(batch,), seed=0)
-    module = TensorDictModule(PositionMLP(4, layers), in_keys=["position"], out_keys=["logits"])
+    module = TensorDictModule(network, in_keys=["position"], out_keys=["logits"])
     actor = ProbabilisticActor(
         module, in_keys=["logits"], distribution_class=Categorical, return_log_prob=True
     )
@@ -86,8 +106,8 @@ def make_baseline_collector(*, size: int, batch: int, steps: int, layers: int) -
 def make_policy_collector(*, size: int, policy: str, batch: int, steps: int) -> Collector:
     """The recipe's one-process collector of the hierarchical policy, or the baseline's."""
     if policy in (BASELINE, FLAT_BASELINE):
-        layers = 1 if policy == BASELINE else 2
-        return make_baseline_collector(size=size, batch=batch, steps=steps, layers=layers)
+        network = PositionMLP(4) if policy == BASELINE else OneHotCellMLP(size, 4)
+        return make_baseline_collector(size=size, batch=batch, steps=steps, network=network)
     if policy == FLAT:
         config = TrainConfig(
             env=EnvConfig(size=size, num_envs=batch),
