@@ -52,7 +52,14 @@ class OptionRegistry(nn.Module):
     ``z`` are available in every stage of ``z``; a task option only in the stage it was observed
     in.
 
-    All state lives in registered buffers, so ``state_dict()`` / ``load_state_dict()`` round-trip.
+    For transfer to a new task of the same world, :meth:`make_dormant` makes every navigation
+    and task option *dormant*: unavailable everywhere, so the manager never offers it, with its
+    id, kind and table entries kept. Observing the same ``(start, target)`` or
+    ``(region, event)`` again wakes it (same id, so its trained network is reused) at the
+    availability registration gives; options never seen before are registered as usual.
+
+    All state lives in registered buffers, so ``state_dict()`` / ``load_state_dict()`` round-trip
+    (dormant options included: they are the active options available nowhere).
     Every method is vectorised: it takes tensors of any batch shape and returns ids of that shape.
     New options get consecutive ids in order of discovery; inside one call they are sorted by
     kind (navigation, task as in :meth:`observe`) and then by (region, target).
@@ -135,11 +142,66 @@ class OptionRegistry(nn.Module):
         self.active[:num_regions] = True
         self.available[:, regions, regions] = True
         self.count.fill_(num_regions)
+        # whether any option is dormant (a Python flag, recounted on load): while none is, the
+        # only cost make_dormant adds to registration is reading it
+        self._has_dormant = False
 
     @property
     def num_options(self) -> int:
         """Number of options discovered so far."""
         return int(self.count)
+
+    @property
+    def dormant(self) -> Tensor:
+        """Bool ``[capacity]``: the discovered navigation and task options available in no
+        ``(stage, region)`` (see :meth:`make_dormant`)."""
+        unavailable = ~self.available.flatten(0, 1).any(0)
+        return self.active & (self.kind != EXPLORATION) & unavailable
+
+    def make_dormant(self) -> Tensor:
+        """Makes every navigation and task option unavailable until it is observed again.
+
+        For a new task of the same world: ids, kinds, targets, task stages and the id tables
+        stay, so observing an option's transition again (:meth:`observe`, or registering it)
+        makes the same id available where its registration did (a navigation option in every
+        stage of its start region, a task option in its recorded ``task_stage``). Exploration
+        options stay available. Returns the ids made dormant.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_hrl.modules import OptionRegistry
+            >>> registry = OptionRegistry(num_regions=4, capacity=16)
+            >>> nav = registry.register_navigation(torch.tensor([0]), torch.tensor([1]))
+            >>> registry.make_dormant().tolist()
+            [4]
+            >>> bool(registry.available[:, 0, 4].any())
+            False
+            >>> registry.register_navigation(torch.tensor([0]), torch.tensor([1])).tolist()
+            [4]
+            >>> bool(registry.available[:, 0, 4].all())
+            True
+        """
+        self._check_owner()
+        trained = self.active & (self.kind != EXPLORATION)
+        self.available[..., trained] = False
+        self._has_dormant = bool(trained.any())
+        return trained.nonzero().squeeze(-1)
+
+    def _wake(self, kind: OptionKind, ids: Tensor) -> None:
+        """Makes registered ``ids`` of ``kind`` available where their registration did."""
+        if ids.numel() == 0:
+            return
+        start = self.start_region[ids]
+        if kind is NAVIGATION:
+            self.available[:, start, ids] = True
+        else:
+            self.available[self.task_stage[ids], start, ids] = True
+        self._has_dormant = bool(self.dormant.any())
+
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        # a stateless (meta) copy never registers, so it needs no count
+        self._has_dormant = not self.count.is_meta and bool(self.dormant.any())
 
     def register_navigation(self, start: Tensor, target: Tensor) -> Tensor:
         """Registers navigation options ``start -> target``; returns their ids."""
@@ -204,10 +266,13 @@ class OptionRegistry(nn.Module):
         second: Tensor,
         stage: Tensor | None = None,
     ) -> Tensor:
-        """Gives ids to the missing ``table[start, second]`` entries, writing ``table`` in place."""
+        """Gives ids to the missing ``table[start, second]`` entries, writing ``table`` in place;
+        wakes the dormant ones among the present entries."""
         self._check_owner()
         ids = table[start, second]
         missing = ids < 0
+        if self._has_dormant:
+            self._wake(kind, ids[~missing])
         if not missing.any():
             return ids
         width = table.shape[1]
