@@ -76,6 +76,9 @@ class HRLUpdater:
         self.sil_updates = sil_updates
         self.critic_updates = critic_updates
         self.max_grad_norm = max_grad_norm
+        # episodes finished before this run's first: the manager's epsilon continues from
+        # there (a transfer run that keeps the manager; torchrl_hrl.trainers.transfer)
+        self.episode_offset = 0
 
     def state_dict(self) -> dict:
         """The learner's state, component by component."""
@@ -87,6 +90,7 @@ class HRLUpdater:
             "optimizer": self.optimizer.state_dict(),
             "buffer": self.buffer.state_dict(),
             "relabeler": self.relabeler.state_dict(),
+            "episode_offset": self.episode_offset,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -97,6 +101,7 @@ class HRLUpdater:
         self.optimizer.load_state_dict(state["optimizer"])
         self.buffer.load_state_dict(state["buffer"])
         self.relabeler.load_state_dict(state["relabeler"])
+        self.episode_offset = state.get("episode_offset", 0)  # absent before transfer runs
 
     def apply_settings(self, *, lr: float, adam_eps: float, batch_size: int, beta: float) -> None:
         """Settings a loaded optimiser and buffer state bring back from a checkpoint, replaced
@@ -142,7 +147,7 @@ class HRLUpdater:
             return {}
         agent = self.agent
         agent.worker_reward(batch)
-        agent.manager.episodes.fill_(episodes)
+        agent.manager.episodes.fill_(episodes + self.episode_offset)
         agent.manager.update(**agent.manager.completed_options(batch))
         figures = self._a2c_update(batch)
         transitions = self.relabeler(batch)
