@@ -581,3 +581,76 @@ class TrainConfig:
             raise ValueError(f"unknown config keys {sorted(unknown)}")
         values = {k: groups[k](**v) if k in groups else v for k, v in data.items()}
         return cls(**values)
+
+
+@dataclass
+class TransferConfig:
+    """What each task of a transfer run (:func:`~torchrl_hrl.trainers.transfer.run_transfer`)
+    takes over from the learner of the task before it; the rest is built fresh, as a run of
+    its own would be. The defaults are the protocol of Steccanella et al. 2020: everything
+    but the manager. Options, networks, optimiser state and SIL transitions are all indexed by
+    option id, so only ``keep_registry`` (the ids) makes them mean the same options."""
+
+    # the option registry: ids, kinds and targets, every navigation and task option dormant
+    # (never offered) until the new task observes it again (OptionRegistry.make_dormant)
+    keep_registry: bool = True
+    keep_networks: bool = True  # the workers' weights (every option's policy and value)
+    keep_optimizer: bool = True  # the workers' Adam state
+    keep_buffer: bool = True  # the SIL buffer: its transitions and their priorities
+    # the manager's Q-table and its epsilon schedule (continued from the episodes of the tasks
+    # before); false: a zero Q-table and epsilon from epsilon_init
+    keep_manager: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.keep_registry:
+            for name in ("keep_networks", "keep_optimizer", "keep_buffer"):
+                _check(
+                    not getattr(self, name),
+                    f"transfer.{name}",
+                    "needs transfer.keep_registry=true (without the registry the option ids of "
+                    "the task before name other options)",
+                    getattr(self, name),
+                )
+
+
+def check_transfer(config: TrainConfig, tasks: int) -> None:
+    """``ValueError`` (one line, naming the key) unless ``config`` can run ``tasks`` tasks of
+    a transfer run: the hierarchy on Key-Door-Treasure, not resumed."""
+    _check(tasks >= 2, "tasks", "must be >= 2 (a transfer run is a sequence of tasks)", tasks)
+    _check(
+        config.env.name == "kdt",
+        "env.name",
+        "must be 'kdt' for a transfer run (tasks of one world are Key-Door-Treasure's; "
+        "MiniGrid tasks are not there yet)",
+        config.env.name,
+    )
+    _check(
+        config.agent.kind == "hrl",
+        "agent.kind",
+        "must be 'hrl' for a transfer run (a flat agent has no options to transfer)",
+        config.agent.kind,
+    )
+    _check(
+        config.resume is None,
+        "resume",
+        "is not supported by a transfer run (rerun it with overwrite=true)",
+        config.resume,
+    )
+
+
+@dataclass
+class TransferRunConfig(TrainConfig):
+    """The transfer recipe's config (``recipes/transfer.py``): a :class:`TrainConfig` for every
+    task (``env.task`` is the first task; each task is ``env.task + i``), the number of tasks
+    and the :class:`TransferConfig` switches."""
+
+    tasks: int = 3  # tasks of the world, trained one after the other from env.task on
+    transfer: TransferConfig = field(default_factory=TransferConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_transfer(self, self.tasks)
+
+    def train_config(self) -> TrainConfig:
+        """The :class:`TrainConfig` part (every field but ``tasks`` and ``transfer``)."""
+        return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})
