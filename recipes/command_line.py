@@ -47,9 +47,9 @@ def _unknown_keys(node: dict, schema: type, prefix: str = "") -> list[str]:
     return unknown
 
 
-def _not_a_key(key: str) -> str:
+def _not_a_key(key: str, root: type = TrainConfig) -> str:
     """The message for a dotted key the config does not have, with the keys its group has."""
-    schema: type = TrainConfig
+    schema: type = root
     for part in key.split(".")[:-1]:
         value = getattr(schema(), part, None)
         if not is_dataclass(value):
@@ -59,23 +59,24 @@ def _not_a_key(key: str) -> str:
     return f"{key} is not a config key (allowed: {allowed})"
 
 
-def _check_key(key: str) -> None:
+def _check_key(key: str, root: type = TrainConfig) -> None:
     """``ValueError`` unless ``key`` (dotted, a group or a field) is in the config."""
-    node: object = TrainConfig()
+    node: object = root()
     for part in key.split("."):
         if not is_dataclass(node) or part not in {item.name for item in fields(node)}:
-            raise ValueError(_not_a_key(key))
+            raise ValueError(_not_a_key(key, root))
         node = getattr(node, part)
 
 
-def validated_config(cfg: DictConfig) -> TrainConfig:
-    """The composed config as a :class:`TrainConfig`; ``ValueError`` (one line, naming the key)
-    for a bad value or a key the config does not have."""
+def validated_config(cfg: DictConfig, root: type = TrainConfig) -> TrainConfig:
+    """The composed config as a :class:`TrainConfig` (or the ``root`` schema, e.g. the
+    transfer recipe's); ``ValueError`` (one line, naming the key) for a bad value or a key the
+    config does not have."""
     container = OmegaConf.to_container(cfg, resolve=True)
     container.pop("hydra", None)
-    unknown = _unknown_keys(container, TrainConfig)
+    unknown = _unknown_keys(container, root)
     if unknown:
-        raise ValueError(_not_a_key(unknown[0]))
+        raise ValueError(_not_a_key(unknown[0], root))
     try:
         return OmegaConf.to_object(cfg)
     except OmegaConfBaseException as error:
@@ -99,14 +100,14 @@ def _first_line(error: BaseException) -> str:
     return " ".join(lines)
 
 
-def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
+def _jobs(overrides: list[str], multirun: bool, root: type = TrainConfig) -> list[list[str]]:
     """The override lists of every job: one, or the product of a sweep's values."""
     parsed = OverridesParser.create().parse_overrides(overrides)
     choices = []
     for override in parsed:
         if override.is_hydra_override():
             continue  # hydra.* settings: Hydra's own checks
-        _check_key(override.key_or_group.lstrip("+~"))
+        _check_key(override.key_or_group.lstrip("+~"), root)
         if override.is_sweep_override():
             if not multirun:
                 raise ValueError(
@@ -119,8 +120,11 @@ def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
     return [list(job) for job in itertools.islice(itertools.product(*choices), MAX_CHECKED_JOBS)]
 
 
-def check_command_line(argv: list[str]) -> str | None:
-    """The first mistake of the train recipe's arguments as one line, or ``None``.
+def check_command_line(
+    argv: list[str], *, config_name: str = "train", root: type = TrainConfig
+) -> str | None:
+    """The first mistake of the train recipe's arguments as one line, or ``None``; another
+    recipe's with its ``config_name`` and ``root`` schema (``transfer``, ``TransferRunConfig``).
 
     Arguments other than overrides and ``-m`` (``--help``, ``--cfg``, ...) are Hydra's: then
     nothing is checked here.
@@ -131,7 +135,7 @@ def check_command_line(argv: list[str]) -> str | None:
     multirun = any(arg in MULTIRUN_FLAGS for arg in argv)
     overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
     try:
-        jobs = _jobs(overrides, multirun)
+        jobs = _jobs(overrides, multirun, root)
     except OverrideParseException as error:
         line = str(error).strip().splitlines()[0]
         return f"config error: cannot parse the override ({line}); overrides are key=value"
@@ -140,7 +144,7 @@ def check_command_line(argv: list[str]) -> str | None:
     try:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             for job in jobs:
-                config = validated_config(compose(config_name="train", overrides=job))
+                config = validated_config(compose(config_name=config_name, overrides=job), root)
                 check_machine(config)
     except (HydraException, OmegaConfBaseException) as error:
         return f"config error: {_first_line(error)}"

@@ -15,7 +15,7 @@ from torchrl_hrl.trainers import (
     ReplayConfig,
     TrainConfig,
 )
-from torchrl_hrl.trainers.config import AGENT_KINDS, agent_preset
+from torchrl_hrl.trainers.config import AGENT_KINDS, TransferRunConfig, agent_preset
 from torchrl_hrl.trainers.run_directory import config_digest
 
 GROUPS = {
@@ -86,6 +86,7 @@ def register_configs() -> None:
     OmegaConf.register_new_resolver("run_agent", run_agent, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
+    store.store(name="transfer_schema", node=TransferRunConfig)  # recipes/transfer.py
     for group, options in GROUPS.items():
         for name, node in options.items():
             store.store(group=group, name=name, node=node)

@@ -1,0 +1,30 @@
+# Defaults of recipes/transfer.py: the train recipe's groups and values (recipes/config/train.yaml),
+# the number of tasks and the switches (TransferRunConfig and TransferConfig in
+# torchrl_hrl/trainers/config.py, where every field is documented).
+defaults:
+  - transfer_schema
+  - env: kdt8
+  - agent: hrl  # a transfer run needs the hierarchy
+  - worker: separate
+  - manager: default
+  - loss: default
+  - replay: default
+  - collector: default
+  - logger: csv
+  - override hydra/job_logging: stdout  # no train.log: the directory holds only the runs
+  - _self_
+
+seed: 0
+episodes: 1000
+tasks: 3  # task i of the run is env.task + i (null: 0 + i); env.keep_door=true needs env.task=0
+
+hydra:
+  output_subdir: null
+  job:
+    chdir: false
+  run:
+    # as the train recipe's, with a transfer- prefix; the digest covers tasks and switches too
+    dir: runs/transfer-${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: transfer-${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}

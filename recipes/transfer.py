@@ -1,0 +1,104 @@
+"""Transfer between tasks of one Key-Door-Treasure world, against the same tasks from scratch.
+
+    python recipes/transfer.py env=kdt16 tasks=3 seed=0
+    python recipes/transfer.py env=kdt16 tasks=3 seed=0 worker=multihead budget.env_steps=300000
+    python recipes/transfer.py env=kdt8 env.task=0 env.keep_door=true  # only key and goal move
+    python recipes/transfer.py transfer.keep_manager=true       # keep the Q-table and epsilon too
+    python recipes/transfer.py transfer.keep_registry=false transfer.keep_networks=false \\
+        transfer.keep_optimizer=false transfer.keep_buffer=false   # nothing kept: scratch twice
+
+Tasks ``env.task, env.task + 1, ...`` (``tasks`` of them; ``env.task=null``: from 0) of the world of
+``seed`` are trained one after the other, each from the learner of the one before: the option
+registry (its navigation and task options dormant until the new task sees them again), the
+workers' networks, their optimiser and the SIL buffer are kept; the manager's Q-table and epsilon
+start afresh (``transfer.keep_*``, torchrl_hrl/trainers/config.py, TransferConfig). Every task
+gets the whole budget (``episodes``, ``budget.env_steps``), and every task but the first is also
+trained from scratch. Every train recipe override applies to every run (recipes/train.py).
+
+The run directory, ``runs/transfer-<env>-<worker>-seed<seed>-<digest>``, gets ``task0/`` (the
+first task, shared by both sequences), ``task<K>/transfer/`` and ``task<K>/scratch/`` (each a run
+directory of the train recipe's kind: episodes.csv, summary.json, checkpoint.pt, logs/) and
+``transfer.json``: per task, the figures of its transfer and scratch runs, each defined in its
+"figures" entry (torchrl_hrl/trainers/transfer.py). A directory that holds a transfer run is
+refused unless ``overwrite=true`` (replace it); a stopped run is not resumed: run it again with
+``overwrite=true``.
+
+Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
+key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite update
+stopped a run; 128 + N stopped by signal N (the finished runs stay, transfer.json is not written).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from torchrl_hrl.trainers import HRLTrainer, RunDirectoryError
+from torchrl_hrl.trainers.config import TransferRunConfig
+from torchrl_hrl.trainers.preflight import check_machine
+from torchrl_hrl.trainers.trainer import TrainingInterrupted
+from torchrl_hrl.trainers.transfer import run_transfer, task_configs
+from torchrl_hrl.trainers.updates import NonFiniteUpdateError
+
+sys.path.insert(0, str(Path(__file__).parent))
+from command_line import check_command_line, validated_config  # noqa: E402
+from config_store import register_configs  # noqa: E402
+from train import refuse, remove_if_empty  # noqa: E402
+
+register_configs()
+
+
+def announce(run_dir: Path):
+    """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts."""
+
+    def on_start(task: int, variant: str, trainer: HRLTrainer) -> None:
+        print(f"task {task} ({variant}): {trainer.run_dir.relative_to(run_dir)}", flush=True)
+
+    return on_start
+
+
+@hydra.main(version_base="1.3", config_path="config", config_name="transfer")
+def main(cfg: DictConfig) -> dict:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        config: TransferRunConfig = validated_config(cfg, TransferRunConfig)
+        train_config = config.train_config()
+        check_machine(task_configs(train_config, config.tasks)[0])  # sized for all the tasks
+    except ValueError as error:  # a bad value: stop before anything is built, naming the key
+        remove_if_empty(run_dir)
+        refuse(f"config error: {error}")
+    torch.set_num_threads(1)
+    try:
+        result = run_transfer(
+            train_config, config.tasks, run_dir, config.transfer, on_start=announce(run_dir)
+        )
+    except RunDirectoryError as error:
+        remove_if_empty(run_dir)
+        refuse(f"run directory error: {error}")
+    except TrainingInterrupted as stop:
+        print(str(stop), file=sys.stderr)
+        sys.exit(128 + stop.signal_number)
+    except NonFiniteUpdateError as error:
+        print(f"training error: {error}", file=sys.stderr)
+        sys.exit(1)
+    shown = ("env_steps_to_solve", "episodes_to_solve", "env_steps_to_reward90")
+    table = {
+        task: {variant: {key: figures[key] for key in shown} for variant, figures in runs.items()}
+        for task, runs in result["tasks"].items()
+    }
+    print(json.dumps(table, indent=2))
+    print(f"run directory: {run_dir}")
+    return result
+
+
+if __name__ == "__main__":
+    refusal = check_command_line(sys.argv[1:], config_name="transfer", root=TransferRunConfig)
+    if refusal is not None:
+        refuse(refusal)
+    main()
