@@ -1,0 +1,389 @@
+"""Transfer between tasks: dormant options (registry, manager), what a task takes over
+(carry_over and a tiny run of two tasks), its figures, its switches and the recipe's directory."""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_hrl.data import make_sil_buffer
+from torchrl_hrl.modules import OptionRegistry, TabularManager
+from torchrl_hrl.modules.registry import EXPLORATION
+from torchrl_hrl.trainers import (
+    AgentConfig,
+    EnvConfig,
+    EpisodeLog,
+    HRLTrainer,
+    ReplayConfig,
+    RunDirectoryError,
+    TrainConfig,
+    load_checkpoint,
+    summarise,
+)
+from torchrl_hrl.trainers.config import TransferConfig, TransferRunConfig, check_transfer
+from torchrl_hrl.trainers.transfer import (
+    TASK_FIGURES,
+    TRANSFER_JSON,
+    carry_over,
+    open_transfer_directory,
+    run_figures,
+    run_transfer,
+    task_configs,
+    transfer_capacity,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "recipes"))
+from command_line import check_command_line  # noqa: E402
+
+
+def tensor(*values):
+    return torch.tensor(values)
+
+
+def registry_with_options() -> OptionRegistry:
+    """Regions 0..3; navigation 0->1 (id 4), 1->2 (id 5); task (1, key) seen in stage 0
+    (id 6), task (2, door) seen in stage 1 (id 7)."""
+    registry = OptionRegistry(num_regions=4, capacity=12)
+    registry.register_navigation(tensor(0, 1), tensor(1, 2))
+    registry.register_task(tensor(1, 2), tensor(0, 1), tensor(1, 2))
+    return registry
+
+
+# ------------------------------------------------------------------------------- registry
+def test_dormant_options_are_unavailable_until_observed_and_keep_their_ids():
+    registry, reference = registry_with_options(), registry_with_options()
+    assert not registry._has_dormant  # the default path never wakes anything
+    assert registry.make_dormant().tolist() == [4, 5, 6, 7]
+    assert registry.dormant.nonzero().squeeze(-1).tolist() == [4, 5, 6, 7]
+    # only the exploration options are left, each in every stage of its own region
+    exploration_only = torch.zeros_like(registry.available)
+    exploration_only[:, torch.arange(4), torch.arange(4)] = True
+    assert torch.equal(registry.available, exploration_only)
+    # ids, kinds and id tables stay
+    for name in ("kind", "start_region", "target", "task_stage", "active", "count"):
+        assert torch.equal(getattr(registry, name), getattr(reference, name)), name
+    assert torch.equal(registry.navigation_ids, reference.navigation_ids)
+    assert torch.equal(registry.task_ids, reference.task_ids)
+
+    # 0 -> 1 seen again: the same id, in every stage of region 0
+    registry.observe(region=tensor(0), next_region=tensor(1), stage=tensor(2), event=tensor(0))
+    assert registry.num_options == 8 and registry.dormant.nonzero().squeeze(-1).tolist() == [
+        5,
+        6,
+        7,
+    ]
+    assert registry.available[:, 0, 4].all() and not registry.available[:, 1:, 4].any()
+    # (1, key) seen again in stage 2: back in its recorded stage 0 only
+    registry.observe(region=tensor(1), next_region=tensor(1), stage=tensor(2), event=tensor(1))
+    assert registry.available[:, 1, 6].tolist() == [True, False, False]
+    # a new option gets the next id as usual; a dormant one still sleeps
+    registry.observe(region=tensor(3), next_region=tensor(2), stage=tensor(0), event=tensor(0))
+    assert int(registry.navigation_id(tensor(3), tensor(2))) == 8
+    assert registry.dormant.nonzero().squeeze(-1).tolist() == [5, 7]
+    # everything seen again: exactly the availability of a registry that never slept
+    registry.register_navigation(tensor(1), tensor(2))
+    registry.register_task(tensor(2), tensor(0), tensor(2))  # stage 0 now; recorded: 1
+    reference.register_navigation(tensor(3), tensor(2))
+    assert torch.equal(registry.available, reference.available)
+    assert not registry._has_dormant and not registry.dormant.any()
+
+
+def test_exploration_options_never_go_dormant():
+    registry = OptionRegistry(num_regions=4, capacity=8)
+    assert registry.make_dormant().numel() == 0 and not registry._has_dormant
+    assert (registry.kind[registry.available.flatten(0, 1).any(0)] == EXPLORATION).all()
+
+
+def test_dormant_options_round_trip_through_state_dict():
+    registry = registry_with_options()
+    registry.make_dormant()
+    registry.register_navigation(tensor(0), tensor(1))
+    loaded = OptionRegistry(num_regions=4, capacity=12)
+    loaded.load_state_dict(registry.state_dict())
+    assert torch.equal(loaded.dormant, registry.dormant) and loaded._has_dormant
+    loaded.register_navigation(tensor(1), tensor(2))  # the loaded copy wakes them too
+    assert loaded.available[:, 1, 5].all()
+    # loaded through a module that holds it (the manager): recounted there as well
+    manager = TabularManager(OptionRegistry(num_regions=4, capacity=12))
+    manager.load_state_dict(TabularManager(registry).state_dict())
+    assert manager.registry._has_dormant
+    # and a state without dormant options clears the flag
+    loaded.load_state_dict(registry_with_options().state_dict())
+    assert not loaded._has_dormant and not loaded.dormant.any()
+
+
+def manager_state(region: int, rows: int) -> TensorDict:
+    zeros = torch.zeros(rows, dtype=torch.long)
+    return TensorDict(
+        {
+            "stage": zeros,
+            "region": torch.full((rows,), region),
+            "is_init": torch.ones(rows, 1, dtype=torch.bool),
+            "option_end": torch.zeros(rows, 1, dtype=torch.bool),
+            "option": zeros,
+            "option_start_region": zeros,
+            "option_start_stage": zeros,
+            "option_steps": zeros,
+            "option_return": torch.zeros(rows),
+        },
+        batch_size=[rows],
+    )
+
+
+def test_the_manager_never_picks_a_dormant_option():
+    registry = registry_with_options()
+    manager = TabularManager(registry, epsilon_init=0.5, epsilon_min=0.5)
+    manager.q_table[:, :, 4:8] = 10.0  # the dormant options look best
+    registry.make_dormant()
+    for exploration in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(exploration):
+            for region in (0, 1):
+                chosen = manager(manager_state(region, 500))["option"]
+                assert (chosen == region).all()  # the exploration option, all that is left
+    registry.observe(region=tensor(1), next_region=tensor(2), stage=tensor(0), event=tensor(0))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert (manager(manager_state(1, 50))["option"] == 5).all()
+    # the SMDP update bootstraps from available options only
+    td_error = manager.update(
+        stage=tensor(0),
+        region=tensor(0),
+        option=tensor(0),
+        option_return=tensor(0.0),
+        duration=tensor(1),
+        next_stage=tensor(0),
+        next_region=tensor(2),
+        terminal=tensor(False),
+    )
+    assert td_error.tolist() == [0.0]  # region 2: only its exploration option, Q = 0
+
+
+# ------------------------------------------------------------------------------- switches
+def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
+    for key in ("keep_networks", "keep_optimizer", "keep_buffer"):
+        others = {k: False for k in ("keep_networks", "keep_optimizer", "keep_buffer") if k != key}
+        with pytest.raises(ValueError, match=rf"^transfer\.{key} needs transfer\.keep_registry"):
+            TransferConfig(keep_registry=False, **others)
+    nothing = dict(keep_networks=False, keep_optimizer=False, keep_buffer=False)
+    TransferConfig(keep_registry=False, keep_manager=True, **nothing)  # accepted
+    config = TrainConfig()
+    for kwargs, message in (
+        ({"env": EnvConfig(name="minigrid")}, r"^env\.name must be 'kdt'"),
+        ({"resume": "runs/x"}, r"^resume is not supported"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            check_transfer(TrainConfig(**kwargs), 3)
+    with pytest.raises(ValueError, match=r"^tasks must be >= 2"):
+        check_transfer(config, 1)
+    with pytest.raises(ValueError, match=r"^agent\.kind must be 'hrl'"):
+        TransferRunConfig(agent=AgentConfig(kind="flat_ppo"))
+
+
+def test_task_configs_share_one_capacity_sized_for_all_tasks():
+    config = TrainConfig(env=EnvConfig(size=8, task=2))
+    configs = task_configs(config, 3)
+    assert [c.env.task for c in configs] == [2, 3, 4]
+    # 8 region ids, 3 events: one task's 5 * 8 + 3 * 3 = 49, and 9 task options per further task
+    assert transfer_capacity(config, 3) == 49 + 2 * 9
+    assert {c.manager.capacity for c in configs} == {67}
+    fixed = TrainConfig(env=EnvConfig(size=8))
+    fixed.manager.capacity = 30
+    assert transfer_capacity(fixed, 3) == 30
+
+
+def tiny_config(**overrides) -> TrainConfig:
+    settings = {
+        "episodes": 8,
+        "checkpoint_every": 0,
+        "env": EnvConfig(size=8, num_envs=4),
+        "replay": ReplayConfig(batch_size=32),
+    }
+    config = TrainConfig(**(settings | overrides))
+    config.logger.progress = False
+    return config
+
+
+def learned(trainer: HRLTrainer) -> None:
+    """Gives a learner that has not trained some state of each kind."""
+    agent = trainer.updater.agent
+    agent.registry.register_navigation(tensor(0, 1), tensor(1, 0))
+    agent.manager.q_table.fill_(1.0)
+    with torch.no_grad():
+        for parameter in agent.workers.parameters():
+            parameter.add_(1.0)
+
+
+def test_keep_manager_without_registry_loads_no_registry(tmp_path: Path):
+    configs = task_configs(tiny_config(), 2)
+    before = HRLTrainer.from_config(configs[0], tmp_path / "a")
+    learned(before)
+    before.updater.episode_offset = 5
+    after = HRLTrainer.from_config(configs[1], tmp_path / "b")
+    fresh_weights = [p.clone() for p in after.updater.agent.workers.parameters()]
+    switches = TransferConfig(
+        keep_registry=False,
+        keep_networks=False,
+        keep_optimizer=False,
+        keep_buffer=False,
+        keep_manager=True,
+    )
+    carry_over(before.updater, 12, after.updater, switches)
+    agent = after.updater.agent
+    assert (agent.manager.q_table == 1.0).all() and after.updater.episode_offset == 17
+    # the manager's state holds a copy of the old registry: it was not loaded
+    assert agent.registry.num_options == agent.registry.num_regions
+    assert not agent.registry.dormant.any()
+    assert all(torch.equal(a, b) for a, b in zip(fresh_weights, agent.workers.parameters()))
+    # the offset drives epsilon and survives a checkpoint
+    assert after.updater.state_dict()["episode_offset"] == 17
+
+
+# ------------------------------------------------------------------------------- a tiny run
+def workers_weights(state: dict) -> dict:
+    return {k: v.clone() for k, v in state.items() if ".registry." not in k}
+
+
+def test_a_tiny_transfer_run(tmp_path: Path):
+    seen = {}
+
+    def on_start(task: int, variant: str, trainer: HRLTrainer) -> None:
+        agent = trainer.updater.agent
+        seen[task, variant] = {
+            "weights": workers_weights(agent.workers.state_dict()),
+            "q_table": agent.manager.q_table.clone(),
+            "epsilon": agent.manager.epsilon,
+            "dormant": agent.registry.dormant.nonzero().squeeze(-1).tolist(),
+            "num_options": agent.registry.num_options,
+            "buffer": len(trainer.updater.buffer),
+            "optimizer": copy.deepcopy(trainer.updater.optimizer.state_dict()["state"]),
+        }
+
+    result = run_transfer(tiny_config(), 2, tmp_path, on_start=on_start)
+    assert list(seen) == [(0, "first"), (1, "transfer"), (1, "scratch")]
+    saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert set(saved["tasks"]) == {"0", "1"}
+    for runs in saved["tasks"].values():
+        assert set(runs) == {"transfer", "scratch"}
+        for figures in runs.values():
+            assert list(figures) == list(TASK_FIGURES) and figures["episodes"] == 8
+            assert (tmp_path / figures["run_dir"] / "summary.json").is_file()
+    assert saved["tasks"]["0"]["transfer"] == saved["tasks"]["0"]["scratch"]  # one run
+    assert saved["tasks"]["1"]["transfer"]["run_dir"] == "task1/transfer"
+
+    # task 1's transfer starts from task 0's end: its workers, optimiser, buffer and options
+    first = load_checkpoint(tmp_path / "task0" / "checkpoint.pt")["learner"]
+    start = seen[1, "transfer"]
+    end_weights = workers_weights(first["workers"])
+    assert start["weights"].keys() == end_weights.keys()
+    assert all(torch.equal(start["weights"][k], end_weights[k]) for k in end_weights)
+    assert not all(torch.equal(end_weights[k], seen[0, "first"]["weights"][k]) for k in end_weights)
+    for index, moments in first["optimizer"]["state"].items():
+        for name, value in moments.items():
+            assert torch.equal(start["optimizer"][index][name], value), name
+    kept = make_sil_buffer(capacity=10_000, batch_size=32, alpha=0.6, beta=0.1)
+    kept.load_state_dict(first["buffer"])
+    assert start["buffer"] == len(kept) > 0
+    trained = (first["registry"]["kind"] != EXPLORATION) & first["registry"]["active"]
+    assert start["dormant"] == trained.nonzero().squeeze(-1).tolist() and start["dormant"]
+    assert start["num_options"] == int(first["registry"]["count"])
+    # ... and a fresh manager
+    assert (start["q_table"] == 0).all() and first["manager"]["q_table"].abs().sum() > 0
+    assert start["epsilon"] == seen[0, "first"]["epsilon"] == 0.995
+    # scratch starts where task 0 started: fresh networks, no options, empty buffer
+    scratch = seen[1, "scratch"]
+    first_start = seen[0, "first"]["weights"]
+    assert all(torch.equal(scratch["weights"][k], first_start[k]) for k in first_start)
+    assert scratch["buffer"] == 0 and not scratch["dormant"] and not scratch["optimizer"]
+    # the runs record the capacity they were built with, so a checkpoint rebuilds them
+    capacity = saved["option_capacity"]
+    for run in ("task0", "task1/transfer", "task1/scratch"):
+        summary = json.loads((tmp_path / run / "summary.json").read_text())
+        assert summary["config"]["manager"]["capacity"] == capacity
+        assert summary["config"]["env"]["task"] == int(run[4])
+
+
+# ------------------------------------------------------------------------------- figures
+def test_figures_of_a_run_golden_values():
+    """150 episodes, 10 env steps each; episodes 1-30 end with the door open (reward 2),
+    31-150 solved (reward 3). The trailing-100 window ending at episode 100 holds 30 * 2 + 70 * 3
+    = 270 = 90% of 300; the first all-solved window ends at episode 130."""
+    log = EpisodeLog(limit=None)
+    log.rows = [
+        {
+            "episode": i,
+            "task_reward": 2 if i <= 30 else 3,
+            "steps": 10,
+            "optimal_steps": 5,
+            "solved": int(i > 30),
+            "wall_s": 0.0,
+            "env_steps": 10 * i,
+        }
+        for i in range(1, 151)
+    ]
+    figures = run_figures(log, summarise(log, env_steps=1500, wall_s=1.0) | {"options": 9}, "r")
+    assert figures["episodes_to_solve"] == 130 and figures["env_steps_to_solve"] == 1300
+    assert figures["episodes_to_reward90"] == 100 and figures["env_steps_to_reward90"] == 1000
+    assert figures["final100_solve_rate"] == 1.0 and figures["final100_steps_ratio"] == 2.0
+    short = EpisodeLog(limit=None)
+    short.rows = log.rows[:99]
+    figures = run_figures(short, summarise(short, env_steps=990, wall_s=1.0) | {"options": 9}, "r")
+    assert figures["episodes_to_solve"] is None and figures["env_steps_to_reward90"] is None
+
+
+# ------------------------------------------------------------------------------- directory
+def test_an_occupied_transfer_directory_is_refused_unless_overwritten(tmp_path: Path):
+    (tmp_path / "task0").mkdir()
+    with pytest.raises(RunDirectoryError, match="holds an unfinished transfer run"):
+        open_transfer_directory(tmp_path, overwrite=False)
+    (tmp_path / TRANSFER_JSON).write_text("{}")
+    lock = open_transfer_directory(tmp_path, overwrite=True)
+    assert not (tmp_path / "task0").exists() and not (tmp_path / TRANSFER_JSON).exists()
+    with pytest.raises(RunDirectoryError, match="in use by pid"):
+        open_transfer_directory(tmp_path, overwrite=True)
+    lock.release()
+
+
+def transfer_command_line(*overrides: str) -> str | None:
+    return check_command_line(list(overrides), config_name="transfer", root=TransferRunConfig)
+
+
+def test_the_recipe_command_line():
+    assert transfer_command_line("env=kdt16", "tasks=3", "seed=2", "worker=multihead") is None
+    assert transfer_command_line("env.task=0", "env.keep_door=true", "tasks=4") is None
+    assert transfer_command_line("transfer.keep_manager=true") is None
+    assert "env.name must be 'kdt'" in transfer_command_line("env=minigrid")
+    assert "transfer.keep_networks needs transfer.keep_registry=true" in transfer_command_line(
+        "transfer.keep_registry=false"
+    )
+    assert "transfer.keep_bufer is not a config key" in transfer_command_line(
+        "transfer.keep_bufer=false"
+    )
+    assert "tasks must be >= 2" in transfer_command_line("tasks=1")
+
+
+def test_the_recipe_refuses_a_directory_holding_a_transfer_run(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / TRANSFER_JSON).write_text("{}\n")
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "transfer.py"), f"hydra.run.dir={run_dir}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=tmp_path,
+    )
+    lines = [line for line in result.stderr.splitlines() if "[torchrl][INFO]" not in line]
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert len(lines) == 1 and lines[0].startswith("run directory error: ")
+    assert "holds a finished transfer run; overwrite=true replaces it" in lines[0]
+    assert sorted(p.name for p in run_dir.iterdir()) == [TRANSFER_JSON]
