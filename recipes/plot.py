@@ -268,6 +268,15 @@ def load_run(run: Path) -> dict:
     }
 
 
+def save_figure(fig, ax, path: Path) -> Path:
+    """The legend, the layout, the PNG written; the figure closed."""
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
     """Trailing mean over ``window`` episodes (shorter at the start)."""
     cumulative = np.cumsum(np.insert(values, 0, 0.0))
@@ -352,12 +361,9 @@ def plot_metric(groups, task: Task, metric: str, label: str, window: int, out: P
     ax.set_title(task.title)
     if metric == "steps":
         ax.set_yscale("log")
-    ax.legend()
-    fig.tight_layout()
-    path = out / f"{'reward' if metric == 'task_reward' else 'steps'}_{task.stem}.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(
+        fig, ax, out / f"{'reward' if metric == 'task_reward' else 'steps'}_{task.stem}.png"
+    )
 
 
 def trailing(run: dict, metric: str) -> np.ndarray:
@@ -416,12 +422,7 @@ def plot_env_steps(groups, task: Task, metric: str, out: Path) -> Path | None:
     ax.set_title(f"{task.title}: mean over seeds, 95% bootstrap interval")
     if metric == "ratio":
         ax.set_yscale("log")
-    ax.legend()
-    fig.tight_layout()
-    path = out / f"{metric}_{task.stem}.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, ax, out / f"{metric}_{task.stem}.png")
 
 
 def env_steps_to(runs: list[dict], target: str) -> str:
