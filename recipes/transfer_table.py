@@ -1,0 +1,108 @@
+"""The table of transfer runs: per grid, architecture and task, transfer against scratch.
+
+    python recipes/transfer_table.py runs/            # every transfer.json under runs/
+
+Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py)
+or a directory of them. Runs are grouped by grid size and worker architecture; for each task
+after the first and each figure (env steps until the trailing 100 episodes are first all
+solved, and until their mean task reward first reaches 90% of the maximum) it prints the median
+over worlds (seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over
+the worlds that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and
+the worst world), a world where one of the two never got there left out of the speed-up.
+Prints a Markdown table; writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from arguments import OneLineParser  # noqa: E402
+from plot import bootstrap_interval  # noqa: E402
+
+TRANSFER_JSON = "transfer.json"  # torchrl_hrl.trainers.transfer.TRANSFER_JSON
+FIGURES = ("env_steps_to_solve", "env_steps_to_reward90")
+
+
+def fail(message: str):
+    print(f"transfer_table.py: error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def load(paths: list[Path]) -> list[dict]:
+    """Every transfer.json under ``paths``, each once; a file that is not one is refused."""
+    found = {}
+    for path in paths:
+        if not path.is_dir():
+            fail(
+                f"{path}: no such directory (allowed: a transfer directory or a directory of them)"
+            )
+        for file in path.rglob(TRANSFER_JSON):
+            found.setdefault(file.resolve(), file)
+    if not found:
+        fail(f"no {TRANSFER_JSON} under {', '.join(map(str, paths))}")
+    results = []
+    for file in sorted(found.values()):
+        try:
+            data = json.loads(file.read_text())
+            env, worker = data["config"]["env"], data["config"]["worker"]["architecture"]
+            tasks = data["tasks"]
+            results.append({"size": env["size"], "worker": worker, "tasks": tasks})
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            fail(f"{file}: not a transfer.json of recipes/transfer.py ({type(error).__name__})")
+    return results
+
+
+def cell(values: list) -> str:
+    """Median [95% CI] (k/n reached) of the values that are not None."""
+    reached = [v for v in values if v is not None]
+    if not reached:
+        return f"never (0/{len(values)})"
+    low, high = bootstrap_interval(reached, np.median)
+    return f"{np.median(reached):,.0f} [{low:,.0f}, {high:,.0f}] ({len(reached)}/{len(values)})"
+
+
+def speed_up(transfer: list, scratch: list) -> str:
+    """Per world scratch / transfer: median and the smallest (the worst world for transfer)."""
+    ratios = [s / t for t, s in zip(transfer, scratch) if t is not None and s is not None]
+    if not ratios:
+        return "n/a"
+    return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
+
+
+def table(results: list[dict]) -> str:
+    groups = defaultdict(list)
+    for result in results:
+        groups[(result["size"], result["worker"])].append(result["tasks"])
+    lines = [
+        "| grid | architecture | task | figure | transfer: median [95% CI] | scratch | "
+        "speed-up scratch / transfer: median (worst) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (size, worker), worlds in sorted(groups.items()):
+        for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
+            for figure in FIGURES:
+                runs = [tasks[task] for tasks in worlds if task in tasks]
+                transfer = [run["transfer"][figure] for run in runs]
+                scratch = [run["scratch"][figure] for run in runs]
+                lines.append(
+                    f"| {size}x{size} | {worker} | {task} | {figure} | {cell(transfer)} | "
+                    f"{cell(scratch)} | {speed_up(transfer, scratch)} |"
+                )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    parser.add_argument("paths", nargs="+", type=Path, help="transfer directories or their parents")
+    print(table(load(parser.parse_args().paths)))
+
+
+if __name__ == "__main__":
+    main()

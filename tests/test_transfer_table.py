@@ -1,0 +1,58 @@
+"""recipes/transfer_table.py: medians of transfer and scratch over worlds, and refusals."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+
+
+def write_world(path: Path, seed: int, transfer: int | None, scratch: int | None) -> None:
+    figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
+    run = lambda steps: {**figures, "env_steps_to_solve": steps}  # noqa: E731
+    data = {
+        "config": {"env": {"size": 8}, "worker": {"architecture": "separate"}, "seed": seed},
+        "tasks": {
+            "0": {"transfer": run(100), "scratch": run(100)},
+            "1": {"transfer": run(transfer), "scratch": run(scratch)},
+        },
+    }
+    path.mkdir(parents=True)
+    (path / "transfer.json").write_text(json.dumps(data))
+
+
+def run_table(*paths: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(RECIPES / "transfer_table.py"), *map(str, paths)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+
+
+def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path: Path):
+    write_world(tmp_path / "w0", 0, transfer=1000, scratch=3000)
+    write_world(tmp_path / "w1", 1, transfer=2000, scratch=2000)
+    write_world(tmp_path / "w2", 2, transfer=None, scratch=4000)
+    result = run_table(tmp_path)
+    assert result.returncode == 0, result.stderr
+    (row,) = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[:4] == ["8x8", "separate", "1", "env_steps_to_solve"]
+    assert cells[4].startswith("1,500 [") and cells[4].endswith("(2/3)")
+    assert cells[5].startswith("3,000 [") and cells[5].endswith("(3/3)")
+    # speed-ups 3.0 and 1.0; the world transfer never solved is left out
+    assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
+
+
+def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(tmp_path: Path):
+    empty = run_table(tmp_path)
+    assert empty.returncode == 2 and "no transfer.json under" in empty.stderr
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "transfer.json").write_text("{}")
+    bad = run_table(tmp_path)
+    assert bad.returncode == 2 and "not a transfer.json of recipes/transfer.py" in bad.stderr
