@@ -186,7 +186,6 @@ def test_bad_flat_settings_name_their_key(build, key: str):
 
 
 def test_resume_may_raise_the_env_step_budget_but_not_lower_it_or_change_the_agent():
-    saved = {**flat_config().__dict__}
     from dataclasses import asdict
 
     old = asdict(replace(flat_config(), budget=BudgetConfig(env_steps=1000), episodes=None))
@@ -199,7 +198,6 @@ def test_resume_may_raise_the_env_step_budget_but_not_lower_it_or_change_the_age
     other = replace(raised, agent=AgentConfig(kind="flat_sil"))
     with pytest.raises(ResumeRefusedError, match="agent.kind"):
         resume_changes(old, asdict(other), episode=5)
-    assert saved  # the configs are plain dataclasses: nothing above mutated them
 
 
 def test_a_checkpoint_config_from_before_the_agent_group_resumes_as_the_hierarchy():

@@ -173,11 +173,13 @@ class FlatSILUpdater(_FlatUpdater):
             self.buffer.extend(finished)
         if len(self.buffer) == 0:
             return figures
+        sil_loss = None
         for _ in range(self.sil_updates):
             sample = self.buffer.sample()
             sil_out = self.sil(sample)
             sil_loss = sil_out["loss_sil_policy"] + sil_out["loss_sil_value"]
             self._step(sil_loss, "sil")
             self.buffer.update_priority(sample.get("index"), sil_out["priority"])
+        if sil_loss is not None:  # the last update's loss is the one logged
             figures["sil_loss"] = float(sil_loss.detach())
         return figures
