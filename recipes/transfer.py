@@ -3,25 +3,29 @@
     python recipes/transfer.py env=kdt16 tasks=3 seed=0
     python recipes/transfer.py env=kdt16 tasks=3 seed=0 worker=multihead budget.env_steps=300000
     python recipes/transfer.py env=kdt8 env.task=0 env.keep_door=true  # only key and goal move
+    python recipes/transfer.py env=kdt16 tasks=2 task_stride=0  # task 0 again: the ceiling
     python recipes/transfer.py transfer.keep_manager=true       # keep the Q-table and epsilon too
     python recipes/transfer.py transfer.keep_registry=false transfer.keep_networks=false \\
         transfer.keep_optimizer=false transfer.keep_buffer=false   # nothing kept: scratch twice
 
-Tasks ``env.task, env.task + 1, ...`` (``tasks`` of them; ``env.task=null``: from 0) of the world of
-``seed`` are trained one after the other, each from the learner of the one before: the option
-registry (its navigation and task options dormant until the new task sees them again), the
-workers' networks, their optimiser and the SIL buffer are kept; the manager's Q-table and epsilon
-start afresh (``transfer.keep_*``, torchrl_hrl/trainers/config.py, TransferConfig). Every task
-gets the whole budget (``episodes``, ``budget.env_steps``), and every task but the first is also
-trained from scratch. Every train recipe override applies to every run (recipes/train.py).
+Tasks ``env.task, env.task + task_stride, ...`` (``tasks`` of them; ``env.task=null``: from 0)
+of the world of ``seed`` are trained one after the other, each from the learner of the one
+before: the option registry (its navigation and task options dormant until the new task sees
+them again), the workers' networks, their optimiser and the SIL buffer are kept; the manager's
+Q-table and epsilon start afresh (``transfer.keep_*``, torchrl_hrl/trainers/config.py,
+TransferConfig). Every task gets the whole budget (``episodes``, ``budget.env_steps``), and every
+task but the first is also trained from scratch. Every train recipe override applies to every run
+(recipes/train.py). ``task_stride=0`` trains the first task again from its own learner: what is
+left to learn is what the switches reset, so its speed-up is the most transfer can give.
 
 The run directory, ``runs/transfer-<env>-<worker>-seed<seed>-<digest>``, gets ``task0/`` (the
-first task, shared by both sequences), ``task<K>/transfer/`` and ``task<K>/scratch/`` (each a run
-directory of the train recipe's kind: episodes.csv, summary.json, checkpoint.pt, logs/) and
-``transfer.json``: per task, the figures of its transfer and scratch runs, each defined in its
-"figures" entry (torchrl_hrl/trainers/transfer.py). A directory that holds a transfer run is
-refused unless ``overwrite=true`` (replace it); a stopped run is not resumed: run it again with
-``overwrite=true``.
+first task, shared by both sequences), ``task<i>/transfer/`` and ``task<i>/scratch/`` for the
+i-th task of the sequence (each a run directory of the train recipe's kind: episodes.csv,
+summary.json, checkpoint.pt, logs/) and ``transfer.json``: per position, the figures of its
+transfer and scratch runs, each defined in its "figures" entry, and the env task of each
+position under "env_tasks" (torchrl_hrl/trainers/transfer.py). A directory that holds a
+transfer run is refused unless ``overwrite=true`` (replace it); a stopped run is not resumed:
+run it again with ``overwrite=true``.
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite update
@@ -54,11 +58,12 @@ from train import refuse, remove_if_empty  # noqa: E402
 register_configs()
 
 
-def announce(run_dir: Path):
+def announce(run_dir: Path, env_tasks: list[int]):
     """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts."""
 
-    def on_start(task: int, variant: str, trainer: HRLTrainer) -> None:
-        print(f"task {task} ({variant}): {trainer.run_dir.relative_to(run_dir)}", flush=True)
+    def on_start(position: int, variant: str, trainer: HRLTrainer) -> None:
+        where = trainer.run_dir.relative_to(run_dir)
+        print(f"task {position} (env.task={env_tasks[position]}, {variant}): {where}", flush=True)
 
     return on_start
 
@@ -69,14 +74,20 @@ def main(cfg: DictConfig) -> dict:
     try:
         config: TransferRunConfig = validated_config(cfg, TransferRunConfig)
         train_config = config.train_config()
-        check_machine(task_configs(train_config, config.tasks)[0])  # sized for all the tasks
+        configs = task_configs(train_config, config.tasks, config.task_stride)
+        check_machine(configs[0])  # sized for all the tasks
     except ValueError as error:  # a bad value: stop before anything is built, naming the key
         remove_if_empty(run_dir)
         refuse(f"config error: {error}")
     torch.set_num_threads(1)
     try:
         result = run_transfer(
-            train_config, config.tasks, run_dir, config.transfer, on_start=announce(run_dir)
+            train_config,
+            config.tasks,
+            run_dir,
+            config.transfer,
+            task_stride=config.task_stride,
+            on_start=announce(run_dir, [c.env.task for c in configs]),
         )
     except RunDirectoryError as error:
         remove_if_empty(run_dir)

@@ -194,6 +194,8 @@ def test_task_configs_share_one_capacity_sized_for_all_tasks():
     # 8 region ids, 3 events: one task's 5 * 8 + 3 * 3 = 49, and 9 task options per further task
     assert transfer_capacity(config, 3) == 49 + 2 * 9
     assert {c.manager.capacity for c in configs} == {67}
+    assert [c.env.task for c in task_configs(config, 3, task_stride=0)] == [2, 2, 2]
+    assert [c.env.task for c in task_configs(config, 3, task_stride=2)] == [2, 4, 6]
     fixed = TrainConfig(env=EnvConfig(size=8))
     fixed.manager.capacity = 30
     assert transfer_capacity(fixed, 3) == 30
@@ -278,6 +280,7 @@ def test_a_tiny_transfer_run(tmp_path: Path):
             assert (tmp_path / figures["run_dir"] / "summary.json").is_file()
     assert saved["tasks"]["0"]["transfer"] == saved["tasks"]["0"]["scratch"]  # one run
     assert saved["tasks"]["1"]["transfer"]["run_dir"] == "task1/transfer"
+    assert saved["env_tasks"] == [0, 1] and saved["first_task"] == 0
 
     # task 1's transfer starts from task 0's end: its workers, optimiser, buffer and options
     first = load_checkpoint(tmp_path / "task0" / "checkpoint.pt")["learner"]
@@ -368,6 +371,8 @@ def test_the_recipe_command_line():
         "transfer.keep_bufer=false"
     )
     assert "tasks must be >= 2" in transfer_command_line("tasks=1")
+    assert transfer_command_line("tasks=2", "task_stride=0") is None
+    assert "task_stride must be >= 0" in transfer_command_line("task_stride=-1")
 
 
 def test_the_recipe_refuses_a_directory_holding_a_transfer_run(tmp_path: Path):

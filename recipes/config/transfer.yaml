@@ -16,7 +16,8 @@ defaults:
 
 seed: 0
 episodes: 1000
-tasks: 3  # task i of the run is env.task + i (null: 0 + i); env.keep_door=true needs env.task=0
+tasks: 3  # task i of the run is env.task + i * task_stride (null: 0 + ...); env.keep_door=true needs env.task=0
+task_stride: 1  # 0: the first task again and again (the most transfer can save)
 
 hydra:
   output_subdir: null

@@ -641,16 +641,21 @@ def check_transfer(config: TrainConfig, tasks: int) -> None:
 @dataclass
 class TransferRunConfig(TrainConfig):
     """The transfer recipe's config (``recipes/transfer.py``): a :class:`TrainConfig` for every
-    task (``env.task`` is the first task; each task is ``env.task + i``), the number of tasks
-    and the :class:`TransferConfig` switches."""
+    task (``env.task`` is the first task; the i-th is ``env.task + i * task_stride``), the
+    number of tasks and the :class:`TransferConfig` switches."""
 
     tasks: int = 3  # tasks of the world, trained one after the other from env.task on
+    # the i-th task of the run is env.task + i * task_stride; 0 trains the first task again and
+    # again, so a kept learner meets the task it learnt: the most transfer can save
+    task_stride: int = 1
     transfer: TransferConfig = field(default_factory=TransferConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_transfer(self, self.tasks)
+        _check(self.task_stride >= 0, "task_stride", "must be >= 0", self.task_stride)
 
     def train_config(self) -> TrainConfig:
-        """The :class:`TrainConfig` part (every field but ``tasks`` and ``transfer``)."""
+        """The :class:`TrainConfig` part (every field but ``tasks``, ``task_stride`` and
+        ``transfer``)."""
         return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})

@@ -12,13 +12,17 @@ never offered. :class:`~torchrl_hrl.trainers.config.TransferConfig` switches eac
 
 Beside the transfer sequence the same tasks are trained from scratch (a fresh learner per task),
 the baseline a transfer is judged against. The first task has nothing to take over: its one run
-is the first of both sequences. A transfer directory holds::
+is the first of both sequences. The i-th task of a run is ``env.task + i * task_stride``; a
+stride of 0 repeats the first task, so the kept learner meets the very task it learnt and only
+what the switches reset is learnt again: the ceiling of what transfer can save. A transfer
+directory holds, by position ``i`` in the sequence::
 
     task0/                the first task (episodes.csv, summary.json, checkpoint.pt, logs/)
-    task1/transfer/       task 1 from task 0's learner
-    task1/scratch/        task 1 from a fresh learner
+    task1/transfer/       the second task from the first one's learner
+    task1/scratch/        the second task from a fresh learner
     ...
-    transfer.json         per task: the figures of its transfer and scratch runs (TASK_FIGURES)
+    transfer.json         per position: the figures of its transfer and scratch runs
+                          (TASK_FIGURES), and under "env_tasks" the env.task of each position
 
 Every run of a transfer directory uses one option capacity, sized for all its tasks (see
 :func:`transfer_capacity`), so a task's transfer and scratch runs have the same networks.
@@ -70,8 +74,9 @@ TASK_FIGURES = {
     "wall_s": "the run's wall time in seconds",
 }
 
-#: ``on_start(task, variant, trainer)``: called before each run trains, after what it takes
-#: over is loaded; ``variant`` is "first" (the first task), "transfer" or "scratch".
+#: ``on_start(position, variant, trainer)``: called before each run trains, after what it takes
+#: over is loaded; ``position`` is the task's place in the sequence (0 the first),
+#: ``variant`` "first" (the first task), "transfer" or "scratch".
 StartHook = Callable[[int, str, HRLTrainer], None]
 
 
@@ -94,15 +99,17 @@ def transfer_capacity(config: TrainConfig, tasks: int) -> int:
     return one_task + (tasks - 1) * 3 * num_events
 
 
-def task_configs(config: TrainConfig, tasks: int) -> list[TrainConfig]:
+def task_configs(config: TrainConfig, tasks: int, task_stride: int = 1) -> list[TrainConfig]:
     """The config of each task: ``config`` with ``env.task`` = the first task (``env.task``, 0
-    when null) plus ``i``, and the capacity of :func:`transfer_capacity`, written out so that
-    every run's checkpoint rebuilds its networks."""
+    when null) plus ``i * task_stride``, and the capacity of :func:`transfer_capacity`, written
+    out so that every run's checkpoint rebuilds its networks."""
     first = config.env.task or 0
     manager = dataclasses.replace(config.manager, capacity=transfer_capacity(config, tasks))
     return [
         dataclasses.replace(
-            config, env=dataclasses.replace(config.env, task=first + i), manager=manager
+            config,
+            env=dataclasses.replace(config.env, task=first + i * task_stride),
+            manager=manager,
         )
         for i in range(tasks)
     ]
@@ -216,11 +223,13 @@ def run_transfer(
     run_dir: str | Path,
     switches: TransferConfig | None = None,
     *,
+    task_stride: int = 1,
     on_start: StartHook | None = None,
 ) -> dict:
-    """Trains ``tasks`` tasks of ``config``'s world in sequence, each from the learner of the
-    one before as ``switches`` say (default: :class:`TransferConfig`'s), and each again from
-    scratch; writes ``transfer.json`` into ``run_dir`` and returns what it holds.
+    """Trains ``tasks`` tasks of ``config``'s world in sequence (``env.task + i *
+    task_stride``), each from the learner of the one before as ``switches`` say (default:
+    :class:`TransferConfig`'s), and each again from scratch; writes ``transfer.json`` into
+    ``run_dir`` and returns what it holds.
 
     ``run_dir`` is locked for the run and refused when it holds a transfer run, unless
     ``config.overwrite``. Raises ``ValueError`` (one line, naming the key) for a config that
@@ -239,20 +248,19 @@ def run_transfer(
     switches = switches or TransferConfig()
     check_transfer(config, tasks)
     run_dir = Path(run_dir)
-    configs = task_configs(config, tasks)
+    configs = task_configs(config, tasks, task_stride)
     lock = open_transfer_directory(run_dir, overwrite=config.overwrite)
     try:
         results: dict[str, dict] = {}
-        first = configs[0].env.task
         previous, previous_episodes = None, 0
         for index, task_config in enumerate(configs):
-            task, task_dir = task_config.env.task, f"task{task_config.env.task}"
+            task_dir = f"task{index}"
             if index == 0:
                 trainer = HRLTrainer.from_config(task_config, run_dir / task_dir)
                 if on_start is not None:
-                    on_start(task, "first", trainer)
+                    on_start(index, "first", trainer)
                 figures = run_figures(trainer.episodes, trainer.train(), task_dir)
-                results[str(task)] = {"transfer": figures, "scratch": figures}
+                results[str(index)] = {"transfer": figures, "scratch": figures}
                 previous, previous_episodes = trainer.updater, trainer.episodes.count
                 continue
             entry = {}
@@ -264,13 +272,14 @@ def run_transfer(
                     if trainer.syncs_weights:
                         trainer.collector.update_policy_weights_()
                 if on_start is not None:
-                    on_start(task, variant, trainer)
+                    on_start(index, variant, trainer)
                 entry[variant] = run_figures(trainer.episodes, trainer.train(), sub_dir)
                 if variant == "transfer":
                     previous, previous_episodes = trainer.updater, trainer.episodes.count
-            results[str(task)] = entry
+            results[str(index)] = entry
         result = {
-            "first_task": first,
+            "first_task": configs[0].env.task,
+            "env_tasks": [task_config.env.task for task_config in configs],
             "tasks": results,
             "switches": dataclasses.asdict(switches),
             "option_capacity": configs[0].manager.capacity,
