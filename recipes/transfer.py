@@ -24,12 +24,14 @@ i-th task of the sequence (each a run directory of the train recipe's kind: epis
 summary.json, checkpoint.pt, logs/) and ``transfer.json``: per position, the figures of its
 transfer and scratch runs, each defined in its "figures" entry, and the env task of each
 position under "env_tasks" (torchrl_hrl/trainers/transfer.py). A directory that holds a
-transfer run is refused unless ``overwrite=true`` (replace it); a stopped run is not resumed:
-run it again with ``overwrite=true``.
+transfer run is refused unless ``overwrite=true`` (replace it). A stopped run continues with
+``resume=<its directory>`` and otherwise the same command line (a changed setting is refused):
+its runs with a checkpoint go on from it, the rest start as they would have.
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite update
-stopped a run; 128 + N stopped by signal N (the finished runs stay, transfer.json is not written).
+stopped a run; 128 + N stopped by signal N (the finished runs and the stopped one's checkpoint
+stay, transfer.json is not written; ``resume=<dir>`` continues).
 """
 
 from __future__ import annotations
@@ -70,15 +72,19 @@ def announce(run_dir: Path, env_tasks: list[int]):
 
 @hydra.main(version_base="1.3", config_path="config", config_name="transfer")
 def main(cfg: DictConfig) -> dict:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    hydra_dir = Path(HydraConfig.get().runtime.output_dir)
+    run_dir = hydra_dir
     try:
         config: TransferRunConfig = validated_config(cfg, TransferRunConfig)
         train_config = config.train_config()
         configs = task_configs(train_config, config.tasks, config.task_stride)
         check_machine(configs[0])  # sized for all the tasks
     except ValueError as error:  # a bad value: stop before anything is built, naming the key
-        remove_if_empty(run_dir)
+        remove_if_empty(hydra_dir)
         refuse(f"config error: {error}")
+    if config.resume is not None:
+        run_dir = Path(config.resume)
+        remove_if_empty(hydra_dir)
     torch.set_num_threads(1)
     try:
         result = run_transfer(

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -25,11 +27,13 @@ from torchrl_hrl.trainers import (
     ReplayConfig,
     RunDirectoryError,
     TrainConfig,
+    TrainingInterrupted,
     load_checkpoint,
     summarise,
 )
 from torchrl_hrl.trainers.config import TransferConfig, TransferRunConfig, check_transfer
 from torchrl_hrl.trainers.transfer import (
+    MANIFEST_JSON,
     TASK_FIGURES,
     TRANSFER_JSON,
     carry_over,
@@ -175,10 +179,7 @@ def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
     nothing = dict(keep_networks=False, keep_optimizer=False, keep_buffer=False)
     TransferConfig(keep_registry=False, keep_manager=True, **nothing)  # accepted
     config = TrainConfig()
-    for kwargs, message in (
-        ({"env": EnvConfig(name="minigrid")}, r"^env\.name must be 'kdt'"),
-        ({"resume": "runs/x"}, r"^resume is not supported"),
-    ):
+    for kwargs, message in (({"env": EnvConfig(name="minigrid")}, r"^env\.name must be 'kdt'"),):
         with pytest.raises(ValueError, match=message):
             check_transfer(TrainConfig(**kwargs), 3)
     with pytest.raises(ValueError, match=r"^tasks must be >= 2"):
@@ -205,7 +206,7 @@ def tiny_config(**overrides) -> TrainConfig:
     settings = {
         "episodes": 8,
         "checkpoint_every": 0,
-        "env": EnvConfig(size=8, num_envs=4),
+        "env": EnvConfig(size=8, num_envs=4, max_steps=60),
         "replay": ReplayConfig(batch_size=32),
     }
     config = TrainConfig(**(settings | overrides))
@@ -253,8 +254,11 @@ def workers_weights(state: dict) -> dict:
     return {k: v.clone() for k, v in state.items() if ".registry." not in k}
 
 
-def test_a_tiny_transfer_run(tmp_path: Path):
-    seen = {}
+@pytest.fixture(scope="module")
+def tiny_transfer(tmp_path_factory) -> tuple[Path, dict, dict]:
+    """One uninterrupted tiny transfer run (two tasks): its directory, its result and each
+    run's state as it starts."""
+    tmp_path, seen = tmp_path_factory.mktemp("tiny_transfer"), {}
 
     def on_start(task: int, variant: str, trainer: HRLTrainer) -> None:
         agent = trainer.updater.agent
@@ -268,7 +272,11 @@ def test_a_tiny_transfer_run(tmp_path: Path):
             "optimizer": copy.deepcopy(trainer.updater.optimizer.state_dict()["state"]),
         }
 
-    result = run_transfer(tiny_config(), 2, tmp_path, on_start=on_start)
+    return tmp_path, run_transfer(tiny_config(), 2, tmp_path, on_start=on_start), seen
+
+
+def test_a_tiny_transfer_run(tiny_transfer: tuple[Path, dict, dict]):
+    tmp_path, result, seen = tiny_transfer
     assert list(seen) == [(0, "first"), (1, "transfer"), (1, "scratch")]
     saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
     assert saved == json.loads(json.dumps(result))
@@ -345,14 +353,81 @@ def test_figures_of_a_run_golden_values():
 # ------------------------------------------------------------------------------- directory
 def test_an_occupied_transfer_directory_is_refused_unless_overwritten(tmp_path: Path):
     (tmp_path / "task0").mkdir()
-    with pytest.raises(RunDirectoryError, match="holds an unfinished transfer run"):
-        open_transfer_directory(tmp_path, overwrite=False)
+    with pytest.raises(RunDirectoryError, match="holds an unfinished transfer run; resume="):
+        open_transfer_directory(tmp_path, {}, overwrite=False, resume=False)
     (tmp_path / TRANSFER_JSON).write_text("{}")
-    lock = open_transfer_directory(tmp_path, overwrite=True)
+    lock = open_transfer_directory(tmp_path, {"tasks": 2}, overwrite=True, resume=False)
     assert not (tmp_path / "task0").exists() and not (tmp_path / TRANSFER_JSON).exists()
+    assert json.loads((tmp_path / MANIFEST_JSON).read_text()) == {"tasks": 2}
     with pytest.raises(RunDirectoryError, match="in use by pid"):
-        open_transfer_directory(tmp_path, overwrite=True)
+        open_transfer_directory(tmp_path, {}, overwrite=True, resume=False)
     lock.release()
+
+
+def test_a_resume_needs_an_unfinished_run_started_with_the_same_settings(tmp_path: Path):
+    def resume(started_with: dict) -> None:
+        open_transfer_directory(tmp_path, started_with, overwrite=False, resume=True).release()
+
+    with pytest.raises(RunDirectoryError, match=f"no {MANIFEST_JSON} to resume from$"):
+        resume({})
+    started = {"tasks": 3, "config": {"env": {"size": 8}, "seed": 0}}
+    (tmp_path / MANIFEST_JSON).write_text(json.dumps(started))
+    resume(started)
+    with pytest.raises(RunDirectoryError, match=r": env\.size differs from the stopped"):
+        resume({"tasks": 3, "config": {"env": {"size": 16}, "seed": 0}})
+    with pytest.raises(RunDirectoryError, match=r": tasks differs"):
+        resume({**started, "tasks": 4})
+    (tmp_path / TRANSFER_JSON).write_text("{}")
+    with pytest.raises(RunDirectoryError, match="holds a finished transfer run; nothing to resume"):
+        resume(started)
+
+
+def test_a_stopped_transfer_run_resumes_to_the_uninterrupted_result(
+    tmp_path: Path, tiny_transfer: tuple[Path, dict, dict]
+):
+    """Stopped in the middle of task 1's transfer run, the resumed sequence writes what the
+    uninterrupted one does: task 0 continues from its end, task 1's transfer run from its
+    checkpoint, task 1's scratch run starts."""
+    config, (whole_dir, whole, _) = tiny_config(), tiny_transfer
+
+    def stop_in_transfer(position: int, variant: str, trainer: HRLTrainer) -> None:
+        if (position, variant) != (1, "transfer"):
+            return
+        collect, batches = trainer.collect_batch, []
+
+        def collect_then_stop(parts):
+            batches.append(1)
+            if len(batches) == 2:
+                trainer.stop_signal = signal.SIGINT
+            return collect(parts)
+
+        trainer.collect_batch = collect_then_stop
+
+    stopped = tmp_path / "stopped"
+    with pytest.raises(TrainingInterrupted):
+        run_transfer(config, 2, stopped, on_start=stop_in_transfer)
+    assert (stopped / "task1" / "transfer" / "checkpoint.pt").is_file()
+    assert not (stopped / "task1" / "scratch").exists() and not (stopped / TRANSFER_JSON).exists()
+    with pytest.raises(RunDirectoryError, match="seed differs"):
+        run_transfer(dataclasses.replace(config, seed=1, resume=str(stopped)), 2, tmp_path / "x")
+    resumed = run_transfer(dataclasses.replace(config, resume=str(stopped)), 2, tmp_path / "x")
+    assert not (tmp_path / "x").exists()  # the resumed directory is the one written
+
+    def without_wall_time(result: dict) -> dict:
+        return {
+            position: {variant: figures | {"wall_s": None} for variant, figures in runs.items()}
+            for position, runs in result["tasks"].items()
+        }
+
+    assert without_wall_time(resumed) == without_wall_time(whole)
+    for run in ("task0", "task1/transfer", "task1/scratch"):
+        logs = [
+            [line.split(",") for line in (path / run / "episodes.csv").read_text().splitlines()]
+            for path in (whole_dir, stopped)
+        ]
+        header = logs[0][0]
+        assert header[5] == "wall_s"
+        assert [row[:5] + row[6:] for row in logs[0]] == [row[:5] + row[6:] for row in logs[1]]
 
 
 def transfer_command_line(*overrides: str) -> str | None:

@@ -615,7 +615,7 @@ class TransferConfig:
 
 def check_transfer(config: TrainConfig, tasks: int) -> None:
     """``ValueError`` (one line, naming the key) unless ``config`` can run ``tasks`` tasks of
-    a transfer run: the hierarchy on Key-Door-Treasure, not resumed."""
+    a transfer run: the hierarchy on Key-Door-Treasure."""
     _check(tasks >= 2, "tasks", "must be >= 2 (a transfer run is a sequence of tasks)", tasks)
     _check(
         config.env.name == "kdt",
@@ -629,12 +629,6 @@ def check_transfer(config: TrainConfig, tasks: int) -> None:
         "agent.kind",
         "must be 'hrl' for a transfer run (a flat agent has no options to transfer)",
         config.agent.kind,
-    )
-    _check(
-        config.resume is None,
-        "resume",
-        "is not supported by a transfer run (rerun it with overwrite=true)",
-        config.resume,
     )
 
 

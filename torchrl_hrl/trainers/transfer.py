@@ -21,8 +21,13 @@ directory holds, by position ``i`` in the sequence::
     task1/transfer/       the second task from the first one's learner
     task1/scratch/        the second task from a fresh learner
     ...
+    transfer_run.json     what the run was started with (tasks, task_stride, switches, config)
     transfer.json         per position: the figures of its transfer and scratch runs
                           (TASK_FIGURES), and under "env_tasks" the env.task of each position
+
+A stopped transfer run continues with ``config.resume`` set to its directory: a run with a
+checkpoint continues from it (a finished one ends at once, giving back its learner), the
+others start as they would have, and nothing of transfer_run.json may have changed.
 
 Every run of a transfer directory uses one option capacity, sized for all its tasks (see
 :func:`transfer_capacity`), so a task's transfer and scratch runs have the same networks.
@@ -36,9 +41,11 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 
+from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_hrl.trainers.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.trainers.episodes import EpisodeLog
 from torchrl_hrl.trainers.factories import make_compression, task_shape
@@ -48,6 +55,8 @@ from torchrl_hrl.trainers.trainer import HRLTrainer
 from torchrl_hrl.trainers.updates import HRLUpdater
 
 TRANSFER_JSON = "transfer.json"
+#: What a transfer run was started with, which its resume must match.
+MANIFEST_JSON = "transfer_run.json"
 #: Episodes of the trailing window the figures of :data:`TASK_FIGURES` are taken over.
 WINDOW = 100
 #: The most task reward of a Key-Door-Treasure episode: key, door, goal.
@@ -110,6 +119,8 @@ def task_configs(config: TrainConfig, tasks: int, task_stride: int = 1) -> list[
             config,
             env=dataclasses.replace(config.env, task=first + i * task_stride),
             manager=manager,
+            resume=None,  # the transfer directory's; each run finds its own checkpoint
+            overwrite=False,
         )
         for i in range(tasks)
     ]
@@ -192,28 +203,100 @@ def holds_transfer(run_dir: Path) -> bool:
     return (run_dir / TRANSFER_JSON).exists() or any(run_dir.glob("task[0-9]*"))
 
 
-def open_transfer_directory(run_dir: Path, *, overwrite: bool) -> RunLock:
-    """Locks ``run_dir`` (:class:`~torchrl_hrl.trainers.RunLock`) for one transfer run; a
-    directory holding one is refused unless ``overwrite``, which removes it (transfer.json and
-    the task directories). Raises :class:`~torchrl_hrl.trainers.RunDirectoryError` (one line);
-    the caller releases the lock."""
+def manifest(config: TrainConfig, tasks: int, task_stride: int, switches: TransferConfig) -> dict:
+    """What a transfer run is started with (:data:`MANIFEST_JSON`); its resume must match."""
+    config = dataclasses.replace(config, resume=None, overwrite=False)
+    return {
+        "tasks": tasks,
+        "task_stride": task_stride,
+        "switches": dataclasses.asdict(switches),
+        "config": dataclasses.asdict(config),
+    }
+
+
+def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
+    """The dotted key of the first entry where ``saved`` and ``current`` differ, or None."""
+    if isinstance(saved, dict) and isinstance(current, dict):
+        for key in sorted(saved.keys() | current.keys()):
+            found = _first_difference(saved.get(key), current.get(key), f"{path}{key}.")
+            if found is not None:
+                return found
+        return None
+    return None if saved == current else path.rstrip(".").removeprefix("config.")
+
+
+def open_transfer_directory(
+    run_dir: Path, started_with: dict, *, overwrite: bool, resume: bool
+) -> RunLock:
+    """Locks ``run_dir`` (:class:`~torchrl_hrl.trainers.RunLock`) for one transfer run.
+
+    A fresh run (``resume`` false) refuses a directory holding a transfer run unless
+    ``overwrite``, which removes it, and writes ``started_with`` as :data:`MANIFEST_JSON`. A
+    resumed one needs an unfinished run whose manifest equals ``started_with``. Raises
+    :class:`~torchrl_hrl.trainers.RunDirectoryError` (one line); the caller releases the lock.
+    """
     run_dir = Path(run_dir)
     lock = RunLock(run_dir).acquire()
     try:
+        if resume:
+            _check_resumable(run_dir, started_with)
+            return lock
         if holds_transfer(run_dir):
             if not overwrite:
-                state = "a finished" if (run_dir / TRANSFER_JSON).exists() else "an unfinished"
+                if (run_dir / TRANSFER_JSON).exists():
+                    state = "a finished transfer run"
+                else:
+                    state = f"an unfinished transfer run; resume={run_dir} continues it"
+                raise RunDirectoryError(
+                    f"{run_dir}: holds {state}; overwrite=true replaces it, or choose another "
+                    "hydra.run.dir"
+                )
                 raise RunDirectoryError(
                     f"{run_dir}: holds {state} transfer run; overwrite=true replaces it, or "
                     "choose another hydra.run.dir"
                 )
-            (run_dir / TRANSFER_JSON).unlink(missing_ok=True)
+            for name in (TRANSFER_JSON, MANIFEST_JSON):
+                (run_dir / name).unlink(missing_ok=True)
             for task_dir in run_dir.glob("task[0-9]*"):
                 shutil.rmtree(task_dir)
+        tmp = run_dir / f".{MANIFEST_JSON}.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(started_with, indent=2) + "\n")
+        os.replace(tmp, run_dir / MANIFEST_JSON)
     except BaseException:
         lock.release()
         raise
     return lock
+
+
+def _check_resumable(run_dir: Path, started_with: dict) -> None:
+    """:class:`~torchrl_hrl.trainers.RunDirectoryError` unless ``run_dir`` holds an unfinished
+    transfer run started with ``started_with``."""
+    if (run_dir / TRANSFER_JSON).exists():
+        raise RunDirectoryError(f"{run_dir}: holds a finished transfer run; nothing to resume")
+    try:
+        saved = json.loads((run_dir / MANIFEST_JSON).read_text())
+    except FileNotFoundError:
+        raise RunDirectoryError(f"{run_dir}: no {MANIFEST_JSON} to resume from") from None
+    except json.JSONDecodeError:
+        raise RunDirectoryError(f"{run_dir}/{MANIFEST_JSON}: not valid JSON") from None
+    changed = _first_difference(saved, started_with)
+    if changed is not None:
+        raise RunDirectoryError(
+            f"{run_dir}: {changed} differs from the stopped transfer run's ({MANIFEST_JSON}); a "
+            "transfer run resumes unchanged"
+        )
+
+
+def _trainer(config: TrainConfig, run_dir: Path, *, resume: bool) -> tuple[HRLTrainer, bool]:
+    """The trainer of one run of a transfer directory and whether it continues a checkpoint:
+    on resume, a run that wrote one continues from it; a run stopped before its first is
+    started again from nothing."""
+    if resume and (run_dir / CHECKPOINT_NAME).is_file():
+        continued = dataclasses.replace(config, resume=str(run_dir))
+        return HRLTrainer.from_config(continued, run_dir), True
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    return HRLTrainer.from_config(config, run_dir), False
 
 
 # ------------------------------------------------------------------------------- the run
@@ -232,11 +315,14 @@ def run_transfer(
     ``run_dir`` and returns what it holds.
 
     ``run_dir`` is locked for the run and refused when it holds a transfer run, unless
-    ``config.overwrite``. Raises ``ValueError`` (one line, naming the key) for a config that
-    cannot transfer, :class:`~torchrl_hrl.trainers.RunDirectoryError` for the directory, and
-    whatever a run raises (:class:`~torchrl_hrl.trainers.TrainingInterrupted`,
+    ``config.overwrite``. With ``config.resume`` (the directory of a stopped transfer run,
+    which then replaces ``run_dir``) the run continues where it stopped and ends as the
+    uninterrupted one would. Raises ``ValueError`` (one line, naming the key) for a config that
+    cannot transfer, :class:`~torchrl_hrl.trainers.RunDirectoryError` for the directory or a
+    changed setting on resume, and whatever a run raises
+    (:class:`~torchrl_hrl.trainers.TrainingInterrupted`,
     :class:`~torchrl_hrl.trainers.NonFiniteUpdateError`): then ``transfer.json`` is not
-    written and the finished runs stay in their directories.
+    written and the finished runs and the stopped one's checkpoint stay.
 
     Examples:
         >>> from torchrl_hrl.trainers import EnvConfig, TrainConfig
@@ -248,15 +334,18 @@ def run_transfer(
     switches = switches or TransferConfig()
     check_transfer(config, tasks)
     run_dir = Path(run_dir)
+    resume = config.resume is not None
+    run_dir = Path(config.resume) if resume else Path(run_dir)
     configs = task_configs(config, tasks, task_stride)
-    lock = open_transfer_directory(run_dir, overwrite=config.overwrite)
+    started_with = manifest(config, tasks, task_stride, switches)
+    lock = open_transfer_directory(run_dir, started_with, overwrite=config.overwrite, resume=resume)
     try:
         results: dict[str, dict] = {}
         previous, previous_episodes = None, 0
         for index, task_config in enumerate(configs):
             task_dir = f"task{index}"
             if index == 0:
-                trainer = HRLTrainer.from_config(task_config, run_dir / task_dir)
+                trainer, _ = _trainer(task_config, run_dir / task_dir, resume=resume)
                 if on_start is not None:
                     on_start(index, "first", trainer)
                 figures = run_figures(trainer.episodes, trainer.train(), task_dir)
@@ -266,8 +355,8 @@ def run_transfer(
             entry = {}
             for variant in ("transfer", "scratch"):
                 sub_dir = f"{task_dir}/{variant}"
-                trainer = HRLTrainer.from_config(task_config, run_dir / sub_dir)
-                if variant == "transfer":
+                trainer, continued = _trainer(task_config, run_dir / sub_dir, resume=resume)
+                if variant == "transfer" and not continued:
                     carry_over(previous, previous_episodes, trainer.updater, switches)
                     if trainer.syncs_weights:
                         trainer.collector.update_policy_weights_()
