@@ -37,6 +37,7 @@ stay, transfer.json is not written; ``resume=<dir>`` continues).
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -99,7 +100,12 @@ def main(cfg: DictConfig) -> dict:
         remove_if_empty(run_dir)
         refuse(f"run directory error: {error}")
     except TrainingInterrupted as stop:
-        print(str(stop), file=sys.stderr)
+        name, stopped = signal.Signals(stop.signal_number).name, stop.checkpoint.parent
+        print(
+            f"{name}: stopped in {stopped.relative_to(run_dir)} after {stop.episodes} episodes; "
+            f"its checkpoint is written (resume={run_dir} continues the transfer run)",
+            file=sys.stderr,
+        )
         sys.exit(128 + stop.signal_number)
     except NonFiniteUpdateError as error:
         print(f"training error: {error}", file=sys.stderr)

@@ -51,7 +51,7 @@ class TrainingInterrupted(RuntimeError):
     """SIGINT or SIGTERM stopped the run at a batch boundary; its checkpoint is written."""
 
     def __init__(self, signal_number: int, episodes: int, checkpoint: Path) -> None:
-        self.signal_number = signal_number
+        self.signal_number, self.episodes, self.checkpoint = signal_number, episodes, checkpoint
         name = signal.Signals(signal_number).name
         super().__init__(
             f"{name}: stopped after {episodes} episodes; checkpoint {checkpoint} written "
