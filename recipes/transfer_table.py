@@ -1,11 +1,13 @@
 """The table of transfer runs: per grid, architecture and task, transfer against scratch.
 
     python recipes/transfer_table.py runs/            # every transfer.json under runs/
+    python recipes/transfer_table.py runs/ --figures episodes_to_solve episodes_to_reward90
 
 Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py)
 or a directory of them. Runs are grouped by grid size and worker architecture; for each task
-after the first and each figure (env steps until the trailing 100 episodes are first all
-solved, and until their mean task reward first reaches 90% of the maximum) it prints the median
+after the first and each figure (by default env steps until the trailing 100 episodes are first
+all solved, and until their mean task reward first reaches 90% of the maximum; ``--figures``
+picks others of transfer.json's, e.g. the episodes of those two) it prints the median
 over worlds (seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over
 the worlds that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and
 the worst world), a world where one of the two never got there left out of the speed-up.
@@ -28,6 +30,8 @@ from plot import bootstrap_interval  # noqa: E402
 
 TRANSFER_JSON = "transfer.json"  # torchrl_hrl.trainers.transfer.TRANSFER_JSON
 FIGURES = ("env_steps_to_solve", "env_steps_to_reward90")
+#: The figures of transfer.json a table may show: the counts of torchrl_hrl.trainers.transfer.
+CHOICES = (*FIGURES, "episodes_to_solve", "episodes_to_reward90")
 
 
 def fail(message: str):
@@ -76,7 +80,7 @@ def speed_up(transfer: list, scratch: list) -> str:
     return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
 
 
-def table(results: list[dict]) -> str:
+def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:
     groups = defaultdict(list)
     for result in results:
         groups[(result["size"], result["worker"])].append(result["tasks"])
@@ -87,7 +91,7 @@ def table(results: list[dict]) -> str:
     ]
     for (size, worker), worlds in sorted(groups.items()):
         for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
-            for figure in FIGURES:
+            for figure in figures:
                 runs = [tasks[task] for tasks in worlds if task in tasks]
                 transfer = [run["transfer"][figure] for run in runs]
                 scratch = [run["scratch"][figure] for run in runs]
@@ -101,7 +105,11 @@ def table(results: list[dict]) -> str:
 def main() -> None:
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     parser.add_argument("paths", nargs="+", type=Path, help="transfer directories or their parents")
-    print(table(load(parser.parse_args().paths)))
+    parser.add_argument(
+        "--figures", nargs="+", choices=CHOICES, default=FIGURES, help="the figures to show"
+    )
+    arguments = parser.parse_args()
+    print(table(load(arguments.paths), tuple(arguments.figures)))
 
 
 if __name__ == "__main__":

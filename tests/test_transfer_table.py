@@ -12,7 +12,11 @@ RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 def write_world(path: Path, seed: int, transfer: int | None, scratch: int | None) -> None:
     figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
-    run = lambda steps: {**figures, "env_steps_to_solve": steps}  # noqa: E731
+
+    def run(steps: int | None) -> dict:
+        episodes = None if steps is None else steps // 100
+        return {**figures, "env_steps_to_solve": steps, "episodes_to_solve": episodes}
+
     data = {
         "config": {"env": {"size": 8}, "worker": {"architecture": "separate"}, "seed": seed},
         "tasks": {
@@ -24,9 +28,9 @@ def write_world(path: Path, seed: int, transfer: int | None, scratch: int | None
     (path / "transfer.json").write_text(json.dumps(data))
 
 
-def run_table(*paths: Path) -> subprocess.CompletedProcess:
+def run_table(*arguments: Path | str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, str(RECIPES / "transfer_table.py"), *map(str, paths)],
+        [sys.executable, str(RECIPES / "transfer_table.py"), *map(str, arguments)],
         capture_output=True,
         text=True,
         timeout=60,
@@ -46,6 +50,13 @@ def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path
     assert cells[4].startswith("1,500 [") and cells[4].endswith("(2/3)")
     assert cells[5].startswith("3,000 [") and cells[5].endswith("(3/3)")
     # speed-ups 3.0 and 1.0; the world transfer never solved is left out
+    assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
+    episodes = run_table(tmp_path, "--figures", "episodes_to_solve")
+    assert episodes.returncode == 0, episodes.stderr
+    rows = [line for line in episodes.stdout.splitlines() if line.startswith("| 8x8")]
+    (row,) = rows
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == "episodes_to_solve" and cells[4].startswith("15 [")
     assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
 
 
