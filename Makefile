@@ -4,13 +4,13 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo test lint bench clean
+.PHONY: setup train sweep demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch is pinned in the same pip command as the package: an unpinned resolve pulls a multi-GB CUDA build
-	$(PY) -m pip install --quiet "torch==2.13.0" "torchrl==0.15.0" "tensordict==0.15.7" "minigrid==3.3.0" -e ".[dev]"
+	$(PY) -m pip install --quiet "torch==2.13.0" "torchrl==0.15.0" "tensordict==0.15.7" "minigrid==3.3.0" -e ".[dev,slurm]"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -24,6 +24,21 @@ train: setup $(RUN)/summary.json
 
 $(RUN)/summary.json: | setup
 	$(PY) recipes/train.py hydra.run.dir=$(RUN)
+
+# the thesis protocol (docs/RESULTS.md): 16x16 and 8x8 (the longer runs first), both worker architectures, seeds 0-9,
+# 1000 episodes each, one job per core (LAUNCHER=basic: one after the other; slurm: on a
+# cluster), then the plots and results.md (with the sweep's wall time) in the sweep directory;
+# a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
+LAUNCHER ?= joblib
+SWEEP ?= multirun/thesis-$(LAUNCHER)
+SWEEP_ARGS ?=
+
+sweep: setup $(SWEEP)/sweep.json
+	$(PY) recipes/plot.py $(SWEEP)
+
+$(SWEEP)/sweep.json: | setup
+	$(PY) recipes/train.py -m hydra/launcher=$(LAUNCHER) env=kdt16,kdt8 \
+		worker=separate,multihead seed=0,1,2,3,4,5,6,7,8,9 hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
 
 demo: setup
 	$(PY) recipes/demo.py

@@ -4,7 +4,8 @@ Hydra reports a misspelt key or a badly typed value as a multi-line message with
 after it has created the run directory; an unknown ``+key`` it adds without complaint, and the
 structured config then drops it. :func:`check_command_line` composes the config of every job
 the command line asks for (each combination of a ``-m`` sweep) and returns the first mistake as
-one line, so the recipe can exit 2 before Hydra writes anything.
+one line, so the recipe can exit 2 before Hydra writes anything. Two jobs of a sweep with the
+same config (``seed=0,0``) would get the same run directory: that is a mistake too.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_hrl.trainers import TrainConfig
 from torchrl_hrl.trainers.preflight import check_machine
+from torchrl_hrl.trainers.run_directory import config_digest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from config_store import register_configs  # noqa: E402
@@ -141,11 +143,25 @@ def check_command_line(
         return f"config error: cannot parse the override ({line}); overrides are key=value"
     except ValueError as error:
         return f"config error: {error}"
+    directories: dict[str, int] = {}  # a job's run directory (its digest, or resume) -> job
     try:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            for job in jobs:
-                config = validated_config(compose(config_name=config_name, overrides=job), root)
+            for number, job in enumerate(jobs):
+                composed = compose(config_name=config_name, overrides=job)
+                config = validated_config(composed, root)
                 check_machine(config)
+                directory = getattr(config, "resume", None) or config_digest(
+                    OmegaConf.to_container(composed, resolve=True)
+                )
+                if directory in directories:
+                    first = directories[directory]
+                    return (
+                        f"config error: jobs #{first} ({' '.join(jobs[first])}) and #{number} "
+                        f"({' '.join(job)}) would write the same run directory: two jobs of a "
+                        "sweep must differ in a value that is not resume, overwrite or "
+                        "logger.progress"
+                    )
+                directories[directory] = number
     except (HydraException, OmegaConfBaseException) as error:
         return f"config error: {_first_line(error)}"
     except ValueError as error:

@@ -80,13 +80,23 @@ def run_agent(agent: str, worker: str) -> str:
     return str(worker) if agent == "hrl" else str(agent)
 
 
-def register_configs() -> None:
+def register_resolvers() -> None:
+    """The resolvers of the run directory's name. Called on import too: a job that a launcher
+    starts in a fresh process (submitit, Ray) resolves ``hydra.sweep.subdir`` after unpickling
+    the job function, which imports this module, and before any recipe code runs."""
     OmegaConf.register_new_resolver("run_digest", run_digest, replace=True)
     OmegaConf.register_new_resolver("run_env", run_env, replace=True)
     OmegaConf.register_new_resolver("run_agent", run_agent, replace=True)
+
+
+def register_configs() -> None:
+    register_resolvers()
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
     store.store(name="transfer_schema", node=TransferRunConfig)  # recipes/transfer.py
     for group, options in GROUPS.items():
         for name, node in options.items():
             store.store(group=group, name=name, node=node)
+
+
+register_resolvers()

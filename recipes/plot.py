@@ -20,8 +20,10 @@ MiniGrid env id) and agent label: the worker architecture of a hierarchy (``sepa
 
 and results.md (also printed): a comparison table (env steps to solve and to a steps ratio of
 1.5, from summary.json: median and bootstrap interval over the seeds that got there; final-100
-solve rate and steps ratio: mean and bootstrap interval over seeds), the sweep's wall time,
-a per-group table, a per-run table and a wall-time table.
+solve rate, steps ratio and wall time per run: mean and bootstrap interval over seeds), the wall
+time of each sweep read (its sweep.json, which recipes/train.py -m writes once every job is done:
+from the start of the first job to the end of the last, against the runs' own wall times
+summed), a per-group table, a per-run table and a wall-time table.
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ TRAILING = 100  # the window of the env-step figures, as of summary.json's final
 TARGET_RATIO = 1.5  # torchrl_hrl.trainers.summary.TARGET_RATIO
 GRID_POINTS = 200  # env steps at which the seeds of a group are averaged
 RUN_FILES = ("summary.json", "episodes.csv")
+SWEEP_JSON = "sweep.json"  # recipes/sweep_jobs.py, SWEEP_JSON
 
 
 class Task(tuple):
@@ -106,7 +109,8 @@ class Task(tuple):
 
 
 class BadRun(Exception):
-    """A run directory that cannot be plotted; the message says why, in one line."""
+    """A run directory (or a sweep's sweep.json) that cannot be read; the message says why, in
+    one line."""
 
 
 def fail(message: str):
@@ -455,7 +459,7 @@ def comparison_table(groups) -> list[str]:
     lines = [
         "| grid | agent | seeds | env steps to solve: median [95% CI] | env steps to ratio "
         f"{TARGET_RATIO}: median [95% CI] | final-100 solve rate: mean [95% CI] | final-100 "
-        "steps ratio: mean [95% CI] | wall s (mean) |",
+        "steps ratio: mean [95% CI] | wall s per run: mean [95% CI] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for (task, agent), runs in groups.items():
@@ -465,7 +469,7 @@ def comparison_table(groups) -> list[str]:
             f"{env_steps_to(runs, 'ratio')} | "
             f"{mean_interval([x['final100_solve_rate'] for x in s], 2)} | "
             f"{mean_interval([x['final100_steps_ratio'] for x in s], 3)} | "
-            f"{np.mean([x['wall_s'] for x in s]):.1f} |"
+            f"{mean_interval([x['wall_s'] for x in s], 1)} |"
         )
     return lines
 
@@ -474,6 +478,43 @@ def total_wall(groups) -> str:
     runs = [run for runs in groups.values() for run in runs]
     wall = sum(run["summary"]["wall_s"] for run in runs)
     return f"wall time of the {len(runs)} runs read, summed: {wall:.1f} s ({wall / 3600:.2f} h)"
+
+
+def load_sweep(path: Path) -> dict:
+    """A sweep.json: ``launcher`` and ``started`` (text), ``wall_s`` (a number >= 0)."""
+    try:
+        sweep = json.loads(read_text(path))
+    except json.JSONDecodeError as error:
+        raise BadRun(f"not valid JSON ({error.msg}, line {error.lineno})") from None
+    if not isinstance(sweep, dict):
+        raise BadRun("not a JSON object")
+    for key in ("launcher", "started"):
+        if not isinstance(sweep.get(key), str):
+            raise BadRun(f"{key} is not text (found {sweep.get(key)!r})")
+    wall = sweep.get("wall_s")
+    if isinstance(wall, bool) or not isinstance(wall, (int, float)) or wall < 0:
+        raise BadRun(f"wall_s is not a number >= 0 (found {wall!r})")
+    return sweep
+
+
+def sweep_walls(paths: list[Path], runs: list[dict]) -> list[str]:
+    """A line per sweep.json under ``paths``: the sweep's wall time, against the summed wall
+    times of its runs that were read (a broken sweep.json: one warning, no line)."""
+    lines = []
+    for path in sorted({found.resolve(): found for p in paths for found in p.rglob(SWEEP_JSON)}):
+        try:
+            sweep = load_sweep(path)
+        except BadRun as error:
+            print(f"plot.py: skipping {path}: {error}", file=sys.stderr)
+            continue
+        inside = [r for r in runs if path.parent in r["dir"].resolve().parents]
+        summed = sum(r["summary"]["wall_s"] for r in inside)
+        lines.append(
+            f"sweep {path.parent.name} ({sweep['launcher']} launcher, started "
+            f"{sweep['started']}): {sweep['wall_s']:.1f} s wall time for {len(inside)} runs "
+            f"read, whose own wall times sum to {summed:.1f} s"
+        )
+    return lines
 
 
 def group_table(groups) -> list[str]:
@@ -503,11 +544,12 @@ def group_table(groups) -> list[str]:
     return lines
 
 
-def markdown_tables(groups) -> str:
+def markdown_tables(groups, sweeps: list[str]) -> str:
     lines = [
         *comparison_table(groups),
         "",
         total_wall(groups),
+        *(line for sweep in sweeps for line in ("", sweep)),
         "",
         *group_table(groups),
         "",
@@ -576,7 +618,7 @@ def main() -> None:
                 print(f"no {metric}_{task.stem}.png: no run of {task.name} has env steps")
             else:
                 written.append(path)
-    table = markdown_tables(groups)
+    table = markdown_tables(groups, sweep_walls(args.paths, runs))
     (out / "results.md").write_text(table)
     written.append(out / "results.md")
     print(table)

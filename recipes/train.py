@@ -19,7 +19,12 @@ torchrl_hrl/trainers/config.py).
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
 cannot be resumed); 1 a non-finite update stopped the run (its last checkpoint resumes);
-128 + N stopped by signal N after writing a checkpoint.
+128 + N stopped by signal N after writing a checkpoint. A sweep (``-m``) runs its jobs in
+parallel, one per core (the joblib launcher; ``hydra/launcher=basic``: one after the other,
+``=slurm``, ``=ray_cluster``: on a cluster, recipes/config/hydra/launcher/) and writes
+``sweep.json`` (its wall time) into the sweep directory; a job refused or stopped by a
+non-finite update prints its line, prefixed ``job #<n> (<overrides>):``, the others run to the
+end, and the sweep exits 1 with that line again; a signal stops the sweep with 128 + N.
 """
 
 from __future__ import annotations
@@ -49,13 +54,26 @@ from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 sys.path.insert(0, str(Path(__file__).parent))
 from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
+from sweep_jobs import JobFailed, export_recipes_path, job_label  # noqa: E402
 
 register_configs()
+export_recipes_path()
+
+
+def stop(message: str, code: int) -> None:
+    """One line on stderr, then exit with ``code``. In a job of a sweep the line names the job,
+    and a refusal or a failed run (``code`` under 128) raises :class:`JobFailed` instead: the
+    sweep's other jobs run on, then the sweep exits 1 repeating the line. A signal (Ctrl-C)
+    ends the sweep at once."""
+    label = job_label()
+    print(f"{label}{message}", file=sys.stderr, flush=True)
+    if label and code < 128:
+        raise JobFailed(f"{label}{message}")
+    sys.exit(code)
 
 
 def refuse(message: str) -> None:
-    print(message, file=sys.stderr)
-    sys.exit(2)
+    stop(message, 2)
 
 
 def remove_if_empty(directory: Path) -> None:
@@ -109,12 +127,10 @@ def main(cfg: DictConfig) -> dict:
         write_config(run_dir, config)
         try:
             summary = trainer.train()
-        except TrainingInterrupted as stop:
-            print(str(stop), file=sys.stderr)
-            sys.exit(128 + stop.signal_number)
+        except TrainingInterrupted as interrupted:
+            stop(str(interrupted), 128 + interrupted.signal_number)
         except NonFiniteUpdateError as error:
-            print(f"training error: {error}", file=sys.stderr)
-            sys.exit(1)
+            stop(f"training error: {error}", 1)
     finally:
         lock.release()
     printed = {k: v for k, v in summary.items() if k != "config"}

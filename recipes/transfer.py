@@ -49,7 +49,7 @@ from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 sys.path.insert(0, str(Path(__file__).parent))
 from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
-from train import refuse, remove_if_empty  # noqa: E402
+from train import refuse, remove_if_empty, stop  # noqa: E402
 
 register_configs()
 
@@ -81,12 +81,10 @@ def main(cfg: DictConfig) -> dict:
     except RunDirectoryError as error:
         remove_if_empty(run_dir)
         refuse(f"run directory error: {error}")
-    except TrainingInterrupted as stop:
-        print(str(stop), file=sys.stderr)
-        sys.exit(128 + stop.signal_number)
+    except TrainingInterrupted as interrupted:
+        stop(str(interrupted), 128 + interrupted.signal_number)
     except NonFiniteUpdateError as error:
-        print(f"training error: {error}", file=sys.stderr)
-        sys.exit(1)
+        stop(f"training error: {error}", 1)
     shown = ("env_steps_to_solve", "episodes_to_solve", "env_steps_to_reward90")
     table = {
         task: {variant: {key: figures[key] for key in shown} for variant, figures in runs.items()}

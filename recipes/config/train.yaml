@@ -9,6 +9,10 @@ defaults:
   - replay: default
   - collector: default
   - logger: csv
+  # -m runs the jobs in parallel, one per core (joblib's n_jobs=-1, one torch thread each);
+  # hydra/launcher=basic runs them one after the other, =slurm on a Slurm cluster, =ray_cluster
+  # on a Ray cluster (recipes/config/hydra/launcher/)
+  - override hydra/launcher: joblib
   - override hydra/job_logging: stdout  # no train.log: a run directory holds only the run
   - _self_
 
@@ -16,6 +20,9 @@ seed: 0
 episodes: 1000
 
 hydra:
+  callbacks:
+    sweep_clock:  # <sweep dir>/sweep.json: the launcher and the sweep's wall time
+      _target_: sweep_jobs.SweepClock
   output_subdir: null  # the recipe writes config.yaml itself, once the run is accepted
   job:
     chdir: false

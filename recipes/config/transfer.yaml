@@ -11,6 +11,10 @@ defaults:
   - replay: default
   - collector: default
   - logger: csv
+  # -m runs the jobs in parallel, one per core (joblib's n_jobs=-1, one torch thread each);
+  # hydra/launcher=basic runs them one after the other, =slurm on a Slurm cluster, =ray_cluster
+  # on a Ray cluster (recipes/config/hydra/launcher/)
+  - override hydra/launcher: joblib
   - override hydra/job_logging: stdout  # no train.log: the directory holds only the runs
   - _self_
 
@@ -19,6 +23,9 @@ episodes: 1000
 tasks: 3  # task i of the run is env.task + i (null: 0 + i); env.keep_door=true needs env.task=0
 
 hydra:
+  callbacks:
+    sweep_clock:  # <sweep dir>/sweep.json: the launcher and the sweep's wall time
+      _target_: sweep_jobs.SweepClock
   output_subdir: null
   job:
     chdir: false
