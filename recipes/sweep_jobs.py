@@ -62,9 +62,8 @@ class SweepClock(Callback):
     >>> from omegaconf import OmegaConf
     >>> from sweep_jobs import SWEEP_JSON, SweepClock
     >>> sweep = tempfile.mkdtemp()
-    >>> config = OmegaConf.create(
-    ...     {"hydra": {"sweep": {"dir": sweep}, "runtime": {"choices": {"hydra/launcher": "joblib"}}}}
-    ... )
+    >>> runtime = {"choices": {"hydra/launcher": "joblib"}}
+    >>> config = OmegaConf.create({"hydra": {"sweep": {"dir": sweep}, "runtime": runtime}})
     >>> clock = SweepClock()
     >>> clock.on_multirun_start(config)
     >>> clock.on_multirun_end(config)
