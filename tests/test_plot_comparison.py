@@ -115,6 +115,8 @@ def test_a_hierarchy_and_a_flat_baseline_of_a_task_are_compared_in_one_figure_an
     write_run(sweep / "hrl-1", env_steps_to_solve=3000, env_steps_to_ratio=4000, wall_s=20.0)
     write_run(sweep / "ppo-0", kind="flat_ppo", episodes=150, final100_solve_rate=0.5)
     write_run(sweep / "ppo-1", kind="flat_ppo", env_steps_to_solve=None, final100_solve_rate=0.5)
+    clock = {"launcher": "joblib", "started": "2026-12-16 12:00:00", "wall_s": 21.5}
+    (sweep / "sweep.json").write_text(json.dumps(clock))
     result = run_plot(sweep, "--out", out)
     assert result.returncode == 0 and result.stderr == "", result.stderr[-2000:]
     assert sorted(p.name for p in out.iterdir()) == [
@@ -135,7 +137,7 @@ def test_a_hierarchy_and_a_flat_baseline_of_a_task_are_compared_in_one_figure_an
         "4000 [4000, 4000] (1/2 reached)",
         "1.00 [1.00, 1.00]",
         "3.000 [3.000, 3.000]",
-        "15.0",
+        "15.0 [10.0, 20.0]",
     ]
     flat = table_row(results, "8x8", "flat_ppo")
     assert flat[2:6] == [
@@ -149,6 +151,10 @@ def test_a_hierarchy_and_a_flat_baseline_of_a_task_are_compared_in_one_figure_an
         "| grid | agent | seeds | solve rate"
     )
     assert "wall time of the 4 runs read, summed: 34.0 s" in result.stdout
+    assert (
+        "sweep sweep (joblib launcher, started 2026-12-16 12:00:00): 21.5 s wall time for 4 runs "
+        "read, whose own wall times sum to 34.0 s"
+    ) in results
     assert "| 8x8 | flat_ppo | 2 | 0.50 |" in results  # the group table, by label too
 
 
@@ -182,6 +188,27 @@ def test_the_env_step_figure_draws_one_line_per_agent_with_its_seeds(tmp_path, m
     x, y = ax.get_lines()[1].get_data()
     assert x[0] == 0 and x[-1] == 30 * 120
     assert np.isnan(y[x < 30]).all() and np.allclose(y[x >= 30], 3.0)
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        ("{", "not valid JSON"),
+        ('{"launcher": "joblib", "started": "now", "wall_s": -1}', "wall_s is not a number >= 0"),
+        ('{"started": "now", "wall_s": 3}', "launcher is not text"),
+    ],
+)
+def test_a_broken_sweep_json_is_one_warning_and_the_runs_are_plotted(
+    tmp_path: Path, content: str, why: str
+):
+    sweep, out = tmp_path / "sweep", tmp_path / "plots"
+    write_run(sweep / "hrl-0")
+    (sweep / "sweep.json").write_text(content)
+    result = run_plot(sweep, "--out", out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    (warning,) = result.stderr.splitlines()
+    assert warning.startswith(f"plot.py: skipping {sweep / 'sweep.json'}: {why}")
+    assert "wall time for" not in (out / "results.md").read_text()
 
 
 # ----------------------------------------------------------------------------- legacy runs
