@@ -25,20 +25,22 @@ train: setup $(RUN)/summary.json
 $(RUN)/summary.json: | setup
 	$(PY) recipes/train.py hydra.run.dir=$(RUN)
 
-# the thesis protocol (docs/RESULTS.md): 16x16 and 8x8 (the longer runs first), both worker architectures, seeds 0-9,
-# 1000 episodes each, one job per core (LAUNCHER=basic: one after the other; slurm: on a
-# cluster), then the plots and results.md (with the sweep's wall time) in the sweep directory;
-# a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
+# the thesis protocol (docs/RESULTS.md): 16x16 and 8x8 (the longer runs first), both worker
+# architectures, seeds 0-9, 1000 episodes each, one job per core (LAUNCHER=basic: one after the
+# other; slurm: on a cluster), then the plots and results.md with the sweep's wall time
+# (into PLOTS); a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
 LAUNCHER ?= joblib
+SEEDS ?= 0,1,2,3,4,5,6,7,8,9
 SWEEP ?= multirun/thesis-$(LAUNCHER)
+PLOTS ?= $(SWEEP)
 SWEEP_ARGS ?=
 
 sweep: setup $(SWEEP)/sweep.json
-	$(PY) recipes/plot.py $(SWEEP)
+	$(PY) recipes/plot.py $(SWEEP) --out $(PLOTS)
 
 $(SWEEP)/sweep.json: | setup
 	$(PY) recipes/train.py -m hydra/launcher=$(LAUNCHER) env=kdt16,kdt8 \
-		worker=separate,multihead seed=0,1,2,3,4,5,6,7,8,9 hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
+		worker=separate,multihead seed=$(SEEDS) hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
 
 demo: setup
 	$(PY) recipes/demo.py
