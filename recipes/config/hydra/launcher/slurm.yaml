@@ -9,6 +9,6 @@ defaults:
 
 cpus_per_task: 1  # the recipe runs one torch thread per job
 tasks_per_node: 1  # one process per job
-mem_gb: 4  # a 16x16 run stays well under this
-timeout_min: 60  # a 1000-episode 16x16 run takes about a minute on one core
+mem_gb: 4  # memory per job in GB (sbatch --mem)
+timeout_min: 60  # minutes per job: a 1000-episode 16x16 run takes under one (README)
 array_parallelism: 256  # at most this many jobs of the sweep run at once
