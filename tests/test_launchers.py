@@ -2,8 +2,9 @@
 runs episode for episode, a refused job is named while the others finish, resume works in a
 job, two jobs never get one directory, and the launcher configs compose.
 
-Each sweep is a few tiny runs in fresh processes; most of a test's time (10-40 s on 2 cores)
-is those processes importing torch, so the runs are shared where a test only reads them.
+Each sweep is a few tiny runs in fresh processes; most of a test's time (35-55 s each on the
+shared 2-core machine at load 7) is those processes importing torch, so the basic launcher's
+runs are made once and shared by the tests that compare with them.
 """
 
 from __future__ import annotations
