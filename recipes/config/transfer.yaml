@@ -11,6 +11,10 @@ defaults:
   - replay: default
   - collector: default
   - logger: csv
+  # -m runs the jobs in parallel, one per core (joblib's n_jobs=-1, one torch thread each);
+  # hydra/launcher=basic runs them one after the other, =slurm on a Slurm cluster, =ray_cluster
+  # on a Ray cluster (recipes/config/hydra/launcher/)
+  - override hydra/launcher: joblib
   - override hydra/job_logging: stdout  # no train.log: the directory holds only the runs
   - _self_
 
@@ -20,6 +24,9 @@ tasks: 3  # task i of the run is env.task + i * task_stride (null: 0 + ...); env
 task_stride: 1  # 0: the first task again and again (the most transfer can save)
 
 hydra:
+  callbacks:
+    sweep_clock:  # <sweep dir>/sweep.json: the launcher and the sweep's wall time
+      _target_: sweep_jobs.SweepClock
   output_subdir: null
   job:
     chdir: false
