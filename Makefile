@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train sweep demo test lint bench clean
+.PHONY: setup train sweep transfer demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -41,6 +41,23 @@ sweep: setup $(SWEEP)/sweep.json
 $(SWEEP)/sweep.json: | setup
 	$(PY) recipes/train.py -m hydra/launcher=$(LAUNCHER) env=kdt16,kdt8 \
 		worker=separate,multihead seed=$(SEEDS) hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
+
+# the transfer experiment (docs/RESULTS.md, "Transfer between tasks"): 16x16 and 8x8, both
+# architectures, worlds 0-4, 3 tasks of 300 episodes each, transfer and scratch, one job per
+# core, then the table; a second `make transfer` only prints the table. TRANSFER_ARGS adds
+# overrides to every job (e.g. transfer.keep_buffer=false for an ablation, with its own TRANSFER).
+TRANSFER ?= multirun/transfer-$(LAUNCHER)
+WORLDS ?= 0,1,2,3,4
+TRANSFER_EPISODES ?= 300
+TRANSFER_ARGS ?=
+
+transfer: setup $(TRANSFER)/sweep.json
+	$(PY) recipes/transfer_table.py $(TRANSFER)
+
+$(TRANSFER)/sweep.json: | setup
+	$(PY) recipes/transfer.py -m hydra/launcher=$(LAUNCHER) env=kdt16,kdt8 \
+		worker=separate,multihead seed=$(WORLDS) tasks=3 episodes=$(TRANSFER_EPISODES) \
+		logger.progress=false hydra.sweep.dir=$(TRANSFER) $(TRANSFER_ARGS)
 
 demo: setup
 	$(PY) recipes/demo.py
