@@ -55,6 +55,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
 from sweep_jobs import JobFailed, export_recipes_path, job_label  # noqa: E402
+from sweep_stop import SweepJob, job_stop_directory, record_stopped_job, run_sweep  # noqa: E402
 
 register_configs()
 export_recipes_path()
@@ -63,12 +64,17 @@ export_recipes_path()
 def stop(message: str, code: int) -> None:
     """One line on stderr, then exit with ``code``. In a job of a sweep the line names the job,
     and a refusal or a failed run (``code`` under 128) raises :class:`JobFailed` instead: the
-    sweep's other jobs run on, then the sweep exits 1 repeating the line. A signal (Ctrl-C)
-    ends the sweep at once."""
+    sweep's other jobs run on, then the sweep exits 1 repeating the line. A job stopped by a
+    signal (``code`` 128 + N) under the joblib or basic launcher does the same and stops the
+    sweep (recipes/sweep_stop.py); under another launcher it exits with ``code``."""
     label = job_label()
-    print(f"{label}{message}", file=sys.stderr, flush=True)
+    line = f"{label}{message}"
+    print(line, file=sys.stderr, flush=True)
+    if label and code >= 128 and job_stop_directory() is not None:
+        record_stopped_job(line, code - 128)
+        raise JobFailed(line)
     if label and code < 128:
-        raise JobFailed(f"{label}{message}")
+        raise JobFailed(line)
     sys.exit(code)
 
 
@@ -98,6 +104,12 @@ def write_config(run_dir: Path, config: TrainConfig) -> None:
 
 @hydra.main(version_base="1.3", config_path="config", config_name="train")
 def main(cfg: DictConfig) -> dict:
+    with SweepJob() as job:
+        return train_run(cfg, job)
+
+
+def train_run(cfg: DictConfig, job: SweepJob) -> dict:
+    """One run (or one job of a sweep): refused, trained, or stopped with its line."""
     hydra_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config: TrainConfig = validated_config(cfg)
@@ -125,6 +137,7 @@ def main(cfg: DictConfig) -> dict:
         except ResumeRefusedError as error:
             refuse(f"config error: {error}")
         write_config(run_dir, config)
+        job.watch(trainer)
         try:
             summary = trainer.train()
         except TrainingInterrupted as interrupted:
@@ -143,4 +156,4 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:])
     if refusal is not None:
         refuse(refusal)
-    main()
+    run_sweep(main)

@@ -56,15 +56,18 @@ from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 sys.path.insert(0, str(Path(__file__).parent))
 from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
+from sweep_stop import SweepJob, run_sweep  # noqa: E402
 from train import refuse, remove_if_empty, stop  # noqa: E402
 
 register_configs()
 
 
-def announce(run_dir: Path, env_tasks: list[int]):
-    """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts."""
+def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
+    """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts, and the
+    run's trainer handed to the sweep's stop (recipes/sweep_stop.py)."""
 
     def on_start(position: int, variant: str, trainer: HRLTrainer) -> None:
+        job.watch(trainer)
         where = trainer.run_dir.relative_to(run_dir)
         print(f"task {position} (env.task={env_tasks[position]}, {variant}): {where}", flush=True)
 
@@ -73,6 +76,12 @@ def announce(run_dir: Path, env_tasks: list[int]):
 
 @hydra.main(version_base="1.3", config_path="config", config_name="transfer")
 def main(cfg: DictConfig) -> dict:
+    with SweepJob() as job:
+        return transfer_run(cfg, job)
+
+
+def transfer_run(cfg: DictConfig, job: SweepJob) -> dict:
+    """One transfer run (or one job of a sweep): refused, trained, or stopped with its line."""
     hydra_dir = Path(HydraConfig.get().runtime.output_dir)
     run_dir = hydra_dir
     try:
@@ -94,7 +103,7 @@ def main(cfg: DictConfig) -> dict:
             run_dir,
             config.transfer,
             task_stride=config.task_stride,
-            on_start=announce(run_dir, [c.env.task for c in configs]),
+            on_start=announce(run_dir, [c.env.task for c in configs], job),
         )
     except RunDirectoryError as error:
         remove_if_empty(run_dir)
@@ -123,4 +132,4 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:], config_name="transfer", root=TransferRunConfig)
     if refusal is not None:
         refuse(refusal)
-    main()
+    run_sweep(main)

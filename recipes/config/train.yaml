@@ -23,6 +23,8 @@ hydra:
   callbacks:
     sweep_clock:  # <sweep dir>/sweep.json: the launcher and the sweep's wall time
       _target_: sweep_jobs.SweepClock
+    sweep_stop:  # Ctrl-C / SIGTERM: the running jobs checkpoint, the others do not start
+      _target_: sweep_stop.SweepStop
   output_subdir: null  # the recipe writes config.yaml itself, once the run is accepted
   job:
     chdir: false

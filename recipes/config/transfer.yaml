@@ -27,6 +27,8 @@ hydra:
   callbacks:
     sweep_clock:  # <sweep dir>/sweep.json: the launcher and the sweep's wall time
       _target_: sweep_jobs.SweepClock
+    sweep_stop:  # Ctrl-C / SIGTERM: the running jobs checkpoint, the others do not start
+      _target_: sweep_stop.SweepStop
   output_subdir: null
   job:
     chdir: false
