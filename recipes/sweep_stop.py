@@ -189,6 +189,10 @@ class SweepJob:
         number = stop_signal(directory)
         if number is not None:
             self._leave()
+            try:  # the directory Hydra made for the job, still empty
+                Path(HydraConfig.get().runtime.output_dir).rmdir()
+            except OSError:
+                pass
             name = signal.Signals(number).name
             line = f"{job_label()}not started: the sweep was stopped by {name}"
             print(line, file=sys.stderr, flush=True)

@@ -1,0 +1,102 @@
+"""Ctrl-C or SIGTERM of a joblib sweep (recipes/sweep_stop.py): each running job writes its
+checkpoint, a job not yet started does not start, the sweep exits 128 + N listing them, and
+``resume=`` continues a stopped job.
+
+A real sweep of three long runs, two at a time, in a fresh process, signalled once both
+running jobs have written their first episodes. Most of its time is the workers importing
+torch; the SIGTERM variant repeats all of it and is marked slow.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+#: far more than the first batch of each job writes before the signal, few enough to resume
+EPISODES = 120
+# tiny batches: the jobs write their first episodes soon after starting
+TINY = [
+    "env.num_envs=2",
+    "env.max_steps=20",
+    "replay.batch_size=32",
+    "logger.progress=false",
+    "checkpoint_every=0",
+]
+
+
+def started_sweep(directory: Path, *overrides: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            str(RECIPES / "train.py"),
+            "-m",
+            *TINY,
+            *overrides,
+            f"hydra.sweep.dir={directory}",
+        ],
+        cwd=directory.parent,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def wait_for_episodes(directory: Path, runs: int, sweep: subprocess.Popen) -> None:
+    """Until ``runs`` jobs have written an episode row (or the sweep has ended)."""
+    while sweep.poll() is None:
+        written = [
+            p for p in directory.glob("*/episodes.csv") if len(p.read_text().splitlines()) > 1
+        ]
+        if len(written) >= runs:
+            return
+        time.sleep(0.2)
+
+
+@pytest.mark.parametrize(
+    "number", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)]
+)
+def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, number: int):
+    directory = tmp_path / "sweep"
+    sweep = started_sweep(
+        directory, "hydra.launcher.n_jobs=2", f"episodes={EPISODES}", "seed=0,1,2"
+    )
+    try:
+        wait_for_episodes(directory, 2, sweep)
+        sweep.send_signal(number)
+        _, stderr = sweep.communicate(timeout=240)
+    finally:
+        sweep.kill()
+    name = signal.Signals(number).name
+    assert sweep.returncode == 128 + number, stderr[-3000:]
+    listing = stderr.split(f"{name}: the sweep stopped; its jobs that did not finish:\n")[1]
+    lines = listing.splitlines()
+    assert [line.split(" (")[0] for line in lines] == ["job #0", "job #1", "job #2"]
+    assert all(f"): {name}: stopped after " in line for line in lines[:2])
+    assert lines[2].endswith(f"seed=2): not started: the sweep was stopped by {name}")
+    runs = sorted(path for path in directory.iterdir() if path.is_dir())
+    assert [run.name.split("-")[2] for run in runs] == ["seed0", "seed1"]  # none for seed 2
+    assert all((run / "checkpoint.pt").is_file() for run in runs)
+    assert not (directory / ".sweep_stop").exists()
+    if number == signal.SIGINT:
+        resumed = subprocess.run(
+            [
+                sys.executable,
+                str(RECIPES / "train.py"),
+                *TINY,
+                f"episodes={EPISODES}",
+                f"resume={runs[0]}",
+            ],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=240,
+            check=False,
+        )
+        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        assert len((runs[0] / "episodes.csv").read_text().splitlines()) == EPISODES + 1
