@@ -117,7 +117,6 @@ class SweepStop(Callback):
     >>> catcher.on_multirun_end(config)
     >>> (Path(sweep) / STOP_DIR).exists(), signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
     (False, True)
-    >>> del os.environ["TORCHRL_HRL_SWEEP_PID"]
     """
 
     #: The stop directory of the sweep this process runs, read by :func:`run_sweep`.

@@ -9,6 +9,7 @@ torch; the SIGTERM variant repeats all of it and is marked slow.
 
 from __future__ import annotations
 
+import doctest
 import signal
 import subprocess
 import sys
@@ -18,6 +19,9 @@ from pathlib import Path
 import pytest
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+sys.path.insert(0, str(RECIPES))
+import sweep_stop  # noqa: E402
+
 #: far more than the first batch of each job writes before the signal, few enough to resume
 EPISODES = 120
 # tiny batches: the jobs write their first episodes soon after starting
@@ -100,3 +104,8 @@ def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, n
         )
         assert resumed.returncode == 0, resumed.stderr[-2000:]
         assert len((runs[0] / "episodes.csv").read_text().splitlines()) == EPISODES + 1
+
+
+def test_the_sweep_stop_example_runs():
+    results = doctest.testmod(sweep_stop, globs={})
+    assert results.attempted > 0 and results.failed == 0
