@@ -24,7 +24,8 @@ parallel, one per core (the joblib launcher; ``hydra/launcher=basic``: one after
 ``=slurm``, ``=ray_cluster``: on a cluster, recipes/config/hydra/launcher/) and writes
 ``sweep.json`` (its wall time) into the sweep directory; a job refused or stopped by a
 non-finite update prints its line, prefixed ``job #<n> (<overrides>):``, the others run to the
-end, and the sweep exits 1 with that line again; a signal stops the sweep with 128 + N.
+end, and the sweep exits 1 with that line again. Ctrl-C or SIGTERM of a joblib or basic sweep
+checkpoints its running jobs, starts no other, and exits 128 + N (recipes/sweep_stop.py).
 """
 
 from __future__ import annotations
