@@ -19,10 +19,12 @@ import torch
 from gymnasium import spaces
 from minigrid.core.actions import Actions
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
-from minigrid.core.world_object import Door, Key, Wall
+from minigrid.core.world_object import Door, Goal, Key, Wall
+from minigrid.envs import FourRoomsEnv
 from minigrid.minigrid_env import MiniGridEnv
 from torchrl.envs import EnvBase
 
+from torchrl_hrl.envs.dynamics import task_seed
 from torchrl_hrl.envs.gym_batch import batched_gym_env
 from torchrl_hrl.envs.minigrid_doors import DoorState, door_state
 from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions
@@ -30,6 +32,7 @@ from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions
 __all__ = [
     "DEFAULT_MAX_DOORS",
     "MINIGRID_ACTIONS",
+    "TASK_ENVS",
     "grid_shape",
     "DoorState",
     "Layout",
@@ -41,10 +44,18 @@ __all__ = [
     "make_minigrid_env",
     "make_minigrid_gym",
     "layout_cells",
+    "most_task_reward",
+    "task_goal",
 ]
 
 DEFAULT_MAX_DOORS = 6  # LockedRoom and the 6-room MultiRoom levels have the most: 6 and 5
 MINIGRID_ACTIONS = len(Actions)  # left, right, forward, pickup, drop, toggle, done
+#: The MiniGrid envs with tasks (see :func:`task_goal`): their constructor takes the goal cell
+#: and their ``_gen_grid`` draws the walls before it. In MiniGrid 3.3 only FourRooms does;
+#: Empty takes a start but fixes its goal, DistShift, LavaGap and Crossing fix their goal, and
+#: DoorKey, MultiRoom, KeyCorridor, LockedRoom and the rest draw walls, doors, keys and goal
+#: from one stream with no position arguments.
+TASK_ENVS = (FourRoomsEnv,)
 
 
 def grid_shape(env_id: str) -> tuple[int, int]:
@@ -250,25 +261,85 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         return observation
 
 
+def _reset_layout(
+    env_id: str, layout_seed: int, env_kwargs: dict[str, Any] | None = None
+) -> MiniGridEnv:
+    """The unwrapped MiniGrid env of ``env_id`` reset to the layout of ``layout_seed``."""
+    env = LayoutSeeding(
+        gym.make(env_id, disable_env_checker=True, **(env_kwargs or {})),
+        layout=Layout.PER_RUN,
+        seed=layout_seed,
+    )
+    env.reset()
+    return env.unwrapped
+
+
 def layout_cells(
     env_id: str, *, seed: int, env_kwargs: dict[str, Any] | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Bool ``[height, width]`` masks ``(passable, doors)`` of the layout of ``seed`` under
     ``per_run`` (the grid :func:`make_minigrid_env` with ``share_layout`` gives every grid):
     the cells that are not walls (doors, keys and goals included: the agent stands there in
-    some stage), and the door cells."""
-    env = LayoutSeeding(
-        gym.make(env_id, disable_env_checker=True, **(env_kwargs or {})),
-        layout=Layout.PER_RUN,
-        seed=layout_seeds(seed, 1)[0],
-    )
-    env.reset()
-    grid = env.unwrapped.grid
+    some stage), and the door cells. Every task of the seed's world has these (a task moves
+    only the goal, never a wall)."""
+    grid = _reset_layout(env_id, layout_seeds(seed, 1)[0], env_kwargs).grid
     objects = [grid.get(x, y) for y in range(grid.height) for x in range(grid.width)]
     walls = torch.tensor([isinstance(obj, Wall) for obj in objects])
     doors = torch.tensor([isinstance(obj, Door) for obj in objects])
     shape = (grid.height, grid.width)
     return ~walls.view(shape), doors.view(shape)
+
+
+def most_task_reward(env_id: str, *, seed: int, env_kwargs: dict[str, Any] | None = None) -> int:
+    """The most task reward an episode of the layout of ``seed`` (under ``per_run``) can
+    collect, as the episode log counts it (the final ``stage`` plus the goal): one per door,
+    one more per locked door (its key), one for the goal. 1 on FourRooms, 3 on DoorKey; the
+    same for every task of the world, whose doors tasks do not move.
+
+        >>> from torchrl_hrl.envs.minigrid_env import most_task_reward
+        >>> most_task_reward("MiniGrid-DoorKey-8x8-v0", seed=0)
+        3
+    """
+    grid = _reset_layout(env_id, layout_seeds(seed, 1)[0], env_kwargs).grid
+    doors = [cell for cell in grid.grid if isinstance(cell, Door)]
+    return len(doors) + sum(door.is_locked for door in doors) + 1
+
+
+def task_goal(
+    env_id: str, *, layout_seed: int, task: int, env_kwargs: dict[str, Any] | None = None
+) -> tuple[int, int]:
+    """The goal cell ``(x, y)`` of task ``task`` of the world of ``layout_seed``.
+
+    A task of a MiniGrid world keeps what the layout seed draws first, the walls and their
+    openings, and moves the goal: the cells of the seed's layout that hold nothing or its goal,
+    less the agent's start, in reading order (top row first), and of these the one at
+    :func:`~torchrl_hrl.envs.dynamics.task_seed` ``(layout_seed, task)`` modulo their count, so task
+    ``K`` of a world is the same on every machine. The start cell and facing stay the
+    world's: a task in the method's sense is what the reward asks for (here, where the goal
+    is), not where episodes begin, and a fixed start leaves the goal the one thing a new task
+    changes. Only the envs of :data:`TASK_ENVS` have tasks; any other ``env_id`` raises
+    ``ValueError`` naming ``task`` and the id.
+
+        >>> from torchrl_hrl.envs.minigrid_env import task_goal
+        >>> task_goal("MiniGrid-FourRooms-v0", layout_seed=0, task=0) != task_goal(
+        ...     "MiniGrid-FourRooms-v0", layout_seed=0, task=1)
+        True
+    """
+    world = _reset_layout(env_id, layout_seed, env_kwargs)
+    if not isinstance(world, TASK_ENVS):
+        names = ", ".join(cls.__name__ for cls in TASK_ENVS)
+        raise ValueError(
+            f"task={task}: {env_id} has no tasks (its walls and goal are drawn together); "
+            f"MiniGrid envs with tasks: {names}"
+        )
+    grid, start = world.grid, tuple(int(v) for v in world.agent_pos)
+    free = [
+        (x, y)
+        for y in range(grid.height)
+        for x in range(grid.width)
+        if (grid.get(x, y) is None or isinstance(grid.get(x, y), Goal)) and (x, y) != start
+    ]
+    return free[task_seed(layout_seed, task) % len(free)]
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
@@ -315,15 +386,26 @@ def make_minigrid_gym(
     drop_image: bool = True,
     yardstick: bool = True,
     actions: Sequence[str] | None = None,
+    task: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
     """One MiniGrid grid with state observations and the given layout protocol.
 
     ``actions`` keeps only those MiniGrid actions (:class:`MiniGridActionSubset`; ``None``: all
-    seven). ``env_kwargs`` go to ``gym.make`` (``max_steps``, for instance). The env checker is
-    off: it would compare the image-less MiniGrid observation with MiniGrid's own space.
+    seven). ``task=K`` puts the goal at task ``K``'s cell of the world of ``seed``
+    (:func:`task_goal`; it needs ``layout="per_run"`` and an env of :data:`TASK_ENVS`);
+    ``None`` leaves the layout as MiniGrid draws it. ``env_kwargs`` go to ``gym.make``
+    (``max_steps``, for instance). The env checker is off: it would compare the image-less
+    MiniGrid observation with MiniGrid's own space.
     """
-    env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
+    env_kwargs = dict(env_kwargs or {})
+    if task is not None:
+        if layout != Layout.PER_RUN:
+            raise ValueError(f"task={task} needs layout='per_run' (a task is one layout)")
+        env_kwargs["goal_pos"] = task_goal(
+            env_id, layout_seed=seed, task=task, env_kwargs=env_kwargs
+        )
+    env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     env = LayoutSeeding(env, layout=layout, seed=seed)
     env = MiniGridStateObservation(
         env, max_doors=max_doors, drop_image=drop_image, yardstick=yardstick
@@ -342,6 +424,7 @@ def make_minigrid_env(
     max_doors: int = DEFAULT_MAX_DOORS,
     yardstick: bool = True,
     actions: Sequence[str] | None = None,
+    task: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> EnvBase:
     """``num_envs`` MiniGrid grids as one batched TorchRL env, in this process.
@@ -357,8 +440,9 @@ def make_minigrid_env(
     abstract graph of regions for the manager to learn. Without it grid i's layout seed is
     ``layout_seeds(seed, num_envs)[i]``. Under ``"per_run"`` every reset regenerates the same
     grid, under ``"per_episode"`` MiniGrid draws a new one each episode (shared grids then
-    share the stream of layouts). Seed here: ``env.set_seed(s)`` would give grid i the layout
-    seed ``s + i``.
+    share the stream of layouts). ``task=K`` gives every grid task ``K`` of its world
+    (:func:`task_goal`: the walls of its layout seed, the goal moved). Seed here:
+    ``env.set_seed(s)`` would give grid i the layout seed ``s + i``.
 
         >>> from torchrl_hrl.envs.minigrid_env import make_minigrid_env
         >>> env = make_minigrid_env("MiniGrid-DoorKey-8x8-v0", num_envs=16, seed=0)
@@ -386,6 +470,7 @@ def make_minigrid_env(
             max_doors=max_doors,
             yardstick=yardstick,
             actions=actions,
+            task=task,
             env_kwargs=env_kwargs,
         )
         for s in seeds

@@ -20,6 +20,9 @@ REWARDS = ("progress", "native")
 # MiniGrid's Actions by name, in its order (tests check them against minigrid; not imported here:
 # minigrid costs a quarter second to import)
 MINIGRID_ACTION_NAMES = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
+# The MiniGrid ids with tasks (the envs of torchrl_hrl.envs.minigrid_env.TASK_ENVS; tests check
+# them against minigrid's registry)
+MINIGRID_TASK_IDS = ("MiniGrid-FourRooms-v0",)
 DEVICE_TYPES = ("cpu", "cuda")
 AGENT_KINDS = ("hrl", "flat_ppo", "flat_sil")
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
@@ -61,8 +64,9 @@ class EnvConfig:
     # torchrl_hrl.envs.minigrid_env (its own grid size; "connected" needs layout=per_run);
     # "gym": the gymnasium env `id` ("module:Id" imports module first), whose Dict observation
     # holds the compression's inputs and an integer `stage` (docs/ARCHITECTURE.md, "Your own
-    # environment"). slip, interaction, fixed_start, bump_penalty, task and keep_door are
-    # Key-Door-Treasure's: with another env they stay at their defaults
+    # environment"). slip, interaction, fixed_start, bump_penalty and keep_door are
+    # Key-Door-Treasure's: with another env they stay at their defaults; so does task, but for
+    # the MiniGrid ids of MINIGRID_TASK_IDS
     name: str = "kdt"
     id: str = "MiniGrid-DoorKey-8x8-v0"  # the env id, read with name=minigrid and name=gym
     size: int = 8  # grid side, outer wall included (8 and 16 in the thesis); kdt only
@@ -87,8 +91,9 @@ class EnvConfig:
     # (MiniGrid's 1 - 0.9 * steps / max_steps at the goal); kdt is always "progress"
     reward: str = "progress"
     # kdt: task K of the seed's world (torchrl_hrl.envs.KeyDoorTreasureEnv, "Tasks": the wall
-    # column drawn from the seed, door, key and goal from the seed and K); null: the seed's one
-    # layout, goal in the bottom-right corner
+    # column drawn from the seed, door, key and goal from the seed and K); minigrid (the ids of
+    # MINIGRID_TASK_IDS): walls and start from the seed, the goal from the seed and K
+    # (torchrl_hrl.envs.minigrid_env.task_goal); null: the seed's one layout as the env draws it
     task: int | None = None
     keep_door: bool = False  # kdt with a task: every task keeps task 0's door row
     # minigrid: the actions the agent may take, by name (torchrl_hrl.envs.minigrid_env.
@@ -141,9 +146,17 @@ class EnvConfig:
             "needs an env.task (it keeps task 0's door row for every task)",
             self.keep_door,
         )
+        _check(
+            self.task is None or self.name != "minigrid" or self.id in MINIGRID_TASK_IDS,
+            "env.task",
+            f"is not supported by env.id={self.id}: it has no tasks (its walls and goal are drawn "
+            f"together; MiniGrid ids with tasks: {', '.join(MINIGRID_TASK_IDS)})",
+            self.task,
+        )
         if self.name != "kdt":
             defaults = EnvConfig()
-            for key in ("slip", "interaction", "fixed_start", "bump_penalty", "task", "keep_door"):
+            settings = ("slip", "interaction", "fixed_start", "bump_penalty", "keep_door")
+            for key in settings + (() if self.name == "minigrid" else ("task",)):
                 _check(
                     getattr(self, key) == getattr(defaults, key),
                     f"env.{key}",
@@ -615,14 +628,21 @@ class TransferConfig:
 
 def check_transfer(config: TrainConfig, tasks: int) -> None:
     """``ValueError`` (one line, naming the key) unless ``config`` can run ``tasks`` tasks of
-    a transfer run: the hierarchy on Key-Door-Treasure, not resumed."""
+    a transfer run: the hierarchy on Key-Door-Treasure or a MiniGrid env with tasks, not
+    resumed."""
     _check(tasks >= 2, "tasks", "must be >= 2 (a transfer run is a sequence of tasks)", tasks)
     _check(
-        config.env.name == "kdt",
+        config.env.name in ("kdt", "minigrid"),
         "env.name",
-        "must be 'kdt' for a transfer run (tasks of one world are Key-Door-Treasure's; "
-        "MiniGrid tasks are not there yet)",
+        "must be 'kdt' or 'minigrid' for a transfer run (the envs with tasks of one world)",
         config.env.name,
+    )
+    _check(
+        config.env.name != "minigrid" or config.env.id in MINIGRID_TASK_IDS,
+        "env.id",
+        f"has no tasks, so no transfer run (MiniGrid ids with tasks: "
+        f"{', '.join(MINIGRID_TASK_IDS)})",
+        config.env.id,
     )
     _check(
         config.agent.kind == "hrl",

@@ -85,6 +85,21 @@ def task_shape(config: TrainConfig) -> TaskShape:
     return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
 
 
+def most_task_reward(config: TrainConfig) -> int:
+    """The most task reward of an episode of ``config.env``'s task, as the episode log counts
+    it (the final stage plus the goal): its number of task events. On Key-Door-Treasure and
+    gymnasium envs :func:`task_shape`'s ``num_stages`` (the highest stage, plus the goal: 3 on
+    Key-Door-Treasure); on MiniGrid, where ``task_shape`` bounds every layout, the layout's
+    (:func:`~torchrl_hrl.envs.minigrid_env.most_task_reward`: 1 on FourRooms)."""
+    if config.env.name == "minigrid":
+        from torchrl_hrl.envs.minigrid_env import most_task_reward as layout_most_task_reward
+
+        return layout_most_task_reward(
+            config.env.id, seed=config.seed, env_kwargs=_minigrid_kwargs(config)
+        )
+    return task_shape(config).num_stages
+
+
 def _gym_task_shape(base: EnvBase, env_id: str) -> TaskShape:
     """Stages and actions of a gymnasium env, read off its specs: ``stage`` and the action
     must be discrete."""
@@ -164,7 +179,8 @@ def _minigrid_kwargs(config: TrainConfig) -> dict[str, Any]:
 
 
 def _make_minigrid_base(config: TrainConfig, num_envs: int):
-    """The batched MiniGrid env of ``config.env`` (one layout per run, drawn from the seed)."""
+    """The batched MiniGrid env of ``config.env`` (one layout per run, drawn from the seed; with
+    ``env.task`` that task of the seed's world)."""
     from torchrl_hrl.envs.minigrid_env import make_minigrid_env
 
     return make_minigrid_env(
@@ -174,6 +190,7 @@ def _make_minigrid_base(config: TrainConfig, num_envs: int):
         layout=config.env.layout,
         device=config.device,
         actions=list(config.env.actions) or None,
+        task=config.env.task,
         env_kwargs=_minigrid_kwargs(config),
     )
 

@@ -2,7 +2,9 @@
 
 The protocol of Steccanella et al. 2020 on Key-Door-Treasure: tasks ``0, 1, 2, ...`` of one
 seed share the world (the wall column; with ``env.keep_door`` the door too) and move key, door
-and treasure (:class:`~torchrl_hrl.envs.KeyDoorTreasureEnv`, "Tasks"). From one task to the next
+and treasure (:class:`~torchrl_hrl.envs.KeyDoorTreasureEnv`, "Tasks"); on MiniGrid's FourRooms
+they share the walls, their openings and the start, and move the goal
+(:func:`~torchrl_hrl.envs.minigrid_env.task_goal`). From one task to the next
 the option registry, the workers' networks, their optimiser and the SIL buffer are kept, the
 manager's Q-table and epsilon schedule start afresh, and each task gets the whole budget of the
 config (``episodes``, ``budget.env_steps``). A kept registry's navigation and task options are
@@ -22,7 +24,8 @@ directory holds, by position ``i`` in the sequence::
     task1/scratch/        the second task from a fresh learner
     ...
     transfer.json         per position: the figures of its transfer and scratch runs
-                          (TASK_FIGURES), and under "env_tasks" the env.task of each position
+                          (TASK_FIGURES), under "env_tasks" the env.task of each position,
+                          under "most_task_reward" the most task reward of an episode
 
 Every run of a transfer directory uses one option capacity, sized for all its tasks (see
 :func:`transfer_capacity`), so a task's transfer and scratch runs have the same networks.
@@ -41,7 +44,7 @@ import torch
 
 from torchrl_hrl.trainers.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.trainers.episodes import EpisodeLog
-from torchrl_hrl.trainers.factories import make_compression, task_shape
+from torchrl_hrl.trainers.factories import make_compression, most_task_reward, task_shape
 from torchrl_hrl.trainers.run_directory import RunDirectoryError, RunLock
 from torchrl_hrl.trainers.summary import first_trailing_episode
 from torchrl_hrl.trainers.trainer import HRLTrainer
@@ -50,9 +53,9 @@ from torchrl_hrl.trainers.updates import HRLUpdater
 TRANSFER_JSON = "transfer.json"
 #: Episodes of the trailing window the figures of :data:`TASK_FIGURES` are taken over.
 WINDOW = 100
-#: The most task reward of a Key-Door-Treasure episode: key, door, goal.
-MAX_TASK_REWARD = 3
-#: The share of :data:`MAX_TASK_REWARD` that ``env_steps_to_reward90`` waits for.
+#: The share of the most task reward of an episode (the env's task events,
+#: :func:`~torchrl_hrl.trainers.factories.most_task_reward`: 3 on Key-Door-Treasure, key, door
+#: and goal; 1 on FourRooms, the goal) that ``env_steps_to_reward90`` waits for.
 REWARD_FRACTION = 0.9
 #: What transfer.json holds for each run, and what each figure means.
 TASK_FIGURES = {
@@ -65,7 +68,8 @@ TASK_FIGURES = {
     "summary.json's episodes_to_solve, the episode from which the trailing-20 solve rate "
     "stays at 0.95 or more)",
     "env_steps_to_reward90": "env steps until the trailing-100 mean task reward first reaches "
-    "90% of the most (2.7 of 3); null if never",
+    "90% of the most an episode can collect (most_task_reward: 2.7 of 3 on Key-Door-Treasure, "
+    "0.9 of 1 on FourRooms); null if never",
     "episodes_to_reward90": "the episode (1-based) at which that happens; null if never",
     "final100_reward": "mean task reward of the last 100 episodes (summary.json)",
     "final100_solve_rate": "solve rate of the last 100 episodes (summary.json)",
@@ -161,13 +165,14 @@ def first_trailing_mean(values: torch.Tensor, threshold: float, window: int = WI
     return int(hits[0]) + window if hits.numel() else None
 
 
-def run_figures(log: EpisodeLog, summary: dict, run_dir: str) -> dict:
-    """The :data:`TASK_FIGURES` of one finished run from its episode log and summary."""
+def run_figures(log: EpisodeLog, summary: dict, run_dir: str, most_reward: int) -> dict:
+    """The :data:`TASK_FIGURES` of one finished run from its episode log and summary;
+    ``most_reward`` is the most task reward of an episode (:func:`most_task_reward`)."""
     if log.count:
         solved, reward = log.column("solved"), log.column("task_reward")
         env_steps = log.column("env_steps")
         solve = first_trailing_episode(solved, torch.zeros_like(solved), window=WINDOW)
-        reward90 = first_trailing_mean(reward, REWARD_FRACTION * MAX_TASK_REWARD)
+        reward90 = first_trailing_mean(reward, REWARD_FRACTION * most_reward)
     else:
         solve = reward90 = None
     figures = {
@@ -249,6 +254,7 @@ def run_transfer(
     check_transfer(config, tasks)
     run_dir = Path(run_dir)
     configs = task_configs(config, tasks, task_stride)
+    most_reward = most_task_reward(configs[0])  # tasks of one world share their task events
     lock = open_transfer_directory(run_dir, overwrite=config.overwrite)
     try:
         results: dict[str, dict] = {}
@@ -259,7 +265,7 @@ def run_transfer(
                 trainer = HRLTrainer.from_config(task_config, run_dir / task_dir)
                 if on_start is not None:
                     on_start(index, "first", trainer)
-                figures = run_figures(trainer.episodes, trainer.train(), task_dir)
+                figures = run_figures(trainer.episodes, trainer.train(), task_dir, most_reward)
                 results[str(index)] = {"transfer": figures, "scratch": figures}
                 previous, previous_episodes = trainer.updater, trainer.episodes.count
                 continue
@@ -273,13 +279,16 @@ def run_transfer(
                         trainer.collector.update_policy_weights_()
                 if on_start is not None:
                     on_start(index, variant, trainer)
-                entry[variant] = run_figures(trainer.episodes, trainer.train(), sub_dir)
+                entry[variant] = run_figures(
+                    trainer.episodes, trainer.train(), sub_dir, most_reward
+                )
                 if variant == "transfer":
                     previous, previous_episodes = trainer.updater, trainer.episodes.count
             results[str(index)] = entry
         result = {
             "first_task": configs[0].env.task,
             "env_tasks": [task_config.env.task for task_config in configs],
+            "most_task_reward": most_reward,
             "tasks": results,
             "switches": dataclasses.asdict(switches),
             "option_capacity": configs[0].manager.capacity,
