@@ -176,7 +176,11 @@ def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
     TransferConfig(keep_registry=False, keep_manager=True, **nothing)  # accepted
     config = TrainConfig()
     for kwargs, message in (
-        ({"env": EnvConfig(name="minigrid")}, r"^env\.name must be 'kdt'"),
+        ({"env": EnvConfig(name="minigrid")}, r"^env\.id has no tasks, so no transfer run"),
+        (
+            {"env": EnvConfig(name="gym", id="two_rooms:TwoRooms-v0", compression="m:f")},
+            r"^env\.name must be 'kdt' or 'minigrid'",
+        ),
         ({"resume": "runs/x"}, r"^resume is not supported"),
     ):
         with pytest.raises(ValueError, match=message):
@@ -314,6 +318,26 @@ def test_a_tiny_transfer_run(tmp_path: Path):
         assert summary["config"]["env"]["task"] == int(run[4])
 
 
+def test_a_tiny_transfer_run_on_four_rooms(tmp_path: Path):
+    """Two FourRooms tasks: the goal moves, the walls (so the compression) stay."""
+    env = EnvConfig(name="minigrid", id="MiniGrid-FourRooms-v0", num_envs=4, max_steps=40)
+    result = run_transfer(tiny_config(env=env, episodes=4), 2, tmp_path)
+    saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert saved["env_tasks"] == [0, 1] and saved["most_task_reward"] == 1
+    for runs in saved["tasks"].values():
+        for figures in runs.values():
+            assert list(figures) == list(TASK_FIGURES) and figures["episodes"] == 4
+    for run in ("task0", "task1/transfer", "task1/scratch"):
+        summary = json.loads((tmp_path / run / "summary.json").read_text())
+        assert summary["config"]["env"]["task"] == int(run[4])
+    # the kept registry's options are task 0's, dormant: the regions are the same
+    first = load_checkpoint(tmp_path / "task0" / "checkpoint.pt")["learner"]["registry"]
+    kept = load_checkpoint(tmp_path / "task1" / "transfer" / "checkpoint.pt")["learner"]
+    trained = first["active"] & (first["kind"] != EXPLORATION)
+    assert trained.any() and kept["registry"]["active"][trained].all()
+
+
 # ------------------------------------------------------------------------------- figures
 def test_figures_of_a_run_golden_values():
     """150 episodes, 10 env steps each; episodes 1-30 end with the door open (reward 2),
@@ -332,14 +356,41 @@ def test_figures_of_a_run_golden_values():
         }
         for i in range(1, 151)
     ]
-    figures = run_figures(log, summarise(log, env_steps=1500, wall_s=1.0) | {"options": 9}, "r")
+    summary = summarise(log, env_steps=1500, wall_s=1.0) | {"options": 9}
+    figures = run_figures(log, summary, "r", most_reward=3)
     assert figures["episodes_to_solve"] == 130 and figures["env_steps_to_solve"] == 1300
     assert figures["episodes_to_reward90"] == 100 and figures["env_steps_to_reward90"] == 1000
     assert figures["final100_solve_rate"] == 1.0 and figures["final100_steps_ratio"] == 2.0
     short = EpisodeLog(limit=None)
     short.rows = log.rows[:99]
-    figures = run_figures(short, summarise(short, env_steps=990, wall_s=1.0) | {"options": 9}, "r")
+    short_summary = summarise(short, env_steps=990, wall_s=1.0) | {"options": 9}
+    figures = run_figures(short, short_summary, "r", most_reward=3)
     assert figures["episodes_to_solve"] is None and figures["env_steps_to_reward90"] is None
+
+
+def test_the_reward90_figure_waits_for_90_percent_of_the_most_task_reward():
+    """A goal-only task (FourRooms: most task reward 1): 150 episodes, episodes 1-10 and every
+    tenth after fail (reward 0), the rest solved. The trailing-100 window ending at episode 100
+    holds 10 + 9 failures: a mean of 0.81 < 0.9. The first with at most 10 failures ends at
+    episode 109 (episodes 10-109: episode 10 and 20, 30, ..., 100); with the most taken as 3
+    (Key-Door-Treasure's) it would never be reached."""
+    log = EpisodeLog(limit=None)
+    log.rows = [
+        {
+            "episode": i,
+            "task_reward": int(i > 10 and i % 10 != 0),
+            "steps": 10,
+            "optimal_steps": 5,
+            "solved": int(i > 10 and i % 10 != 0),
+            "wall_s": 0.0,
+            "env_steps": 10 * i,
+        }
+        for i in range(1, 151)
+    ]
+    summary = summarise(log, env_steps=1500, wall_s=1.0) | {"options": 9}
+    figures = run_figures(log, summary, "r", most_reward=1)
+    assert figures["episodes_to_reward90"] == 109 and figures["env_steps_to_reward90"] == 1090
+    assert run_figures(log, summary, "r", most_reward=3)["episodes_to_reward90"] is None
 
 
 # ------------------------------------------------------------------------------- directory
@@ -363,7 +414,8 @@ def test_the_recipe_command_line():
     assert transfer_command_line("env=kdt16", "tasks=3", "seed=2", "worker=multihead") is None
     assert transfer_command_line("env.task=0", "env.keep_door=true", "tasks=4") is None
     assert transfer_command_line("transfer.keep_manager=true") is None
-    assert "env.name must be 'kdt'" in transfer_command_line("env=minigrid")
+    assert "env.id has no tasks" in transfer_command_line("env=minigrid")
+    assert transfer_command_line("env=minigrid", "env.id=MiniGrid-FourRooms-v0") is None
     assert "transfer.keep_networks needs transfer.keep_registry=true" in transfer_command_line(
         "transfer.keep_registry=false"
     )

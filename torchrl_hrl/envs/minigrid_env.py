@@ -7,6 +7,7 @@ egocentric 7x7 image. :func:`make_minigrid_env` batches such grids into one Torc
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from enum import Enum
 from functools import partial
@@ -311,13 +312,15 @@ def task_goal(
     """The goal cell ``(x, y)`` of task ``task`` of the world of ``layout_seed``.
 
     A task of a MiniGrid world keeps what the layout seed draws first, the walls and their
-    openings, and moves the goal: the cells of the seed's layout that hold nothing or its goal,
-    less the agent's start, in reading order (top row first), and of these the one at
-    :func:`~torchrl_hrl.envs.dynamics.task_seed` ``(layout_seed, task)`` modulo their count, so task
-    ``K`` of a world is the same on every machine. The start cell and facing stay the
-    world's: a task in the method's sense is what the reward asks for (here, where the goal
-    is), not where episodes begin, and a fixed start leaves the goal the one thing a new task
-    changes. Only the envs of :data:`TASK_ENVS` have tasks; any other ``env_id`` raises
+    openings, and moves the goal among the world's free cells: those of the seed's layout that
+    hold nothing or its goal, less the agent's start. Numbered ``i = 0, 1, ...`` in reading
+    order (top row first), they are ranked by
+    :func:`~torchrl_hrl.envs.dynamics.task_seed` ``(layout_seed, i)``, and task ``K``'s goal is
+    the ``K``-th of that ranking (modulo their count): the same on every machine, and distinct
+    for the first tasks of a world (as many as it has free cells). The start cell and facing
+    stay the world's: a task in the method's sense is what the reward asks for (here, where
+    the goal is), not where episodes begin, and a fixed start leaves the goal the one thing a
+    new task changes. Only the envs of :data:`TASK_ENVS` have tasks; any other ``env_id`` raises
     ``ValueError`` naming ``task`` and the id.
 
         >>> from torchrl_hrl.envs.minigrid_env import task_goal
@@ -339,7 +342,14 @@ def task_goal(
         for x in range(grid.width)
         if (grid.get(x, y) is None or isinstance(grid.get(x, y), Goal)) and (x, y) != start
     ]
-    return free[task_seed(layout_seed, task) % len(free)]
+    return free[_goal_ranking(layout_seed, len(free))[task % len(free)]]
+
+
+@functools.cache
+def _goal_ranking(layout_seed: int, count: int) -> tuple[int, ...]:
+    """Indices ``0 .. count - 1`` ranked by ``task_seed(layout_seed, i)`` (see :func:`task_goal`;
+    cached: every grid of a shared layout asks for the same one)."""
+    return tuple(sorted(range(count), key=lambda i: task_seed(layout_seed, i)))
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
