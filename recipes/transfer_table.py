@@ -3,9 +3,11 @@
     python recipes/transfer_table.py runs/            # every transfer.json under runs/
 
 Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py)
-or a directory of them. Runs are grouped by grid size and worker architecture; for each task
+or a directory of them. Runs are grouped by grid (a Key-Door-Treasure size, or a MiniGrid id)
+and worker architecture; for each task
 after the first and each figure (env steps until the trailing 100 episodes are first all
-solved, and until their mean task reward first reaches 90% of the maximum) it prints the median
+solved, and until their mean task reward first reaches 90% of the most an episode can collect:
+3 on Key-Door-Treasure, 1 on FourRooms) it prints the median
 over worlds (seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over
 the worlds that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and
 the worst world), a world where one of the two never got there left out of the speed-up.
@@ -53,10 +55,18 @@ def load(paths: list[Path]) -> list[dict]:
             data = json.loads(file.read_text())
             env, worker = data["config"]["env"], data["config"]["worker"]["architecture"]
             tasks = data["tasks"]
-            results.append({"size": env["size"], "worker": worker, "tasks": tasks})
+            results.append({"grid": grid(env), "worker": worker, "tasks": tasks})
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             fail(f"{file}: not a transfer.json of recipes/transfer.py ({type(error).__name__})")
     return results
+
+
+def grid(env: dict) -> tuple[int, str]:
+    """The sort key and name of a run's grid: ``(size, "16x16")`` on Key-Door-Treasure, after
+    every size ``(inf, id)`` on any other env (whose ``size`` is unused)."""
+    if env["name"] == "kdt":
+        return env["size"], f"{env['size']}x{env['size']}"
+    return sys.maxsize, env["id"]
 
 
 def cell(values: list) -> str:
@@ -79,20 +89,20 @@ def speed_up(transfer: list, scratch: list) -> str:
 def table(results: list[dict]) -> str:
     groups = defaultdict(list)
     for result in results:
-        groups[(result["size"], result["worker"])].append(result["tasks"])
+        groups[(result["grid"], result["worker"])].append(result["tasks"])
     lines = [
         "| grid | architecture | task | figure | transfer: median [95% CI] | scratch | "
         "speed-up scratch / transfer: median (worst) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for (size, worker), worlds in sorted(groups.items()):
+    for ((_, name), worker), worlds in sorted(groups.items()):
         for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
             for figure in FIGURES:
                 runs = [tasks[task] for tasks in worlds if task in tasks]
                 transfer = [run["transfer"][figure] for run in runs]
                 scratch = [run["scratch"][figure] for run in runs]
                 lines.append(
-                    f"| {size}x{size} | {worker} | {task} | {figure} | {cell(transfer)} | "
+                    f"| {name} | {worker} | {task} | {figure} | {cell(transfer)} | "
                     f"{cell(scratch)} | {speed_up(transfer, scratch)} |"
                 )
     return "\n".join(lines)

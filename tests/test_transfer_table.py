@@ -10,11 +10,16 @@ from pathlib import Path
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 
-def write_world(path: Path, seed: int, transfer: int | None, scratch: int | None) -> None:
+KDT8 = {"name": "kdt", "size": 8, "id": "MiniGrid-DoorKey-8x8-v0"}
+
+
+def write_world(
+    path: Path, seed: int, transfer: int | None, scratch: int | None, env: dict = KDT8
+) -> None:
     figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
     run = lambda steps: {**figures, "env_steps_to_solve": steps}  # noqa: E731
     data = {
-        "config": {"env": {"size": 8}, "worker": {"architecture": "separate"}, "seed": seed},
+        "config": {"env": env, "worker": {"architecture": "separate"}, "seed": seed},
         "tasks": {
             "0": {"transfer": run(100), "scratch": run(100)},
             "1": {"transfer": run(transfer), "scratch": run(scratch)},
@@ -47,6 +52,18 @@ def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path
     assert cells[5].startswith("3,000 [") and cells[5].endswith("(3/3)")
     # speed-ups 3.0 and 1.0; the world transfer never solved is left out
     assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
+
+
+def test_a_minigrid_world_is_its_own_group_named_by_its_id(tmp_path: Path):
+    write_world(tmp_path / "kdt", 0, transfer=1000, scratch=3000)
+    four_rooms = {"name": "minigrid", "size": 8, "id": "MiniGrid-FourRooms-v0"}
+    write_world(tmp_path / "four_rooms", 0, transfer=500, scratch=500, env=four_rooms)
+    result = run_table(tmp_path)
+    assert result.returncode == 0, result.stderr
+    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
+    grids = [[c.strip() for c in row.strip("|").split("|")][0] for row in rows]
+    assert grids == ["8x8", "MiniGrid-FourRooms-v0"]
+    assert rows[1].endswith("| 1.00 (worst 1.00, 1 worlds) |")
 
 
 def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(tmp_path: Path):
