@@ -9,12 +9,11 @@
     python recipes/transfer.py transfer.keep_registry=false transfer.keep_networks=false \\
         transfer.keep_optimizer=false transfer.keep_buffer=false   # nothing kept: scratch twice
 
-Tasks ``env.task, env.task + task_stride, ...`` (``tasks`` of them; ``env.task=null``: from 0)
-of the world of ``seed`` (Key-Door-Treasure: the wall column, door, key and treasure moved;
-MiniGrid's FourRooms: walls and start, the goal moved) are trained one after the other, each
-from the learner of the one before: the option registry (its navigation and task options
-dormant until the new task sees them again), the workers' networks, their optimiser and the
-SIL buffer are kept; the manager's
+Tasks ``env.task, env.task + task_stride, ...`` (``tasks`` of them; ``env.task=null``: from 0) of
+the world of ``seed`` (Key-Door-Treasure: the wall column, door, key and treasure moved; MiniGrid's
+FourRooms: walls and start, the goal moved) are trained one after the other, each from the learner
+of the one before: the option registry (its navigation and task options dormant until the new task
+sees them again), the workers' networks, their optimiser and the SIL buffer are kept; the manager's
 Q-table and epsilon start afresh (``transfer.keep_*``, torchrl_hrl/trainers/config.py,
 TransferConfig). Every task gets the whole budget (``episodes``, ``budget.env_steps``), and every
 task but the first is also trained from scratch. Every train recipe override applies to every run
