@@ -319,7 +319,8 @@ def test_a_tiny_transfer_run(tmp_path: Path):
 
 
 def test_a_tiny_transfer_run_on_four_rooms(tmp_path: Path):
-    """Two FourRooms tasks: the goal moves, the walls (so the compression) stay."""
+    """Two FourRooms tasks: the goal moves, the walls (so the compression) stay. About 8 s on
+    2 loaded cores (three runs of 4 episodes): the one end-to-end check of MiniGrid transfer."""
     env = EnvConfig(name="minigrid", id="MiniGrid-FourRooms-v0", num_envs=4, max_steps=40)
     result = run_transfer(tiny_config(env=env, episodes=4), 2, tmp_path)
     saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
