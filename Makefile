@@ -62,8 +62,10 @@ $(TRANSFER)/sweep.json: | setup
 demo: setup
 	$(PY) recipes/demo.py
 
+# one pytest worker per core (pytest-xdist), each test file on one worker so that its
+# module-scoped fixtures (tiny training runs) are made once
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 lint: setup
 	$(VENV)/bin/ruff check .
