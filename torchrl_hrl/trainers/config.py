@@ -14,7 +14,9 @@ from torchrl_hrl.modules.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
-COMPRESSIONS = ("tiles", "connected")
+COMPRESSIONS = ("tiles", "connected", "kmeans", "graph")
+#: The compressions fitted from a warm-up walk (torchrl_hrl.trainers.warmup) rather than drawn.
+FITTED_COMPRESSIONS = ("kmeans", "graph")
 ENV_NAMES = ("kdt", "minigrid", "gym")
 REWARDS = ("progress", "native")
 # MiniGrid's Actions by name, in its order (tests check them against minigrid; not imported here:
@@ -73,8 +75,22 @@ class EnvConfig:
     # (torchrl_hrl.envs.ConnectedRegionCompression; on MiniGrid
     # minigrid_compression.connected_oriented_tiling), so a region never holds cells that cannot
     # reach each other inside it; with name=gym "module:function", a function of no arguments
-    # returning the env's torchrl_hrl.envs.StateCompression
+    # returning the env's torchrl_hrl.envs.StateCompression; "kmeans" / "graph": regions
+    # fitted on the cells and moves of a warm-up of random walks before the learner is built
+    # (torchrl_hrl.envs.KMeansCompression, TransitionGraphCompression; kdt and minigrid,
+    # layout=per_run), each cut into its connected parts
     compression: str = "connected"
+    # k of env.compression=kmeans; null: the visited cells / env.region_cells, rounded up
+    kmeans_k: int | None = None
+    # target region size in cells of env.compression=graph (and of kmeans with kmeans_k null)
+    region_cells: int = 16
+    # env.compression=kmeans|graph: uniformly random steps every grid walks in the warm-up; the
+    # warm-up's num_envs * warmup_steps env steps and its episodes count in the run's own
+    warmup_steps: int = 200
+    # the fitted partition of kmeans / graph: a region per cell, row-major over the grid, -1 on
+    # walls; empty: fitted by the run's warm-up, which writes it here, so the run's saved
+    # config rebuilds the same regions (resumes, collector workers, evaluation)
+    regions: list[int] = field(default_factory=list)
     num_envs: int = 16  # grids stepped in parallel, all sharing one layout (thesis: one grid)
     slip: float = 0.2  # probability of a uniformly random executed action
     max_steps: int = 300  # episode truncation
@@ -127,6 +143,7 @@ class EnvConfig:
                 "the walls of the run's one layout)",
                 self.compression,
             )
+        self._check_fitted_compression()
         if self.task is not None:
             _check(self.task >= 0, "env.task", "must be >= 0 or null", self.task)
             _check(
@@ -166,7 +183,9 @@ class EnvConfig:
         _check(self.size >= 5, "env.size", "must be >= 5", self.size)
         _check(self.region_size >= 1, "env.region_size", "must be >= 1", self.region_size)
         _check(
-            self.compression == "tiles" or self.name != "kdt" or self.size % self.region_size == 0,
+            self.compression != "connected"
+            or self.name != "kdt"
+            or self.size % self.region_size == 0,
             "env.region_size",
             f"must divide env.size={self.size} with env.compression='connected' (allowed: "
             f"{[d for d in range(1, self.size + 1) if self.size % d == 0]})",
@@ -194,6 +213,45 @@ class EnvConfig:
             self.layout,
         )
         _check(self.bump_penalty >= 0, "env.bump_penalty", "must be >= 0", self.bump_penalty)
+
+    def _check_fitted_compression(self) -> None:
+        """The settings of env.compression=kmeans|graph, and only with them."""
+        fitted = self.compression in FITTED_COMPRESSIONS
+        if fitted:
+            _check(
+                self.layout == "per_run",
+                "env.layout",
+                f"must be 'per_run' with env.compression={self.compression} (the regions are "
+                "fitted on the run's one layout)",
+                self.layout,
+            )
+        _check(
+            self.compression == "kmeans" or self.kmeans_k is None,
+            "env.kmeans_k",
+            "is read only with env.compression=kmeans; it must stay null",
+            self.kmeans_k,
+        )
+        _check(
+            self.kmeans_k is None or self.kmeans_k >= 1,
+            "env.kmeans_k",
+            "must be >= 1 or null",
+            self.kmeans_k,
+        )
+        _check(self.region_cells >= 1, "env.region_cells", "must be >= 1", self.region_cells)
+        _check(self.warmup_steps >= 1, "env.warmup_steps", "must be >= 1", self.warmup_steps)
+        _check(
+            fitted or not self.regions,
+            "env.regions",
+            f"is the fitted partition of env.compression={FITTED_COMPRESSIONS}; with "
+            f"{self.compression!r} it must stay []",
+            self.regions if len(self.regions) <= 8 else f"[{len(self.regions)} values]",
+        )
+        _check(
+            all(isinstance(r, int) and r >= -1 for r in self.regions),
+            "env.regions",
+            "must hold region ids >= 0 and -1 for walls",
+            sorted(set(self.regions))[:8],
+        )
 
 
 @dataclass

@@ -51,7 +51,7 @@ from torchrl_hrl.modules import (
     option_state_primer,
 )
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
-from torchrl_hrl.trainers.config import TrainConfig
+from torchrl_hrl.trainers.config import FITTED_COMPRESSIONS, TrainConfig
 
 # Seeds of the env streams of collector workers 1, 2, ... (worker 0 uses the run's seed as is,
 # so a single-process run is unchanged); the layout is always drawn from the run's seed.
@@ -135,11 +135,46 @@ def _make_gym_base(config: TrainConfig, num_envs: int) -> EnvBase:
     return base
 
 
+def grid_size(config: TrainConfig) -> tuple[int, int]:
+    """``(width, height)`` of ``config.env``'s grid (Key-Door-Treasure or MiniGrid)."""
+    if config.env.name == "minigrid":
+        from torchrl_hrl.envs.minigrid_env import grid_shape
+
+        return grid_shape(config.env.id)
+    return config.env.size, config.env.size
+
+
+def _fitted_compression(config: TrainConfig) -> StateCompression:
+    """The saved partition ``env.regions`` of a kmeans / graph run, as its compression (the
+    modules are imported here: scikit-learn and networkx cost a second to import)."""
+    from torchrl_hrl.envs.kmeans_compression import KMeansCompression
+    from torchrl_hrl.envs.transition_graph_compression import TransitionGraphCompression
+
+    env_cfg = config.env
+    if not env_cfg.regions:
+        raise ValueError(
+            f"env.compression={env_cfg.compression} needs its fitted partition in env.regions: "
+            "HRLTrainer.from_config fits one in a warm-up (torchrl_hrl.trainers.warmup)"
+        )
+    width, height = grid_size(config)
+    if len(env_cfg.regions) != width * height:
+        raise ValueError(
+            f"env.regions must hold one region per cell of the {width} x {height} grid "
+            f"({width * height} values), got {len(env_cfg.regions)}"
+        )
+    table = torch.tensor(env_cfg.regions, dtype=torch.long).view(height, width)
+    compression_class = {"kmeans": KMeansCompression, "graph": TransitionGraphCompression}
+    return compression_class[env_cfg.compression](table, with_direction=env_cfg.name == "minigrid")
+
+
 def make_compression(config: TrainConfig) -> StateCompression:
     """The compression of ``config.env`` (stateless; the connected one reads the env's walls;
-    MiniGrid's tiling also gives the worker the agent's facing; a gym run's is the user's)."""
+    MiniGrid's tiling also gives the worker the agent's facing; a gym run's is the user's;
+    kmeans / graph read the partition their warm-up fitted, ``env.regions``)."""
     if config.env.name == "gym":
         return _gym_compression(config)
+    if config.env.compression in FITTED_COMPRESSIONS:
+        return _fitted_compression(config)
     if config.env.name == "minigrid":
         from torchrl_hrl.envs import minigrid_compression, minigrid_env
 
@@ -214,6 +249,36 @@ def _with_task_transforms(
     return TransformedEnv(base, transforms)
 
 
+def make_base_env(config: TrainConfig, *, num_envs: int, stream: int = 0) -> EnvBase:
+    """The bare env of ``config.env`` without any transform (Key-Door-Treasure or MiniGrid):
+    ``num_envs`` grids of the layout drawn from ``config.seed``; on Key-Door-Treasure
+    ``stream > 0`` gives them another random stream of slips and starts. The warm-up of a
+    fitted compression walks it."""
+    env_cfg = config.env
+    if env_cfg.name == "minigrid":
+        return _make_minigrid_base(config, num_envs)
+    if env_cfg.name == "gym":
+        return _make_gym_base(config, num_envs)
+    base_env = KeyDoorTreasureEnv(
+        size=env_cfg.size,
+        batch_size=(num_envs,),
+        slip=env_cfg.slip,
+        max_steps=env_cfg.max_steps,
+        interaction=env_cfg.interaction,
+        layout=env_cfg.layout,
+        share_layout=True,
+        fixed_start=env_cfg.fixed_start,
+        bump_penalty=env_cfg.bump_penalty,
+        device=config.device,
+        seed=config.seed,
+        task=env_cfg.task,
+        keep_door=env_cfg.keep_door,
+    )
+    if stream > 0:  # same layout, another stream of slips and starts
+        base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
+    return base_env
+
+
 def make_env(
     config: TrainConfig,
     *,
@@ -245,23 +310,7 @@ def make_env(
         base = _make_gym_base(config, num_envs)
         num_stages = _gym_task_shape(base, env_cfg.id).num_stages
         return _with_task_transforms(config, base, num_stages, stream)
-    base_env = KeyDoorTreasureEnv(
-        size=env_cfg.size,
-        batch_size=(num_envs,),
-        slip=env_cfg.slip,
-        max_steps=env_cfg.max_steps,
-        interaction=env_cfg.interaction,
-        layout=env_cfg.layout,
-        share_layout=True,
-        fixed_start=env_cfg.fixed_start,
-        bump_penalty=env_cfg.bump_penalty,
-        device=config.device,
-        seed=config.seed,
-        task=env_cfg.task,
-        keep_door=env_cfg.keep_door,
-    )
-    if stream > 0:  # same layout, another stream of slips and starts
-        base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
+    base_env = make_base_env(config, num_envs=num_envs, stream=stream)
     if config.agent.kind != "hrl":
         return base_env
     transforms = Compose(

@@ -26,6 +26,7 @@ from torchrl_hrl.trainers.factories import (
 )
 from torchrl_hrl.trainers.flat_factories import make_flat_agent
 from torchrl_hrl.trainers.scalar_logger import BACKEND_PACKAGES
+from torchrl_hrl.trainers.warmup import needs_warm_up
 
 #: Resident memory of the Python process with torch and torchrl loaded, before any run state.
 BASE_BYTES = 400 * 2**20
@@ -105,6 +106,8 @@ def check_machine(config: TrainConfig) -> None:
         return
     if config.env.name == "gym":  # a user's env: its keys and spaces, before anything is written
         make_env(config, num_envs=1).close()
+    if needs_warm_up(config):  # the regions are not known before the warm-up fits them
+        return
     compression = make_compression(config)
     num_regions = compression.num_regions
     capacity = config.manager.option_capacity(num_regions, task_shape(config).num_stages)

@@ -38,6 +38,7 @@ from torchrl_hrl.trainers.resume_policy import resume_changes
 from torchrl_hrl.trainers.scalar_logger import ScalarLogger
 from torchrl_hrl.trainers.summary import summarise
 from torchrl_hrl.trainers.updates import HRLUpdater, NonFiniteUpdateError
+from torchrl_hrl.trainers.warmup import needs_warm_up, warm_up, with_saved_regions
 
 EPISODES_CSV = "episodes.csv"
 SUMMARY_JSON = "summary.json"
@@ -209,13 +210,19 @@ class HRLTrainer:
         ``config.resume`` the checkpoint there is read and its config compared first (a change
         :mod:`~torchrl_hrl.trainers.resume_policy` refuses raises before anything is built),
         then loaded, with the continuable changes applied and recorded."""
-        saved, changes = None, []
+        saved, changes, warm, warmup_record = None, [], None, {}
         if config.resume is not None:
             saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)
             done = len(saved["episodes"]["rows"])
+            # a fitted compression is reloaded from the saved config, never fitted again
+            config = with_saved_regions(config, saved["config"])
+            warmup_record = saved.get("warmup", {})
             changes = saved.get("changes", []) + resume_changes(
                 saved["config"], asdict(config), episode=done
             )
+        elif needs_warm_up(config):
+            warm = warm_up(config)
+            config, warmup_record = warm.config, warm.record()
         torch.manual_seed(config.seed)
         if config.agent.kind == "hrl":
             agent = make_agent(config)
@@ -251,13 +258,23 @@ class HRLTrainer:
             logger=ScalarLogger(config.logger, Path(run_dir)),
             progress=config.logger.progress,
             acting_state=acting_state,
-            record={"config": asdict(config), "changes": changes},
+            record={"config": asdict(config), "changes": changes}
+            | ({"warmup": warmup_record} if warmup_record else {}),
         )
+        if warm is not None:
+            trainer.start_after(warm.rollout, wall_s=warm.wall_s)
         if saved is not None:
             trainer.load_state_dict(saved)
             # the loaded optimiser and buffer carry the old settings: the new ones win
             _apply_resumed_settings(updater, config)
         return trainer
+
+    def start_after(self, rollout: TensorDictBase, *, wall_s: float) -> None:
+        """Count a warm-up ``rollout`` (``[B, T]``, before the learner acted) as the run's first
+        env steps and episodes: its finished episodes are the first rows of the episode log."""
+        self.episodes.record(rollout, wall_s, env_steps=self.env_steps)
+        self.env_steps += rollout.numel()
+        self.wall_before += wall_s
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict:
