@@ -67,6 +67,25 @@ def grid_graph(passable: Tensor) -> nx.Graph:
     return graph
 
 
+def gap_cells(passable: Tensor) -> Tensor:
+    """Bool ``[height, width]``: the one-cell gaps in a wall between two open areas (a doorway:
+    walls on two opposite sides, and on each of the two open sides a passable neighbour with a
+    passable cell beside it), e.g. Key-Door-Treasure's door and FourRooms' hallways. A cell of
+    a one-cell-wide corridor is not one: beside its neighbours there are walls."""
+    height, width = passable.shape
+    padded = torch.nn.functional.pad(passable, (1, 1, 1, 1), value=False)
+
+    def at(dy: int, dx: int) -> Tensor:
+        return padded[1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
+
+    def side(dy: int, dx: int) -> Tensor:  # the neighbour at (dy, dx) opens onto a room
+        return at(dy, dx) & (at(dy + dx, dx + dy) | at(dy - dx, dx - dy))
+
+    across = side(0, -1) & side(0, 1) & ~at(-1, 0) & ~at(1, 0)  # a gap in a wall running up-down
+    along = side(-1, 0) & side(1, 0) & ~at(0, -1) & ~at(0, 1)  # ... in a wall running left-right
+    return passable & (across | along)
+
+
 def partition_cells(
     clusters: list[set[int]], passable: Tensor, doorways: Tensor | None = None
 ) -> Tensor:

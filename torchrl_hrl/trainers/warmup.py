@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_hrl import keys
-from torchrl_hrl.envs.learned_regions import GridWalk, RegionTableCompression
+from torchrl_hrl.envs.learned_regions import GridWalk, RegionTableCompression, gap_cells
 from torchrl_hrl.trainers.config import FITTED_COMPRESSIONS, TrainConfig
 from torchrl_hrl.trainers.factories import grid_size, make_base_env
 
@@ -74,17 +74,22 @@ class WarmUp:
         }
 
 
-def layout_masks(config: TrainConfig, base) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """``(passable, doorways)`` bool ``[height, width]`` of the run's layout: Key-Door-
-    Treasure's walls (its door counted open, as the connected tiling does, so no doorways);
-    MiniGrid's walls and doors (a door cell a region of its own)."""
+def layout_masks(config: TrainConfig, base) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(passable, doorways)`` bool ``[height, width]`` of the run's layout: the cells that
+    are not walls, and the cells that are regions of their own: every one-cell gap in a wall
+    (:func:`~torchrl_hrl.envs.learned_regions.gap_cells`: Key-Door-Treasure's door,
+    FourRooms' hallways) and MiniGrid's doors. A region then never reaches through a doorway
+    into the next room."""
     if config.env.name == "minigrid":
         from torchrl_hrl.envs.minigrid_env import layout_cells
 
-        return layout_cells(
+        passable, doors = layout_cells(
             config.env.id, seed=config.seed, env_kwargs={"max_steps": config.env.max_steps}
         )
-    return ~base.dynamics.wall_grid()[0].cpu(), None
+    else:
+        passable = ~base.dynamics.wall_grid()[0].cpu()
+        doors = torch.zeros_like(passable)
+    return passable, doors | gap_cells(passable)
 
 
 def walk_of(rollout: TensorDictBase, passable: torch.Tensor) -> GridWalk:
