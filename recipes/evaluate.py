@@ -1,11 +1,14 @@
 """Greedy evaluation of a trained run, and a picture of one rollout with the regions drawn.
 
     python recipes/evaluate.py runs/kdt8-separate-seed0 --episodes 20 --gif rollout.gif
+    python recipes/evaluate.py runs/kdt16-graph-seed0 --regions regions.png
 
 Prints the greedy episodes (no epsilon, no exploration option, the most likely action; the env
 still slips), then replays one greedy episode as ASCII frames and saves it as an animated GIF
 (--gif) or a PNG strip (--png) with region borders and the running option drawn (the thesis's
-figure 4.1).
+figure 4.1). --regions saves a picture of the grid's regions, one colour and number each, for
+a run whose compression was fitted (env.compression=kmeans|graph, Key-Door-Treasure or
+MiniGrid).
 """
 
 from __future__ import annotations
@@ -39,9 +42,9 @@ def pyplot():
 
 def record_rollout(
     run_dir: Path, checkpoint: dict
-) -> tuple[list[np.ndarray], list[str], list[str], int]:
+) -> tuple[list[np.ndarray], list[str], list[str], np.ndarray]:
     """One greedy episode of the run's ``checkpoint``: RGB frames, ASCII frames, a caption per
-    frame, and the region size."""
+    frame, and the region of every cell (-1 on walls)."""
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -52,6 +55,11 @@ def record_rollout(
 
     config, agent, env = load_agent(run_dir, num_envs=1, checkpoint=checkpoint)
     dynamics = env.base_env.dynamics
+    env.reset()  # the connected tiling reads the layout's walls at reset
+    size = config.env.size
+    ys, xs = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
+    region, _ = env.transform[0].compress(torch.stack((xs, ys), -1))
+    table = torch.where(dynamics.wall_grid()[0], -1, region).numpy()
     frames, texts, captions = (
         [render_rgb(dynamics, 0, TILE)],
         [render_ascii(dynamics, 0)],
@@ -86,23 +94,75 @@ def record_rollout(
     texts.append(render_ascii(dynamics, 0))
     outcome = "goal reached" if bool(last["next", "terminated"]) else "time limit"
     captions.append(f"step {int(last['next', 'elapsed_steps'])}, {outcome}")
-    return frames, texts, captions, config.env.region_size
+    return frames, texts, captions, table
 
 
-def draw_regions(ax, size: int, region_size: int) -> None:
-    for k in range(0, size + 1, region_size):
-        ax.axhline(k * TILE - 0.5, color="cyan", linewidth=1)
-        ax.axvline(k * TILE - 0.5, color="cyan", linewidth=1)
+def draw_regions(ax, table: np.ndarray, tile: int = TILE) -> None:
+    """Region borders: a line between two neighbouring cells of different regions (walls,
+    -1, have none)."""
+    height, width = table.shape
+    for y in range(height):
+        for x in range(width):
+            here = table[y, x]
+            if here < 0:
+                continue
+            if x + 1 < width and table[y, x + 1] >= 0 and table[y, x + 1] != here:
+                edge = (x + 1) * tile - 0.5
+                ax.plot([edge, edge], [y * tile - 0.5, (y + 1) * tile - 0.5], color="cyan", lw=1)
+            if y + 1 < height and table[y + 1, x] >= 0 and table[y + 1, x] != here:
+                edge = (y + 1) * tile - 0.5
+                ax.plot([x * tile - 0.5, (x + 1) * tile - 0.5], [edge, edge], color="cyan", lw=1)
 
 
-def save_gif(frames, captions, region_size: int, path: Path) -> None:
+def fitted_table(checkpoint: dict) -> np.ndarray:
+    """The fitted partition of a run's config, ``[height, width]`` (-1 on walls)."""
+    import numpy as np
+
+    from torchrl_hrl.trainers import TrainConfig
+    from torchrl_hrl.trainers.factories import grid_size
+
+    config = TrainConfig.from_dict(checkpoint["config"])
+    width, height = grid_size(config)
+    return np.array(config.env.regions).reshape(height, width)
+
+
+def save_regions(table: np.ndarray, title: str, path: Path) -> None:
+    """The regions of ``table``, one colour and number each, walls black."""
+    import numpy as np
+
+    plt = pyplot()
+    height, width = table.shape
+    colours = plt.get_cmap("tab20")(np.arange(table.max() + 1) % 20)[:, :3]
+    image = np.where((table >= 0)[..., None], colours[table.clip(min=0)], 0.1)
+    image = image.repeat(TILE, axis=0).repeat(TILE, axis=1)
+    fig, ax = plt.subplots(figsize=(0.3 * width + 1, 0.3 * height + 1))
+    ax.imshow(image)
+    draw_regions(ax, table)
+    for region in range(table.max() + 1):
+        ys, xs = np.nonzero(table == region)
+        centre = np.argmin((xs - xs.mean()) ** 2 + (ys - ys.mean()) ** 2)  # a cell of its own
+        ax.text(
+            xs[centre] * TILE + TILE / 2 - 0.5,
+            ys[centre] * TILE + TILE / 2 - 0.5,
+            str(region),
+            ha="center",
+            va="center",
+            fontsize=6,
+        )
+    ax.set_title(title, fontsize=8)
+    ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def save_gif(frames, captions, table: np.ndarray, path: Path) -> None:
     plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    size = frames[0].shape[0] // TILE
     fig, ax = plt.subplots(figsize=(4, 4.4))
     image = ax.imshow(frames[0])
-    draw_regions(ax, size, region_size)
+    draw_regions(ax, table)
     ax.set_axis_off()
 
     def update(i):
@@ -114,16 +174,15 @@ def save_gif(frames, captions, region_size: int, path: Path) -> None:
     plt.close(fig)
 
 
-def save_strip(frames, captions, region_size: int, path: Path, columns: int = 8) -> None:
+def save_strip(frames, captions, table: np.ndarray, path: Path, columns: int = 8) -> None:
     plt = pyplot()
-    size = frames[0].shape[0] // TILE
     rows = -(-len(frames) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(2 * columns, 2.2 * rows), squeeze=False)
     for i, ax in enumerate(axes.flat):
         ax.set_axis_off()
         if i < len(frames):
             ax.imshow(frames[i])
-            draw_regions(ax, size, region_size)
+            draw_regions(ax, table)
             ax.set_title(captions[i], fontsize=5)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -155,12 +214,16 @@ def main() -> None:
     )
     parser.add_argument("--gif", type=Path, default=None, help="save one rollout as a GIF")
     parser.add_argument("--png", type=Path, default=None, help="save one rollout as a PNG strip")
+    parser.add_argument(
+        "--regions", type=Path, default=None, help="save a picture of a fitted partition (PNG)"
+    )
     parser.add_argument("--quiet", action="store_true", help="no ASCII replay")
     args = parser.parse_args()
     if not args.run_dir.is_dir():
         what = "not a directory" if args.run_dir.exists() else "no such directory"
         parser.error(f"run_dir {args.run_dir}: {what} (allowed: a run directory)")
-    for option, path, suffix in (("--gif", args.gif, ".gif"), ("--png", args.png, ".png")):
+    outputs = (("--gif", args.gif, ".gif"), ("--png", args.png, ".png"))
+    for option, path, suffix in (*outputs, ("--regions", args.regions, ".png")):
         if path is not None and (problem := output_problem(option, path, suffix)):
             parser.error(problem)
 
@@ -182,7 +245,16 @@ def main() -> None:
                 file=sys.stderr,
             )
             sys.exit(2)
-        drawn = checkpoint["config"]["env"].get("name", "kdt") == "kdt"
+        env_config = checkpoint["config"]["env"]
+        if args.regions and not env_config.get("regions"):
+            print(
+                f"evaluate.py: error: --regions draws a fitted partition; this run's "
+                f"env.compression={env_config.get('compression')} has none (allowed: a run with "
+                "env.compression=kmeans or graph)",
+                file=sys.stderr,
+            )
+            sys.exit(2)
+        drawn = env_config.get("name", "kdt") == "kdt"
         if not drawn and (args.gif or args.png):
             print(
                 "evaluate.py: error: --gif and --png draw Key-Door-Treasure runs only; this "
@@ -191,8 +263,8 @@ def main() -> None:
             )
             sys.exit(2)
         rows = evaluate(args.run_dir, episodes=args.episodes, checkpoint=checkpoint)
-        frames, texts, captions, region_size = (
-            record_rollout(args.run_dir, checkpoint) if drawn else ([], [], [], 0)
+        frames, texts, captions, table = (
+            record_rollout(args.run_dir, checkpoint) if drawn else ([], [], [], None)
         )
     except CheckpointError as error:  # missing, corrupt, or not an agent of this version
         print(f"checkpoint error: {error}", file=sys.stderr)
@@ -208,11 +280,20 @@ def main() -> None:
         for text, caption in zip(texts, captions):
             print(f"{caption}\n{text}\n")
     if args.gif:
-        save_gif(frames, captions, region_size, args.gif)
+        save_gif(frames, captions, table, args.gif)
         print(f"wrote {args.gif}")
     if args.png:
-        save_strip(frames, captions, region_size, args.png)
+        save_strip(frames, captions, table, args.png)
         print(f"wrote {args.png}")
+    if args.regions:
+        env_config = checkpoint["config"]["env"]
+        name = env_config["id"] if env_config["name"] == "minigrid" else f"kdt{env_config['size']}"
+        title = (
+            f"{name} seed {checkpoint['config']['seed']}: env.compression="
+            + (env_config["compression"])
+        )
+        save_regions(fitted_table(checkpoint), title, args.regions)
+        print(f"wrote {args.regions}")
 
 
 if __name__ == "__main__":
