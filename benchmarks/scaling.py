@@ -1,0 +1,128 @@
+"""Cost per env step as the grid, and with it the option count, grows: both architectures.
+
+    python benchmarks/scaling.py                       # 8, 16, 24, 32, 48; about 6-9 minutes
+    python benchmarks/scaling.py --sizes 8 32 --warmup-batches 50 --timed-batches 50  # a look
+
+Every run is a default Key-Door-Treasure run (``TrainConfig``, seed 0, connected compression
+over 4x4 blocks) at one grid size, with the same ``--num-envs`` grids at every size so that a
+batch holds the same env steps everywhere and only the grid and its options differ. It trains
+``--warmup-batches`` learning batches (options are discovered, the SIL buffer fills, epsilon
+has decayed), then ``--timed-batches`` more, timed from the end of the last warm-up batch's
+learning to the end of the last batch's (collection and learning both count, the final
+checkpoint does not). Sizes run one after the other, the two architectures interleaved, on one
+torch thread.
+
+Prints a Markdown table (wall s, env steps and us per env step of the timed batches, the options
+at their start and end, the option slots, the ratio of us per env step to the first size's)
+and, last, ``us_per_step_ratio_32_vs_8 separate=<x> multihead=<y>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import torch
+from machine_info import describe_machine, load_average
+
+from torchrl_hrl.trainers import BudgetConfig, CollectorConfig, EnvConfig, HRLTrainer, TrainConfig
+
+ARCHITECTURES = ("separate", "multihead")
+
+
+class BatchClock:
+    """The run's updater, with the time at the end of each learning batch recorded: the
+    trainer's own loop is timed batch by batch, whatever the episodes do (on big grids every
+    grid's episode ends together, at truncation, dozens of batches apart)."""
+
+    def __init__(self, updater) -> None:
+        self.updater = updater
+        self.ends: list[float] = []
+        self.options: list[int] = []
+
+    def learn(self, batch, *, episodes: int) -> dict[str, float]:
+        figures = self.updater.learn(batch, episodes=episodes)
+        self.ends.append(time.perf_counter())
+        self.options.append(self.updater.agent.registry.num_options)
+        return figures
+
+    def __getattr__(self, name: str):
+        return getattr(self.updater, name)
+
+
+def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
+    """One run of ``warmup + timed`` batches; the timed batches' figures."""
+    frames = args.num_envs * CollectorConfig().steps_per_batch  # env steps of one batch
+    config = TrainConfig(
+        env=EnvConfig(size=size, num_envs=args.num_envs),
+        budget=BudgetConfig(env_steps=(args.warmup_batches + args.timed_batches) * frames),
+        episodes=None,
+        seed=0,
+        checkpoint_every=0,
+    )
+    config.worker.architecture = architecture
+    config.logger.progress = False
+    config.logger.backend = "none"
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = HRLTrainer.from_config(config, run_dir)
+        clock = trainer.updater = BatchClock(trainer.updater)
+        start = time.perf_counter()
+        trainer.train()
+        run_s = time.perf_counter() - start
+        capacity = clock.agent.registry.capacity
+    # the window: from the end of the last warm-up batch to the end of the last batch
+    wall = clock.ends[-1] - clock.ends[args.warmup_batches - 1]
+    steps = args.timed_batches * frames
+    return {
+        "wall_s": wall,
+        "env_steps": steps,
+        "us_per_step": 1e6 * wall / steps,
+        "options": f"{clock.options[args.warmup_batches - 1]}-{clock.options[-1]}",
+        "slots": capacity,
+        "run_s": run_s,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[8, 16, 24, 32, 48])
+    parser.add_argument("--num-envs", type=int, default=32, help="grids of every run")
+    parser.add_argument("--warmup-batches", type=int, default=150, help="untimed batches first")
+    parser.add_argument("--timed-batches", type=int, default=150, help="batches timed after")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(describe_machine())
+    print(
+        f"{args.num_envs} grids, {args.warmup_batches} warm-up + {args.timed_batches} timed "
+        "batches per run, seed 0\n"
+    )
+    print(
+        "| grid | architecture | wall s | env steps | us per env step | options | option slots "
+        "| ratio to first size | run s |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    results: dict[tuple[int, str], dict] = {}
+    for size in args.sizes:
+        for architecture in ARCHITECTURES:
+            result = results[size, architecture] = timed_run(size, architecture, args)
+            ratio = result["us_per_step"] / results[args.sizes[0], architecture]["us_per_step"]
+            print(
+                f"| {size}x{size} | {architecture} | {result['wall_s']:.1f} | "
+                f"{result['env_steps']:,} | {result['us_per_step']:.0f} | {result['options']} | "
+                f"{result['slots']} | {ratio:.2f} | {result['run_s']:.1f} |",
+                flush=True,
+            )
+    print(f"\nload average {load_average()} at the end")
+    if (8, ARCHITECTURES[0]) in results and (32, ARCHITECTURES[0]) in results:
+        ratios = " ".join(
+            f"{arch}={results[32, arch]['us_per_step'] / results[8, arch]['us_per_step']:.2f}"
+            for arch in ARCHITECTURES
+        )
+        print(f"us_per_step_ratio_32_vs_8 {ratios}")
+
+
+if __name__ == "__main__":
+    main()
