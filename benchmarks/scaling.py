@@ -12,9 +12,11 @@ learning to the end of the last batch's (collection and learning both count, the
 checkpoint does not). Sizes run one after the other, the two architectures interleaved, on one
 torch thread.
 
-Prints a Markdown table (wall s, env steps and us per env step of the timed batches, the options
-at their start and end, the option slots, the ratio of us per env step to the first size's)
-and, last, ``us_per_step_ratio_32_vs_8 separate=<x> multihead=<y>``.
+Prints a Markdown table (wall s, env steps and us per env step of the timed batches and its
+ratio to the first size's; the same in this process's CPU time, which on a machine shared with
+other jobs leaves out the waits for a core; the options at the timed batches' start and end,
+the option slots) and, last, ``cpu_us_per_step_ratio_32_vs_8 ...`` and
+``us_per_step_ratio_32_vs_8 separate=<x> multihead=<y>`` (wall).
 """
 
 from __future__ import annotations
@@ -39,11 +41,13 @@ class BatchClock:
     def __init__(self, updater) -> None:
         self.updater = updater
         self.ends: list[float] = []
+        self.cpu_ends: list[float] = []
         self.options: list[int] = []
 
     def learn(self, batch, *, episodes: int) -> dict[str, float]:
         figures = self.updater.learn(batch, episodes=episodes)
         self.ends.append(time.perf_counter())
+        self.cpu_ends.append(time.process_time())
         self.options.append(self.updater.agent.registry.num_options)
         return figures
 
@@ -72,12 +76,15 @@ def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
         run_s = time.perf_counter() - start
         capacity = clock.agent.registry.capacity
     # the window: from the end of the last warm-up batch to the end of the last batch
-    wall = clock.ends[-1] - clock.ends[args.warmup_batches - 1]
+    last_warmup = args.warmup_batches - 1
+    wall = clock.ends[-1] - clock.ends[last_warmup]
+    cpu = clock.cpu_ends[-1] - clock.cpu_ends[last_warmup]
     steps = args.timed_batches * frames
     return {
         "wall_s": wall,
         "env_steps": steps,
         "us_per_step": 1e6 * wall / steps,
+        "cpu_us_per_step": 1e6 * cpu / steps,
         "options": f"{clock.options[args.warmup_batches - 1]}-{clock.options[-1]}",
         "slots": capacity,
         "run_s": run_s,
@@ -100,28 +107,32 @@ def main() -> None:
         "batches per run, seed 0\n"
     )
     print(
-        "| grid | architecture | wall s | env steps | us per env step | options | option slots "
-        "| ratio to first size | run s |"
+        "| grid | architecture | wall s | env steps | us per env step | ratio to first size "
+        "| CPU us per env step | CPU ratio | options | option slots | run s |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     results: dict[tuple[int, str], dict] = {}
     for size in args.sizes:
         for architecture in ARCHITECTURES:
             result = results[size, architecture] = timed_run(size, architecture, args)
-            ratio = result["us_per_step"] / results[args.sizes[0], architecture]["us_per_step"]
+            first = results[args.sizes[0], architecture]
             print(
                 f"| {size}x{size} | {architecture} | {result['wall_s']:.1f} | "
-                f"{result['env_steps']:,} | {result['us_per_step']:.0f} | {result['options']} | "
-                f"{result['slots']} | {ratio:.2f} | {result['run_s']:.1f} |",
+                f"{result['env_steps']:,} | {result['us_per_step']:.0f} | "
+                f"{result['us_per_step'] / first['us_per_step']:.2f} | "
+                f"{result['cpu_us_per_step']:.0f} | "
+                f"{result['cpu_us_per_step'] / first['cpu_us_per_step']:.2f} | "
+                f"{result['options']} | {result['slots']} | {result['run_s']:.1f} |",
                 flush=True,
             )
     print(f"\nload average {load_average()} at the end")
     if (8, ARCHITECTURES[0]) in results and (32, ARCHITECTURES[0]) in results:
-        ratios = " ".join(
-            f"{arch}={results[32, arch]['us_per_step'] / results[8, arch]['us_per_step']:.2f}"
-            for arch in ARCHITECTURES
-        )
-        print(f"us_per_step_ratio_32_vs_8 {ratios}")
+        for figure, name in (("cpu_us_per_step", "cpu_"), ("us_per_step", "")):
+            ratios = " ".join(
+                f"{arch}={results[32, arch][figure] / results[8, arch][figure]:.2f}"
+                for arch in ARCHITECTURES
+            )
+            print(f"{name}us_per_step_ratio_32_vs_8 {ratios}")
 
 
 if __name__ == "__main__":
