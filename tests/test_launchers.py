@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from tiny_runs import TINY
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 sys.path.insert(0, str(RECIPES))
@@ -27,14 +28,6 @@ from command_line import check_command_line  # noqa: E402
 from config_store import register_configs  # noqa: E402
 
 register_configs()
-# a run of 4 episodes of at most 20 steps on 2 grids: well under a second of training
-TINY = [
-    "env.num_envs=2",
-    "env.max_steps=20",
-    "replay.batch_size=32",
-    "logger.progress=false",
-    "checkpoint_every=0",
-]
 
 
 def sweep(launcher: str, directory: Path, *overrides: str) -> subprocess.CompletedProcess:

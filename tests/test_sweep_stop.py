@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tiny_runs import TINY
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 sys.path.insert(0, str(RECIPES))
@@ -24,14 +25,6 @@ import sweep_stop  # noqa: E402
 
 #: far more than the first batch of each job writes before the signal, few enough to resume
 EPISODES = 120
-# tiny batches: the jobs write their first episodes soon after starting
-TINY = [
-    "env.num_envs=2",
-    "env.max_steps=20",
-    "replay.batch_size=32",
-    "logger.progress=false",
-    "checkpoint_every=0",
-]
 
 
 def started_sweep(directory: Path, *overrides: str) -> subprocess.Popen:

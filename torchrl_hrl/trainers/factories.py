@@ -319,15 +319,13 @@ def make_env(
     num_envs = num_envs or env_cfg.num_envs
     if seed_process:
         torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
-    if env_cfg.name == "minigrid":
-        # MiniGrid's per-run layout fixes the start too, so every stream is the same grid
-        base = _make_minigrid_base(config, num_envs)
-        return _with_task_transforms(config, base, task_shape(config).num_stages, stream)
-    if env_cfg.name == "gym":
-        base = _make_gym_base(config, num_envs)
-        num_stages = _gym_task_shape(base, env_cfg.id).num_stages
-        return _with_task_transforms(config, base, num_stages, stream)
+    # MiniGrid's per-run layout fixes the start too, so every stream is the same grid there
     base_env = make_base_env(config, num_envs=num_envs, stream=stream)
+    if env_cfg.name == "minigrid":
+        return _with_task_transforms(config, base_env, task_shape(config).num_stages, stream)
+    if env_cfg.name == "gym":
+        num_stages = _gym_task_shape(base_env, env_cfg.id).num_stages
+        return _with_task_transforms(config, base_env, num_stages, stream)
     if config.agent.kind != "hrl":
         return base_env
     transforms = Compose(
