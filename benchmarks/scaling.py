@@ -2,6 +2,7 @@
 
     python benchmarks/scaling.py                       # 8, 16, 24, 32, 48; about 6-9 minutes
     python benchmarks/scaling.py --sizes 8 32 --warmup-batches 50 --timed-batches 50  # a look
+    python benchmarks/scaling.py --option-storage on_demand full  # against the whole capacity
 
 Every run is a default Key-Door-Treasure run (``TrainConfig``, seed 0, connected compression
 over 4x4 blocks) at one grid size, with the same ``--num-envs`` grids at every size so that a
@@ -9,14 +10,15 @@ batch holds the same env steps everywhere and only the grid and its options diff
 ``--warmup-batches`` learning batches (options are discovered, the SIL buffer fills, epsilon
 has decayed), then ``--timed-batches`` more, timed from the end of the last warm-up batch's
 learning to the end of the last batch's (collection and learning both count, the final
-checkpoint does not). Sizes run one after the other, the two architectures interleaved, on one
-torch thread.
+checkpoint does not). Sizes run one after the other, the two architectures (and the
+``--option-storage`` values, ``worker.option_storage``) interleaved, on one torch thread.
 
 Prints a Markdown table (wall s, env steps and us per env step of the timed batches and its
 ratio to the first size's; the same in this process's CPU time, which on a machine shared with
-other jobs leaves out the waits for a core; the options at the timed batches' start and end,
-the option slots) and, last, ``cpu_us_per_step_ratio_32_vs_8 ...`` and
-``us_per_step_ratio_32_vs_8 separate=<x> multihead=<y>`` (wall).
+other jobs leaves out the waits for a core; the options at the timed batches' start and end;
+the layers each per-option stack holds at the end and the registry's capacity) and, last,
+``cpu_us_per_step_ratio_32_vs_8 ...`` and ``us_per_step_ratio_32_vs_8 separate=<x>
+multihead=<y>`` (wall), of the first ``--option-storage``.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ class BatchClock:
         return getattr(self.updater, name)
 
 
-def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
+def timed_run(size: int, architecture: str, storage: str, args: argparse.Namespace) -> dict:
     """One run of ``warmup + timed`` batches; the timed batches' figures."""
     frames = args.num_envs * CollectorConfig().steps_per_batch  # env steps of one batch
     config = TrainConfig(
@@ -66,6 +68,7 @@ def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
         checkpoint_every=0,
     )
     config.worker.architecture = architecture
+    config.worker.option_storage = storage
     config.logger.progress = False
     config.logger.backend = "none"
     with tempfile.TemporaryDirectory() as run_dir:
@@ -75,6 +78,7 @@ def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
         trainer.train()
         run_s = time.perf_counter() - start
         capacity = clock.agent.registry.capacity
+        layers = clock.agent.workers.layers_held
     # the window: from the end of the last warm-up batch to the end of the last batch
     last_warmup = args.warmup_batches - 1
     wall = clock.ends[-1] - clock.ends[last_warmup]
@@ -86,7 +90,8 @@ def timed_run(size: int, architecture: str, args: argparse.Namespace) -> dict:
         "us_per_step": 1e6 * wall / steps,
         "cpu_us_per_step": 1e6 * cpu / steps,
         "options": f"{clock.options[args.warmup_batches - 1]}-{clock.options[-1]}",
-        "slots": capacity,
+        "layers": layers,
+        "capacity": capacity,
         "run_s": run_s,
     }
 
@@ -99,6 +104,13 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=32, help="grids of every run")
     parser.add_argument("--warmup-batches", type=int, default=150, help="untimed batches first")
     parser.add_argument("--timed-batches", type=int, default=150, help="batches timed after")
+    parser.add_argument(
+        "--option-storage",
+        nargs="+",
+        default=["on_demand"],
+        choices=["on_demand", "full"],
+        help="worker.option_storage values to run; the first gives the last lines",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(describe_machine())
@@ -107,32 +119,44 @@ def main() -> None:
         "batches per run, seed 0\n"
     )
     print(
-        "| grid | architecture | wall s | env steps | us per env step | ratio to first size "
-        "| CPU us per env step | CPU ratio | options | option slots | run s |"
+        "| grid | architecture | option storage | wall s | env steps | us per env step "
+        "| ratio to first size | CPU us per env step | CPU ratio | options | layers held "
+        "| capacity | run s |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    results: dict[tuple[int, str], dict] = {}
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    results: dict[tuple[int, str, str], dict] = {}
     for size in args.sizes:
         for architecture in ARCHITECTURES:
-            result = results[size, architecture] = timed_run(size, architecture, args)
-            first = results[args.sizes[0], architecture]
-            print(
-                f"| {size}x{size} | {architecture} | {result['wall_s']:.1f} | "
-                f"{result['env_steps']:,} | {result['us_per_step']:.0f} | "
-                f"{result['us_per_step'] / first['us_per_step']:.2f} | "
-                f"{result['cpu_us_per_step']:.0f} | "
-                f"{result['cpu_us_per_step'] / first['cpu_us_per_step']:.2f} | "
-                f"{result['options']} | {result['slots']} | {result['run_s']:.1f} |",
-                flush=True,
-            )
+            for storage in args.option_storage:
+                run = size, architecture, storage
+                result = results[run] = timed_run(*run, args)
+                first = results[args.sizes[0], architecture, storage]
+                print(
+                    f"| {size}x{size} | {architecture} | {storage} | {result['wall_s']:.1f} | "
+                    f"{result['env_steps']:,} | {result['us_per_step']:.0f} | "
+                    f"{result['us_per_step'] / first['us_per_step']:.2f} | "
+                    f"{result['cpu_us_per_step']:.0f} | "
+                    f"{result['cpu_us_per_step'] / first['cpu_us_per_step']:.2f} | "
+                    f"{result['options']} | {result['layers']} | {result['capacity']} | "
+                    f"{result['run_s']:.1f} |",
+                    flush=True,
+                )
     print(f"\nload average {load_average()} at the end")
-    if (8, ARCHITECTURES[0]) in results and (32, ARCHITECTURES[0]) in results:
-        for figure, name in (("cpu_us_per_step", "cpu_"), ("us_per_step", "")):
-            ratios = " ".join(
-                f"{arch}={results[32, arch][figure] / results[8, arch][figure]:.2f}"
-                for arch in ARCHITECTURES
+    if 8 in args.sizes and 32 in args.sizes:
+
+        def ratio(architecture: str, storage: str, figure: str) -> float:
+            return (
+                results[32, architecture, storage][figure]
+                / results[8, architecture, storage][figure]
             )
-            print(f"{name}us_per_step_ratio_32_vs_8 {ratios}")
+
+        for storage in reversed(args.option_storage):  # the first storage's lines last
+            label = "" if storage == args.option_storage[0] else f" ({storage})"
+            for figure, name in (("cpu_us_per_step", "cpu_"), ("us_per_step", "")):
+                ratios = " ".join(
+                    f"{arch}={ratio(arch, storage, figure):.2f}" for arch in ARCHITECTURES
+                )
+                print(f"{name}us_per_step_ratio_32_vs_8{label} {ratios}")
 
 
 if __name__ == "__main__":

@@ -82,7 +82,7 @@ def test_an_optimiser_step_changes_exactly_the_option_slots_the_batch_used(archi
     sum(value for key, value in out.items() if key.startswith("loss_")).backward()
     optimiser.step()
 
-    used_options = {4, 6}
+    used_options = {4 - 4, 6 - 4}  # the layers of ids 4 and 6: exploration ids 0..3 have none
     # multihead trunks are shared per start region: options 4 and 6 start in regions 0 and 1
     used_trunks = used_options if architecture == "separate" else {0, 1}
     for name, parameter in workers.named_parameters():

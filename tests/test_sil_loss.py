@@ -241,4 +241,5 @@ def test_one_sil_update_on_the_option_workers_through_the_buffer():
     )
     for name, parameter in workers.named_parameters():
         changed = (parameter.detach() != before[name]).flatten(1).any(1)
-        assert changed[4:6].all() and not changed[:4].any() and not changed[6:].any(), name
+        # the layers of ids 4 and 5 (exploration ids 0..3 have none): the first two
+        assert changed[:2].all() and not changed[2:].any(), name

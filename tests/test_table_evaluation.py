@@ -78,7 +78,7 @@ def test_tables_give_absent_options_zero_gradient_and_exploration_zero_output(co
     out.square().sum().backward()
     for layer in network.head.layers:
         rows = layer.weight.grad.flatten(1).abs().sum(1).nonzero().flatten().tolist()
-        assert rows == [5, 9]
+        assert rows == [1, 5]  # the layers of ids 5 and 9: exploration ids 0..3 have none
 
 
 @pytest.mark.parametrize("mode", ["registered", "distinct"])
@@ -149,10 +149,10 @@ def test_auto_takes_the_smallest_table_that_has_no_more_rows_than_the_batch(monk
     # 10 registered options, the first 4 exploration (zeros, outside the table), 16 cells
     network = workers(CONFIGS[0], "auto").policy_network
     network(*batch(size=96, options=(4, 5, 7, 9))[:2])  # 6 x 16 rows: the registered table
-    assert calls == [slice(4, 10), slice(4, 10)]  # trunk and head
+    assert calls == [slice(0, 6), slice(0, 6)]  # trunk and head: the layers of ids 4..9
     calls.clear()
     network(*batch(size=95, options=(4, 5, 7, 9))[:2])  # 4 x 16 rows: the distinct options
-    assert calls == [[4, 5, 7, 9], [4, 5, 7, 9]]
+    assert calls == [[0, 1, 3, 5], [0, 1, 3, 5]]
     calls.clear()
     network(*batch(size=63, options=(4, 5, 7, 9))[:2])  # a 64-row table for 63 rows
     network(*batch(size=31, options=(4,))[:2])  # fewer rows than twice the inputs: no unique
@@ -176,7 +176,7 @@ def test_rows_and_tables_can_be_forced(monkeypatch):
     assert calls == []
     workers(CONFIGS[0], "registered").policy_network(*batch(size=3)[:2])
     workers(CONFIGS[0], "distinct").policy_network(*batch(size=3, options=(7,))[:2])
-    assert calls == [slice(4, 10), slice(4, 10), [7], [7]]
+    assert calls == [slice(0, 6), slice(0, 6), [3], [3]]  # layers: ids less the 4 exploration
 
 
 def test_unknown_table_evaluation_raises():

@@ -103,13 +103,14 @@ def test_the_input_is_the_float_concatenation_of_the_keys(config):
     option = torch.tensor([4, 5, 5])
     inputs = observations(option)
     out = network(inputs["option"], inputs["position"], inputs["stage"])
-    trunk_ids = {"separate": option, "multihead": torch.tensor([0, 1, 1])}[config.architecture]
+    layers = option - 4  # the per-option stacks' layers: exploration ids 0..3 have none
+    trunk_ids = {"separate": layers, "multihead": torch.tensor([0, 1, 1])}[config.architecture]
     if config.trunk_sharing == "global" and config.architecture == "multihead":
         trunk_ids = torch.zeros(3, dtype=torch.long)
     (trunk,), (head,) = network.trunk.layers, network.head.layers
     for row in range(3):
         x = torch.tensor([*inputs["position"][row].tolist(), inputs["stage"][row].item()]).float()
-        t, o = trunk_ids[row], option[row]
+        t, o = trunk_ids[row], layers[row]
         hidden = torch.relu(trunk.weight[t] @ x + trunk.bias[t])
         torch.testing.assert_close(out[row], head.weight[o] @ hidden + head.bias[o])
 
@@ -150,12 +151,13 @@ def test_a_step_on_one_option_changes_only_its_networks(config):
     # the loss of option 6 alone (the other rows are in the batch but not in the loss)
     logits[option == 6].logsumexp(-1).sum().backward()
     optimizer.step()
-    expected_trunk = {"separate": [6], "multihead": [1]}[config.architecture]
+    # the layer of id 6 in the per-option stacks is 2 (exploration ids 0..3 have none)
+    expected_trunk = {"separate": [2], "multihead": [1]}[config.architecture]
     if config.trunk_sharing == "global" and config.architecture == "multihead":
         expected_trunk = [0]
     for name, parameter in workers.named_parameters():
         if name.startswith("actor"):
-            expected = expected_trunk if ".trunk." in name else [6]
+            expected = expected_trunk if ".trunk." in name else [2]
         else:
             expected = []  # the critic is not in the loss
         assert changed_rows(before[name], parameter) == expected, name

@@ -45,7 +45,9 @@ def test_parameter_counts_follow_sharing_depth_and_capacity():
     trunk, head = (16 * 32 + 32) + (32 * 32 + 32), (32 * 32 + 32) + (32 * 4 + 4)
     assert workers_for(registry, deep).parameter_count()["policy"] == 3 * trunk + 4 * head
     stored = workers_for(registry, SEPARATE).parameter_count(active_only=False)["policy"]
-    assert stored == 16 * (1088 + 260)  # the whole fixed capacity
+    # the capacity of 16 but the 4 exploration options, which have no layers (the first block
+    # of 32 layers is cut at the capacity)
+    assert stored == (16 - 4) * (1088 + 260)
 
 
 @pytest.mark.parametrize("config", CONFIGS)
@@ -89,6 +91,11 @@ def gradient_rows(parameter):
     return parameter.grad.flatten(1).abs().sum(1).nonzero().flatten().tolist()
 
 
+def layers_of(options, num_regions=4):
+    """The per-option stacks' layers of option ids: exploration ids have none."""
+    return [option - num_regions for option in options]
+
+
 @pytest.mark.parametrize("config", CONFIGS)
 def test_gradients_reach_only_the_options_in_the_batch_and_their_trunk(config):
     registry = registry_with([0, 0, 1, 2], [1, 2, 0, 3])  # ids: explore 0..3, then 4..7
@@ -98,8 +105,8 @@ def test_gradients_reach_only_the_options_in_the_batch_and_their_trunk(config):
     out.square().sum().backward()
     network = workers.policy_network
     for layer in network.head.layers:
-        assert gradient_rows(layer.weight) == [4, 6]
-    expected_trunks = {"separate": [4, 6], "multihead": [0, 1]}[config.architecture]
+        assert gradient_rows(layer.weight) == layers_of([4, 6])
+    expected_trunks = {"separate": layers_of([4, 6]), "multihead": [0, 1]}[config.architecture]
     if config.trunk_sharing == "global" and config.architecture == "multihead":
         expected_trunks = [0]
     for layer in network.trunk.layers:
@@ -165,7 +172,7 @@ def test_a2c_trains_every_used_head_and_only_those(config):
     train(loss, optimizer, worker_batch(workers, torch.tensor([4, 5, 7])))
     for old, new in zip(before, head_snapshot(workers)):
         changed = (old != new).flatten(1).any(1)
-        assert changed.nonzero().flatten().tolist() == [4, 5, 7]
+        assert changed.nonzero().flatten().tolist() == layers_of([4, 5, 7])
 
 
 @pytest.mark.parametrize("config", CONFIGS)
@@ -194,8 +201,9 @@ def test_a_new_option_leaves_the_others_untouched_and_trains(config):
     # The loss and optimiser built before the discovery train the new option's head.
     before = head_snapshot(workers)
     train(loss, optimizer, worker_batch(workers, torch.tensor([new])), iterations=1)
+    (layer,) = layers_of([new])
     for old, current in zip(before, head_snapshot(workers)):
-        assert not torch.equal(old[new], current[new])
+        assert not torch.equal(old[layer], current[layer])
 
 
 def test_stage_input_is_optional():

@@ -1,6 +1,6 @@
 """Networks whose weights are stacked over options and gathered by option id.
 
-Every option's (or every trunk's) layer lives in one parameter tensor ``[count, ...]``. A batch
+Every option's (or every trunk's) layer lives in one parameter tensor ``[layers, ...]``. A batch
 goes through them in one of two ways:
 
 - ``forward(x, index)``: each row with its own layer, one broadcast product (or, for one-hot
@@ -9,8 +9,10 @@ goes through them in one of two ways:
   whose inputs take few distinct values (one-hot cells) evaluates each option once on all of
   them and gathers, which for a large batch is fewer and cheaper operations than per row.
 
-Shapes never change when options are discovered, so optimisers and checkpoints see the same
-parameters all run.
+A stack holds only the layers in use and adds more at its end when asked (``hold``), each
+starting from the values it would have had in a stack allocated whole, so that what an update
+costs follows the options discovered, not the most there could be. The parameters stay the same
+objects when they grow, so an optimiser keeps them; its state is fitted to the new rows.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from torch.nn.functional import embedding
 
 
 class StackedLinear(nn.Module):
-    """``count`` independent linear layers ``in_features -> out_features`` in one tensor.
+    """Up to ``count`` independent linear layers ``in_features -> out_features`` in one tensor.
 
     ``forward(x, index)`` applies layer ``index[n]`` to row ``x[n]`` as one broadcast product over
     weights gathered as ``[N, out, in]`` (``nn.Linear``'s layout), summed over ``in``.
@@ -38,8 +40,15 @@ class StackedLinear(nn.Module):
     for the ``in_features`` one-hot vectors in order), giving ``[U, D, out]``. ``index`` is a
     tensor of layer ids or a ``slice`` of them (the weights are then views, not copies).
 
-    Each layer is initialised like ``nn.Linear`` (uniform in ``+-1/sqrt(in_features)``). Rows of
-    layers absent from ``index`` get exactly zero gradient.
+    Only the first :attr:`held` layers are stored (``held=None``: all ``count``); :meth:`hold`
+    adds (or drops) layers at the end. Whatever is held, layer ``j`` starts from the same values:
+    row ``draw_offset + j`` of one uniform draw in ``+-1/sqrt(in_features)`` (``nn.Linear``'s
+    initialisation) of ``[draw_offset + count, ...]`` weights, then biases, taken from torch's
+    global generator at construction, which advances exactly as by that draw. So a run does not
+    depend on when its layers were added, and ``draw_offset`` leading rows of the draw that no
+    layer ever uses (the exploration options') are neither stored nor trained. The generator
+    state is a buffer, so a loaded layer grows as the saved one would have. Rows of layers absent
+    from ``index`` get exactly zero gradient.
 
     Examples:
         >>> import torch
@@ -52,22 +61,112 @@ class StackedLinear(nn.Module):
         torch.Size([2, 5])
         >>> hot.forward_blocks(torch.tensor([[0], [1]]), torch.tensor([2, 0])).shape
         torch.Size([2, 2, 5])
+        >>> grown = StackedLinear(count=3, in_features=2, out_features=5, held=1)
+        >>> grown.hold(3), grown.held
+        (True, 3)
     """
 
     def __init__(
-        self, *, count: int, in_features: int, out_features: int, multi_hot_input: bool = False
+        self,
+        *,
+        count: int,
+        in_features: int,
+        out_features: int,
+        multi_hot_input: bool = False,
+        held: int | None = None,
+        draw_offset: int = 0,
     ) -> None:
         super().__init__()
+        held = count if held is None else held
+        if not 0 <= held <= count:
+            raise ValueError(f"held must lie in [0, count={count}], got {held}.")
         self.multi_hot_input = multi_hot_input
-        shape = (in_features, out_features) if multi_hot_input else (out_features, in_features)
-        bound = 1.0 / math.sqrt(in_features)
-        self.weight = nn.Parameter(torch.empty(count, *shape).uniform_(-bound, bound))
-        self.bias = nn.Parameter(torch.empty(count, out_features).uniform_(-bound, bound))
+        self.count, self.draw_offset = count, draw_offset
+        self.in_features, self.out_features = in_features, out_features
+        self.register_buffer("init_rng_state", torch.get_rng_state())
+        weight, bias = self._draw(torch.default_generator)
+        self.weight = nn.Parameter(weight[draw_offset : draw_offset + held].clone())
+        self.bias = nn.Parameter(bias[draw_offset : draw_offset + held].clone())
+
+    def _draw(self, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+        """The whole initial draw, weights then biases, ``[draw_offset + count, ...]``."""
+        rows, bound = self.draw_offset + self.count, 1.0 / math.sqrt(self.in_features)
+        shape = (
+            (self.in_features, self.out_features)
+            if self.multi_hot_input
+            else (self.out_features, self.in_features)
+        )
+        weight = torch.empty(rows, *shape).uniform_(-bound, bound, generator=generator)
+        bias = torch.empty(rows, self.out_features).uniform_(-bound, bound, generator=generator)
+        return weight, bias
+
+    @property
+    def held(self) -> int:
+        """Layers stored now (ids ``0 .. held - 1``)."""
+        return self.weight.shape[0]
 
     @property
     def parameters_per_layer(self) -> int:
         """Parameters of one of the stacked layers."""
-        return self.weight[0].numel() + self.bias[0].numel()
+        return self.in_features * self.out_features + self.out_features
+
+    def hold(self, layers: int) -> bool:
+        """Store exactly ``layers`` layers: new ones start from their initial values, dropped
+        ones are lost. The parameters stay the same ``nn.Parameter`` objects (their data are
+        replaced), so optimisers and modules holding them follow, but an optimiser's state must
+        be fitted (:meth:`fit_rows`). Returns whether the count changed."""
+        if not 0 <= layers <= self.count:
+            raise ValueError(f"layers must lie in [0, count={self.count}], got {layers}.")
+        held = self.held
+        if layers == held:
+            return False
+        if layers < held:
+            weight, bias = self.weight.data[:layers].clone(), self.bias.data[:layers].clone()
+        else:
+            generator = torch.Generator()
+            generator.set_state(self.init_rng_state.cpu())
+            new = slice(self.draw_offset + held, self.draw_offset + layers)
+            drawn_weight, drawn_bias = (
+                t[new].to(self.weight.device) for t in self._draw(generator)
+            )
+            weight = torch.cat([self.weight.data, drawn_weight])
+            bias = torch.cat([self.bias.data, drawn_bias])
+        for parameter, data in ((self.weight, weight), (self.bias, bias)):
+            parameter.data = data
+            parameter.grad = None
+        return True
+
+    def in_layout(self, saved: Tensor) -> Tensor:
+        """A saved tensor of rows (a parameter, an optimiser moment) in this layout: one of
+        ``draw_offset + count`` rows is of the layout before layers were held on demand, whose
+        first ``draw_offset`` rows (never trained) are not stored any more."""
+        if self.draw_offset and saved.shape[0] == self.draw_offset + self.count:
+            return saved[self.draw_offset :]
+        return saved
+
+    def fit_rows(self, state: Tensor) -> Tensor:
+        """``state`` (a tensor shaped like a parameter's rows, e.g. an Adam moment) in this
+        layout with as many rows as the layers held: rows past them dropped, missing ones zeros
+        (the state of a layer never trained)."""
+        state = self.in_layout(state)
+        held, rows = self.held, state.shape[0]
+        if rows == held:
+            return state
+        if rows > held:
+            return state[:held]
+        return torch.cat([state, state.new_zeros(held - rows, *state.shape[1:])])
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing, *rest):
+        # hold the saved layers first: the load then copies values of matching shapes
+        weight_key, bias_key = prefix + "weight", prefix + "bias"
+        if weight_key in state_dict and bias_key in state_dict:
+            for key in (weight_key, bias_key):
+                state_dict[key] = self.in_layout(state_dict[key])
+            self.hold(min(state_dict[weight_key].shape[0], self.count))
+        rng_key = prefix + "init_rng_state"
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing, *rest)
+        if rng_key not in state_dict and rng_key in missing:  # saved before it was kept
+            missing.remove(rng_key)
 
     def forward(self, x: Tensor, index: Tensor) -> Tensor:
         bias = self.bias.index_select(0, index)
@@ -105,7 +204,9 @@ class StackedMLP(nn.Module):
     ``sizes`` are the layer widths, input first. ``multi_hot_input`` makes the first layer read
     multi-hot positions (see :class:`StackedLinear`). ``activate_output`` applies ReLU after the
     last layer too (for a trunk feeding heads). ``forward_blocks(x, index)`` runs MLP
-    ``index[u]`` on every row of block ``u``, as :meth:`StackedLinear.forward_blocks`.
+    ``index[u]`` on every row of block ``u``, as :meth:`StackedLinear.forward_blocks`. ``held``,
+    ``draw_offset``, :meth:`hold` and :meth:`fit_optimizer_state`: the layers stored on demand,
+    as :class:`StackedLinear`'s, the same for every layer.
     """
 
     def __init__(
@@ -115,6 +216,8 @@ class StackedMLP(nn.Module):
         sizes: list[int],
         activate_output: bool,
         multi_hot_input: bool = False,
+        held: int | None = None,
+        draw_offset: int = 0,
     ) -> None:
         super().__init__()
         self.layers = nn.ModuleList(
@@ -123,10 +226,49 @@ class StackedMLP(nn.Module):
                 in_features=n_in,
                 out_features=n_out,
                 multi_hot_input=multi_hot_input and position == 0,
+                held=held,
+                draw_offset=draw_offset,
             )
             for position, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:]))
         )
         self.activate_output = activate_output
+
+    @property
+    def held(self) -> int:
+        """MLPs stored now."""
+        return self.layers[0].held
+
+    def hold(self, networks: int) -> bool:
+        """Store exactly ``networks`` MLPs (:meth:`StackedLinear.hold`); whether that changed."""
+        return any([layer.hold(networks) for layer in self.layers])
+
+    def fit_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
+        """Gives every state tensor of ``optimizer`` shaped like one of these parameters' rows as
+        many rows as the parameter (:meth:`StackedLinear.fit_rows`), after :meth:`hold` or a
+        load."""
+        for layer, state, name, value in self._row_states(optimizer):
+            state[name] = layer.fit_rows(value)
+
+    def optimizer_rows(self, optimizer: torch.optim.Optimizer) -> int:
+        """The most rows of ``optimizer``'s state of these parameters, in this layout (0: none)."""
+        return max(
+            (layer.in_layout(value).shape[0] for layer, *_, value in self._row_states(optimizer)),
+            default=0,
+        )
+
+    def _row_states(self, optimizer: torch.optim.Optimizer):
+        """``(layer, state, name, value)`` of every state tensor of ``optimizer`` that has a
+        row per layer of one of these parameters (an Adam moment; not its step count)."""
+        for layer in self.layers:
+            for parameter in (layer.weight, layer.bias):
+                state = optimizer.state.get(parameter, {})
+                for name, value in list(state.items()):
+                    if (
+                        isinstance(value, Tensor)
+                        and value.ndim == parameter.ndim
+                        and value.shape[1:] == parameter.shape[1:]
+                    ):
+                        yield layer, state, name, value
 
     @property
     def parameters_per_network(self) -> int:

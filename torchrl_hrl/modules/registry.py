@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import enum
 import os
+from collections.abc import Callable
 
 import torch
 from torch import Tensor, nn
@@ -145,6 +146,18 @@ class OptionRegistry(nn.Module):
         # whether any option is dormant (a Python flag, recounted on load): while none is, the
         # only cost make_dormant adds to registration is reading it
         self._has_dormant = False
+        self._listeners: list[Callable[[int], object]] = []
+
+    def on_register(self, listener: Callable[[int], object]) -> None:
+        """Calls ``listener(num_options)`` after every registration of new options and every
+        load, so that what is stored per option (the workers' layers,
+        :meth:`~torchrl_hrl.modules.OptionNetwork.hold_options`) follows the registry whoever
+        registers."""
+        self._listeners.append(listener)
+
+    def _notify(self) -> None:
+        for listener in self._listeners:
+            listener(self.num_options)
 
     @property
     def num_options(self) -> int:
@@ -202,6 +215,8 @@ class OptionRegistry(nn.Module):
         super()._load_from_state_dict(*args, **kwargs)
         # a stateless (meta) copy never registers, so it needs no count
         self._has_dormant = not self.count.is_meta and bool(self.dormant.any())
+        if not self.count.is_meta:
+            self._notify()
 
     def register_navigation(self, start: Tensor, target: Tensor) -> Tensor:
         """Registers navigation options ``start -> target``; returns their ids."""
@@ -301,4 +316,5 @@ class OptionRegistry(nn.Module):
             self.task_stage[new_ids] = new_stage
             self.available[new_stage, new_start, new_ids] = True
         self.count += keys.numel()
+        self._notify()
         return table[start, second]

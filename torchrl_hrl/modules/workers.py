@@ -38,6 +38,11 @@ ARCHITECTURES = ("separate", "multihead")
 TRUNK_SHARINGS = ("region", "global")
 TABLE_EVALUATIONS = ("auto", "registered", "distinct", "rows")
 ENCODERS = ("one_hot", "mlp")
+OPTION_STORAGES = ("auto", "on_demand", "full")
+# Options' layers are added this many at a time: each growth copies the stacks and the
+# optimiser's moments, so a run grows a handful of times (a 32x32 grid's ~110 trained options:
+# 4), and at most this many stored layers wait unused.
+OPTION_BLOCK = 32
 
 
 @dataclass
@@ -69,6 +74,14 @@ class WorkerConfig:
             compression's ``local_cell``.
         input_keys (list[str]): the observation keys the ``mlp`` encoder reads, e.g.
             ``["position", "stage"]``; empty with ``one_hot``.
+        option_storage (str): which options' layers are stored. ``"on_demand"`` holds the
+            registered options' (in blocks of ``OPTION_BLOCK``) and adds more as options are
+            discovered (:meth:`OptionWorkers.hold_options`), so an update's cost follows the
+            options found, not the registry's capacity; ``"full"`` stores all ``capacity`` from
+            the start, for code that needs fixed shapes (the multi-process collectors' shared
+            memory weights). ``"auto"``: ``"on_demand"`` here, ``"full"`` with a multi-process
+            collector in the recipes. Either way an option's layers start from the same values
+            and a run's numbers are the same. Exploration options have no layers.
     """
 
     architecture: str = "separate"
@@ -80,6 +93,7 @@ class WorkerConfig:
     table_evaluation: str = "auto"
     encoder: str = "one_hot"
     input_keys: list[str] = field(default_factory=list)
+    option_storage: str = "auto"
 
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
@@ -100,6 +114,11 @@ class WorkerConfig:
                 raise ValueError(f"worker.{name} must be >= 1, got {getattr(self, name)}.")
         if self.encoder not in ENCODERS:
             raise ValueError(f"worker.encoder must be one of {ENCODERS}, got {self.encoder!r}.")
+        if self.option_storage not in OPTION_STORAGES:
+            raise ValueError(
+                f"worker.option_storage must be one of {OPTION_STORAGES}, "
+                f"got {self.option_storage!r}."
+            )
         if self.encoder == "one_hot" and self.input_keys:
             raise ValueError(
                 "worker.input_keys must be empty with worker.encoder='one_hot' (it reads "
@@ -134,6 +153,11 @@ class OptionNetwork(nn.Module):
 
     ``num_cells`` sizes the one-hot input and ``in_features`` (the width of the concatenated
     ``input_keys``) the dense one; each is read by its encoder only.
+
+    The per-option stacks (the heads, and the trunks of ``separate``) hold layer ``id -
+    num_regions`` of option ``id``: exploration options (the first ``num_regions`` ids) have
+    none. With ``config.option_storage`` on demand they hold the registered options' layers;
+    :meth:`hold_options` adds more.
     """
 
     def __init__(
@@ -159,22 +183,27 @@ class OptionNetwork(nn.Module):
                 "worker.encoder='mlp'."
             )
         self.in_features = in_features
-        trunk_count = {
-            "separate": registry.capacity,
-            "region": registry.num_regions,
-            "global": 1,
-        }[self._trunk_index_source]
+        # one layer per trained option id (at least one, which exploration rows read and mask)
+        self.option_layers = max(registry.capacity - registry.num_regions, 1)
+        self.first_option = registry.capacity - self.option_layers
+        per_option = {
+            "count": self.option_layers,
+            "held": self._layers_for(registry.num_options),
+            "draw_offset": self.first_option,
+        }
+        trunk_count = {"region": {"count": registry.num_regions}, "global": {"count": 1}}
         self.trunk = StackedMLP(
-            count=trunk_count,
+            **trunk_count.get(self._trunk_index_source, per_option),
             sizes=[in_features] + [config.hidden] * config.trunk_layers,
             activate_output=True,
             multi_hot_input=one_hot,
         )
         self.head = StackedMLP(
-            count=registry.capacity,
+            **per_option,
             sizes=[config.hidden] * config.head_layers + [out_features],
             activate_output=False,
         )
+        registry.on_register(self.hold_options)
 
     def _one_hot_inputs(self, num_cells: int) -> int:
         """Sets up the table of the one-hot input values; returns the input's width."""
@@ -195,10 +224,48 @@ class OptionNetwork(nn.Module):
     def _trunk_index_source(self) -> str:
         return "separate" if self.config.architecture == "separate" else self.config.trunk_sharing
 
+    def _layers_for(self, num_options: int) -> int:
+        """Layers each per-option stack stores for ``num_options`` registered options."""
+        if self.config.option_storage == "full":
+            return self.option_layers
+        trained = max(num_options - self.first_option, 1)
+        return min(self.option_layers, math.ceil(trained / OPTION_BLOCK) * OPTION_BLOCK)
+
+    def hold_options(self, num_options: int) -> bool:
+        """Stores the layers of ``num_options`` registered options (never fewer than now);
+        whether any were added. The registry calls it on every registration and load; an
+        optimiser over these parameters then needs :meth:`fit_optimizer_state`."""
+        return self._hold(max(self._layers_for(num_options), self.head.held))
+
+    def _hold(self, layers: int) -> bool:
+        return any([stack.hold(layers) for stack in self._per_option_stacks])
+
+    @property
+    def _per_option_stacks(self) -> tuple[StackedMLP, ...]:
+        separate = self._trunk_index_source == "separate"
+        return (self.head, self.trunk) if separate else (self.head,)
+
+    def fit_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
+        """``optimizer``'s state of these parameters fitted to the layers held: zeros for layers
+        it has none of (the state of a layer never trained); layers are added first for state
+        rows past them (a loaded optimiser over fresh networks), as a stack allocated whole
+        would have had them."""
+        stacks = self._per_option_stacks
+        rows = max(stack.optimizer_rows(optimizer) for stack in stacks)
+        self._hold(max(rows, self.head.held))
+        for stack in (self.trunk, self.head):
+            stack.fit_optimizer_state(optimizer)
+
+    def _layer(self, option: Tensor | slice) -> Tensor | slice:
+        """The per-option stacks' layer of each option id (exploration ids: layer 0, masked)."""
+        if isinstance(option, slice):
+            return slice(option.start - self.first_option, option.stop - self.first_option)
+        return (option - self.first_option).clamp_min(0)
+
     def _trunk_index(self, option: Tensor) -> Tensor:
         source = self._trunk_index_source
         if source == "separate":
-            return option
+            return self._layer(option)
         if source == "region":
             return self.registry.start_region[option]
         return torch.zeros_like(option)
@@ -220,9 +287,9 @@ class OptionNetwork(nn.Module):
         # count, a device-to-host copy.
         if mode == "auto" and rows < 2 * num_inputs:
             return None
-        # ids below num_regions are the exploration options, whose outputs are zeros: the
+        # ids below first_option are the exploration options, whose outputs are zeros: the
         # registered table starts after them and their rows get a negative place
-        first, registered = self.registry.num_regions, self.registry.num_options
+        first, registered = self.first_option, self.registry.num_options
         trained = registered - first
         if trained > 0 and (
             mode == "registered" or (mode == "auto" and trained * num_inputs <= rows)
@@ -238,7 +305,7 @@ class OptionNetwork(nn.Module):
         every trunk is evaluated once (per option, per region or the one) and repeated."""
         source = self._trunk_index_source
         if source == "separate":
-            return self.trunk.forward_blocks(self.input_positions, options)
+            return self.trunk.forward_blocks(self.input_positions, self._layer(options))
         trunks = self.trunk.forward_blocks(self.input_positions, slice(None))
         starts = self.registry.start_region[options]
         if source == "region":
@@ -255,7 +322,7 @@ class OptionNetwork(nn.Module):
     def _rows(self, x: Tensor, option: Tensor) -> Tensor:
         """Row ``n`` of ``x`` (one-hot positions or dense features) through the trunk and head
         of option ``option[n]``; exploration rows are zeros."""
-        out = self.head(self.trunk(x, self._trunk_index(option)), option)
+        out = self.head(self.trunk(x, self._trunk_index(option)), self._layer(option))
         return out.masked_fill(self._is_exploration(option).unsqueeze(-1), 0.0)
 
     def _forward_dense(self, option: Tensor, features: list[Tensor]) -> Tensor:
@@ -290,7 +357,7 @@ class OptionNetwork(nn.Module):
             out = self._rows(hot, option)
         else:
             options, inverse = table
-            values = self.head.forward_blocks(self._table_hidden(options), options)
+            values = self.head.forward_blocks(self._table_hidden(options), self._layer(options))
             values = values.masked_fill(self._is_exploration(options).view(-1, 1, 1), 0.0)
             value_index = (
                 local_cell * self.num_stages + stage.reshape(-1)
@@ -303,7 +370,7 @@ class OptionNetwork(nn.Module):
         return out.reshape(*batch_shape, out.shape[-1])
 
     def parameter_count(self, *, active_only: bool = True) -> int:
-        """Parameters serving the trained options (active, not exploration), or all of them.
+        """Parameters serving the trained options (active, not exploration), or all those stored.
 
         Trunks count once per option (``separate``), once per start region of those options
         (``multihead``, ``"region"``) or once (``"global"``).
@@ -445,6 +512,31 @@ class OptionWorkers(SetKeysMixin, nn.Module):
     @property
     def value_network(self) -> OptionNetwork:
         return self.value.module
+
+    def hold_options(self, num_options: int) -> bool:
+        """Stores the layers of ``num_options`` registered options in both networks
+        (:meth:`OptionNetwork.hold_options`, which the registry calls on every registration and
+        load); whether any were added."""
+        grown = [network.hold_options(num_options) for network in self._networks]
+        return any(grown)
+
+    @property
+    def layers_held(self) -> int:
+        """Layers each per-option stack stores now: it changes when options are registered past
+        them, and an optimiser's state must then be fitted (:meth:`fit_optimizer_state`;
+        :class:`~torchrl_hrl.trainers.HRLUpdater` does it after every discovery). A module
+        holding a copy of the parameters (a target network) must be rebuilt after a growth."""
+        return self.policy_network.head.held
+
+    def fit_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
+        """``optimizer``'s state fitted to the layers both networks hold (after
+        :meth:`hold_options` added some, or after a load)."""
+        for network in self._networks:
+            network.fit_optimizer_state(optimizer)
+
+    @property
+    def _networks(self) -> tuple[OptionNetwork, OptionNetwork]:
+        return self.policy_network, self.value_network
 
     def parameter_count(self, *, active_only: bool = True) -> dict[str, int]:
         """Parameters of the policy and value networks (:meth:`OptionNetwork.parameter_count`)."""

@@ -629,6 +629,13 @@ class TrainConfig:
                 f"must divide env.num_envs={self.env.num_envs} (each worker steps as many grids)",
                 self.collector.workers,
             )
+            _check(
+                self.worker.option_storage != "on_demand",
+                "worker.option_storage",
+                f"must be 'auto' or 'full' with collector.kind={self.collector.kind} (the "
+                "workers' processes map the weights' shared memory, whose size is fixed)",
+                self.worker.option_storage,
+            )
         _check(
             self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0", self.checkpoint_every
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -374,9 +374,13 @@ def make_agent(config: TrainConfig) -> Agent:
         reference_update=manager_cfg.reference_update,
         credit_exploration=manager_cfg.credit_exploration,
     )
+    # multi-process collectors share the weights' memory, whose shapes must never change
+    storage = config.worker.option_storage
+    if storage == "auto":
+        storage = "on_demand" if config.collector.kind == "single" else "full"
     workers = OptionWorkers(
         registry,
-        config.worker,
+        replace(config.worker, option_storage=storage),
         num_cells=compression.cells_per_region,
         num_actions=task.num_actions,
         in_features=worker_in_features(config),

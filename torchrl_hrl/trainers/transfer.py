@@ -146,6 +146,9 @@ def carry_over(
         _load_but_registry(agent.workers, state["workers"], agent.registry)
     if switches.keep_optimizer:
         updater.optimizer.load_state_dict(state["optimizer"])
+    # the kept parts' option layers and optimiser rows, matched to each other and the registry
+    agent.workers.hold_options(agent.registry.num_options)
+    agent.workers.fit_optimizer_state(updater.optimizer)
     if switches.keep_buffer:
         updater.buffer.load_state_dict(state["buffer"])
     if switches.keep_manager:

@@ -99,6 +99,9 @@ class HRLUpdater:
         agent.manager.load_state_dict(state["manager"])
         agent.workers.load_state_dict(state["workers"])
         self.optimizer.load_state_dict(state["optimizer"])
+        # the workers hold the saved layers now; those this run's storage needs are added
+        agent.workers.hold_options(agent.registry.num_options)
+        agent.workers.fit_optimizer_state(self.optimizer)
         self.buffer.load_state_dict(state["buffer"])
         self.relabeler.load_state_dict(state["relabeler"])
         self.episode_offset = state.get("episode_offset", 0)  # absent before transfer runs
@@ -112,8 +115,13 @@ class HRLUpdater:
         self.buffer.sampler.beta = beta
 
     def discover(self, batch: TensorDictBase) -> None:
-        """Registers the options a collected batch (or part of one) reveals."""
-        self.agent.discovery(batch)
+        """Registers the options a collected batch (or part of one) reveals, and stores their
+        workers' layers before anything acts on them."""
+        workers = self.agent.workers
+        held = workers.layers_held
+        self.agent.discovery(batch)  # the registry makes the workers hold the new options
+        if workers.layers_held != held:
+            workers.fit_optimizer_state(self.optimizer)
 
     def reset_running(self) -> None:
         """Drop what belongs to the running episodes (a resumed run that starts fresh ones):
