@@ -13,17 +13,21 @@ learning to the end of the last batch's (collection and learning both count, the
 checkpoint does not). Sizes run one after the other, the two architectures (and the
 ``--option-storage`` values, ``worker.option_storage``) interleaved, on one torch thread.
 
-Prints a Markdown table (wall s, env steps and us per env step of the timed batches and its
-ratio to the first size's; the same in this process's CPU time, which on a machine shared with
-other jobs leaves out the waits for a core; the options at the timed batches' start and end;
-the layers each per-option stack holds at the end and the registry's capacity) and, last,
+``--rounds`` repeats the whole set, interleaved, since one run's figure moves by 10-15% on a
+shared machine. Prints a Markdown table of every run (wall s, env steps and us per env step of
+the timed batches; the same in this process's CPU time, which on a machine shared with other
+jobs leaves out the waits for a core; the options at the timed batches' start and end; the
+layers each per-option stack holds at the end and the registry's capacity; the workers'
+parameters and Adam moments in MB), a table of the medians over rounds and their ratio to the
+first size's, and, last,
 ``cpu_us_per_step_ratio_32_vs_8 ...`` and ``us_per_step_ratio_32_vs_8 separate=<x>
-multihead=<y>`` (wall), of the first ``--option-storage``.
+multihead=<y>`` (wall, ratios of medians), of the first ``--option-storage``.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 
@@ -79,6 +83,11 @@ def timed_run(size: int, architecture: str, storage: str, args: argparse.Namespa
         run_s = time.perf_counter() - start
         capacity = clock.agent.registry.capacity
         layers = clock.agent.workers.layers_held
+        worker_bytes = sum(
+            tensor.numel() * tensor.element_size()
+            for parameter in clock.agent.workers.parameters()
+            for tensor in (parameter, *clock.optimizer.state[parameter].values())
+        )
     # the window: from the end of the last warm-up batch to the end of the last batch
     last_warmup = args.warmup_batches - 1
     wall = clock.ends[-1] - clock.ends[last_warmup]
@@ -91,6 +100,7 @@ def timed_run(size: int, architecture: str, storage: str, args: argparse.Namespa
         "cpu_us_per_step": 1e6 * cpu / steps,
         "options": f"{clock.options[args.warmup_batches - 1]}-{clock.options[-1]}",
         "layers": layers,
+        "worker_mb": worker_bytes / 2**20,
         "capacity": capacity,
         "run_s": run_s,
     }
@@ -111,52 +121,76 @@ def main() -> None:
         choices=["on_demand", "full"],
         help="worker.option_storage values to run; the first gives the last lines",
     )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="times the whole set of runs is repeated; figures are medians over rounds",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(describe_machine())
     print(
         f"{args.num_envs} grids, {args.warmup_batches} warm-up + {args.timed_batches} timed "
-        "batches per run, seed 0\n"
+        f"batches per run, seed 0, {args.rounds} round(s)\n"
     )
     print(
-        "| grid | architecture | option storage | wall s | env steps | us per env step "
-        "| ratio to first size | CPU us per env step | CPU ratio | options | layers held "
-        "| capacity | run s |"
+        "| round | grid | architecture | option storage | wall s | env steps | us per env step "
+        "| CPU us per env step | options | layers held | capacity | worker MB | run s |"
     )
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    results: dict[tuple[int, str, str], dict] = {}
-    for size in args.sizes:
-        for architecture in ARCHITECTURES:
-            for storage in args.option_storage:
-                run = size, architecture, storage
-                result = results[run] = timed_run(*run, args)
-                first = results[args.sizes[0], architecture, storage]
-                print(
-                    f"| {size}x{size} | {architecture} | {storage} | {result['wall_s']:.1f} | "
-                    f"{result['env_steps']:,} | {result['us_per_step']:.0f} | "
-                    f"{result['us_per_step'] / first['us_per_step']:.2f} | "
-                    f"{result['cpu_us_per_step']:.0f} | "
-                    f"{result['cpu_us_per_step'] / first['cpu_us_per_step']:.2f} | "
-                    f"{result['options']} | {result['layers']} | {result['capacity']} | "
-                    f"{result['run_s']:.1f} |",
-                    flush=True,
-                )
-    print(f"\nload average {load_average()} at the end")
-    if 8 in args.sizes and 32 in args.sizes:
-
-        def ratio(architecture: str, storage: str, figure: str) -> float:
-            return (
-                results[32, architecture, storage][figure]
-                / results[8, architecture, storage][figure]
+    print("|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    runs = [
+        (size, architecture, storage)
+        for size in args.sizes
+        for architecture in ARCHITECTURES
+        for storage in args.option_storage
+    ]
+    results: dict[tuple[int, str, str], list[dict]] = {run: [] for run in runs}
+    for round_ in range(1, args.rounds + 1):
+        for run in runs:
+            result = timed_run(*run, args)
+            results[run].append(result)
+            size, architecture, storage = run
+            print(
+                f"| {round_} | {size}x{size} | {architecture} | {storage} | "
+                f"{result['wall_s']:.1f} | {result['env_steps']:,} | "
+                f"{result['us_per_step']:.0f} | {result['cpu_us_per_step']:.0f} | "
+                f"{result['options']} | {result['layers']} | {result['capacity']} | "
+                f"{result['worker_mb']:.1f} | {result['run_s']:.1f} |",
+                flush=True,
             )
+    print(f"\nload average {load_average()} at the end\n")
 
+    def median(run: tuple[int, str, str], figure: str) -> float:
+        return statistics.median(result[figure] for result in results[run])
+
+    print(
+        "| grid | architecture | option storage | median us per env step | ratio to first size "
+        "| median CPU us per env step | CPU ratio |"
+    )
+    print("|---|---|---|---:|---:|---:|---:|")
+    for size, architecture, storage in runs:
+        first = args.sizes[0], architecture, storage
+        wall, cpu = (
+            median((size, architecture, storage), "us_per_step"),
+            median((size, architecture, storage), "cpu_us_per_step"),
+        )
+        print(
+            f"| {size}x{size} | {architecture} | {storage} | {wall:.0f} | "
+            f"{wall / median(first, 'us_per_step'):.2f} | {cpu:.0f} | "
+            f"{cpu / median(first, 'cpu_us_per_step'):.2f} |"
+        )
+    if 8 in args.sizes and 32 in args.sizes:
+        print()
         for storage in reversed(args.option_storage):  # the first storage's lines last
             label = "" if storage == args.option_storage[0] else f" ({storage})"
             for figure, name in (("cpu_us_per_step", "cpu_"), ("us_per_step", "")):
-                ratios = " ".join(
-                    f"{arch}={ratio(arch, storage, figure):.2f}" for arch in ARCHITECTURES
-                )
-                print(f"{name}us_per_step_ratio_32_vs_8{label} {ratios}")
+                ratios = {
+                    arch: median((32, arch, storage), figure) / median((8, arch, storage), figure)
+                    for arch in ARCHITECTURES
+                }
+                figures = " ".join(f"{arch}={ratio:.2f}" for arch, ratio in ratios.items())
+                print(f"{name}us_per_step_ratio_32_vs_8{label} {figures}")
 
 
 if __name__ == "__main__":

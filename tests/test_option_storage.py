@@ -213,3 +213,22 @@ def test_a_resumed_run_grows_as_the_uninterrupted_one(tmp_path: Path, monkeypatc
     resumed.train()
     assert head.held > held_at_resume  # grown after the resume
     assert episode_rows(tmp_path / "killed") == episode_rows(tmp_path / "whole")
+
+
+def test_options_registered_between_updates_get_their_optimiser_rows(tmp_path, monkeypatch):
+    """The relabeller registers options after discovery, between two optimiser steps: the next
+    step fits Adam's moments to the layers the registry made the workers add."""
+    monkeypatch.setattr(workers_module, "OPTION_BLOCK", 2)
+    trainer = HRLTrainer.from_config(tiny_config("on_demand", episodes=4), tmp_path)
+    trainer.train()
+    updater = trainer.updater
+    registry, workers = updater.agent.registry, updater.agent.workers
+    held = workers.layers_held
+    unregistered = (registry.navigation_ids < 0) & ~torch.eye(registry.num_regions, dtype=bool)
+    start, target = unregistered.nonzero().T
+    registry.register_navigation(start[:3], target[:3])
+    assert workers.layers_held > held
+    updater.sil_update()
+    for parameter in workers.parameters():
+        for name in ("exp_avg", "exp_avg_sq"):
+            assert updater.optimizer.state[parameter][name].shape == parameter.shape

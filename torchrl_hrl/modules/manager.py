@@ -232,8 +232,12 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             next_stage = stage
             duration = torch.ones_like(duration)
             terminal = torch.zeros_like(terminal)
-        next_available = self.registry.available[next_stage, next_region]
-        next_q = self.q_table[next_stage, next_region].masked_fill(~next_available, float("-inf"))
+        # ids are handed out consecutively: the columns past the registered ones are never
+        # available, and the maximum is over the options in use
+        num_options = self.registry.num_options
+        next_available = self.registry.available[next_stage, next_region, :num_options]
+        next_q = self.q_table[next_stage, next_region, :num_options]
+        next_q = next_q.masked_fill(~next_available, float("-inf"))
         next_value = next_q.amax(-1).masked_fill(~next_available.any(-1), 0.0)
         target = option_return + self.gamma**duration * next_value * (~terminal)
         q_flat = self.q_table.view(-1)

@@ -70,6 +70,7 @@ def estimate_memory(config: TrainConfig, compression: StateCompression) -> Memor
     return MemoryEstimate(
         q_table=4 * stages * num_regions * capacity,
         option_tables=stages * num_regions * capacity + 8 * num_regions * num_regions,
+        # every option's layers: the most a run holds (it stores the registered options' only)
         workers=4 * per_option * capacity,
     )
 

@@ -147,8 +147,7 @@ def carry_over(
     if switches.keep_optimizer:
         updater.optimizer.load_state_dict(state["optimizer"])
     # the kept parts' option layers and optimiser rows, matched to each other and the registry
-    agent.workers.hold_options(agent.registry.num_options)
-    agent.workers.fit_optimizer_state(updater.optimizer)
+    updater.fit_option_storage(loaded=True)
     if switches.keep_buffer:
         updater.buffer.load_state_dict(state["buffer"])
     if switches.keep_manager:

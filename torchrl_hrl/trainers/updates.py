@@ -79,6 +79,8 @@ class HRLUpdater:
         # episodes finished before this run's first: the manager's epsilon continues from
         # there (a transfer run that keeps the manager; torchrl_hrl.trainers.transfer)
         self.episode_offset = 0
+        # the workers' layers the optimiser's state was last fitted to
+        self._fitted_layers = agent.workers.layers_held
 
     def state_dict(self) -> dict:
         """The learner's state, component by component."""
@@ -99,9 +101,7 @@ class HRLUpdater:
         agent.manager.load_state_dict(state["manager"])
         agent.workers.load_state_dict(state["workers"])
         self.optimizer.load_state_dict(state["optimizer"])
-        # the workers hold the saved layers now; those this run's storage needs are added
-        agent.workers.hold_options(agent.registry.num_options)
-        agent.workers.fit_optimizer_state(self.optimizer)
+        self.fit_option_storage(loaded=True)
         self.buffer.load_state_dict(state["buffer"])
         self.relabeler.load_state_dict(state["relabeler"])
         self.episode_offset = state.get("episode_offset", 0)  # absent before transfer runs
@@ -115,13 +115,21 @@ class HRLUpdater:
         self.buffer.sampler.beta = beta
 
     def discover(self, batch: TensorDictBase) -> None:
-        """Registers the options a collected batch (or part of one) reveals, and stores their
-        workers' layers before anything acts on them."""
+        """Registers the options a collected batch (or part of one) reveals; the registry makes
+        the workers hold their layers before anything acts on them."""
+        self.agent.discovery(batch)
+
+    def fit_option_storage(self, *, loaded: bool = False) -> None:
+        """The workers hold the registered options' layers and the optimiser's state has as
+        many rows (:meth:`~torchrl_hrl.modules.OptionWorkers.fit_optimizer_state`). Options are
+        registered by discovery and by relabelling, and the registry makes the workers grow;
+        this runs before every optimiser step and costs nothing unless they grew. ``loaded``:
+        the workers or the optimiser were just loaded, fit whatever their shapes."""
         workers = self.agent.workers
-        held = workers.layers_held
-        self.agent.discovery(batch)  # the registry makes the workers hold the new options
-        if workers.layers_held != held:
+        workers.hold_options(self.agent.registry.num_options)
+        if loaded or workers.layers_held != self._fitted_layers:
             workers.fit_optimizer_state(self.optimizer)
+            self._fitted_layers = workers.layers_held
 
     def reset_running(self) -> None:
         """Drop what belongs to the running episodes (a resumed run that starts fresh ones):
@@ -170,6 +178,7 @@ class HRLUpdater:
         }
 
     def _step_optimizer(self, loss: torch.Tensor, update: str) -> None:
+        self.fit_option_storage()
         step_optimizer(self.optimizer, loss, update, max_grad_norm=self.max_grad_norm)
 
     def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
