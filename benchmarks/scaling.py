@@ -11,7 +11,8 @@ batch holds the same env steps everywhere and only the grid and its options diff
 has decayed), then ``--timed-batches`` more, timed from the end of the last warm-up batch's
 learning to the end of the last batch's (collection and learning both count, the final
 checkpoint does not). Sizes run one after the other, the two architectures (and the
-``--option-storage`` values, ``worker.option_storage``) interleaved, on one torch thread.
+``--option-storage`` values, ``worker.option_storage``) interleaved, each run in a fresh process
+on one torch thread.
 
 ``--rounds`` repeats the whole set, interleaved, since one run's figure moves by 10-15% on a
 shared machine. Prints a Markdown table of every run (wall s, env steps and us per env step of
@@ -30,6 +31,8 @@ import argparse
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 
 import torch
 from machine_info import describe_machine, load_average
@@ -63,6 +66,7 @@ class BatchClock:
 
 def timed_run(size: int, architecture: str, storage: str, args: argparse.Namespace) -> dict:
     """One run of ``warmup + timed`` batches; the timed batches' figures."""
+    torch.set_num_threads(1)
     frames = args.num_envs * CollectorConfig().steps_per_batch  # env steps of one batch
     config = TrainConfig(
         env=EnvConfig(size=size, num_envs=args.num_envs),
@@ -146,9 +150,12 @@ def main() -> None:
         for storage in args.option_storage
     ]
     results: dict[tuple[int, str, str], list[dict]] = {run: [] for run in runs}
+    # every run in a fresh process, one at a time: in one process a run's cost depended on the
+    # runs before it (what the allocator and the caches kept), by up to 15%
+    processes = ProcessPoolExecutor(1, mp_context=get_context("spawn"), max_tasks_per_child=1)
     for round_ in range(1, args.rounds + 1):
         for run in runs:
-            result = timed_run(*run, args)
+            result = processes.submit(timed_run, *run, args).result()
             results[run].append(result)
             size, architecture, storage = run
             print(
@@ -159,6 +166,7 @@ def main() -> None:
                 f"{result['worker_mb']:.1f} | {result['run_s']:.1f} |",
                 flush=True,
             )
+    processes.shutdown()
     print(f"\nload average {load_average()} at the end\n")
 
     def median(run: tuple[int, str, str], figure: str) -> float:

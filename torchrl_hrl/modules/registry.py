@@ -152,7 +152,7 @@ class OptionRegistry(nn.Module):
         """Calls ``listener(num_options)`` after every registration of new options and every
         load, so that what is stored per option (the workers' layers,
         :meth:`~torchrl_hrl.modules.OptionNetwork.hold_options`) follows the registry whoever
-        registers."""
+        registers. The registry keeps ``listener`` (and what it is bound to) alive."""
         self._listeners.append(listener)
 
     def _notify(self) -> None:

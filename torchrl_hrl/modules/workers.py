@@ -40,8 +40,9 @@ TABLE_EVALUATIONS = ("auto", "registered", "distinct", "rows")
 ENCODERS = ("one_hot", "mlp")
 OPTION_STORAGES = ("auto", "on_demand", "full")
 # Options' layers are added this many at a time: each growth copies the stacks and the
-# optimiser's moments, so a run grows a handful of times (a 32x32 grid's ~110 trained options:
-# 4), and at most this many stored layers wait unused.
+# optimiser's moments, so a run grows a handful of times (a 32x32 grid's ~110 trained options
+# fill 4 blocks), and fewer than this many stored layers wait unused. A block of 32 layers also
+# ends on a whole CPU vector, where fused Adam rounds as it does over the whole allocation.
 OPTION_BLOCK = 32
 
 

@@ -126,7 +126,8 @@ class HRLUpdater:
         this runs before every optimiser step and costs nothing unless they grew. ``loaded``:
         the workers or the optimiser were just loaded, fit whatever their shapes."""
         workers = self.agent.workers
-        workers.hold_options(self.agent.registry.num_options)
+        if loaded:  # e.g. a whole-capacity run's storage loading a state saved on demand
+            workers.hold_options(self.agent.registry.num_options)
         if loaded or workers.layers_held != self._fitted_layers:
             workers.fit_optimizer_state(self.optimizer)
             self._fitted_layers = workers.layers_held
