@@ -6,23 +6,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import tiny_runs
 import torch
 
 from torchrl_hrl import keys
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig, load_checkpoint
+from torchrl_hrl.trainers import HRLTrainer, TrainConfig, load_checkpoint
 from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 
 
 def tiny_config(**overrides) -> TrainConfig:
-    settings = {
-        "episodes": 12,
-        "checkpoint_every": 2,
-        "env": EnvConfig(size=8, num_envs=4),
-        "replay": ReplayConfig(batch_size=64),
-    }
-    config = TrainConfig(**(settings | overrides))
-    config.logger.progress = False
-    return config
+    return tiny_runs.tiny_config(**({"episodes": 12, "checkpoint_every": 2} | overrides))
 
 
 def poison_worker_reward(trainer: HRLTrainer, *, from_batch: int) -> None:

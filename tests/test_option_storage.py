@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import tiny_runs
 import torch
 from registries import registry_with
 
@@ -23,7 +24,6 @@ from torchrl_hrl.trainers import (
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
-    ReplayConfig,
     TrainConfig,
 )
 
@@ -153,15 +153,8 @@ def test_multihead_region_trunks_are_all_held():
 
 # ----------------------------------------------------------------------------- whole runs
 def tiny_config(storage: str, **overrides) -> TrainConfig:
-    settings = {
-        "episodes": 16,
-        "checkpoint_every": 6,
-        "env": EnvConfig(size=8, num_envs=4),
-        "replay": ReplayConfig(batch_size=64),
-    }
-    config = TrainConfig(**(settings | overrides))
+    config = tiny_runs.tiny_config(**overrides)
     config.worker = replace(config.worker, option_storage=storage)
-    config.logger.progress = False
     return config
 
 

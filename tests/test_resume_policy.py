@@ -7,8 +7,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 import pytest
+import tiny_runs
 
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.trainers import HRLTrainer, TrainConfig
 from torchrl_hrl.trainers.resume_policy import (
     RESUME_RULES,
     ResumeRefusedError,
@@ -20,15 +21,7 @@ from torchrl_hrl.trainers.resume_policy import (
 
 
 def tiny_config(**overrides) -> TrainConfig:
-    settings = {
-        "episodes": 8,
-        "checkpoint_every": 0,
-        "env": EnvConfig(size=8, num_envs=4),
-        "replay": ReplayConfig(batch_size=64),
-    }
-    config = TrainConfig(**(settings | overrides))
-    config.logger.progress = False
-    return config
+    return tiny_runs.tiny_config(**({"episodes": 8, "checkpoint_every": 0} | overrides))
 
 
 def test_every_config_field_has_a_rule_and_every_rule_a_field():

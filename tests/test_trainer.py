@@ -8,30 +8,18 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_runs import tiny_config
 
 from torchrl_hrl.envs import KeyDoorTreasureEnv
 from torchrl_hrl.trainers import (
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
-    ReplayConfig,
     TrainConfig,
     evaluate,
 )
 from torchrl_hrl.trainers import evaluation as evaluation_module
 from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
-
-
-def tiny_config(**overrides) -> TrainConfig:
-    settings = {
-        "episodes": 16,
-        "checkpoint_every": 6,
-        "env": EnvConfig(size=8, num_envs=4),
-        "replay": ReplayConfig(batch_size=64),
-    }
-    config = TrainConfig(**(settings | overrides))
-    config.logger.progress = False
-    return config
 
 
 def episode_rows(run_dir: Path) -> list[dict]:
