@@ -164,18 +164,18 @@ def episode_rows(run_dir: Path) -> list[dict]:
 
 
 @pytest.mark.parametrize("architecture", ["separate", "multihead"])
-def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(
-    tmp_path: Path, monkeypatch, architecture
-):
-    monkeypatch.setattr(workers_module, "OPTION_BLOCK", 2)  # a growth every other option
+def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(tmp_path: Path, architecture):
+    """16x16 with the library's block of 32 layers: the stacks grow past their first block
+    during the run (fused Adam rounds a tensor's elements past its last whole CPU vector apart,
+    so smaller blocks are not the whole allocation's numbers on every CPU)."""
     runs = {}
     for storage in ("full", "on_demand"):
-        config = tiny_config(storage)
+        config = tiny_config(storage, env=EnvConfig(size=16, num_envs=8, max_steps=600))
         config.worker.architecture = architecture
         trainer = HRLTrainer.from_config(config, tmp_path / storage)
         trainer.train()
-        runs[storage] = trainer.updater.agent.workers.policy_network.head.held
-    assert runs["on_demand"] < runs["full"]  # it did not grow to the whole capacity
+        runs[storage] = trainer.updater.agent.workers.layers_held
+    assert workers_module.OPTION_BLOCK < runs["on_demand"] < runs["full"]  # grew, not to all
     assert episode_rows(tmp_path / "on_demand") == episode_rows(tmp_path / "full")
 
 
