@@ -1,9 +1,10 @@
 """Option layers stored on demand: the same numbers as a stack allocated whole.
 
 A per-option stack holds only the layers of the registered options and adds more as options are
-discovered (``WorkerConfig.option_storage``). These tests hold a grown stack, its optimiser and
-whole training runs (fresh, resumed, loaded from the layout where every capacity slot and the
-exploration options had a layer) to the values of the whole allocation, bit for bit.
+discovered (``WorkerConfig.option_storage``). These tests hold a grown stack, its optimiser, a
+stack loaded from the layout where every capacity id (exploration ones too) had a layer, and a
+whole training run to the values of the whole allocation, bit for bit; a resumed run to the
+uninterrupted one; and the optimiser's rows to options registered between two updates.
 """
 
 from __future__ import annotations
