@@ -80,9 +80,10 @@ class WorkerConfig:
             discovered (:meth:`OptionWorkers.hold_options`), so an update's cost follows the
             options found, not the registry's capacity; ``"full"`` stores every option id's
             layers from the start, for code that needs fixed shapes (the multi-process
-            collectors' shared memory weights). ``"auto"``: ``"on_demand"`` here, ``"full"`` with a multi-process
-            collector in the recipes. Either way an option's layers start from the same values
-            and a run's numbers are the same. Exploration options have no layers.
+            collectors' shared memory weights). ``"auto"``: ``"on_demand"`` here, ``"full"``
+            with a multi-process collector in the recipes. Either way an option's layers start
+            from the same values and a run's numbers are the same. Exploration options have no
+            layers.
     """
 
     architecture: str = "separate"
