@@ -37,6 +37,7 @@ from multiprocessing import get_context
 import torch
 from machine_info import describe_machine, load_average
 
+from torchrl_hrl.modules.workers import OPTION_STORAGES
 from torchrl_hrl.trainers import BudgetConfig, CollectorConfig, EnvConfig, HRLTrainer, TrainConfig
 
 ARCHITECTURES = ("separate", "multihead")
@@ -122,7 +123,7 @@ def main() -> None:
         "--option-storage",
         nargs="+",
         default=["on_demand"],
-        choices=["on_demand", "full"],
+        choices=[storage for storage in OPTION_STORAGES if storage != "auto"],
         help="worker.option_storage values to run; the first gives the last lines",
     )
     parser.add_argument(
@@ -132,6 +133,8 @@ def main() -> None:
         help="times the whole set of runs is repeated; figures are medians over rounds",
     )
     args = parser.parse_args()
+    if args.rounds < 1:
+        parser.error(f"--rounds must be >= 1, got {args.rounds}")
     torch.set_num_threads(1)
     print(describe_machine())
     print(
