@@ -1,0 +1,107 @@
+"""Golden runs: short runs of the recipes whose episodes must not move when code moves.
+
+    python tests/golden_runs.py            # run them all, compare with the recorded ones
+    python tests/golden_runs.py --record   # record them anew (only on purpose, and say so)
+
+Each run writes its ``episodes.csv`` (every ``episodes.csv`` of a transfer run); the comparison
+is of those files less their ``wall_s`` column, bit for bit, against ``tests/golden/<name>/``.
+``tests/test_golden_runs.py`` runs the same comparison in the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = Path(__file__).resolve().parent / "golden"
+QUIET = ["logger.progress=false", "checkpoint_every=0"]
+
+RUNS: dict[str, tuple[str, list[str]]] = {
+    "kdt8-separate": ("train.py", ["env=kdt8", "worker=separate", "seed=0", "episodes=60"]),
+    "kdt8-multihead": ("train.py", ["env=kdt8", "worker=multihead", "seed=2", "episodes=60"]),
+    "kdt16-separate": ("train.py", ["env=kdt16", "worker=separate", "seed=1", "episodes=40"]),
+    "kdt16-multihead": ("train.py", ["env=kdt16", "worker=multihead", "seed=0", "episodes=40"]),
+    "kdt8-multisync": (
+        "train.py",
+        ["env=kdt8", "collector.kind=multisync", "collector.workers=2", "episodes=40"],
+    ),
+    "minigrid-doorkey8": (
+        "train.py",
+        ["env=minigrid", "env.id=MiniGrid-DoorKey-8x8-v0", "env.num_envs=8", "episodes=24"],
+    ),
+    "kdt8-flat_ppo": ("train.py", ["env=kdt8", "agent=flat_ppo", "episodes=40"]),
+    "kdt8-flat_sil": ("train.py", ["env=kdt8", "agent=flat_sil", "episodes=40"]),
+    "kdt8-graph": ("train.py", ["env=kdt8", "env.compression=graph", "episodes=40"]),
+    "kdt8-transfer": (
+        "transfer.py",
+        ["env=kdt8", "tasks=2", "episodes=24", "env.num_envs=8"],
+    ),
+}
+
+
+def without_wall_time(path: Path) -> str:
+    """``episodes.csv`` less its ``wall_s`` column, as text."""
+    rows = list(csv.reader(path.read_text().splitlines()))
+    keep = [i for i, name in enumerate(rows[0]) if name != "wall_s"]
+    out = io.StringIO()
+    csv.writer(out, lineterminator="\n").writerows([[row[i] for i in keep] for row in rows])
+    return out.getvalue()
+
+
+def episodes_of(run_dir: Path) -> dict[str, str]:
+    """Every ``episodes.csv`` under ``run_dir``, by its path relative to it."""
+    return {
+        str(path.relative_to(run_dir)).replace("/", "__"): without_wall_time(path)
+        for path in sorted(run_dir.rglob("episodes.csv"))
+        if "logs" not in path.relative_to(run_dir).parts
+    }
+
+
+def run(name: str, work: Path) -> dict[str, str]:
+    recipe, overrides = RUNS[name]
+    run_dir = work / name
+    command = [sys.executable, str(ROOT / "recipes" / recipe), *overrides, *QUIET]
+    command.append(f"hydra.run.dir={run_dir}")
+    done = subprocess.run(command, capture_output=True, text=True, cwd=work, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{name} exited {done.returncode}: {done.stderr[-2000:]}")
+    return episodes_of(run_dir)
+
+
+def recorded(name: str) -> dict[str, str]:
+    return {path.name: path.read_text() for path in sorted((GOLDEN / name).glob("*.csv"))}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--record", action="store_true", help="record the runs anew")
+    parser.add_argument("names", nargs="*", default=list(RUNS), help="runs (default: all)")
+    args = parser.parse_args()
+    failed = []
+    with tempfile.TemporaryDirectory() as work:
+        for name in args.names:
+            episodes = run(name, Path(work))
+            if args.record:
+                target = GOLDEN / name
+                target.mkdir(exist_ok=True)
+                for old in target.glob("*.csv"):
+                    old.unlink()
+                for file, text in episodes.items():
+                    (target / file).write_text(text)
+                print(f"{name}: recorded {len(episodes)} file(s)")
+            elif episodes == recorded(name):
+                print(f"{name}: same episodes")
+            else:
+                failed.append(name)
+                print(f"{name}: DIFFERENT episodes")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
