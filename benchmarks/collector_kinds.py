@@ -41,7 +41,7 @@ import torch
 from machine_info import describe_machine, load_average
 from tensordict import TensorDictBase
 
-from torchrl_hrl.trainers import (
+from torchrl_hrl.experiment import (
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
@@ -55,7 +55,10 @@ LABELS = {
     "multisync": "MultiSyncCollector",
     "multiasync": "MultiAsyncCollector",
 }
-RECIPE_NUM_ENVS = {8: 16, 16: 32}  # env=kdt8 / env=kdt16 in recipes/config_store.py
+RECIPE_NUM_ENVS = {
+    8: 16,
+    16: 32,
+}  # env=kdt8 / env=kdt16 in torchrl_hrl/experiment/cli/config_store.py
 MODES = ("collect", "train")
 
 

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from machine_info import describe_machine
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
 
 BATCH_SIZES = (1, 64, 256, 1024, 4096)
 SIZES = (8, 16)

@@ -36,7 +36,7 @@ from machine_info import describe_machine, load_average
 from torch import nn
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_hrl.trainers import EnvConfig, TrainConfig, make_agent, make_collector
+from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_agent, make_collector
 
 ENV_IDS = ("MiniGrid-DoorKey-8x8-v0", "MiniGrid-DoorKey-16x16-v0")
 NUM_ENVS = 16

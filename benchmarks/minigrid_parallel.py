@@ -30,7 +30,7 @@ from env_throughput import median_rate
 from machine_info import describe_machine
 from torchrl.envs import EnvBase, GymEnv, GymWrapper, ParallelEnv, SerialEnv
 
-from torchrl_hrl.envs.minigrid_env import layout_seeds, make_minigrid_env, make_minigrid_gym
+from torchrl_hrl.envs.minigrid.env import layout_seeds, make_minigrid_env, make_minigrid_gym
 
 ENV_ID = "MiniGrid-DoorKey-8x8-v0"
 NUM_ENVS = 16
@@ -38,7 +38,7 @@ WORKERS = 2
 REPEATS = 5
 # the GymEnv row needs a registered id, in this process and in the workers that import this file
 BENCH_ID = "torchrl_hrl_bench/MiniGridState-v0"
-gym.register(BENCH_ID, entry_point="torchrl_hrl.envs.minigrid_env:make_minigrid_gym")
+gym.register(BENCH_ID, entry_point="torchrl_hrl.envs.minigrid.env:make_minigrid_gym")
 DISABLED = gym.vector.AutoresetMode.DISABLED
 
 

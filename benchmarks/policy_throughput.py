@@ -33,9 +33,8 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 from torchrl.modules import ProbabilisticActor
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.modules import WorkerConfig
-from torchrl_hrl.trainers import (
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.experiment import (
     AgentConfig,
     CollectorConfig,
     EnvConfig,
@@ -43,7 +42,8 @@ from torchrl_hrl.trainers import (
     make_agent,
     make_collector,
 )
-from torchrl_hrl.trainers.flat_factories import make_flat_agent
+from torchrl_hrl.experiment.flat_build import make_flat_agent
+from torchrl_hrl.options import WorkerConfig
 
 BATCH_SIZES = (64, 256, 1024)
 ARCHITECTURES = ("separate", "multihead")

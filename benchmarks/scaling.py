@@ -37,8 +37,8 @@ from multiprocessing import get_context
 import torch
 from machine_info import describe_machine, load_average
 
-from torchrl_hrl.modules.workers import OPTION_STORAGES
-from torchrl_hrl.trainers import BudgetConfig, CollectorConfig, EnvConfig, HRLTrainer, TrainConfig
+from torchrl_hrl.experiment import BudgetConfig, CollectorConfig, EnvConfig, HRLTrainer, TrainConfig
+from torchrl_hrl.options.workers import OPTION_STORAGES
 
 ARCHITECTURES = ("separate", "multihead")
 

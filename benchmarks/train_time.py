@@ -18,7 +18,7 @@ import tempfile
 import torch
 from machine_info import describe_machine
 
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, TrainConfig
+from torchrl_hrl.experiment import EnvConfig, HRLTrainer, TrainConfig
 
 ARCHITECTURES = ("separate", "multihead")
 

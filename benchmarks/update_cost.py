@@ -36,9 +36,9 @@ from machine_info import describe_machine, load_average
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
-from torchrl_hrl.modules import OptionKind, OptionRegistry, OptionWorkers, WorkerConfig
+from torchrl_hrl.experiment import HRLTrainer, TrainConfig
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
-from torchrl_hrl.trainers import HRLTrainer, TrainConfig
+from torchrl_hrl.options import OptionKind, OptionRegistry, OptionWorkers, WorkerConfig
 
 ARCHITECTURES = ("separate", "multihead")
 NUM_REGIONS, NUM_CELLS, NUM_ACTIONS = 4, 16, 4

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from torchrl_hrl.envs import RegionCompression
+from torchrl_hrl.compression import RegionCompression
 
 WIDTH, HEIGHT, WALL_X, GAP_Y = 9, 5, 4, 2
 MOVES = np.array([[0, -1], [1, 0], [0, 1], [-1, 0]])  # north, east, south, west

@@ -7,7 +7,7 @@ import time
 
 import torch
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 
 
 def main() -> None:

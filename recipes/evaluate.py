@@ -19,8 +19,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-sys.path.insert(0, str(Path(__file__).parent))
-from arguments import OneLineParser, positive_int  # noqa: E402
+from torchrl_hrl.experiment.cli.arguments import OneLineParser, positive_int  # noqa: E402
 
 if TYPE_CHECKING:
     import numpy as np
@@ -48,10 +47,10 @@ def record_rollout(
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from torchrl_hrl.envs import TaskEvent
-    from torchrl_hrl.envs.rendering import render_ascii, render_rgb
-    from torchrl_hrl.modules import OptionKind
-    from torchrl_hrl.trainers.evaluation import load_agent
+    from torchrl_hrl.envs.kdt import TaskEvent
+    from torchrl_hrl.envs.kdt.rendering import render_ascii, render_rgb
+    from torchrl_hrl.experiment.evaluation import load_agent
+    from torchrl_hrl.options import OptionKind
 
     config, agent, env = load_agent(run_dir, num_envs=1, checkpoint=checkpoint)
     dynamics = env.base_env.dynamics
@@ -118,8 +117,8 @@ def fitted_table(checkpoint: dict) -> np.ndarray:
     """The fitted partition of a run's config, ``[height, width]`` (-1 on walls)."""
     import numpy as np
 
-    from torchrl_hrl.trainers import TrainConfig
-    from torchrl_hrl.trainers.factories import grid_size
+    from torchrl_hrl.experiment import TrainConfig
+    from torchrl_hrl.experiment.build import grid_size
 
     config = TrainConfig.from_dict(checkpoint["config"])
     width, height = grid_size(config)
@@ -230,8 +229,8 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from torchrl_hrl.trainers import CheckpointError
-    from torchrl_hrl.trainers.evaluation import evaluate, read_checkpoint
+    from torchrl_hrl.experiment import CheckpointError
+    from torchrl_hrl.experiment.evaluation import evaluate, read_checkpoint
 
     torch.set_num_threads(1)
     try:  # read once: the evaluation and the replay use the same checkpoint

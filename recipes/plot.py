@@ -39,14 +39,15 @@ from pathlib import Path
 
 import matplotlib
 
-sys.path.insert(0, str(Path(__file__).parent))
-from arguments import OneLineParser, positive_int  # noqa: E402
+from torchrl_hrl.experiment.cli.arguments import OneLineParser, positive_int  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-# The columns of episodes.csv: torchrl_hrl.trainers.episodes.EPISODE_FIELDS, written out here so
+from torchrl_hrl.experiment.bootstrap import bootstrap_interval  # noqa: E402
+
+# The columns of episodes.csv: torchrl_hrl.experiment.episodes.EPISODE_FIELDS, written out here so
 # that plotting does not import torch (tests/test_evaluate_plot_errors.py checks they agree).
 EPISODE_COLUMNS = (
     "episode",
@@ -77,10 +78,10 @@ SUMMARY_COLUMNS = (
 ENV_STEP_TARGETS = {"solve": "env_steps_to_solve", "ratio": "env_steps_to_ratio"}
 FLAT_KINDS = ("flat_ppo", "flat_sil")  # config.agent.kind of the flat baselines
 TRAILING = 100  # the window of the env-step figures, as of summary.json's final100_* figures
-TARGET_RATIO = 1.5  # torchrl_hrl.trainers.summary.TARGET_RATIO
+TARGET_RATIO = 1.5  # torchrl_hrl.experiment.summary.TARGET_RATIO
 GRID_POINTS = 200  # env steps at which the seeds of a group are averaged
 RUN_FILES = ("summary.json", "episodes.csv")
-SWEEP_JSON = "sweep.json"  # recipes/sweep_jobs.py, SWEEP_JSON
+SWEEP_JSON = "sweep.json"  # torchrl_hrl/experiment/cli/sweep_jobs.py, SWEEP_JSON
 
 
 class Task(tuple):
@@ -286,35 +287,6 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     cumulative = np.cumsum(np.insert(values, 0, 0.0))
     counts = np.minimum(np.arange(1, len(values) + 1), window)
     return (cumulative[1:] - cumulative[np.arange(len(values)) + 1 - counts]) / counts
-
-
-def bootstrap_interval(values, statistic, *, resamples=10_000, seed=0, level=0.95):
-    """Percentile bootstrap interval ``(low, high)`` of ``statistic`` (called as
-    ``statistic(array, axis=...)``, e.g. ``np.mean``, ``np.median``) over the first axis of
-    ``values``: the seeds, each a number or a row (a curve: one interval per column).
-
-    Deterministic for a given ``seed``; the ``resamples`` are drawn at once and reduced in
-    chunks. One value has the interval ``(value, value)``.
-
-    >>> bootstrap_interval([3.0, 3.0, 3.0], np.mean)
-    (3.0, 3.0)
-    >>> bootstrap_interval([0.0, 10.0], np.mean)  # means 0, 5, 10 with odds 1/4, 1/2, 1/4
-    (0.0, 10.0)
-    """
-    values = np.asarray(values, dtype=float)
-    if len(values) == 0:
-        raise ValueError("bootstrap_interval needs at least one value")
-    if len(values) == 1:
-        low = high = statistic(values, axis=0)
-    else:
-        index = np.random.default_rng(seed).integers(0, len(values), (resamples, len(values)))
-        chunk = max(1, 2**21 // values.size)  # about 16 MiB of resampled values at a time
-        stats = np.concatenate(
-            [statistic(values[index[i : i + chunk]], axis=1) for i in range(0, resamples, chunk)]
-        )
-        tail = 50 * (1 - level)
-        low, high = np.percentile(stats, [tail, 100 - tail], axis=0)
-    return (float(low), float(high)) if np.ndim(low) == 0 else (low, high)
 
 
 def group_runs(runs: list[dict]) -> dict[tuple[Task, str], list[dict]]:

@@ -10,11 +10,11 @@ A run directory is ``runs/<env>-<worker>-seed<seed>-<digest>``, the digest being
 digits of the whole config, so runs that differ in any value never share one (sweeps too, under
 ``multirun/<time>/``). It gets episodes.csv (one row per episode), summary.json, config.yaml,
 logs/ and checkpoint.pt, and a .lock while a process writes it. A directory that holds a run is
-refused unless ``resume=<dir>`` (continue it; see torchrl_hrl/trainers/resume_policy.py for
+refused unless ``resume=<dir>`` (continue it; see torchrl_hrl/experiment/resume_policy.py for
 what may change) or ``overwrite=true`` (replace it). Ctrl-C or SIGTERM stop the run at the
 next batch with a checkpoint. Config groups: env, worker, manager, loss, replay, collector,
-logger (see recipes/config_store.py; every field is documented in
-torchrl_hrl/trainers/config.py).
+logger (see torchrl_hrl/experiment/cli/config_store.py; every field is documented in
+torchrl_hrl/experiment/config.py).
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
@@ -25,85 +25,43 @@ parallel, one per core (the joblib launcher; ``hydra/launcher=basic``: one after
 ``sweep.json`` (its wall time) into the sweep directory; a job refused or stopped by a
 non-finite update prints its line, prefixed ``job #<n> (<overrides>):``, the others run to the
 end, and the sweep exits 1 with that line again. Ctrl-C or SIGTERM of a joblib or basic sweep
-checkpoints its running jobs, starts no other, and exits 128 + N (recipes/sweep_stop.py).
+checkpoints its running jobs, starts no other, and exits 128 + N
+(torchrl_hrl/experiment/cli/sweep_stop.py).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_hrl.trainers import CheckpointError, HRLTrainer, TrainConfig
-from torchrl_hrl.trainers.preflight import check_machine
-from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
-from torchrl_hrl.trainers.run_directory import (
-    CONFIG_YAML,
+from torchrl_hrl.experiment import CheckpointError, HRLTrainer, TrainConfig
+from torchrl_hrl.experiment.cli.command_line import (
+    CONFIG_DIR,
+    check_command_line,
+    validated_config,
+)
+from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.cli.recipe import refuse, remove_if_empty, stop, write_config
+from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
+from torchrl_hrl.experiment.preflight import check_machine
+from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
+from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
     open_run_directory,
 )
-from torchrl_hrl.trainers.trainer import TrainingInterrupted
-from torchrl_hrl.trainers.updates import NonFiniteUpdateError
-
-sys.path.insert(0, str(Path(__file__).parent))
-from command_line import check_command_line, validated_config  # noqa: E402
-from config_store import register_configs  # noqa: E402
-from sweep_jobs import JobFailed, export_recipes_path, job_label  # noqa: E402
-from sweep_stop import SweepJob, job_stop_directory, record_stopped_job, run_sweep  # noqa: E402
+from torchrl_hrl.experiment.trainer import TrainingInterrupted
+from torchrl_hrl.learner import NonFiniteUpdateError
 
 register_configs()
-export_recipes_path()
 
 
-def stop(message: str, code: int) -> None:
-    """One line on stderr, then exit with ``code``. In a job of a sweep the line names the job,
-    and a refusal or a failed run (``code`` under 128) raises :class:`JobFailed` instead: the
-    sweep's other jobs run on, then the sweep exits 1 repeating the line. A job stopped by a
-    signal (``code`` 128 + N) under the joblib or basic launcher does the same and stops the
-    sweep (recipes/sweep_stop.py); under another launcher it exits with ``code``."""
-    label = job_label()
-    line = f"{label}{message}"
-    print(line, file=sys.stderr, flush=True)
-    if label and code >= 128 and job_stop_directory() is not None:
-        record_stopped_job(line, code - 128)
-        raise JobFailed(line)
-    if label and code < 128:
-        raise JobFailed(line)
-    sys.exit(code)
-
-
-def refuse(message: str) -> None:
-    stop(message, 2)
-
-
-def remove_if_empty(directory: Path) -> None:
-    """Hydra creates the run directory (and its parents) before the job starts: a refused run,
-    or one resumed elsewhere, leaves none of them behind. Stops at the working directory."""
-    top = Path.cwd().resolve()
-    directory = directory.resolve()
-    while directory != top and top in directory.parents:
-        try:
-            directory.rmdir()
-        except OSError:  # missing or holding something: not ours to remove
-            return
-        directory = directory.parent
-
-
-def write_config(run_dir: Path, config: TrainConfig) -> None:
-    """``config.yaml``: the config the run continues with, written atomically."""
-    tmp = run_dir / f".{CONFIG_YAML}.{os.getpid()}.tmp"
-    tmp.write_text(OmegaConf.to_yaml(OmegaConf.create(asdict(config))))
-    os.replace(tmp, run_dir / CONFIG_YAML)
-
-
-@hydra.main(version_base="1.3", config_path="config", config_name="train")
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
         return train_run(cfg, job)

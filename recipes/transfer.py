@@ -14,7 +14,7 @@ the world of ``seed`` (Key-Door-Treasure: the wall column, door, key and treasur
 FourRooms: walls and start, the goal moved) are trained one after the other, each from the learner
 of the one before: the option registry (its navigation and task options dormant until the new task
 sees them again), the workers' networks, their optimiser and the SIL buffer are kept; the manager's
-Q-table and epsilon start afresh (``transfer.keep_*``, torchrl_hrl/trainers/config.py,
+Q-table and epsilon start afresh (``transfer.keep_*``, torchrl_hrl/experiment/config.py,
 TransferConfig). Every task gets the whole budget (``episodes``, ``budget.env_steps``), and every
 task but the first is also trained from scratch. Every train recipe override applies to every run
 (recipes/train.py). ``task_stride=0`` trains the first task again from its own learner: what is
@@ -25,7 +25,7 @@ first task, shared by both sequences), ``task<i>/transfer/`` and ``task<i>/scrat
 i-th task of the sequence (each a run directory of the train recipe's kind: episodes.csv,
 summary.json, checkpoint.pt, logs/) and ``transfer.json``: per position, the figures of its
 transfer and scratch runs, each defined in its "figures" entry, and the env task of each
-position under "env_tasks" (torchrl_hrl/trainers/transfer.py). A directory that holds a
+position under "env_tasks" (torchrl_hrl/experiment/transfer.py). A directory that holds a
 transfer run is refused unless ``overwrite=true`` (replace it). A stopped run continues with
 ``resume=<its directory>`` and otherwise the same command line (a changed setting is refused):
 its runs with a checkpoint go on from it, the rest start as they would have.
@@ -48,25 +48,27 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from torchrl_hrl.trainers import HRLTrainer, RunDirectoryError
-from torchrl_hrl.trainers.config import TransferRunConfig
-from torchrl_hrl.trainers.preflight import check_machine
-from torchrl_hrl.trainers.trainer import TrainingInterrupted
-from torchrl_hrl.trainers.transfer import run_transfer, task_configs
-from torchrl_hrl.trainers.updates import NonFiniteUpdateError
-
-sys.path.insert(0, str(Path(__file__).parent))
-from command_line import check_command_line, validated_config  # noqa: E402
-from config_store import register_configs  # noqa: E402
-from sweep_stop import SweepJob, run_sweep  # noqa: E402
-from train import refuse, remove_if_empty, stop  # noqa: E402
+from torchrl_hrl.experiment import HRLTrainer, RunDirectoryError
+from torchrl_hrl.experiment.cli.command_line import (
+    CONFIG_DIR,
+    check_command_line,
+    validated_config,
+)
+from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.cli.recipe import refuse, remove_if_empty, stop
+from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
+from torchrl_hrl.experiment.config import TransferRunConfig
+from torchrl_hrl.experiment.preflight import check_machine
+from torchrl_hrl.experiment.trainer import TrainingInterrupted
+from torchrl_hrl.experiment.transfer import run_transfer, task_configs
+from torchrl_hrl.learner import NonFiniteUpdateError
 
 register_configs()
 
 
 def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
     """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts, and the
-    run's trainer handed to the sweep's stop (recipes/sweep_stop.py)."""
+    run's trainer handed to the sweep's stop (torchrl_hrl/experiment/cli/sweep_stop.py)."""
 
     def on_start(position: int, variant: str, trainer: HRLTrainer) -> None:
         job.watch(trainer)
@@ -76,7 +78,7 @@ def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
     return on_start
 
 
-@hydra.main(version_base="1.3", config_path="config", config_name="transfer")
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="transfer")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
         return transfer_run(cfg, job)

@@ -25,13 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
-from arguments import OneLineParser  # noqa: E402
-from plot import bootstrap_interval  # noqa: E402
+from torchrl_hrl.experiment.bootstrap import bootstrap_interval
+from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 
-TRANSFER_JSON = "transfer.json"  # torchrl_hrl.trainers.transfer.TRANSFER_JSON
+TRANSFER_JSON = "transfer.json"  # torchrl_hrl.experiment.transfer.TRANSFER_JSON
 FIGURES = ("env_steps_to_solve", "env_steps_to_reward90")
-#: The figures of transfer.json a table may show: the counts of torchrl_hrl.trainers.transfer.
+#: The figures of transfer.json a table may show: the counts of torchrl_hrl.experiment.transfer.
 CHOICES = (*FIGURES, "episodes_to_solve", "episodes_to_reward90")
 
 

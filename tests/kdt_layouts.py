@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
 
 NORTH, EAST, SOUTH, WEST, PICKUP, TOGGLE = range(6)
 

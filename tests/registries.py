@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_hrl.modules import OptionRegistry
+from torchrl_hrl.options import OptionRegistry
 
 
 def registry_with(starts, targets) -> OptionRegistry:

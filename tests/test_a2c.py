@@ -4,8 +4,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import make_worker_a2c_loss
+from torchrl_hrl.options import OptionRegistry, OptionWorkers, WorkerConfig
 
 
 def _workers(architecture):

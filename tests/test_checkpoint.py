@@ -16,10 +16,10 @@ import pytest
 import torch
 from tensordict import NonTensorData, TensorDict, TensorDictBase
 
-from torchrl_hrl.trainers import CheckpointError, LoggerConfig, load_checkpoint, save_checkpoint
-from torchrl_hrl.trainers import checkpoint as checkpoint_module
-from torchrl_hrl.trainers.checkpoint import FORMAT_VERSION, remove_stale_temp_files
-from torchrl_hrl.trainers.scalar_logger import ScalarLogger
+from torchrl_hrl.experiment import CheckpointError, LoggerConfig, load_checkpoint, save_checkpoint
+from torchrl_hrl.experiment import checkpoint as checkpoint_module
+from torchrl_hrl.experiment.checkpoint import FORMAT_VERSION, remove_stale_temp_files
+from torchrl_hrl.experiment.scalar_logger import ScalarLogger
 
 
 def with_header(payload: bytes, *, version: int = FORMAT_VERSION) -> bytes:
@@ -263,7 +263,7 @@ def test_a_format_1_checkpoint_is_named_as_such(tmp_path: Path):
 KILLED_MID_SAVE = """
 import os, signal, sys
 import torch
-from torchrl_hrl.trainers import checkpoint
+from torchrl_hrl.experiment import checkpoint
 checkpoint.os.replace = lambda *args: os.kill(os.getpid(), signal.SIGKILL)
 checkpoint.save_checkpoint({"identity": {}, "w": torch.ones(3)}, sys.argv[1])
 """

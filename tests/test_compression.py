@@ -9,7 +9,8 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression, StateCompression
+from torchrl_hrl.compression import RegionCompression, StateCompression
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 
 
 def all_cells(size: int) -> torch.Tensor:

@@ -8,16 +8,13 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, ExcludeTransform, RenameTransform, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import (
+from torchrl_hrl.compression import (
     CallableCompression,
     ConnectedRegionCompression,
-    KeyDoorTreasureEnv,
-    ProgressReward,
     RegionCompression,
-    Stage,
-    StageEvents,
-    TaskEvent,
 )
+from torchrl_hrl.envs.gym import ProgressReward, StageEvents
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv, Stage, TaskEvent
 
 
 def all_cells(width: int, height: int) -> torch.Tensor:

@@ -10,7 +10,9 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import Action, EnvRowIndex, KeyDoorTreasureEnv, RegionCompression
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.envs import EnvRowIndex
+from torchrl_hrl.envs.kdt import Action, KeyDoorTreasureEnv
 
 LAYOUT_TENSORS = ("wall_col", "door_row", "key_x", "key_y")
 STATE_TENSORS = (*LAYOUT_TENSORS, "start_x", "start_y", "x", "y", "has_key", "door_open")

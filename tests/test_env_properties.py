@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import step_mdp
 
-from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
+from torchrl_hrl.envs.kdt import Action, KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
 
 SETTINGS = settings(max_examples=25, deadline=None)
 actions = st.lists(st.integers(0, len(Action) - 1), min_size=1, max_size=250)

@@ -9,9 +9,9 @@ import pytest
 import torch
 from kdt_layouts import hand_built_env, position, step
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.envs.codes import Action, Stage, TaskEvent
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.envs.kdt.codes import Action, Stage, TaskEvent
+from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 
 NORTH, EAST, SOUTH, WEST, PICKUP, TOGGLE = Action
 

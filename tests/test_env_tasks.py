@@ -20,8 +20,8 @@ from tensordict import TensorDict
 from torchrl.envs import GymEnv
 
 import torchrl_hrl  # noqa: F401  (registers the ids)
-from torchrl_hrl.envs import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureConfig, task_seed
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
+from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, task_seed
 
 LAYOUT = ("wall_col", "door_row", "key_x", "key_y", "goal_x", "goal_y")
 

@@ -20,8 +20,8 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
 import torchrl_hrl  # noqa: F401  (registers the gymnasium ids)
-from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
-from torchrl_hrl.envs.dynamics import KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt import Action, KeyDoorTreasureEnv, KeyDoorTreasureGymEnv
+from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
 
 INTERACTIONS = ("contact", "explicit")
 NUM_ACTIONS = {"contact": 4, "explicit": 6}

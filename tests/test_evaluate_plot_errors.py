@@ -10,9 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from recipe_modules import load_recipe
 
-from torchrl_hrl.trainers.episodes import EPISODE_FIELDS
-from torchrl_hrl.trainers.summary import TARGET_RATIO
+from torchrl_hrl.experiment.episodes import EPISODE_FIELDS
+from torchrl_hrl.experiment.summary import TARGET_RATIO
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
@@ -94,11 +95,7 @@ def test_evaluate_refuses_an_output_it_cannot_write(
 
 # ----------------------------------------------------------------------------- plot.py
 def test_plot_reads_the_columns_the_trainer_writes():
-    sys.path.insert(0, str(RECIPES))
-    try:
-        import plot
-    finally:
-        sys.path.remove(str(RECIPES))
+    plot = load_recipe("plot")
     assert plot.EPISODE_COLUMNS == EPISODE_FIELDS
     # the reference lines of the env-step figures are the summary's targets
     assert plot.TARGET_RATIO == TARGET_RATIO

@@ -13,9 +13,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.envs.kmeans_compression import KMeansCompression
-from torchrl_hrl.envs.learned_regions import (
+from torchrl_hrl.compression.fitted import (
     OUTSIDE,
     GridWalk,
     RegionTableCompression,
@@ -23,11 +21,13 @@ from torchrl_hrl.envs.learned_regions import (
     grid_graph,
     partition_cells,
 )
-from torchrl_hrl.envs.transition_graph_compression import TransitionGraphCompression
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
-from torchrl_hrl.trainers import trainer as trainer_module
-from torchrl_hrl.trainers.factories import make_compression, make_env
-from torchrl_hrl.trainers.warmup import warm_up
+from torchrl_hrl.compression.graph import TransitionGraphCompression
+from torchrl_hrl.compression.kmeans import KMeansCompression
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import trainer as trainer_module
+from torchrl_hrl.experiment.build import make_compression, make_env
+from torchrl_hrl.experiment.warmup import warm_up
 
 FITTED = ("kmeans", "graph")
 
@@ -207,7 +207,7 @@ def fourrooms_rooms(passable: torch.Tensor, doorways: torch.Tensor) -> torch.Ten
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_fourrooms_graph_regions_do_not_straddle_a_wall(seed):
-    from torchrl_hrl.envs.minigrid_env import layout_cells
+    from torchrl_hrl.envs.minigrid.env import layout_cells
 
     config = TrainConfig(
         seed=seed,

@@ -12,10 +12,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.data import EpisodeReturns
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.modules import DiscreteInput, OneHotEncoder, discrete_input
-from torchrl_hrl.trainers import (
+from torchrl_hrl.baselines import DiscreteInput, EpisodeReturns, OneHotEncoder, discrete_input
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.experiment import (
     AgentConfig,
     BudgetConfig,
     CollectorConfig,
@@ -26,9 +25,9 @@ from torchrl_hrl.trainers import (
     TrainConfig,
     resume_changes,
 )
-from torchrl_hrl.trainers.config import agent_preset
-from torchrl_hrl.trainers.flat_factories import make_flat_agent, make_flat_updater
-from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
+from torchrl_hrl.experiment.config import agent_preset
+from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
+from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 
 QUIET = {"progress": False, "backend": "none"}
 
@@ -125,7 +124,7 @@ def test_episode_returns_state_round_trips():
 def collected_batch(config: TrainConfig, steps: int = 8) -> TensorDict:
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from torchrl_hrl.trainers import make_env
+    from torchrl_hrl.experiment import make_env
 
     env = make_env(replace(config, env=replace(config.env, num_envs=4)))
     agent = make_flat_agent(config)

@@ -12,7 +12,8 @@ from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_hrl  # noqa: F401  (registers the ids)
-from torchrl_hrl.envs import Action, KeyDoorTreasureGymEnv, RegionCompression, TaskEvent
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.envs.kdt import Action, KeyDoorTreasureGymEnv, TaskEvent
 
 REGISTERED = [
     ("torchrl_hrl/KeyDoorTreasure-8x8-v0", {}, 8),

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
-from torchrl_hrl.trainers.factories import make_agent, make_env, task_shape
-from torchrl_hrl.trainers.preflight import check_machine
+from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment.build import make_agent, make_env, task_shape
+from torchrl_hrl.experiment.preflight import check_machine
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

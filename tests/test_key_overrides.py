@@ -8,9 +8,12 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
+from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import (
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.experiment import Agent, HRLUpdater, Losses
+from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
+from torchrl_hrl.options import (
     HierarchicalPolicy,
     OptionDiscovery,
     OptionRegistry,
@@ -20,8 +23,6 @@ from torchrl_hrl.modules import (
     WorkerConfig,
     WorkerReward,
 )
-from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
-from torchrl_hrl.trainers import Agent, HRLUpdater, Losses
 
 REGION, CELL, OPTION = "abstract_state", "cell_in_region", "skill"
 OPTION_END, WORKER_REWARD = "skill_end", "skill_reward"

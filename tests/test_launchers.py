@@ -21,11 +21,11 @@ import pytest
 from hydra import compose, initialize_config_dir
 from tiny_runs import TINY
 
+from torchrl_hrl.experiment.cli import sweep_jobs
+from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR, check_command_line
+from torchrl_hrl.experiment.cli.config_store import register_configs
+
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-sys.path.insert(0, str(RECIPES))
-import sweep_jobs  # noqa: E402
-from command_line import check_command_line  # noqa: E402
-from config_store import register_configs  # noqa: E402
 
 register_configs()
 
@@ -165,7 +165,7 @@ def test_two_jobs_with_one_run_directory_are_refused_before_anything_runs(
 
 # ----------------------------------------------------------------------------- configs
 def composed_hydra(config_name: str, *overrides: str):
-    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose(config_name, overrides=list(overrides), return_hydra_config=True).hydra
 
 
@@ -173,7 +173,9 @@ def composed_hydra(config_name: str, *overrides: str):
 def test_a_sweep_runs_on_every_core_with_joblib_and_records_its_wall_time(config_name: str):
     hydra = composed_hydra(config_name)
     assert hydra.launcher._target_.endswith("JoblibLauncher") and hydra.launcher.n_jobs == -1
-    assert hydra.callbacks.sweep_clock._target_ == "sweep_jobs.SweepClock"
+    assert (
+        hydra.callbacks.sweep_clock._target_ == "torchrl_hrl.experiment.cli.sweep_jobs.SweepClock"
+    )
     assert composed_hydra(config_name, "hydra/launcher=basic").launcher._target_.endswith(
         "BasicLauncher"
     )

@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_hrl.modules import MissingOptionStateError, OptionRegistry, TabularManager
+from torchrl_hrl.options import MissingOptionStateError, OptionRegistry, TabularManager
 
 # Ids of region_zero_registry(): exploration options are the regions' ids (0..3, registered by the
 # registry itself); discovered options follow from id 4.

@@ -8,8 +8,8 @@ import torch
 from minigrid.core.world_object import Door, Wall
 from tensordict import TensorDict
 
-from torchrl_hrl.envs.minigrid_compression import connected_oriented_tiling, oriented_tiling
-from torchrl_hrl.envs.minigrid_env import layout_cells, make_minigrid_env
+from torchrl_hrl.envs.minigrid.compression import connected_oriented_tiling, oriented_tiling
+from torchrl_hrl.envs.minigrid.env import layout_cells, make_minigrid_env
 
 DOORKEY_8 = "MiniGrid-DoorKey-8x8-v0"
 FOUR_ROOMS = "MiniGrid-FourRooms-v0"

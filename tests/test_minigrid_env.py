@@ -13,14 +13,14 @@ from minigrid.minigrid_env import MiniGridEnv
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from torchrl_hrl.envs.minigrid_env import (
+from torchrl_hrl.envs.minigrid.env import (
     DoorState,
     Layout,
     layout_seeds,
     make_minigrid_env,
     make_minigrid_gym,
 )
-from torchrl_hrl.envs.minigrid_shortest_path import fewest_actions, shortest_actions
+from torchrl_hrl.envs.minigrid.shortest_path import fewest_actions, shortest_actions
 
 DOORKEY_8 = "MiniGrid-DoorKey-8x8-v0"
 FOUR_ROOMS = "MiniGrid-FourRooms-v0"
@@ -333,7 +333,7 @@ def test_dropping_the_key_before_the_door_goes_back_to_stage_zero():
 def test_stage_events_of_the_batched_env_are_key_door_goal():
     from torchrl.envs import TransformedEnv
 
-    from torchrl_hrl.envs import StageEvents
+    from torchrl_hrl.envs.gym import StageEvents
 
     env = TransformedEnv(
         make_minigrid_env("MiniGrid-DoorKey-5x5-v0", num_envs=1, seed=1), StageEvents(3)
@@ -371,8 +371,8 @@ def test_progress_is_the_episodes_highest_stage():
 
 
 def test_an_action_subset_renumbers_minigrids_actions():
-    from torchrl_hrl.envs.minigrid_env import MiniGridActionSubset
-    from torchrl_hrl.trainers.config import MINIGRID_ACTION_NAMES
+    from torchrl_hrl.envs.minigrid.env import MiniGridActionSubset
+    from torchrl_hrl.experiment.config import MINIGRID_ACTION_NAMES
 
     assert MINIGRID_ACTION_NAMES == tuple(action.name for action in Actions)
     subset = ["left", "right", "forward", "pickup", "toggle"]

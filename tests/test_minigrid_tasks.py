@@ -14,8 +14,8 @@ import torch
 from gymnasium.envs.registration import load_env_creator
 from minigrid.core.world_object import Goal, Wall
 
-from torchrl_hrl.envs.dynamics import task_seed
-from torchrl_hrl.envs.minigrid_env import (
+from torchrl_hrl.envs.kdt.dynamics import task_seed
+from torchrl_hrl.envs.minigrid.env import (
     TASK_ENVS,
     layout_cells,
     layout_seeds,
@@ -24,9 +24,9 @@ from torchrl_hrl.envs.minigrid_env import (
     most_task_reward,
     task_goal,
 )
-from torchrl_hrl.trainers import EnvConfig, TrainConfig, make_env
-from torchrl_hrl.trainers.config import MINIGRID_TASK_IDS
-from torchrl_hrl.trainers.factories import most_task_reward as config_most_task_reward
+from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_env
+from torchrl_hrl.experiment.build import most_task_reward as config_most_task_reward
+from torchrl_hrl.experiment.config import MINIGRID_TASK_IDS
 
 FOUR_ROOMS = "MiniGrid-FourRooms-v0"
 DOORKEY_8 = "MiniGrid-DoorKey-8x8-v0"

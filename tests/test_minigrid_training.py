@@ -9,12 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
-from torchrl_hrl.trainers.factories import make_agent, make_compression, make_env, task_shape
+from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment.build import make_agent, make_compression, make_env, task_shape
+from torchrl_hrl.experiment.cli.command_line import check_command_line
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "recipes"))
-from command_line import check_command_line  # noqa: E402
 
 DOORKEY_5 = "MiniGrid-DoorKey-5x5-v0"
 
@@ -108,7 +107,7 @@ def test_the_issues_command_line_is_accepted_and_a_tiny_one_runs(tmp_path: Path)
 
 
 def test_greedy_evaluation_of_a_minigrid_run(tmp_path: Path):
-    from torchrl_hrl.trainers import evaluate
+    from torchrl_hrl.experiment import evaluate
 
     HRLTrainer.from_config(minigrid_config(episodes=4), tmp_path).train()
     rows = evaluate(tmp_path, episodes=3)

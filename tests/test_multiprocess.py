@@ -15,8 +15,8 @@ from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import ExplorationType
 
-from torchrl_hrl.modules import OptionKind
-from torchrl_hrl.trainers import EnvConfig, TrainConfig, make_agent, make_collector, make_env
+from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_agent, make_collector, make_env
+from torchrl_hrl.options import OptionKind
 
 GRIDS = 8
 STEPS = 25

@@ -10,8 +10,8 @@ import tiny_runs
 import torch
 
 from torchrl_hrl import keys
-from torchrl_hrl.trainers import HRLTrainer, TrainConfig, load_checkpoint
-from torchrl_hrl.trainers.updates import NonFiniteUpdateError
+from torchrl_hrl.experiment import HRLTrainer, TrainConfig, load_checkpoint
+from torchrl_hrl.learner import NonFiniteUpdateError
 
 
 def tiny_config(**overrides) -> TrainConfig:

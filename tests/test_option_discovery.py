@@ -7,15 +7,16 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import (
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.options import (
     OptionDiscovery,
     OptionRegistry,
     OptionTermination,
     RegistryOwnershipError,
     option_state_primer,
 )
-from torchrl_hrl.modules.registry import NAVIGATION, TASK
+from torchrl_hrl.options.registry import NAVIGATION, TASK
 
 
 def transitions(region, next_region, stage, event, *, keys=None):

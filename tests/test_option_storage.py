@@ -18,15 +18,15 @@ import tiny_runs
 import torch
 from registries import registry_with
 
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
-from torchrl_hrl.modules import workers as workers_module
-from torchrl_hrl.modules.option_networks import StackedMLP
-from torchrl_hrl.trainers import (
+from torchrl_hrl.experiment import (
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
     TrainConfig,
 )
+from torchrl_hrl.options import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
+from torchrl_hrl.options import workers as workers_module
+from torchrl_hrl.options.stacked import StackedMLP
 
 
 def stacked(seed: int = 0, **kwargs) -> StackedLinear:

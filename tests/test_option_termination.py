@@ -6,8 +6,9 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, ParallelEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import OptionTermination, option_state_primer
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.options import OptionTermination, option_state_primer
 
 OPTION_STATE = ["option", "option_start_region", "option_start_stage", "option_steps"]
 OPTION_STATE += ["option_return"]

@@ -13,19 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recipe_modules import load_recipe
 
-from torchrl_hrl.trainers.episodes import EPISODE_FIELDS
+from torchrl_hrl.experiment.episodes import EPISODE_FIELDS
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 
 def import_plot():
-    sys.path.insert(0, str(RECIPES))
-    try:
-        import plot
-    finally:
-        sys.path.remove(str(RECIPES))
-    return plot
+    return load_recipe("plot")
 
 
 plot = import_plot()

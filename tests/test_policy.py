@@ -5,8 +5,9 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import (
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.options import (
     HierarchicalPolicy,
     MissingOptionStateError,
     OptionDiscovery,
@@ -16,7 +17,7 @@ from torchrl_hrl.modules import (
     TabularManager,
     WorkerConfig,
 )
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION
 
 B = 64
 STEPS = 16

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from torchrl_hrl.trainers import EnvConfig, ManagerConfig, TrainConfig, preflight
-from torchrl_hrl.trainers.factories import make_compression
+from torchrl_hrl.experiment import EnvConfig, ManagerConfig, TrainConfig, preflight
+from torchrl_hrl.experiment.build import make_compression
 
 
 def test_the_estimate_grows_with_the_fourth_power_of_the_grid_side():

@@ -12,11 +12,11 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-sys.path.insert(0, str(RECIPES))
-from config_store import register_configs  # noqa: E402
+from torchrl_hrl.experiment import TrainConfig
+from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
+from torchrl_hrl.experiment.cli.config_store import register_configs
 
-from torchrl_hrl.trainers import TrainConfig  # noqa: E402
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 register_configs()
 TINY = [
@@ -29,7 +29,7 @@ TINY = [
 
 
 def composed(*overrides: str):
-    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose(config_name="train", overrides=list(overrides))
 
 

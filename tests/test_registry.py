@@ -7,8 +7,8 @@ import os
 import pytest
 import torch
 
-from torchrl_hrl.modules import OptionKind, OptionRegistry, RegistryOwnershipError
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK, UNUSED
+from torchrl_hrl.options import OptionKind, OptionRegistry, RegistryOwnershipError
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, TASK, UNUSED
 
 
 def tensor(*values):

@@ -6,9 +6,10 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
+from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.data import OptionSegmentRelabeler, segment_returns, steps_to_segment_end
-from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
-from torchrl_hrl.modules import (
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.options import (
     HierarchicalPolicy,
     OptionDiscovery,
     OptionRegistry,
@@ -19,7 +20,7 @@ from torchrl_hrl.modules import (
     WorkerReward,
     option_outcome,
 )
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, TASK
 
 G = 0.99
 

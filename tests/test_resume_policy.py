@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import tiny_runs
 
-from torchrl_hrl.trainers import HRLTrainer, TrainConfig
-from torchrl_hrl.trainers.resume_policy import (
+from torchrl_hrl.experiment import HRLTrainer, TrainConfig
+from torchrl_hrl.experiment.resume_policy import (
     RESUME_RULES,
     ResumeRefusedError,
     ResumeRule,

@@ -13,8 +13,10 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from torchrl_hrl.trainers import TrainConfig
-from torchrl_hrl.trainers.run_directory import (
+from torchrl_hrl.experiment import TrainConfig
+from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
+from torchrl_hrl.experiment.cli.config_store import register_configs, run_digest
+from torchrl_hrl.experiment.run_directory import (
     LOCK_NAME,
     RunDirectoryError,
     RunLock,
@@ -23,8 +25,6 @@ from torchrl_hrl.trainers.run_directory import (
 )
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-sys.path.insert(0, str(RECIPES))
-from config_store import register_configs, run_digest  # noqa: E402
 
 register_configs()
 
@@ -99,7 +99,7 @@ def test_digest_changes_with_every_value_but_not_with_how_the_command_runs():
 
 
 def test_the_recipe_digest_is_the_digest_of_the_built_config():
-    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="train", overrides=["env=kdt16", "loss.lr=0.01"])
     from omegaconf import OmegaConf
 

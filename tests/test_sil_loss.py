@@ -8,8 +8,8 @@ from option_tables import make_option_actor, make_option_critic
 from tensordict import TensorDict
 
 from torchrl_hrl.data import make_sil_buffer
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
 from torchrl_hrl.objectives import SILLoss
+from torchrl_hrl.options import OptionRegistry, OptionWorkers, WorkerConfig
 
 LOG4 = math.log(4.0)
 

@@ -1,5 +1,5 @@
-"""Ctrl-C or SIGTERM of a joblib sweep (recipes/sweep_stop.py): each running job writes its
-checkpoint, a job not yet started does not start, the sweep exits 128 + N listing them, and
+"""Ctrl-C or SIGTERM of a joblib sweep (torchrl_hrl/experiment/cli/sweep_stop.py): each running
+job writes its checkpoint, a job not yet started does not start, the sweep exits 128 + N listing them, and
 ``resume=`` continues a stopped job.
 
 A real sweep of three long runs, two at a time, in a fresh process, signalled once both
@@ -20,7 +20,6 @@ import pytest
 from tiny_runs import TINY
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-sys.path.insert(0, str(RECIPES))
 import sweep_stop  # noqa: E402
 
 #: far more than the first batch of each job writes before the signal, few enough to resume

@@ -12,9 +12,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
-from torchrl_hrl.modules.option_networks import StackedMLP
 from torchrl_hrl.objectives import make_worker_a2c_loss
+from torchrl_hrl.options import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
+from torchrl_hrl.options.stacked import StackedMLP
 
 CONFIGS = [
     WorkerConfig(architecture="separate"),

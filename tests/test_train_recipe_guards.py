@@ -15,10 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_hrl.trainers.run_directory import LOCK_NAME
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "recipes"))
-from command_line import check_command_line  # noqa: E402
+from torchrl_hrl.experiment.cli.command_line import check_command_line
+from torchrl_hrl.experiment.run_directory import LOCK_NAME
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "recipes" / "train.py")

@@ -10,16 +10,16 @@ import pytest
 import torch
 from tiny_runs import tiny_config
 
-from torchrl_hrl.envs import KeyDoorTreasureEnv
-from torchrl_hrl.trainers import (
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
+from torchrl_hrl.experiment import (
     CollectorConfig,
     EnvConfig,
     HRLTrainer,
     TrainConfig,
     evaluate,
 )
-from torchrl_hrl.trainers import evaluation as evaluation_module
-from torchrl_hrl.trainers.resume_policy import ResumeRefusedError
+from torchrl_hrl.experiment import evaluation as evaluation_module
+from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 
 
 def episode_rows(run_dir: Path) -> list[dict]:

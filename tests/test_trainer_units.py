@@ -10,7 +10,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.trainers import (
+from torchrl_hrl.experiment import (
     EnvConfig,
     EpisodeLog,
     LossConfig,
@@ -169,7 +169,7 @@ def test_config_round_trips_through_a_dict():
 
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
 def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypatch):
-    from torchrl_hrl.trainers import LoggerConfig, scalar_logger
+    from torchrl_hrl.experiment import LoggerConfig, scalar_logger
 
     monkeypatch.setattr(scalar_logger.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ImportError, match=f"logger.backend='{backend}' needs the '{backend}'"):
@@ -177,7 +177,7 @@ def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypat
 
 
 def test_a_task_reaches_the_env_and_keeps_the_world_of_the_seed():
-    from torchrl_hrl.trainers import make_env
+    from torchrl_hrl.experiment import make_env
 
     envs = [make_env(TrainConfig(env=EnvConfig(task=k, num_envs=2))) for k in (0, 1)]
     first, second = (env.base_env.dynamics for env in envs)

@@ -17,9 +17,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hrl.data import make_sil_buffer
-from torchrl_hrl.modules import OptionRegistry, TabularManager
-from torchrl_hrl.modules.registry import EXPLORATION
-from torchrl_hrl.trainers import (
+from torchrl_hrl.experiment import (
     AgentConfig,
     EnvConfig,
     EpisodeLog,
@@ -31,8 +29,9 @@ from torchrl_hrl.trainers import (
     load_checkpoint,
     summarise,
 )
-from torchrl_hrl.trainers.config import TransferConfig, TransferRunConfig, check_transfer
-from torchrl_hrl.trainers.transfer import (
+from torchrl_hrl.experiment.cli.command_line import check_command_line
+from torchrl_hrl.experiment.config import TransferConfig, TransferRunConfig, check_transfer
+from torchrl_hrl.experiment.transfer import (
     MANIFEST_JSON,
     TASK_FIGURES,
     TRANSFER_JSON,
@@ -43,10 +42,10 @@ from torchrl_hrl.trainers.transfer import (
     task_configs,
     transfer_capacity,
 )
+from torchrl_hrl.options import OptionRegistry, TabularManager
+from torchrl_hrl.options.registry import EXPLORATION
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "recipes"))
-from command_line import check_command_line  # noqa: E402
 
 
 def tensor(*values):

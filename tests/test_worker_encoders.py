@@ -16,10 +16,10 @@ from registries import registry_with
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler
-from torchrl_hrl.modules import OptionWorkers, WorkerConfig
-from torchrl_hrl.modules.registry import NAVIGATION
-from torchrl_hrl.trainers import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
-from torchrl_hrl.trainers.factories import worker_in_features
+from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment.build import worker_in_features
+from torchrl_hrl.options import OptionWorkers, WorkerConfig
+from torchrl_hrl.options.registry import NAVIGATION
 
 KEYS = ["position", "stage"]  # [*B, 2] and [*B]: three features
 SEPARATE = WorkerConfig(architecture="separate", encoder="mlp", input_keys=KEYS)

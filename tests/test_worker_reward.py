@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.modules import (
+from torchrl_hrl.options import (
     OptionRegistry,
     OptionRewards,
     OptionTermination,

@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from torchrl.objectives import A2CLoss
 from torchrl.objectives.utils import ValueEstimators
 
-from torchrl_hrl.modules import OptionRegistry, OptionWorkers, WorkerConfig
+from torchrl_hrl.options import OptionRegistry, OptionWorkers, WorkerConfig
 
 SEPARATE = WorkerConfig(architecture="separate")
 MULTIHEAD = WorkerConfig(architecture="multihead")

@@ -2,7 +2,7 @@
 20-step episodes, no checkpoints between batches) for the tests that start real sweeps, and
 ``tiny_config``, a small in-process run."""
 
-from torchrl_hrl.trainers import EnvConfig, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import EnvConfig, ReplayConfig, TrainConfig
 
 TINY = [
     "env.num_envs=2",

@@ -15,9 +15,9 @@ from typing import Any
 POSITION = "position"  # int64 [*B, 2] agent cell (x, y)
 HAS_KEY = "has_key"  # bool [*B]
 DOOR_OPEN = "door_open"  # bool [*B]
-STAGE = "stage"  # int64 [*B] task stage (torchrl_hrl.envs.codes.Stage)
+STAGE = "stage"  # int64 [*B] task stage (torchrl_hrl.envs.kdt.codes.Stage)
 PROGRESS = "progress"  # int64 [*B] the highest stage of the episode so far (MiniGrid)
-EVENT = "event"  # int64 [*B] task event of the last step (torchrl_hrl.envs.codes.TaskEvent)
+EVENT = "event"  # int64 [*B] task event of the last step (torchrl_hrl.envs.kdt.codes.TaskEvent)
 ELAPSED_STEPS = "elapsed_steps"  # int64 [*B] steps taken in the current episode
 OPTIMAL_STEPS = "optimal_steps"  # int64 [*B] fewest actions solving the current episode
 ACTION = "action"

@@ -1,7 +1,5 @@
-"""Replay for the workers: the prioritised SIL buffer and HER-style option relabelling (and
-whole episodes' returns, for the flat SIL baseline)."""
+"""Replay for the workers: the prioritised SIL buffer and HER-style option relabelling."""
 
-from torchrl_hrl.data.episode_returns import EpisodeReturns
 from torchrl_hrl.data.option_relabeling import OptionSegmentRelabeler
 from torchrl_hrl.data.prioritized_sampler import TorchPrioritizedSampler
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
@@ -12,7 +10,6 @@ from torchrl_hrl.data.sil_buffer import (
 )
 
 __all__ = [
-    "EpisodeReturns",
     "OptionSegmentRelabeler",
     "TorchPrioritizedSampler",
     "make_prioritized_sampler",

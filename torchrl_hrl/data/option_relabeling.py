@@ -4,7 +4,7 @@ Why not ``torchrl.data.HERReplayBuffer``: it relabels single transitions at *sam
 copying an achieved goal stored in the data into the desired-goal key and calling
 ``reward_fn``. Our goals are option ids, and they do not fit that model: (1) the new goal of a
 segment is an option that may not exist yet and must be registered in the
-:class:`~torchrl_hrl.modules.OptionRegistry` (a side effect, not a stored value); (2) the
+:class:`~torchrl_hrl.options.OptionRegistry` (a side effect, not a stored value); (2) the
 relabelled option changes the worker reward only at the segment's last step, and SIL needs the
 segment's *discounted return*, which a per-transition ``reward_fn`` at sample time cannot
 recompute for the other steps of the segment; (3) the option id is also an input of the critic on
@@ -30,12 +30,12 @@ from torch import Tensor
 from torchrl_hrl import keys
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
 from torchrl_hrl.keys import SetKeysMixin
-from torchrl_hrl.modules.option_rewards import (
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, TASK, OptionKind, OptionRegistry
+from torchrl_hrl.options.rewards import (
     DEFAULT_OPTION_REWARDS,
     OptionRewards,
     option_outcome,
 )
-from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, TASK, OptionKind, OptionRegistry
 
 
 class OptionSegmentRelabeler(SetKeysMixin):
@@ -58,8 +58,8 @@ class OptionSegmentRelabeler(SetKeysMixin):
     - if its last step caused task event ``e`` in region ``z``: a success of the task option
       ``(z, e)`` (``+1``, registered if new), unless it already is that option.
 
-    The bonuses come from :func:`~torchrl_hrl.modules.option_outcome`, the very function
-    :class:`~torchrl_hrl.modules.WorkerReward` rewards the acted option with. Every written
+    The bonuses come from :func:`~torchrl_hrl.options.option_outcome`, the very function
+    :class:`~torchrl_hrl.options.WorkerReward` rewards the acted option with. Every written
     transition carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")``
     set to the id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return
     from that step to the end of the segment (computed vectorised, once, when the segment is
@@ -83,7 +83,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_hrl.data import OptionSegmentRelabeler
-        >>> from torchrl_hrl.modules import OptionRegistry
+        >>> from torchrl_hrl.options import OptionRegistry
         >>> registry = OptionRegistry(num_regions=4, capacity=16)
         >>> nav = registry.register_navigation(torch.tensor([0]), torch.tensor([1]))
         >>> batch = TensorDict({  # one grid, one step: option 0 -> 1 landed in region 2

@@ -1,0 +1,8 @@
+"""Any gymnasium env as a batched TorchRL env, and the transforms that give it what the method
+reads: task events from a change of stage, and a progress reward."""
+
+from torchrl_hrl.envs.gym.batch import batched_gym_env
+from torchrl_hrl.envs.gym.progress_reward import ProgressReward
+from torchrl_hrl.envs.gym.stage_events import StageEvents
+
+__all__ = ["ProgressReward", "StageEvents", "batched_gym_env"]

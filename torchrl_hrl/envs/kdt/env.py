@@ -1,0 +1,318 @@
+"""Key-Door-Treasure as a TorchRL environment: ``B`` grids in one tensor env, or one unbatched."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_hrl.envs.kdt.codes import Stage, TaskEvent
+from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt.rendering import render_ascii, render_rgb
+
+
+class KeyDoorTreasureEnv(EnvBase):
+    """Key-Door-Treasure gridworld (MiniGrid DoorKey semantics), ``B`` grids stepped at once.
+
+    **Description**
+
+    A square grid of side ``size`` (outer wall ring included). An inner wall column splits it
+    into two rooms and holds one locked door. The key and the agent start in the left room; the
+    treasure (goal) is in the right room: the bottom-right interior cell, unless a ``task`` is
+    given (see **Tasks**). The agent must pick up the key, open the door and reach the goal.
+    Every grid of the batch is advanced by the same tensor operations (no Python loop over
+    grids) on any torch device. ``batch_size=()`` gives one unbatched grid.
+
+    **Action Space**
+
+    ``Categorical(4)``, or ``Categorical(6)`` with ``interaction="explicit"``; the values are
+    :class:`~torchrl_hrl.envs.kdt.codes.Action`. With probability ``slip`` (0.2) the executed action
+    is drawn uniformly from the action set. ``action`` may be a tensor of any integer dtype;
+    :meth:`step` raises ``TypeError`` for a floating point, bool or complex one (even ``1.0``)
+    and ``ValueError`` for a value outside ``[0, 4)`` (``[0, 6)`` explicit), naming the values
+    and grids.
+
+    ===  ======  ===================================================================
+    Num  Name    Action
+    ===  ======  ===================================================================
+    0    NORTH   move to ``(x, y - 1)``
+    1    EAST    move to ``(x + 1, y)``
+    2    SOUTH   move to ``(x, y + 1)``
+    3    WEST    move to ``(x - 1, y)``
+    4    PICKUP  explicit only: pick up the key in a 4-adjacent cell
+    5    TOGGLE  explicit only: open the locked door in a 4-adjacent cell, key held
+    ===  ======  ===================================================================
+
+    **Observation**
+
+    Shapes for ``batch_size=(B,)``; with ``batch_size=()`` the leading ``B`` is absent. No image
+    is computed unless :meth:`render` is called.
+
+    =================  =====  ==========  =======================================================
+    key                dtype  shape       meaning
+    =================  =====  ==========  =======================================================
+    ``position``       int64  ``[B, 2]``  agent cell ``(x, y)``, ``(0, 0)`` the top-left wall
+    ``has_key``        bool   ``[B]``     the key is carried
+    ``door_open``      bool   ``[B]``     the door is open
+    ``stage``          int64  ``[B]``     :class:`~torchrl_hrl.envs.kdt.codes.Stage`: 0 need key,
+                                          1 need door, 2 door open
+    ``elapsed_steps``  int64  ``[B]``     steps taken in the current episode (not
+                                          ``step_count``, which torchrl's ``StepCounter`` writes)
+    ``event``          int64  ``[B]``     :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` of the last
+                                          step: 0 none, 1 key, 2 door, 3 goal
+    ``optimal_steps``  int64  ``[B]``     fewest actions that solve the episode from its start (a
+                                          per-layout breadth-first search table, slip ignored)
+    =================  =====  ==========  =======================================================
+
+    **Rewards**
+
+    +1 on picking up the key, +1 on opening the door, +1 on reaching the goal (episode return at
+    most 3); minus ``bump_penalty`` (default 0) for a blocked move. ``reward`` is float32
+    ``[B, 1]``.
+
+    **Termination**
+
+    ``terminated`` when the goal is reached; ``truncated`` after ``max_steps`` (300) steps
+    (``done``, ``terminated``, ``truncated`` bool ``[B, 1]``). Grids are reset independently
+    through the ``"_reset"`` mask. A grid whose episode ended must be reset before it is stepped
+    again: :meth:`step` raises ``RuntimeError`` naming the grids (and the step their episode
+    ended at) otherwise. ``rollout`` with ``break_when_any_done=False``, ``step_and_maybe_reset``
+    and TorchRL collectors reset done grids before their next step, so they never see it.
+
+    **Tasks**
+
+    A *world* and a sequence of *tasks* in it, for transfer experiments (16x16 maps whose tasks
+    keep the walls and move key, door and treasure, as in Steccanella et al. 2020). ``task=None``
+    (the default) draws one layout per seed with the goal at ``(size - 2, size - 2)``;
+    ``task=K`` (an int ``>= 0``) draws task ``K`` of the world of the seed:
+
+    ============  ===========================================  =====================================
+    part          task ``K`` of seed ``s``                     drawn from
+    ============  ===========================================  =====================================
+    wall column   the same for every ``K`` (the world)         a CPU ``torch.Generator`` seeded with
+                                                               ``s``: its first draw, the column
+                                                               ``task=None`` draws for ``s`` on CPU
+    door row      any interior row ``[1, size - 2]``; task     a CPU ``torch.Generator`` seeded with
+                  0's for every ``K`` with ``keep_door``       ``task_seed(s, K)``, in this order:
+                                                               door row, key cell, goal cell
+    key cell      left room ``x < wall_col``                   (same)
+    goal cell     right room ``x > wall_col``                  (same)
+    start cell    left room, not the key; per episode unless   the env's generator, as with
+                  ``fixed_start``                              ``task=None``
+    ============  ===========================================  =====================================
+
+    :func:`~torchrl_hrl.envs.kdt.dynamics.task_seed` ``(s, K)`` is the first ``uint64`` of
+    ``numpy.random.SeedSequence(s, spawn_key=(K,))``, so task ``K`` of a seed is the same on
+    every machine, device and run, and tasks ``0, 1, 2, ...`` of one seed share the wall column
+    (with ``keep_door=True`` the whole wall, door included: only key and goal move). Tasks need
+    ``layout="per_run"``; with ``share_layout=False`` every grid of the batch has its own world.
+    The goal is held per grid in ``dynamics.goal_x, goal_y`` (saved in ``state_dict``) and read
+    by the rules, ``optimal_steps`` and :meth:`render`. Transfer: build one env per task with
+    the same ``seed`` and ``task=0, 1, 2, ...``.
+
+    **Registered Configurations**
+
+    Gymnasium, single grid (see :mod:`torchrl_hrl.envs.kdt.gym`):
+
+    - ``torchrl_hrl/KeyDoorTreasure-8x8-v0``
+    - ``torchrl_hrl/KeyDoorTreasure-16x16-v0``
+    - ``torchrl_hrl/KeyDoorTreasure-v0`` (takes ``size=``)
+
+    Every id takes the keyword arguments of
+    :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
+    included.
+
+    **Differences from MiniGrid DoorKey**
+
+    No agent direction and no partial view: four absolute moves instead of turn/forward. The key
+    is picked up and the door opened on contact (walking onto the key; walking into the locked
+    door with the key opens it and the agent stays put) unless ``interaction="explicit"``.
+    Rewards are +1 per sub-goal, not a single time-discounted reward at the goal. Actions slip
+    with probability 0.2. The layout is drawn once per seed (``layout="per_run"``) unless
+    ``layout="per_episode"``.
+
+    Args:
+        size: grid side, walls included, >= 5.
+        batch_size: ``()`` (one unbatched grid) or ``(B,)`` (``B`` grids); an int means ``(B,)``.
+        slip, max_steps, interaction, layout, share_layout, fixed_start, bump_penalty: see
+            :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`.
+        task: ``None`` or the task index ``K >= 0`` (see **Tasks**); a negative or non-integer
+            task, or a task with ``layout="per_episode"``, raises ``ValueError``.
+        keep_door: with a ``task``, keep task 0's door row (only key and goal move).
+        device: torch device of all tensors.
+        seed: seed of the env's generator (layouts, starts, slips); random when ``None``.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv
+        >>> env = KeyDoorTreasureEnv(size=8, batch_size=(256,), seed=0)
+        >>> check_env_specs(env)
+        >>> rollout = env.rollout(10)
+        >>> rollout["next", "position"].shape
+        torch.Size([256, 10, 2])
+        >>> print(env.render())  # doctest: +SKIP
+
+        One unbatched grid (``batch_size=()``), driven with a named action:
+
+        >>> import torch
+        >>> from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, Stage
+        >>> env = KeyDoorTreasureEnv(size=8, batch_size=(), slip=0.0, seed=0)
+        >>> td = env.reset()
+        >>> td["position"].shape, bool(td["stage"] == Stage.NEED_KEY)
+        (torch.Size([2]), True)
+        >>> td["action"] = torch.tensor(Action.SOUTH)
+        >>> nxt = env.step(td)["next"]
+        >>> nxt["elapsed_steps"], nxt["reward"].shape
+        (tensor(1), torch.Size([1]))
+
+        Tasks 0 and 1 of one world: same wall column, key and goal moved:
+
+        >>> first = KeyDoorTreasureEnv(size=16, seed=0, task=0).dynamics
+        >>> second = KeyDoorTreasureEnv(size=16, seed=0, task=1).dynamics
+        >>> bool(first.wall_col == second.wall_col)
+        True
+        >>> bool((first.goal_x > first.wall_col).all())
+        True
+    """
+
+    _supports_set_state = False
+
+    def __init__(
+        self,
+        size: int = 8,
+        batch_size: Sequence[int] | torch.Size | int = (1,),
+        *,
+        slip: float = 0.2,
+        max_steps: int = 300,
+        interaction: str = "contact",
+        layout: str = "per_run",
+        share_layout: bool = False,
+        fixed_start: bool = False,
+        bump_penalty: float = 0.0,
+        task: int | None = None,
+        keep_door: bool = False,
+        device: torch.device | str | None = None,
+        seed: int | None = None,
+    ) -> None:
+        batch_size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
+        if len(batch_size) > 1 or (batch_size and batch_size[0] < 1):
+            raise ValueError(f"batch_size must be () or (B,) with B >= 1, got {tuple(batch_size)}")
+        self.config = KeyDoorTreasureConfig(
+            size=size,
+            slip=slip,
+            max_steps=max_steps,
+            interaction=interaction,
+            layout=layout,
+            share_layout=share_layout,
+            fixed_start=fixed_start,
+            bump_penalty=bump_penalty,
+            task=task,
+            keep_door=keep_door,
+        )
+        super().__init__(device=device, batch_size=batch_size)
+        # an unbatched env steps one grid and drops its batch dimension at the boundary
+        num_grids = batch_size.numel()
+        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids, device=self.device)
+        self._make_specs()
+        if seed is not None:
+            self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        shape, dev, size = self.batch_size, self.device, self.config.size
+        flag = Categorical(2, shape=shape, dtype=torch.bool, device=dev)
+        self.observation_spec = Composite(
+            position=Bounded(0, size - 1, shape=(*shape, 2), dtype=torch.long, device=dev),
+            has_key=flag,
+            door_open=flag.clone(),
+            stage=Categorical(len(Stage), shape=shape, dtype=torch.long, device=dev),
+            elapsed_steps=Bounded(
+                0, self.config.max_steps, shape=shape, dtype=torch.long, device=dev
+            ),
+            event=Categorical(len(TaskEvent), shape=shape, dtype=torch.long, device=dev),
+            optimal_steps=Bounded(0, size**3, shape=shape, dtype=torch.long, device=dev),
+            shape=shape,
+            device=dev,
+        )
+        self.action_spec = Categorical(self.config.num_actions, shape=shape, device=dev)
+        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=dev)
+        done = Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(
+            done=done, terminated=done.clone(), truncated=done.clone(), shape=shape, device=dev
+        )
+
+    def _observation(self) -> dict[str, torch.Tensor]:
+        """The dynamics' observation tensors, shaped ``[num_grids, ...]``."""
+        dyn = self.dynamics
+        return {
+            "position": dyn.position,
+            "has_key": dyn.has_key.clone(),
+            "door_open": dyn.door_open.clone(),
+            "stage": dyn.stage,
+            "elapsed_steps": dyn.step_count.clone(),
+            "event": dyn.event.clone(),
+            "optimal_steps": dyn.optimal_steps(),
+        }
+
+    def _to_env(self, entries: dict[str, torch.Tensor]) -> TensorDictBase:
+        """Entries shaped ``[num_grids, ...]`` as a TensorDict of the env's batch size."""
+        td = TensorDict(entries, batch_size=(self.dynamics.num_grids,), device=self.device)
+        return td.reshape(self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.dynamics.num_grids
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            mask = torch.ones(n, dtype=torch.bool, device=self.device)
+        else:
+            mask = mask.reshape(n)
+        self.dynamics.reset(mask)
+        done = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
+        return self._to_env(
+            {
+                **self._observation(),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": done.clone(),
+            }
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.dynamics.num_grids)
+        self.dynamics.check_step(action)
+        reward, terminated, truncated = self.dynamics.step(action)
+        terminated, truncated = terminated.unsqueeze(-1), truncated.unsqueeze(-1)
+        return self._to_env(
+            {
+                **self._observation(),
+                "reward": reward.unsqueeze(-1),
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            }
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self.dynamics.generator.seed()
+            self.dynamics.seed(int(self.dynamics.generator.initial_seed()))
+        else:
+            self.dynamics.seed(seed)
+
+    def optimal_steps(self) -> torch.Tensor:
+        """Fewest actions start -> key -> door -> goal for each grid's layout and episode start.
+
+        Shaped like the env's batch (``[B]``, or ``[]`` when unbatched).
+        """
+        return self.dynamics.optimal_steps().reshape(self.batch_size)
+
+    def render(self, index: int = 0, mode: str = "ascii", tile: int = 16) -> str | np.ndarray:
+        """Picture of grid ``index``: ``mode="ascii"`` (str) or ``"rgb_array"`` (uint8 HxWx3)."""
+        if mode == "ascii":
+            return render_ascii(self.dynamics, index)
+        if mode == "rgb_array":
+            return render_rgb(self.dynamics, index, tile)
+        raise ValueError(f"mode must be one of ('ascii', 'rgb_array'), got {mode!r}")

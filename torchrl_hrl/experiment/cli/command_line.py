@@ -1,0 +1,166 @@
+"""The train recipe's command line checked before Hydra starts a job: one line per mistake.
+
+Hydra reports a misspelt key or a badly typed value as a multi-line message with exit code 1,
+after it has created the run directory; an unknown ``+key`` it adds without complaint, and the
+structured config then drops it. :func:`check_command_line` composes the config of every job
+the command line asks for (each combination of a ``-m`` sweep) and returns the first mistake as
+one line, so the recipe can exit 2 before Hydra writes anything. Two jobs of a sweep with the
+same config (``seed=0,0``) would get the same run directory: that is a mistake too.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException, OverrideParseException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from torchrl_hrl.experiment import TrainConfig
+from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.preflight import check_machine
+from torchrl_hrl.experiment.run_directory import config_digest
+
+CONFIG_DIR = Path(__file__).resolve().parent / "config"
+MULTIRUN_FLAGS = ("-m", "--multirun")
+#: Most jobs of a sweep composed up front (each takes a few milliseconds).
+MAX_CHECKED_JOBS = 4096
+
+
+def _unknown_keys(node: dict, schema: type, prefix: str = "") -> list[str]:
+    """Keys of a composed config that the structured config has no field for."""
+    names = {item.name: item for item in fields(schema)}
+    unknown = []
+    for key, value in node.items():
+        if key not in names:
+            unknown.append(f"{prefix}{key}")
+            continue
+        item = names[key]
+        default = item.default_factory() if callable(item.default_factory) else item.default
+        if is_dataclass(default) and isinstance(value, dict):
+            unknown += _unknown_keys(value, type(default), f"{prefix}{key}.")
+    return unknown
+
+
+def _not_a_key(key: str, root: type = TrainConfig) -> str:
+    """The message for a dotted key the config does not have, with the keys its group has."""
+    schema: type = root
+    for part in key.split(".")[:-1]:
+        value = getattr(schema(), part, None)
+        if not is_dataclass(value):
+            break
+        schema = type(value)
+    allowed = ", ".join(item.name for item in fields(schema))
+    return f"{key} is not a config key (allowed: {allowed})"
+
+
+def _check_key(key: str, root: type = TrainConfig) -> None:
+    """``ValueError`` unless ``key`` (dotted, a group or a field) is in the config."""
+    node: object = root()
+    for part in key.split("."):
+        if not is_dataclass(node) or part not in {item.name for item in fields(node)}:
+            raise ValueError(_not_a_key(key, root))
+        node = getattr(node, part)
+
+
+def validated_config(cfg: DictConfig, root: type = TrainConfig) -> TrainConfig:
+    """The composed config as a :class:`TrainConfig` (or the ``root`` schema, e.g. the
+    transfer recipe's); ``ValueError`` (one line, naming the key) for a bad value or a key the
+    config does not have."""
+    container = OmegaConf.to_container(cfg, resolve=True)
+    container.pop("hydra", None)
+    unknown = _unknown_keys(container, root)
+    if unknown:
+        raise ValueError(_not_a_key(unknown[0], root))
+    try:
+        return OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as error:
+        raise ValueError(_first_line(error)) from None
+
+
+def _first_line(error: BaseException) -> str:
+    """A Hydra / OmegaConf error as one line: its message's first line, the options Hydra lists
+    for an unknown group choice, and its cause's first line."""
+    text = str(error).strip()
+    lines = [text.splitlines()[0] if text else type(error).__name__]
+    if "Available options in" in text:
+        listed = text.split("Available options in", 1)[1].split("Config search path")[0]
+        group, _, options = listed.partition(":")
+        lines.append(f"(allowed for {group.strip()}: {', '.join(options.split())})")
+    cause = error.__cause__
+    if cause is not None and str(cause).strip():
+        cause_line = str(cause).strip().splitlines()[0]
+        if cause_line not in lines[0]:
+            lines.append(cause_line)
+    return " ".join(lines)
+
+
+def _jobs(overrides: list[str], multirun: bool, root: type = TrainConfig) -> list[list[str]]:
+    """The override lists of every job: one, or the product of a sweep's values."""
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    choices = []
+    for override in parsed:
+        if override.is_hydra_override():
+            continue  # hydra.* settings: Hydra's own checks
+        _check_key(override.key_or_group.lstrip("+~"), root)
+        if override.is_sweep_override():
+            if not multirun:
+                raise ValueError(
+                    f"{override.input_line}: a sweep over several values needs -m (--multirun)"
+                )
+            key = override.get_key_element()
+            choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
+        else:
+            choices.append([override.input_line])
+    return [list(job) for job in itertools.islice(itertools.product(*choices), MAX_CHECKED_JOBS)]
+
+
+def check_command_line(
+    argv: list[str], *, config_name: str = "train", root: type = TrainConfig
+) -> str | None:
+    """The first mistake of the train recipe's arguments as one line, or ``None``; another
+    recipe's with its ``config_name`` and ``root`` schema (``transfer``, ``TransferRunConfig``).
+
+    Arguments other than overrides and ``-m`` (``--help``, ``--cfg``, ...) are Hydra's: then
+    nothing is checked here.
+    """
+    if any(arg.startswith("-") and arg not in MULTIRUN_FLAGS for arg in argv):
+        return None
+    register_configs()
+    multirun = any(arg in MULTIRUN_FLAGS for arg in argv)
+    overrides = [arg for arg in argv if arg not in MULTIRUN_FLAGS]
+    try:
+        jobs = _jobs(overrides, multirun, root)
+    except OverrideParseException as error:
+        line = str(error).strip().splitlines()[0]
+        return f"config error: cannot parse the override ({line}); overrides are key=value"
+    except ValueError as error:
+        return f"config error: {error}"
+    directories: dict[str, int] = {}  # a job's run directory (its digest, or resume) -> job
+    try:
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            for number, job in enumerate(jobs):
+                composed = compose(config_name=config_name, overrides=job)
+                config = validated_config(composed, root)
+                check_machine(config)
+                directory = getattr(config, "resume", None) or config_digest(
+                    OmegaConf.to_container(composed, resolve=True)
+                )
+                if directory in directories:
+                    first = directories[directory]
+                    return (
+                        f"config error: jobs #{first} ({' '.join(jobs[first])}) and #{number} "
+                        f"({' '.join(job)}) would write the same run directory: two jobs of a "
+                        "sweep must differ in a value that is not resume, overwrite or "
+                        "logger.progress"
+                    )
+                directories[directory] = number
+    except (HydraException, OmegaConfBaseException) as error:
+        return f"config error: {_first_line(error)}"
+    except ValueError as error:
+        return f"config error: {error}"
+    return None

@@ -1,0 +1,248 @@
+"""Ctrl-C or SIGTERM of a sweep run on this machine (the joblib or basic launcher): the running
+jobs checkpoint at their next batch boundary, the jobs not yet started do not start, and the
+sweep exits 128 + N listing them.
+
+joblib's loky workers start in the sweep's process group and run each job in their main
+thread. Ctrl-C would reach them all: an idle worker dies of KeyboardInterrupt, and the sweep's
+process, where joblib answers KeyboardInterrupt by killing every worker before it
+checkpoints. So a job run in a worker moves the worker into a process group of its own and
+registers its pid in ``<sweep dir>/.sweep_stop/``; :class:`SweepStop` catches the first signal
+in the sweep's process, writes the stop marker there and sends the signal on to each
+registered job, whose trainer checkpoints and stops as a single run does (SIGTERM from
+``kill`` reaches the sweep's process only, and goes the same way). :class:`SweepJob` keeps a
+signal that arrives before the trainer catches signals for the trainer, and refuses a job
+that starts once the marker is written. A second signal is left to the previous handlers:
+joblib kills its workers, as before. :func:`run_sweep` turns the sweep's exit into 128 + N.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
+from omegaconf import DictConfig
+
+from torchrl_hrl.experiment.cli.sweep_jobs import JobFailed, job_label
+from torchrl_hrl.experiment.trainer import STOP_SIGNALS, HRLTrainer
+
+#: The directory in a sweep's directory that holds the stop marker, the pids of the jobs
+#: running in workers and the lines of the stopped jobs; removed when the sweep ends.
+STOP_DIR = ".sweep_stop"
+#: The stop marker: the number of the signal that stopped the sweep.
+SIGNAL_FILE = "signal"
+#: Set by :class:`SweepStop` in the sweep's process, inherited by joblib's workers.
+SWEEP_PID = "TORCHRL_HRL_SWEEP_PID"
+#: The launchers whose jobs run on this machine as the sweep's process or its children.
+LOCAL_LAUNCHERS = frozenset({"basic", "joblib"})
+
+
+def stop_signal(directory: Path) -> int | None:
+    """The signal that stopped the sweep, or ``None`` while it runs."""
+    try:
+        return int((directory / SIGNAL_FILE).read_text())
+    except FileNotFoundError:
+        return None
+
+
+def mark_stopped(directory: Path, number: int) -> None:
+    """Write the stop marker (once: the first signal is the one reported)."""
+    if stop_signal(directory) is None:
+        tmp = directory / f".{SIGNAL_FILE}.{os.getpid()}.tmp"
+        tmp.write_text(str(number))
+        os.replace(tmp, directory / SIGNAL_FILE)
+
+
+def running_jobs(directory: Path) -> list[int]:
+    """The pids of the jobs that run in the sweep's child processes now."""
+    pids = [int(path.stem) for path in directory.glob("*.pid")]
+    return [pid for pid in pids if _parent_of(pid) in (os.getpid(), None)]
+
+
+def _parent_of(pid: int) -> int | None:
+    """``pid``'s parent from /proc (``None`` where there is no /proc), -1 if it has exited:
+    a pid left by a job killed outright is never signalled once reused."""
+    if not Path("/proc").is_dir():
+        return None
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return -1
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+def job_stop_directory() -> Path | None:
+    """The stop directory of the sweep this job belongs to; ``None`` outside a sweep that
+    :class:`SweepStop` watches."""
+    if SWEEP_PID not in os.environ or not HydraConfig.initialized():
+        return None
+    hydra = HydraConfig.get()
+    if hydra.mode != RunMode.MULTIRUN:
+        return None
+    return Path(str(hydra.sweep.dir)) / STOP_DIR
+
+
+def record_stopped_job(line: str, number: int) -> None:
+    """Mark the sweep stopped by signal ``number`` and keep the job's line for its listing."""
+    directory = job_stop_directory()
+    if directory is None:
+        return
+    mark_stopped(directory, number)
+    (directory / f"job-{HydraConfig.get().job.num:06d}.txt").write_text(line + "\n")
+
+
+class SweepStop(Callback):
+    """Catches the first SIGINT or SIGTERM of a sweep in its process (see the module's text).
+
+    >>> import os, signal, tempfile
+    >>> from pathlib import Path
+    >>> from omegaconf import OmegaConf
+    >>> from sweep_stop import STOP_DIR, SweepStop, stop_signal
+    >>> sweep = tempfile.mkdtemp()
+    >>> runtime = {"choices": {"hydra/launcher": "joblib"}}
+    >>> config = OmegaConf.create({"hydra": {"sweep": {"dir": sweep}, "runtime": runtime}})
+    >>> catcher = SweepStop()
+    >>> catcher.on_multirun_start(config)
+    >>> signal.raise_signal(signal.SIGTERM)  # caught: the sweep goes on to its end
+    >>> stop_signal(Path(sweep) / STOP_DIR) == signal.SIGTERM
+    True
+    >>> catcher.on_multirun_end(config)
+    >>> (Path(sweep) / STOP_DIR).exists(), signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    (False, True)
+    """
+
+    #: The stop directory of the sweep this process runs, read by :func:`run_sweep`.
+    active: Path | None = None
+
+    def __init__(self) -> None:
+        self.previous: dict[int, Any] = {}  # each signal's handler before the sweep
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        launcher = str(config.hydra.runtime.choices["hydra/launcher"])
+        in_main_thread = threading.current_thread() is threading.main_thread()
+        if launcher not in LOCAL_LAUNCHERS or not in_main_thread:
+            return
+        directory = Path(str(config.hydra.sweep.dir)) / STOP_DIR
+        shutil.rmtree(directory, ignore_errors=True)  # left by a sweep that was killed
+        directory.mkdir(parents=True)
+        SweepStop.active = directory
+        os.environ[SWEEP_PID] = str(os.getpid())
+        self.previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+        for number in STOP_SIGNALS:
+            signal.signal(number, self._stop)
+
+    def _stop(self, number: int, frame: Any) -> None:
+        directory = SweepStop.active
+        if stop_signal(directory) is not None:  # the second signal: as if we were not here
+            signal.signal(number, self.previous[number])
+            signal.raise_signal(number)
+            return
+        mark_stopped(directory, number)
+        for pid in running_jobs(directory):
+            try:
+                os.kill(pid, number)
+            except ProcessLookupError:  # the job ended meanwhile
+                pass
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        for number, handler in self.previous.items():
+            signal.signal(number, handler)
+        if SweepStop.active is not None:
+            shutil.rmtree(SweepStop.active, ignore_errors=True)
+            SweepStop.active = None
+            os.environ.pop(SWEEP_PID, None)
+
+
+class SweepJob:
+    """A job's side of :class:`SweepStop`, a context manager around the job; does nothing
+    outside a sweep that :class:`SweepStop` watches. :meth:`watch` hands it each trainer."""
+
+    def __init__(self) -> None:
+        self.directory: Path | None = None  # the sweep's stop directory
+        self.in_worker = False  # the job runs in a joblib worker, not in the sweep's process
+        self.signal: int | None = None  # a signal that came before a trainer caught it
+        self.trainer: HRLTrainer | None = None  # the trainer that trains now
+        self.previous: dict[int, Any] = {}  # each signal's handler before the job
+
+    def __enter__(self) -> SweepJob:
+        directory = job_stop_directory()
+        if directory is None or threading.current_thread() is not threading.main_thread():
+            return self
+        self.directory = directory
+        self.in_worker = os.getpid() != int(os.environ[SWEEP_PID])
+        if self.in_worker and os.getpgrp() != os.getpid():
+            os.setpgid(0, 0)  # the terminal's Ctrl-C now reaches the sweep's process only
+        self.previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
+        for number in STOP_SIGNALS:
+            signal.signal(number, self._signalled)
+        if self.in_worker:
+            (directory / f"{os.getpid()}.pid").touch()
+        number = stop_signal(directory)
+        if number is not None:
+            self._leave()
+            try:  # the directory Hydra made for the job, still empty
+                Path(HydraConfig.get().runtime.output_dir).rmdir()
+            except OSError:
+                pass
+            name = signal.Signals(number).name
+            line = f"{job_label()}not started: the sweep was stopped by {name}"
+            print(line, file=sys.stderr, flush=True)
+            record_stopped_job(line, number)
+            raise JobFailed(line)
+        return self
+
+    def _signalled(self, number: int, frame: Any) -> None:
+        stopping = self.trainer is not None and self.trainer.stop_signal is not None
+        if self.signal is not None or stopping:  # the second signal: as if we were not here
+            mark_stopped(self.directory, number)
+            signal.signal(number, self.previous[number])
+            signal.raise_signal(number)
+            return
+        self.signal = number
+        if self.trainer is not None:
+            self.trainer.stop_signal = number
+
+    def watch(self, trainer: HRLTrainer) -> None:
+        """``trainer`` trains next: a signal caught before it was built stops it at once."""
+        self.trainer = trainer
+        if self.signal is not None:
+            trainer.stop_signal = self.signal
+
+    def _leave(self) -> None:
+        if self.in_worker:
+            (self.directory / f"{os.getpid()}.pid").unlink(missing_ok=True)
+        for number, handler in self.previous.items():
+            # a worker between jobs ignores them: only a running job is sent the sweep's signal
+            signal.signal(number, signal.SIG_IGN if self.in_worker else handler)
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.directory is not None:
+            self._leave()
+
+
+def run_sweep(main: Callable[[], object]) -> None:
+    """Run a recipe's Hydra ``main``; a sweep stopped by a signal prints its stopped jobs'
+    lines and exits 128 + N instead of Hydra's 1."""
+    try:
+        main()
+    except SystemExit:
+        directory = SweepStop.active
+        number = None if directory is None else stop_signal(directory)
+        if number is None:
+            raise
+        print(
+            f"{signal.Signals(number).name}: the sweep stopped; its jobs that did not finish:",
+            file=sys.stderr,
+        )
+        for line in sorted(directory.glob("job-*.txt")):
+            sys.stderr.write(line.read_text())
+        shutil.rmtree(directory, ignore_errors=True)
+        sys.exit(128 + number)

@@ -1,0 +1,141 @@
+"""What a resumed run may change: every config field is classed, and a change is applied and
+recorded or refused, never mixed in silently.
+
+* ``IDENTITY``: what the run *is* (its task, its seed, its networks' shapes). A different value
+  is another experiment: start a new run.
+* ``CONTINUABLE``: applied from the resume point on (learning rates, loss weights, schedules,
+  batch sizes, budgets) and recorded in ``summary.json`` as a change at episode N.
+* ``REFUSED``: settings the saved state was built for (buffer sizes, the collector's processes,
+  the logger's files, the device), which a continuing run cannot take.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import asdict, fields, is_dataclass
+from typing import Any
+
+from torchrl_hrl.experiment.config import TrainConfig
+
+
+class ResumeRule(enum.Enum):
+    IDENTITY = "identity"
+    CONTINUABLE = "continuable"
+    REFUSED = "refused"
+
+
+#: Each config field (dotted) or whole group, and its rule; a field's own entry wins.
+RESUME_RULES: dict[str, ResumeRule] = {
+    "env": ResumeRule.IDENTITY,
+    "worker": ResumeRule.IDENTITY,
+    "seed": ResumeRule.IDENTITY,
+    "manager.capacity": ResumeRule.REFUSED,  # the tables' shapes
+    "manager.alpha": ResumeRule.CONTINUABLE,
+    "manager.gamma": ResumeRule.CONTINUABLE,
+    "manager.epsilon_init": ResumeRule.CONTINUABLE,
+    "manager.epsilon_decay": ResumeRule.CONTINUABLE,
+    "manager.epsilon_min": ResumeRule.CONTINUABLE,
+    # the options' definition: what the workers were trained to do
+    "manager.option_max_steps": ResumeRule.IDENTITY,
+    "manager.success_reward": ResumeRule.IDENTITY,
+    "manager.wrong_region_reward": ResumeRule.IDENTITY,
+    "manager.task_reward": ResumeRule.IDENTITY,
+    "manager.reference_update": ResumeRule.IDENTITY,
+    "manager.credit_exploration": ResumeRule.IDENTITY,
+    "loss": ResumeRule.CONTINUABLE,
+    "replay.capacity": ResumeRule.REFUSED,  # the storage's size
+    "replay.alpha": ResumeRule.REFUSED,  # the stored priorities carry the old exponent
+    "replay.batch_size": ResumeRule.CONTINUABLE,
+    "replay.beta": ResumeRule.CONTINUABLE,
+    "collector.kind": ResumeRule.REFUSED,  # the saved acting state is one collector's
+    "collector.workers": ResumeRule.REFUSED,
+    "collector.steps_per_batch": ResumeRule.CONTINUABLE,
+    "collector.steps_per_discovery": ResumeRule.CONTINUABLE,
+    "logger.backend": ResumeRule.REFUSED,  # the logged scalars live in the old backend's files
+    "logger.project": ResumeRule.REFUSED,
+    "logger.progress": ResumeRule.CONTINUABLE,
+    "agent": ResumeRule.CONTINUABLE,  # a flat agent's learning settings
+    "agent.kind": ResumeRule.IDENTITY,
+    "agent.input_keys": ResumeRule.IDENTITY,  # the networks' inputs and shapes
+    "agent.hidden_size": ResumeRule.IDENTITY,
+    "agent.num_layers": ResumeRule.IDENTITY,
+    "budget.env_steps": ResumeRule.CONTINUABLE,  # and only upwards
+    "episodes": ResumeRule.CONTINUABLE,  # and only upwards
+    "checkpoint_every": ResumeRule.CONTINUABLE,
+    "resume": ResumeRule.CONTINUABLE,  # the command, not the run
+    "overwrite": ResumeRule.CONTINUABLE,
+    "device": ResumeRule.REFUSED,  # random streams differ between devices
+}
+#: Fields that say how the command runs, not what the run computes: never recorded as changes.
+COMMAND_FIELDS = ("resume", "overwrite", "logger.progress")
+
+
+class ResumeRefusedError(ValueError):
+    """A resume asks for a change its rule refuses."""
+
+
+def field_names(config: type = TrainConfig, prefix: str = "") -> list[str]:
+    """Every leaf field of a config dataclass, dotted."""
+    names = []
+    for item in fields(config):
+        name = f"{prefix}{item.name}"
+        default = item.default_factory() if callable(item.default_factory) else item.default
+        if is_dataclass(default):
+            names += field_names(type(default), f"{name}.")
+        else:
+            names.append(name)
+    return names
+
+
+def rule_of(name: str) -> ResumeRule:
+    """The rule of a dotted field: its own entry, else its group's."""
+    if name in RESUME_RULES:
+        return RESUME_RULES[name]
+    return RESUME_RULES[name.split(".")[0]]
+
+
+#: Budgets, which a resumed run may only raise (None: no such budget, above any number).
+BUDGET_FIELDS = ("episodes", "budget.env_steps")
+
+
+def _leaf(config: dict[str, Any], name: str) -> Any:
+    """The value of a dotted field; a field the saved config predates has its default (the
+    value that run ran with)."""
+    node: Any = config
+    for part in name.split("."):
+        if part not in node:
+            return _leaf(asdict(TrainConfig()), name)
+        node = node[part]
+    return node
+
+
+def _lowered(old: int | None, new: int | None) -> bool:
+    return new is not None and (old is None or new < old)
+
+
+def resume_changes(saved: dict[str, Any], new: dict[str, Any], *, episode: int) -> list[dict]:
+    """The continuable changes from a checkpoint's config ``saved`` to ``new`` (both as nested
+    dicts), as ``{"episode", "key", "old", "new"}`` records; raises
+    :class:`ResumeRefusedError` (one line) at the first change its rule refuses."""
+    changes = []
+    for name in field_names():
+        old, value = _leaf(saved, name), _leaf(new, name)
+        if old == value or name in COMMAND_FIELDS:
+            continue
+        rule = rule_of(name)
+        if rule is ResumeRule.IDENTITY:
+            raise ResumeRefusedError(
+                f"resume cannot change {name} ({old!r} -> {value!r}): it is part of what the "
+                "run is; start a new run instead"
+            )
+        if rule is ResumeRule.REFUSED:
+            raise ResumeRefusedError(
+                f"resume cannot change {name} ({old!r} -> {value!r}): the saved state was built "
+                "for the old value"
+            )
+        if name in BUDGET_FIELDS and _lowered(old, value):
+            raise ResumeRefusedError(
+                f"resume cannot lower {name} ({old} -> {value}): a budget may only grow"
+            )
+        changes.append({"episode": episode, "key": name, "old": old, "new": value})
+    return changes

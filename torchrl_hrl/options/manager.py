@@ -1,0 +1,302 @@
+"""The tabular manager: epsilon-greedy option choice and SMDP Q-learning over (stage, region)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from torchrl_hrl import keys
+from torchrl_hrl.keys import SetKeysMixin
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, OptionRegistry
+
+
+@dataclass
+class OptionStateKeys:
+    """Names of the option state a hierarchical policy carries from step to step (written by
+    the manager, advanced in ``"next"`` by :class:`~torchrl_hrl.options.OptionTermination`)."""
+
+    option: NestedKey = keys.OPTION
+    option_start_region: NestedKey = keys.OPTION_START_REGION
+    option_start_stage: NestedKey = keys.OPTION_START_STAGE
+    option_steps: NestedKey = keys.OPTION_STEPS
+    option_return: NestedKey = keys.OPTION_RETURN
+
+    def names(self) -> list[NestedKey]:
+        """The five keys, in field order."""
+        return [getattr(self, field.name) for field in fields(OptionStateKeys)]
+
+
+class MissingOptionStateError(KeyError):
+    """The policy ran on a tensordict without the option state its env must provide."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class TabularManager(SetKeysMixin, TensorDictModuleBase):
+    """Chooses options over the task SMDP with a Q-table of shape ``[stages, regions, capacity]``.
+
+    Where the previous option ended (``option_end``, root key after ``step_mdp``) or the episode
+    starts (``is_init``) it picks a new option among those the registry makes available in
+    ``(stage, region)``: uniformly at random with probability :attr:`epsilon`, else greedily with
+    ties broken uniformly at random. Elsewhere the running option and its carried state are kept.
+
+    Under a non-random exploration type (``set_exploration_type(ExplorationType.DETERMINISTIC)``
+    and the like) it acts greedily and avoids exploration options unless nothing else is available.
+
+    The Q-table and the ``episodes`` counter (set by the trainer, it drives epsilon) are buffers,
+    so they reach a collector's workers with the policy weights. The manager never registers
+    options: every region has its exploration option from the start, and everything else is
+    discovered on the learner (:class:`~torchrl_hrl.options.OptionDiscovery`).
+
+    A tensordict without the option state (an env built without
+    :func:`~torchrl_hrl.options.option_state_primer` and
+    :class:`~torchrl_hrl.options.OptionTermination`) raises :class:`MissingOptionStateError`
+    naming the missing keys.
+
+    Args:
+        registry (OptionRegistry): the options and their availability.
+
+    Keyword Args:
+        alpha (float): learning rate of :meth:`update`. Defaults to 0.1.
+        gamma (float): discount of the manager's SMDP. Defaults to 0.9.
+        epsilon_init (float): epsilon at episode 0. Defaults to 0.995.
+        epsilon_decay (float): per-episode factor of epsilon. Defaults to 0.95.
+        epsilon_min (float): floor of epsilon. Defaults to 0.005.
+        reference_update (bool): reproduce the thesis code's update (bootstrap from the intended
+            target region, no duration, stage before the option, no terminal); docs/METHOD.md §3.
+            Defaults to ``False``.
+        credit_exploration (bool): :meth:`completed_options` also credits what an exploration
+            option achieved to the discovered option named by that outcome (see there).
+            Defaults to ``False`` (the thesis's update); the recipe's default turns it on.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.options import OptionRegistry, TabularManager
+        >>> registry = OptionRegistry(num_regions=4, capacity=16)
+        >>> manager = TabularManager(registry)
+        >>> td = TensorDict({
+        ...     "stage": torch.zeros(2, dtype=torch.long), "region": torch.tensor([0, 3]),
+        ...     "is_init": torch.ones(2, 1, dtype=torch.bool),
+        ...     "option_end": torch.zeros(2, 1, dtype=torch.bool),
+        ...     "option": torch.zeros(2, dtype=torch.long),
+        ...     "option_start_region": torch.zeros(2, dtype=torch.long),
+        ...     "option_start_stage": torch.zeros(2, dtype=torch.long),
+        ...     "option_steps": torch.ones(2, dtype=torch.long),
+        ...     "option_return": torch.ones(2)}, batch_size=[2])
+        >>> manager(td)["option"]  # the exploration options of regions 0 and 3
+        tensor([0, 3])
+    """
+
+    @dataclass
+    class _AcceptedKeys(OptionStateKeys):
+        """Keys read and written by :class:`TabularManager` (change with ``set_keys``): the
+        option state of :class:`OptionStateKeys`, and ``stage``, ``region``, ``is_init``
+        (torchrl's ``InitTracker``), ``option_end`` (``OptionTermination``), ``terminated``
+        (the env's, read by :meth:`completed_options`)."""
+
+        stage: NestedKey = keys.STAGE
+        region: NestedKey = keys.REGION
+        is_init: NestedKey = keys.IS_INIT
+        option_end: NestedKey = keys.OPTION_END
+        terminated: NestedKey = keys.TERMINATED
+        event: NestedKey = keys.EVENT
+
+    q_table: Tensor
+    episodes: Tensor
+
+    def __init__(
+        self,
+        registry: OptionRegistry,
+        *,
+        alpha: float = 0.1,
+        gamma: float = 0.9,
+        epsilon_init: float = 0.995,
+        epsilon_decay: float = 0.95,
+        epsilon_min: float = 0.005,
+        reference_update: bool = False,
+        credit_exploration: bool = False,
+    ) -> None:
+        super().__init__()
+        for name, value in (
+            ("alpha", alpha),
+            ("gamma", gamma),
+            ("epsilon_init", epsilon_init),
+            ("epsilon_decay", epsilon_decay),
+            ("epsilon_min", epsilon_min),
+        ):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {value}.")
+        self.registry = registry
+        self.alpha = alpha
+        self.gamma = gamma
+        self.epsilon_init = epsilon_init
+        self.epsilon_decay = epsilon_decay
+        self.epsilon_min = epsilon_min
+        self.reference_update = reference_update
+        self.credit_exploration = credit_exploration
+        self._keys_changed()
+        self.register_buffer(
+            "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
+        )
+        self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
+
+    @property
+    def epsilon(self) -> float:
+        """``max(epsilon_min, epsilon_init * epsilon_decay ** episodes)``."""
+        return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(self.episodes))
+
+    def _keys_changed(self) -> None:
+        k = self.tensor_keys
+        self.in_keys = [k.stage, k.region, k.is_init, k.option_end, *k.names()]
+        self.out_keys = k.names()
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        k = self.tensor_keys
+        is_init, option_end = tensordict.get(k.is_init, None), tensordict.get(k.option_end, None)
+        if is_init is None or option_end is None:
+            raise self._missing(tensordict)
+        needs_option = (is_init | option_end).squeeze(-1)
+        if not needs_option.any():
+            return tensordict
+        stage, region = tensordict.get(k.stage, None), tensordict.get(k.region, None)
+        state = [tensordict.get(key, None) for key in self.out_keys]
+        if stage is None or region is None or any(value is None for value in state):
+            raise self._missing(tensordict)
+        stage, region = stage[needs_option], region[needs_option]
+        chosen = self._choose(stage, region)
+        new_values = (chosen, region, stage, torch.zeros_like(stage), torch.zeros(stage.shape))
+        for key, value, new_value in zip(self.out_keys, state, new_values):
+            tensordict.set(key, value.masked_scatter(needs_option, new_value.to(value)))
+        return tensordict
+
+    def _missing(self, tensordict: TensorDictBase) -> MissingOptionStateError:
+        present = set(tensordict.keys(include_nested=True))
+        missing = [key for key in self.in_keys if key not in present]
+        return MissingOptionStateError(
+            f"TabularManager needs {missing} in its input tensordict. Build the env as "
+            "TransformedEnv(env, Compose(<compression>, InitTracker(), "
+            "option_state_primer(env.batch_size), OptionTermination())), e.g. with "
+            "torchrl_hrl.experiment.make_env; docs/ARCHITECTURE.md shows the stack."
+        )
+
+    def _choose(self, stage: Tensor, region: Tensor) -> Tensor:
+        """Epsilon-greedy (or greedy) options for a flat batch of manager states."""
+        # Ids are handed out consecutively: columns past the discovered ones are never available.
+        num_options = self.registry.num_options
+        available = self.registry.available[stage, region, :num_options]
+        greedy = exploration_type() not in (None, ExplorationType.RANDOM)
+        if greedy:
+            # Exploration options act at random: never pick one when anything else is available.
+            trained = available & (self.registry.kind[:num_options] != EXPLORATION)
+            available = torch.where(trained.any(-1, keepdim=True), trained, available)
+        q_values = self.q_table[stage, region, :num_options].masked_fill(~available, float("-inf"))
+        best = available & (q_values == q_values.amax(-1, keepdim=True))
+        chosen = _uniform_choice(best)
+        if not greedy:
+            random_option = _uniform_choice(available)
+            explore = torch.rand(stage.shape, device=stage.device) < self.epsilon
+            chosen = torch.where(explore, random_option, chosen)
+        return chosen
+
+    def update(
+        self,
+        *,
+        stage: Tensor,
+        region: Tensor,
+        option: Tensor,
+        option_return: Tensor,
+        duration: Tensor,
+        next_stage: Tensor,
+        next_region: Tensor,
+        terminal: Tensor,
+    ) -> Tensor:
+        """One SMDP Q-learning step on a batch of completed options; returns their TD errors.
+
+        ``Q[s, o] += alpha * (R + gamma**k * max_{o' available in s'} Q[s', o'] * (1 - terminal)
+        - Q[s, o])`` with ``s = (stage, region)`` where the option started, ``R`` its discounted
+        return, ``k`` its duration and ``s' = (next_stage, next_region)`` the state it reached.
+        Several entries for the same ``(s, o)`` in one batch apply the mean of their TD errors,
+        so the result does not depend on the order of the batch.
+        """
+        if self.reference_update:
+            is_navigation = self.registry.kind[option] == NAVIGATION
+            next_region = torch.where(is_navigation, self.registry.target[option], next_region)
+            next_stage = stage
+            duration = torch.ones_like(duration)
+            terminal = torch.zeros_like(terminal)
+        # ids are handed out consecutively: the columns past the registered ones are never
+        # available, and the maximum is over the options in use
+        num_options = self.registry.num_options
+        next_available = self.registry.available[next_stage, next_region, :num_options]
+        next_q = self.q_table[next_stage, next_region, :num_options]
+        next_q = next_q.masked_fill(~next_available, float("-inf"))
+        next_value = next_q.amax(-1).masked_fill(~next_available.any(-1), 0.0)
+        target = option_return + self.gamma**duration * next_value * (~terminal)
+        q_flat = self.q_table.view(-1)
+        index = (stage * self.registry.num_regions + region) * self.registry.capacity + option
+        td_error = target - q_flat[index]
+        error_sum = torch.zeros_like(q_flat).index_add_(0, index, td_error)
+        count = torch.zeros_like(q_flat).index_add_(0, index, torch.ones_like(td_error))
+        q_flat.add_(self.alpha * error_sum / count.clamp_min(1.0))
+        return td_error
+
+    def completed_options(self, batch: TensorDictBase) -> TensorDict:
+        """The options that ended in a collector batch, as keyword arguments of :meth:`update`.
+
+        Reads the transitions where ``("next", option_end)`` is set; the terminal flag is the
+        env's ``("next", terminated)`` (no bootstrap after the goal; truncation bootstraps).
+        Typical use: ``manager.update(**manager.completed_options(batch))``.
+
+        With ``credit_exploration`` an exploration option that caused a task event, or left its
+        region, also counts as a run of the discovered option that names that outcome (the task
+        option ``(region, event)``, else the navigation option to the region entered) when that
+        option is available where the exploration started: one more row, same return, duration
+        and next state. Without it a random walk that stumbles on a sub-goal raises only the
+        exploration option's value; the manager then keeps choosing the random walk, and the
+        task option, rarely run, never gets the experience that would train its worker.
+        """
+        k, nxt = self.tensor_keys, batch.get("next")
+        ended = nxt.get(k.option_end).squeeze(-1)
+        completed = TensorDict(
+            {
+                "stage": nxt.get(k.option_start_stage)[ended],
+                "region": nxt.get(k.option_start_region)[ended],
+                "option": nxt.get(k.option)[ended],
+                "option_return": nxt.get(k.option_return)[ended],
+                "duration": nxt.get(k.option_steps)[ended],
+                "next_stage": nxt.get(k.stage)[ended],
+                "next_region": nxt.get(k.region)[ended],
+                "terminal": nxt.get(k.terminated).squeeze(-1)[ended],
+            },
+            batch_size=[int(ended.sum())],
+        )
+        if not self.credit_exploration:
+            return completed
+        return self._with_exploration_credit(completed, nxt.get(k.event)[ended])
+
+    def _with_exploration_credit(self, completed: TensorDict, event: Tensor) -> TensorDict:
+        registry = self.registry
+        region, next_region = completed["region"], completed["next_region"]
+        explored = registry.kind[completed["option"]] == EXPLORATION
+        task = registry.task_id(region, event.clamp(0, registry.num_events))
+        navigation = registry.navigation_id(region, next_region)
+        credited = torch.where(event > 0, task, torch.where(next_region != region, navigation, -1))
+        valid = explored & (credited >= 0)
+        valid &= registry.available[completed["stage"], region, credited.clamp_min(0)]
+        copies = completed[valid]
+        copies.set("option", credited[valid])
+        return torch.cat([completed, copies])
+
+
+def _uniform_choice(mask: Tensor) -> Tensor:
+    """Index of a uniformly random true entry along the last dim of ``mask`` (any row non-empty)."""
+    scores = torch.rand(mask.shape, device=mask.device).masked_fill(~mask, -1.0)
+    return scores.argmax(-1)
