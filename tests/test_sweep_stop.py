@@ -1,6 +1,6 @@
 """Ctrl-C or SIGTERM of a joblib sweep (torchrl_hrl/experiment/cli/sweep_stop.py): each running
-job writes its checkpoint, a job not yet started does not start, the sweep exits 128 + N listing them, and
-``resume=`` continues a stopped job.
+job writes its checkpoint, a job not yet started does not start, the sweep exits 128 + N listing
+them, and ``resume=`` continues a stopped job.
 
 A real sweep of three long runs, two at a time, in a fresh process, signalled once both
 running jobs have written their first episodes. Most of its time is the workers importing
@@ -19,8 +19,9 @@ from pathlib import Path
 import pytest
 from tiny_runs import TINY
 
+from torchrl_hrl.experiment.cli import sweep_stop
+
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-import sweep_stop  # noqa: E402
 
 #: far more than the first batch of each job writes before the signal, few enough to resume
 EPISODES = 120
