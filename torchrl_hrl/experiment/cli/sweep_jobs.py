@@ -4,8 +4,9 @@ fail, and the sweep's wall time written down.
 A launcher other than the basic one runs each job in another process, from a pickle of the
 recipe's job function, which imports only the installed package. A job that stops with a
 one-line message names itself with :func:`job_label` and raises :class:`JobFailed`, so that
-every launcher runs the sweep's other jobs to the end and the sweep then exits non-zero with that line. :class:`SweepClock` writes
-``sweep.json`` into the sweep directory once every job is done.
+every launcher runs the sweep's other jobs to the end and the sweep then exits non-zero with
+that line. :class:`SweepClock` writes ``sweep.json`` into the sweep directory once every job is
+done.
 """
 
 from __future__ import annotations
