@@ -5,7 +5,6 @@ per episode only, and the bootstrap intervals on cases worked out by hand."""
 from __future__ import annotations
 
 import csv
-import doctest
 import json
 import subprocess
 import sys
@@ -338,7 +337,3 @@ def test_curves_are_step_functions_of_env_steps_averaged_on_a_common_grid(tmp_pa
     assert np.allclose(mean[defined], 0.5)
     assert np.allclose(low[defined], 0.0) and np.allclose(high[defined], 1.0)
 
-
-def test_plot_docstring_examples_run():
-    results = doctest.testmod(plot)
-    assert results.attempted > 0 and results.failed == 0

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
 
 from torchrl_hrl.data import OptionSegmentRelabeler
-from torchrl_hrl.experiment.build import Agent, Losses
 from torchrl_hrl.options.registry import EXPLORATION
+
+if TYPE_CHECKING:  # annotations only: the learner imports nothing of the application
+    from torchrl_hrl.experiment.build import Agent, Losses
 
 
 class NonFiniteUpdateError(FloatingPointError):

@@ -95,7 +95,8 @@ class ConnectedRegionCompression(RegionCompression):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_hrl.envs import ConnectedRegionCompression, KeyDoorTreasureEnv
+        >>> from torchrl_hrl.compression import ConnectedRegionCompression
+        >>> from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=8, batch_size=(2,), seed=1),
         ...                      ConnectedRegionCompression(size=8, region_size=4))
         >>> env.transform.num_regions
