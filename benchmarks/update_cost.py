@@ -35,7 +35,8 @@ import torch
 from machine_info import describe_machine, load_average
 from tensordict import TensorDict
 
-from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer, prioritized_sampler_backend
+from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
+from torchrl_hrl.data.sil_buffer import prioritized_sampler_backend
 from torchrl_hrl.experiment import HRLTrainer, TrainConfig
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.options import OptionKind, OptionRegistry, OptionWorkers, WorkerConfig

@@ -8,7 +8,8 @@ from kdt_layouts import EAST, SOUTH, hand_built_env, set_layout
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hrl.compression import ConnectedRegionCompression, block_parts
+from torchrl_hrl.compression import ConnectedRegionCompression
+from torchrl_hrl.compression.connected import block_parts
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 
 

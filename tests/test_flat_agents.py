@@ -23,11 +23,10 @@ from torchrl_hrl.experiment import (
     LossConfig,
     NonFiniteUpdateError,
     TrainConfig,
-    resume_changes,
 )
 from torchrl_hrl.experiment.config import agent_preset
 from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
-from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
+from torchrl_hrl.experiment.resume_policy import ResumeRefusedError, resume_changes
 
 QUIET = {"progress": False, "backend": "none"}
 

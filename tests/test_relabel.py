@@ -7,7 +7,8 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from torchrl_hrl.compression import RegionCompression
-from torchrl_hrl.data import OptionSegmentRelabeler, segment_returns, steps_to_segment_end
+from torchrl_hrl.data import OptionSegmentRelabeler
+from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 from torchrl_hrl.options import (
     HierarchicalPolicy,

@@ -5,13 +5,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
-from torchrl_hrl.data import (
-    TorchPrioritizedSampler,
-    make_prioritized_sampler,
-    make_sil_buffer,
-    prioritized_sampler_backend,
-)
+from torchrl_hrl.data import TorchPrioritizedSampler, make_sil_buffer
 from torchrl_hrl.data import sil_buffer as sil_buffer_module
+from torchrl_hrl.data.sil_buffer import make_prioritized_sampler, prioritized_sampler_backend
 
 
 def _transitions(n, start=0):

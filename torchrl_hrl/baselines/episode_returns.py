@@ -40,7 +40,7 @@ class EpisodeReturns(SetKeysMixin):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_hrl.data import EpisodeReturns
+        >>> from torchrl_hrl.baselines import EpisodeReturns
         >>> returns = EpisodeReturns(["action"], gamma=0.5, max_steps=4)
         >>> batch = TensorDict({
         ...     "action": torch.tensor([[0, 1, 2]]),

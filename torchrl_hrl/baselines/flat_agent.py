@@ -76,7 +76,7 @@ class OneHotEncoder(nn.Module):
 
     Examples:
         >>> import torch
-        >>> from torchrl_hrl.options import DiscreteInput, OneHotEncoder
+        >>> from torchrl_hrl.baselines import DiscreteInput, OneHotEncoder
         >>> encoder = OneHotEncoder([DiscreteInput((3, 2), True), DiscreteInput((2,))])
         >>> encoder(torch.tensor([[2, 1]]), torch.tensor([1]))
         tensor([[0., 0., 0., 0., 0., 1., 0., 1.]])
@@ -128,7 +128,7 @@ class FlatActorCritic(nn.Module):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_hrl.options import DiscreteInput, FlatActorCritic
+        >>> from torchrl_hrl.baselines import DiscreteInput, FlatActorCritic
         >>> inputs = [DiscreteInput((8, 8), True), DiscreteInput((3,))]
         >>> agent = FlatActorCritic(["position", "stage"], inputs, num_actions=4)
         >>> td = TensorDict({"position": torch.tensor([[1, 2]]), "stage": torch.tensor([0])}, [1])

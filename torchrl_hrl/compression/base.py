@@ -124,7 +124,7 @@ class RegionCompression(StateCompression):
     Examples:
         >>> import torch
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+        >>> from torchrl_hrl import KeyDoorTreasureEnv, RegionCompression
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=16, batch_size=(4,)),
         ...                      RegionCompression(size=16, region_size=4))
         >>> env.reset()["region"].shape
@@ -272,7 +272,7 @@ class CallableCompression(StateCompression):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_hrl.envs import CallableCompression
+        >>> from torchrl_hrl.compression import CallableCompression
         >>> def halves(position, direction):  # left or right half of a 6x6 grid, and a heading
         ...     x, y = position[..., 0], position[..., 1]
         ...     return x // 3, ((y * 3 + x % 3) * 4 + direction).long()

@@ -95,7 +95,7 @@ class ConnectedRegionCompression(RegionCompression):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_hrl.envs import ConnectedRegionCompression, KeyDoorTreasureEnv
+        >>> from torchrl_hrl import ConnectedRegionCompression, KeyDoorTreasureEnv
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=8, batch_size=(2,), seed=1),
         ...                      ConnectedRegionCompression(size=8, region_size=4))
         >>> env.transform.num_regions

@@ -15,7 +15,7 @@ def steps_to_segment_end(end: Tensor) -> Tensor:
 
     Examples:
         >>> import torch
-        >>> from torchrl_hrl.data import steps_to_segment_end
+        >>> from torchrl_hrl.data.segments import steps_to_segment_end
         >>> steps_to_segment_end(torch.tensor([[False, True, False, False, True, False]]))
         tensor([[1, 0, 2, 1, 0, 7]])
     """
@@ -35,7 +35,7 @@ def segment_returns(reward: Tensor, end: Tensor, gamma: float) -> Tensor:
 
     Examples:
         >>> import torch
-        >>> from torchrl_hrl.data import segment_returns
+        >>> from torchrl_hrl.data.segments import segment_returns
         >>> reward = torch.tensor([[1.0, 1.0, 2.0, 0.0]])
         >>> segment_returns(reward, torch.tensor([[False, True, False, True]]), gamma=0.5)
         tensor([[1.5000, 1.0000, 2.0000, 0.0000]])

@@ -11,12 +11,7 @@ from torchrl_hrl.experiment.build import (
     make_optimizer,
     make_replay,
 )
-from torchrl_hrl.experiment.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    remove_stale_temp_files,
-    save_checkpoint,
-)
+from torchrl_hrl.experiment.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_hrl.experiment.config import (
     AgentConfig,
     BudgetConfig,
@@ -30,14 +25,9 @@ from torchrl_hrl.experiment.config import (
 )
 from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.evaluation import evaluate, load_agent
-from torchrl_hrl.experiment.preflight import check_machine, estimate_memory
-from torchrl_hrl.experiment.resume_policy import ResumeRefusedError, ResumeRule, resume_changes
-from torchrl_hrl.experiment.run_directory import (
-    RunDirectoryError,
-    RunLock,
-    config_digest,
-    open_run_directory,
-)
+from torchrl_hrl.experiment.preflight import check_machine
+from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
+from torchrl_hrl.experiment.run_directory import RunDirectoryError, open_run_directory
 from torchrl_hrl.experiment.summary import episodes_to_solve, summarise
 from torchrl_hrl.experiment.trainer import HRLTrainer, SingleCollectorState, TrainingInterrupted
 from torchrl_hrl.learner import HRLUpdater, NonFiniteUpdateError
@@ -59,16 +49,12 @@ __all__ = [
     "NonFiniteUpdateError",
     "ReplayConfig",
     "ResumeRefusedError",
-    "ResumeRule",
     "RunDirectoryError",
-    "RunLock",
     "SingleCollectorState",
     "TrainConfig",
     "TrainingInterrupted",
     "check_machine",
-    "config_digest",
     "episodes_to_solve",
-    "estimate_memory",
     "evaluate",
     "load_agent",
     "load_checkpoint",
@@ -80,8 +66,6 @@ __all__ = [
     "make_optimizer",
     "make_replay",
     "open_run_directory",
-    "remove_stale_temp_files",
-    "resume_changes",
     "save_checkpoint",
     "summarise",
 ]

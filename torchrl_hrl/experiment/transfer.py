@@ -235,7 +235,8 @@ def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
 def open_transfer_directory(
     run_dir: Path, started_with: dict, *, overwrite: bool, resume: bool
 ) -> RunLock:
-    """Locks ``run_dir`` (:class:`~torchrl_hrl.experiment.RunLock`) for one transfer run.
+    """Locks ``run_dir`` (:class:`~torchrl_hrl.experiment.run_directory.RunLock`) for one
+    transfer run.
 
     A fresh run (``resume`` false) refuses a directory holding a transfer run unless
     ``overwrite``, which removes it, and writes ``started_with`` as :data:`MANIFEST_JSON`. A

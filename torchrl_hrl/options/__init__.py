@@ -2,27 +2,21 @@
 tabular manager, the option workers and the hierarchical policy."""
 
 from torchrl_hrl.options.discovery import OptionDiscovery
-from torchrl_hrl.options.manager import (
-    MissingOptionStateError,
-    OptionStateKeys,
-    TabularManager,
-)
+from torchrl_hrl.options.manager import MissingOptionStateError, TabularManager
 from torchrl_hrl.options.policy import HierarchicalPolicy, option_state_primer
 from torchrl_hrl.options.registry import OptionKind, OptionRegistry, RegistryOwnershipError
 from torchrl_hrl.options.rewards import OptionRewards, WorkerReward, option_outcome
 from torchrl_hrl.options.stacked import StackedLinear, StackedMLP
 from torchrl_hrl.options.termination import OptionTermination
-from torchrl_hrl.options.workers import OptionNetwork, OptionWorkers, WorkerConfig
+from torchrl_hrl.options.workers import OptionWorkers, WorkerConfig
 
 __all__ = [
     "HierarchicalPolicy",
     "MissingOptionStateError",
     "OptionDiscovery",
     "OptionKind",
-    "OptionNetwork",
     "OptionRegistry",
     "OptionRewards",
-    "OptionStateKeys",
     "OptionTermination",
     "OptionWorkers",
     "RegistryOwnershipError",

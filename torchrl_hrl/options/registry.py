@@ -151,8 +151,8 @@ class OptionRegistry(nn.Module):
     def on_register(self, listener: Callable[[int], object]) -> None:
         """Calls ``listener(num_options)`` after every registration of new options and every
         load, so that what is stored per option (the workers' layers,
-        :meth:`~torchrl_hrl.options.OptionNetwork.hold_options`) follows the registry whoever
-        registers. The registry keeps ``listener`` (and what it is bound to) alive."""
+        :meth:`~torchrl_hrl.options.workers.OptionNetwork.hold_options`) follows the registry
+        whoever registers. The registry keeps ``listener`` (and what it is bound to) alive."""
         self._listeners.append(listener)
 
     def _notify(self) -> None:

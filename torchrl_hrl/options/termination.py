@@ -42,7 +42,7 @@ class OptionTermination(SetKeysMixin, Transform):
 
     Examples:
         >>> from torchrl.envs import Compose, InitTracker, TransformedEnv
-        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+        >>> from torchrl_hrl import KeyDoorTreasureEnv, RegionCompression
         >>> from torchrl_hrl.options import OptionTermination, option_state_primer
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=8, batch_size=(2,)), Compose(
         ...     RegionCompression(size=8, region_size=4), InitTracker(),

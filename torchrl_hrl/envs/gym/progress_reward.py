@@ -35,7 +35,7 @@ class ProgressReward(SetKeysMixin, Transform):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_hrl.envs import ProgressReward
+        >>> from torchrl_hrl.envs.gym import ProgressReward
         >>> step = TensorDict({"progress": torch.tensor([0, 1, 1, 2]), "next": {
         ...     "progress": torch.tensor([1, 1, 1, 2]), "event": torch.tensor([1, 0, 1, 3]),
         ...     "reward": torch.zeros(4, 1)}}, batch_size=[4])

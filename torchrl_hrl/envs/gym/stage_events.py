@@ -52,7 +52,7 @@ class StageEvents(SetKeysMixin, Transform):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_hrl.envs import StageEvents
+        >>> from torchrl_hrl.envs.gym import StageEvents
         >>> batch = TensorDict({"stage": torch.tensor([0, 1, 2, 2]), "next": {
         ...     "stage": torch.tensor([1, 1, 2, 2]),
         ...     "reward": torch.tensor([[1.0], [0.0], [1.0], [0.0]]),

@@ -5,7 +5,6 @@ from torchrl_hrl.envs.kdt.codes import Action, Stage, TaskEvent
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.kdt.env import KeyDoorTreasureEnv
 from torchrl_hrl.envs.kdt.gym import KeyDoorTreasureGymEnv, register_envs
-from torchrl_hrl.envs.kdt.shortest_path import grid_distances, start_cost_map
 
 register_envs()
 
@@ -17,7 +16,4 @@ __all__ = [
     "KeyDoorTreasureGymEnv",
     "Stage",
     "TaskEvent",
-    "grid_distances",
-    "register_envs",
-    "start_cost_map",
 ]

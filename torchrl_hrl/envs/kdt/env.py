@@ -148,7 +148,7 @@ class KeyDoorTreasureEnv(EnvBase):
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
-        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv
+        >>> from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
         >>> env = KeyDoorTreasureEnv(size=8, batch_size=(256,), seed=0)
         >>> check_env_specs(env)
         >>> rollout = env.rollout(10)
@@ -159,7 +159,7 @@ class KeyDoorTreasureEnv(EnvBase):
         One unbatched grid (``batch_size=()``), driven with a named action:
 
         >>> import torch
-        >>> from torchrl_hrl.envs import Action, KeyDoorTreasureEnv, Stage
+        >>> from torchrl_hrl.envs.kdt import Action, KeyDoorTreasureEnv, Stage
         >>> env = KeyDoorTreasureEnv(size=8, batch_size=(), slip=0.0, seed=0)
         >>> td = env.reset()
         >>> td["position"].shape, bool(td["stage"] == Stage.NEED_KEY)
