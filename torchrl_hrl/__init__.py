@@ -29,6 +29,7 @@ from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_
 from torchrl_hrl.options import (
     HierarchicalPolicy,
     OptionDiscovery,
+    OptionKind,
     OptionRegistry,
     OptionRewards,
     OptionTermination,
@@ -59,6 +60,7 @@ __all__ = [
     "HierarchicalPolicy",
     "KeyDoorTreasureEnv",
     "OptionDiscovery",
+    "OptionKind",
     "OptionRegistry",
     "OptionRewards",
     "OptionSegmentRelabeler",
