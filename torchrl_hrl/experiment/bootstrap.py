@@ -14,6 +14,8 @@ def bootstrap_interval(values, statistic, *, resamples=10_000, seed=0, level=0.9
     Deterministic for a given ``seed``; the ``resamples`` are drawn at once and reduced in
     chunks. One value has the interval ``(value, value)``.
 
+    >>> import numpy as np
+    >>> from torchrl_hrl.experiment.bootstrap import bootstrap_interval
     >>> bootstrap_interval([3.0, 3.0, 3.0], np.mean)
     (3.0, 3.0)
     >>> bootstrap_interval([0.0, 10.0], np.mean)  # means 0, 5, 10 with odds 1/4, 1/2, 1/4

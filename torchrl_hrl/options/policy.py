@@ -52,7 +52,7 @@ class HierarchicalPolicy(TensorDictSequential):
         >>> import torch
         >>> from torchrl.collectors import Collector
         >>> from torchrl.envs import Compose, InitTracker, TransformedEnv
-        >>> from torchrl_hrl.envs import KeyDoorTreasureEnv, RegionCompression
+        >>> from torchrl_hrl import KeyDoorTreasureEnv, RegionCompression
         >>> from torchrl_hrl.options import (HierarchicalPolicy, OptionDiscovery,
         ...     OptionRegistry, OptionTermination, OptionWorkers, TabularManager, WorkerConfig)
         >>> compression = RegionCompression(size=8, region_size=4)

@@ -50,7 +50,7 @@ class SweepClock(Callback):
     >>> import json, tempfile
     >>> from pathlib import Path
     >>> from omegaconf import OmegaConf
-    >>> from sweep_jobs import SWEEP_JSON, SweepClock
+    >>> from torchrl_hrl.experiment.cli.sweep_jobs import SWEEP_JSON, SweepClock
     >>> sweep = tempfile.mkdtemp()
     >>> runtime = {"choices": {"hydra/launcher": "joblib"}}
     >>> config = OmegaConf.create({"hydra": {"sweep": {"dir": sweep}, "runtime": runtime}})

@@ -105,7 +105,7 @@ class SweepStop(Callback):
     >>> import os, signal, tempfile
     >>> from pathlib import Path
     >>> from omegaconf import OmegaConf
-    >>> from sweep_stop import STOP_DIR, SweepStop, stop_signal
+    >>> from torchrl_hrl.experiment.cli.sweep_stop import STOP_DIR, SweepStop, stop_signal
     >>> sweep = tempfile.mkdtemp()
     >>> runtime = {"choices": {"hydra/launcher": "joblib"}}
     >>> config = OmegaConf.create({"hydra": {"sweep": {"dir": sweep}, "runtime": runtime}})
