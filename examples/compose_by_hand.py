@@ -9,7 +9,9 @@ worker losses, Adam and the SIL buffer, the relabeller, a stock torchrl ``Collec
 update in plain sight. Every value is the recipe's default (``torchrl_hrl/experiment/config.py``;
 sources in docs/FIDELITY.md), passed explicitly: several constructors default to the thesis's or
 TorchRL's values instead (worker gamma 0.99, entropy 0.01, critic weight 1,
-``credit_exploration=False``). With the same seed it gives the recipe's episodes.
+``credit_exploration=False``). With the same seed it gives the recipe's episodes, step for step
+(``recipes/train.py seed=S``: all 1000 episodes of seeds 0, 1 and 2 were compared; the test
+compares the recipe's golden run).
 """
 
 from __future__ import annotations
