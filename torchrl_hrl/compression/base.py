@@ -124,8 +124,7 @@ class RegionCompression(StateCompression):
     Examples:
         >>> import torch
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
-        >>> from torchrl_hrl.compression import RegionCompression
+        >>> from torchrl_hrl import KeyDoorTreasureEnv, RegionCompression
         >>> env = TransformedEnv(KeyDoorTreasureEnv(size=16, batch_size=(4,)),
         ...                      RegionCompression(size=16, region_size=4))
         >>> env.reset()["region"].shape
