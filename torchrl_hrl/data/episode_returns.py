@@ -18,6 +18,7 @@ from tensordict import NestedKey, TensorDictBase
 from torchrl.objectives.value.functional import reward2go
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import check_finite
 from torchrl_hrl.keys import SetKeysMixin
 
 _REWARD = "_reward"  # the staging table's copy of ("next", "reward")
@@ -121,6 +122,7 @@ class EpisodeReturns(SetKeysMixin):
         reward = episodes.get(_REWARD) * valid[..., None]
         last = (steps == lengths[:, None] - 1)[..., None]
         returns = reward2go(reward, last, self.gamma)
+        check_finite("episode returns", ("sil return", returns[valid]))  # before the buffer
         out = episodes[valid].exclude(_REWARD)
         out.set(self.tensor_keys.sil_return, returns[valid])
         return out

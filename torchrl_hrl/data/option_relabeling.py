@@ -29,6 +29,7 @@ from torch import Tensor
 
 from torchrl_hrl import keys
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
+from torchrl_hrl.errors import check_finite
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.modules.option_rewards import (
     DEFAULT_OPTION_REWARDS,
@@ -309,7 +310,9 @@ class OptionSegmentRelabeler(SetKeysMixin):
         out.set(k.option, column(data[k.option], "option"))
         out.set(("next", k.option), column(data["next", k.option], "option"))
         out.set(("next", k.worker_reward), column(reward, "reward").unsqueeze(-1))
-        out.set(k.sil_return, column(returns, "returns").unsqueeze(-1))
+        sil_return = column(returns, "returns")
+        check_finite("relabelling", ("sil return", sil_return))  # before the buffer keeps it
+        out.set(k.sil_return, sil_return.unsqueeze(-1))
         out.set(k.relabeled, column(torch.zeros_like(own), "mask"))
         return out
 

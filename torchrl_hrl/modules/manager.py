@@ -12,6 +12,7 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import check_finite
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.modules.registry import EXPLORATION, NAVIGATION, OptionRegistry
 
@@ -225,6 +226,10 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         return, ``k`` its duration and ``s' = (next_stage, next_region)`` the state it reached.
         Several entries for the same ``(s, o)`` in one batch apply the mean of their TD errors,
         so the result does not depend on the order of the batch.
+
+        Raises :class:`~torchrl_hrl.errors.NonFiniteUpdateError` naming the option return, TD
+        error or Q-value that is not finite, with the table left as it was: one inf reward
+        would otherwise spread nan through it.
         """
         if self.reference_update:
             is_navigation = self.registry.kind[option] == NAVIGATION
@@ -245,7 +250,14 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         td_error = target - q_flat[index]
         error_sum = torch.zeros_like(q_flat).index_add_(0, index, td_error)
         count = torch.zeros_like(q_flat).index_add_(0, index, torch.ones_like(td_error))
-        q_flat.add_(self.alpha * error_sum / count.clamp_min(1.0))
+        step = self.alpha * error_sum / count.clamp_min(1.0)
+        check_finite(
+            "manager update",
+            ("option return", option_return),
+            ("TD error", td_error),
+            ("Q-value", q_flat[index] + step[index]),
+        )
+        q_flat.add_(step)
         return td_error
 
     def completed_options(self, batch: TensorDictBase) -> TensorDict:

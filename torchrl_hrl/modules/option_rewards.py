@@ -16,6 +16,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import check_finite
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.modules.registry import NAVIGATION, TASK, OptionRegistry
 
@@ -81,7 +82,8 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
     replaces; it is not the event count (``ProgressReward`` pays nothing for a sub-goal
     reached again, MiniGrid's own reward less than 1 at the goal), so it is not subtracted. It
     runs on the learner because it reads the registry; the env side only ends options
-    (:class:`~torchrl_hrl.modules.OptionTermination`).
+    (:class:`~torchrl_hrl.modules.OptionTermination`). A nan or inf reward raises
+    :class:`~torchrl_hrl.errors.NonFiniteUpdateError` before anything learns from it.
 
     Args:
         registry (OptionRegistry): the options.
@@ -148,5 +150,7 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
             rewards=self.rewards,
         )
         penalty = reward.clamp(max=0.0)
-        nxt.set(k.worker_reward, (bonus + penalty).unsqueeze(-1))
+        worker_reward = bonus + penalty
+        check_finite("worker reward", ("env reward", reward), ("worker reward", worker_reward))
+        nxt.set(k.worker_reward, worker_reward.unsqueeze(-1))
         return tensordict

@@ -18,6 +18,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import check_finite
 
 _REDUCTIONS = ("none", "mean", "sum")
 
@@ -38,7 +39,8 @@ class SILLoss(LossModule):
     ``sum(w * l) / sum(w)``, as in TorchRL's own losses. The output also carries the
     detached new priorities ``A+`` (shape of the batch) for
     ``buffer.update_priority(sample["index"], out["priority"])``, the fraction of samples
-    with a positive advantage and the mean clipped advantage.
+    with a positive advantage and the mean clipped advantage. A nan or inf return or priority
+    raises :class:`~torchrl_hrl.errors.NonFiniteUpdateError` naming it.
 
     The actor and critic are ordinary TorchRL modules: an option-indexed network simply
     lists ``"option"`` among its ``in_keys``.
@@ -223,6 +225,8 @@ class SILLoss(LossModule):
                 f"{tuple(state_value.shape)}, got {tuple(sil_return.shape)}."
             )
         clipped_advantage = (sil_return - state_value).clamp_min(0.0).squeeze(-1)
+        # a non-finite priority would be kept by the buffer and skew every later sample
+        check_finite("sil update", ("return", sil_return), ("priority", clipped_advantage))
         log_prob, dist = self._policy(inputs, tensordict.get(self.tensor_keys.action))
         weights = None
         if self.use_prioritized_weights:

@@ -7,13 +7,9 @@ from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
 
 from torchrl_hrl.data import OptionSegmentRelabeler
+from torchrl_hrl.errors import NonFiniteUpdateError, check_finite
 from torchrl_hrl.modules.registry import EXPLORATION
 from torchrl_hrl.trainers.factories import Agent, Losses
-
-
-class NonFiniteUpdateError(FloatingPointError):
-    """A loss or gradient norm was nan or inf: the optimiser step would have made every
-    parameter non-finite, so it is not taken."""
 
 
 def step_optimizer(
@@ -27,12 +23,11 @@ def step_optimizer(
     # max_norm measures without clipping
     max_norm = max_grad_norm if max_grad_norm > 0 else float("inf")
     norm = torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], max_norm)
-    loss = loss.detach()
-    if not bool(torch.isfinite(loss) & torch.isfinite(norm)):  # one read-back per update
+    try:  # the step would have made every parameter non-finite
+        check_finite(f"{update} update", ("loss", loss.detach()), ("gradient norm", norm))
+    except NonFiniteUpdateError:
         optimizer.zero_grad(set_to_none=True)
-        what = "loss" if not bool(torch.isfinite(loss)) else "gradient norm"
-        value = float(loss) if what == "loss" else float(norm)
-        raise NonFiniteUpdateError(f"{update} update: {what} is {value}")
+        raise
     optimizer.step()
 
 
