@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import socket
 import subprocess
 import sys
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -53,6 +55,62 @@ def test_the_lock_of_a_dead_process_is_taken_over(tmp_path: Path):
     assert lock.took_over == stale
     assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
     lock.release()
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("", "it is empty"),
+        ("\x00\x00garbage", "it is not a lock file"),
+        ('{"pid": -1, "host": "HOST"}', "it is not a lock file"),  # os.kill(-1) would be all
+        ('{"pid": "DEAD", "host": "HOST", "started": 0}', "it is not a lock file"),
+        ('{"pid": DEAD, "host": "HOST", "started": 0}', "pid DEAD is gone"),
+    ],
+)
+def test_an_empty_garbage_or_dead_lock_is_taken_over_with_a_note(
+    tmp_path: Path, capsys, text: str, why: str
+):
+    pid = str(dead_pid())
+    lock_file = tmp_path / LOCK_NAME
+    lock_file.write_text(text.replace("DEAD", pid).replace("HOST", socket.gethostname()))
+    os.utime(lock_file, (0, time.time() - 10))  # older than a start writing it
+    lock = RunLock(tmp_path).acquire()
+    assert (
+        capsys.readouterr().err
+        == f"{tmp_path}: took over a stale lock ({why.replace('DEAD', pid)})\n"
+    )
+    assert json.loads(lock_file.read_text())["pid"] == os.getpid()
+    lock.release()
+
+
+def test_an_empty_lock_being_written_now_is_refused(tmp_path: Path):
+    (tmp_path / LOCK_NAME).write_text("")
+    with pytest.raises(RunDirectoryError, match="another process is starting a run here"):
+        RunLock(tmp_path).acquire()
+
+
+def test_a_live_lock_is_refused_naming_its_pid(tmp_path: Path):
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        holder = {"pid": live.pid, "host": socket.gethostname(), "started": 0.0}
+        (tmp_path / LOCK_NAME).write_text(json.dumps(holder))
+        with pytest.raises(RunDirectoryError, match=f"^{tmp_path}: in use by pid {live.pid} "):
+            RunLock(tmp_path).acquire()
+    finally:
+        live.kill()
+        live.wait()
+
+
+def test_no_lock_outlives_a_full_disk_at_start(tmp_path: Path, monkeypatch):
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr("torchrl_hrl.trainers.run_directory.json.dump", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        open_run_directory(tmp_path, resume=False, overwrite=False)
+    assert not (tmp_path / LOCK_NAME).exists()
+    monkeypatch.undo()
+    open_run_directory(tmp_path, resume=False, overwrite=False).release()  # the next start runs
 
 
 def test_a_lock_from_another_host_is_refused_with_how_to_clear_it(tmp_path: Path):

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -66,9 +67,15 @@ class RunLock:
     """``<run_dir>/.lock``: the pid, host and start time of the process writing the run.
 
     Created with ``O_EXCL``, so of two processes starting at once exactly one gets it. A lock
-    whose process is gone from this host is stale and taken over; a lock from another host
-    cannot be checked from here, so it is refused with the command that clears it.
+    whose process is gone from this host is stale, and so is one that is empty or not a lock
+    (a start that died between creating and writing it) once it is :data:`WRITE_GRACE_S` old:
+    a stale lock is taken over with a one-line note on stderr. A lock from another host cannot
+    be checked from here, so it is refused with the command that clears it. A lock whose write
+    fails (a full disk) is removed, so no lock outlives a failed start.
     """
+
+    #: Seconds an unreadable lock may be another start's, between its creation and its write.
+    WRITE_GRACE_S = 2.0
 
     def __init__(self, run_dir: Path) -> None:
         self.path = Path(run_dir) / LOCK_NAME
@@ -78,21 +85,31 @@ class RunLock:
     def acquire(self) -> RunLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         owner = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
-        for _ in range(2):  # a second try after removing a stale lock
+        for _ in range(3):  # tries after a stale lock is removed or a held one released
             try:
                 handle = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                holder = self._read()
-                if holder is None or not self._is_stale(holder):
+                holder, stale = self._inspect()
+                if stale is None:
                     raise RunDirectoryError(self._held_message(holder)) from None
-                self.took_over = holder
-                self.path.unlink(missing_ok=True)
+                if stale:
+                    print(
+                        f"{self.path.parent}: took over a stale lock ({stale})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    self.took_over = holder or {}
+                    self.path.unlink(missing_ok=True)
                 continue
-            with os.fdopen(handle, "w") as lock_file:
-                json.dump(owner, lock_file)
+            try:
+                with os.fdopen(handle, "w") as lock_file:
+                    json.dump(owner, lock_file)
+            except BaseException:
+                self.path.unlink(missing_ok=True)
+                raise
             self.held = True
             return self
-        raise RunDirectoryError(self._held_message(self._read()))
+        raise RunDirectoryError(self._held_message(self._inspect()[0]))
 
     def release(self) -> None:
         if self.held:
@@ -105,18 +122,24 @@ class RunLock:
     def __exit__(self, *exc_info) -> None:
         self.release()
 
-    def _read(self) -> dict | None:
+    def _inspect(self) -> tuple[dict | None, str | None]:
+        """The lock's holder (None if unreadable) and why it is stale: ``None`` while it may be
+        held, ``""`` when it is gone already (released: try again)."""
         try:
-            holder = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            return None  # being written right now, or unreadable: treat as held
-        return holder if isinstance(holder, dict) else None
-
-    @staticmethod
-    def _is_stale(holder: dict) -> bool:
-        return holder.get("host") == socket.gethostname() and not _process_alive(
-            int(holder.get("pid", -1))
-        )
+            text = self.path.read_text()
+            age = time.time() - self.path.stat().st_mtime
+        except FileNotFoundError:
+            return None, ""
+        except (OSError, UnicodeDecodeError):
+            return None, None  # unreadable from here: another user's, treat as held
+        holder = _lock_holder(text)
+        if holder is None:
+            if age < self.WRITE_GRACE_S:
+                return None, None  # being written right now
+            return None, "it is empty" if not text.strip() else "it is not a lock file"
+        if holder["host"] == socket.gethostname() and not _process_alive(holder["pid"]):
+            return holder, f"pid {holder['pid']} is gone"
+        return holder, None
 
     def _held_message(self, holder: dict | None) -> str:
         run_dir = self.path.parent
@@ -127,6 +150,22 @@ class RunLock:
             f"{run_dir}: in use by pid {holder.get('pid')} on host {holder.get('host')} since "
             f"{started} (if that process is gone, remove {self.path})"
         )
+
+
+def _lock_holder(text: str) -> dict | None:
+    """The holder a lock file names, or None if it is not a lock (empty, not JSON, or without a
+    positive pid and a host)."""
+    try:
+        holder = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(holder, dict):
+        return None
+    pid, host = holder.get("pid"), holder.get("host")
+    if type(pid) is not int or pid <= 0 or not isinstance(host, str):
+        return None
+    started = holder.get("started")
+    return holder if isinstance(started, (int, float)) or started is None else None
 
 
 def open_run_directory(run_dir: Path, *, resume: bool, overwrite: bool) -> RunLock:
