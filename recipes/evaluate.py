@@ -9,6 +9,10 @@ still slips), then replays one greedy episode as ASCII frames and saves it as an
 figure 4.1). --regions saves a picture of the grid's regions, one colour and number each, for
 a run whose compression was fitted (env.compression=kmeans|graph, Key-Door-Treasure or
 MiniGrid).
+
+A checkpoint's config is not trusted to name code: a run whose env.id or env.compression names
+a module ("module:name", a gymnasium run's) is evaluated only when the command line names the
+same with --env-id or --compression; otherwise, or on a mismatch, it is refused in one line.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ def pyplot():
 
 
 def record_rollout(
-    run_dir: Path, checkpoint: dict
+    run_dir: Path, checkpoint: dict, allowed_code: dict[str, str]
 ) -> tuple[list[np.ndarray], list[str], list[str], np.ndarray]:
     """One greedy episode of the run's ``checkpoint``: RGB frames, ASCII frames, a caption per
     frame, and the region of every cell (-1 on walls)."""
@@ -53,7 +57,9 @@ def record_rollout(
     from torchrl_hrl.modules import OptionKind
     from torchrl_hrl.trainers.evaluation import load_agent
 
-    config, agent, env = load_agent(run_dir, num_envs=1, checkpoint=checkpoint)
+    config, agent, env = load_agent(
+        run_dir, num_envs=1, checkpoint=checkpoint, allowed_code=allowed_code
+    )
     dynamics = env.base_env.dynamics
     env.reset()  # the connected tiling reads the layout's walls at reset
     size = config.env.size
@@ -218,7 +224,17 @@ def main() -> None:
         "--regions", type=Path, default=None, help="save a picture of a fitted partition (PNG)"
     )
     parser.add_argument("--quiet", action="store_true", help="no ASCII replay")
+    parser.add_argument(
+        "--env-id", default=None, help="the run's env.id, if it names a module (module:Id)"
+    )
+    parser.add_argument(
+        "--compression",
+        default=None,
+        help="the run's env.compression, if it names a module (module:function)",
+    )
     args = parser.parse_args()
+    given = {"env.id": args.env_id, "env.compression": args.compression}
+    allowed_code = {key: value for key, value in given.items() if value is not None}
     if not args.run_dir.is_dir():
         what = "not a directory" if args.run_dir.exists() else "no such directory"
         parser.error(f"run_dir {args.run_dir}: {what} (allowed: a run directory)")
@@ -231,11 +247,14 @@ def main() -> None:
     import torch
 
     from torchrl_hrl.trainers import CheckpointError
-    from torchrl_hrl.trainers.evaluation import evaluate, read_checkpoint
+    from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME
+    from torchrl_hrl.trainers.evaluation import check_named_code, evaluate, read_checkpoint
 
     torch.set_num_threads(1)
     try:  # read once: the evaluation and the replay use the same checkpoint
         checkpoint = read_checkpoint(args.run_dir)
+        # before anything reads the config: it may name a module (fitted_table builds a grid)
+        check_named_code(args.run_dir / CHECKPOINT_NAME, checkpoint["config"], allowed_code)
         kind = checkpoint["config"].get("agent", {}).get("kind", "hrl")
         if kind != "hrl":
             print(
@@ -262,9 +281,11 @@ def main() -> None:
                 file=sys.stderr,
             )
             sys.exit(2)
-        rows = evaluate(args.run_dir, episodes=args.episodes, checkpoint=checkpoint)
+        rows = evaluate(
+            args.run_dir, episodes=args.episodes, checkpoint=checkpoint, allowed_code=allowed_code
+        )
         frames, texts, captions, table = (
-            record_rollout(args.run_dir, checkpoint) if drawn else ([], [], [], None)
+            record_rollout(args.run_dir, checkpoint, allowed_code) if drawn else ([], [], [], None)
         )
     except CheckpointError as error:  # missing, corrupt, or not an agent of this version
         print(f"checkpoint error: {error}", file=sys.stderr)

@@ -139,6 +139,18 @@ def test_a_payload_that_would_run_code_is_refused_without_running_it(tmp_path: P
     assert not marker.exists()
 
 
+def test_no_environment_variable_makes_a_checkpoint_run_code(tmp_path: Path, monkeypatch):
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    marker = tmp_path / "code-ran"
+    payload = torch_bytes(
+        {"format_version": FORMAT_VERSION, "identity": {}, "x": WritesAMarker(marker)}
+    )
+    path = tmp_path / "checkpoint.pt"
+    path.write_bytes(with_header(payload))
+    assert "unreadable checkpoint (refused to load" in one_line_error(path)
+    assert not marker.exists()
+
+
 def assert_same(loaded, saved, where="state"):
     assert type(loaded) is type(saved), where
     if isinstance(saved, TensorDictBase):

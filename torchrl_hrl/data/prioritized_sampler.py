@@ -170,4 +170,6 @@ class TorchPrioritizedSampler(Sampler):
         torch.save(self.state_dict(), path / "prioritized_sampler.pt")
 
     def loads(self, path: str | Path) -> None:
-        self.load_state_dict(torch.load(Path(path) / "prioritized_sampler.pt"))
+        # weights_only passed explicitly: TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD cannot turn it off
+        state = torch.load(Path(path) / "prioritized_sampler.pt", weights_only=True)
+        self.load_state_dict(state)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,18 +23,50 @@ def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
     return load_checkpoint(Path(run_dir) / CHECKPOINT_NAME)
 
 
+def named_code(config: dict[str, Any]) -> dict[str, str]:
+    """The values of a config (as nested dicts) that name a module to import when its env is
+    built: ``env.id`` ``"module:Id"`` (gymnasium imports the module) and ``env.compression``
+    ``"module:function"``, by dotted key."""
+    env = config.get("env") if isinstance(config, dict) else None
+    if not isinstance(env, dict):
+        return {}
+    values = {f"env.{key}": env.get(key) for key in ("id", "compression")}
+    return {key: value for key, value in values.items() if isinstance(value, str) and ":" in value}
+
+
+def check_named_code(source: Path, saved: dict[str, Any], allowed: Mapping[str, str]) -> None:
+    """Raises :class:`CheckpointError` (one line) unless every module the ``saved`` config names
+    (:func:`named_code`) is named the same in ``allowed``, the user's own command line: anyone
+    can write a checkpoint whose digest matches, so what it names is not trusted."""
+    for key, value in named_code(saved).items():
+        given = allowed.get(key)
+        if given != value:
+            said = "does not name it" if given is None else f"names {given}"
+            raise CheckpointError(
+                f"{source}: the checkpoint's {key}={value} names code to import and the command "
+                f"line {said}; name the same {key} to trust it"
+            )
+
+
 def load_agent(
-    run_dir: str | Path, *, num_envs: int, checkpoint: dict[str, Any] | None = None
+    run_dir: str | Path,
+    *,
+    num_envs: int,
+    checkpoint: dict[str, Any] | None = None,
+    allowed_code: Mapping[str, str] | None = None,
 ) -> tuple[TrainConfig, Agent, TransformedEnv]:
     """The trained agent of a run's checkpoint, and a fresh env of ``num_envs`` grids with the
     run's layout (it is drawn from the run's seed).
 
     ``checkpoint``: the run's checkpoint already read by :func:`read_checkpoint` (a caller that
     builds several agents reads it once, so they all come from the same file even while the run
-    is still writing checkpoints). A checkpoint whose config or weights do not make an agent
-    raises :class:`CheckpointError` naming the file.
+    is still writing checkpoints). ``allowed_code``: the modules the caller trusts, by key (see
+    :func:`check_named_code`); none by default. A checkpoint whose config or weights do not
+    make an agent, or that names code not allowed, raises :class:`CheckpointError` naming the
+    file.
     """
     state = read_checkpoint(run_dir) if checkpoint is None else checkpoint
+    check_named_code(Path(run_dir) / CHECKPOINT_NAME, state.get("config"), allowed_code or {})
     try:
         config = TrainConfig.from_dict(state["config"])
         agent = make_agent(config)
@@ -51,10 +84,15 @@ def load_agent(
 
 
 def evaluate(
-    run_dir: str | Path, *, episodes: int = 10, checkpoint: dict[str, Any] | None = None
+    run_dir: str | Path,
+    *,
+    episodes: int = 10,
+    checkpoint: dict[str, Any] | None = None,
+    allowed_code: Mapping[str, str] | None = None,
 ) -> list[dict]:
     """Greedy episodes (no epsilon, no exploration option, the most likely action) of a run's
     checkpoint, one per grid; returns their episode rows (as in ``episodes.csv``).
+    ``allowed_code``: as :func:`load_agent`'s.
 
     Raises:
         ValueError: ``episodes`` is below 1.
@@ -62,7 +100,9 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}.")
-    config, agent, env = load_agent(run_dir, num_envs=episodes, checkpoint=checkpoint)
+    config, agent, env = load_agent(
+        run_dir, num_envs=episodes, checkpoint=checkpoint, allowed_code=allowed_code
+    )
     # Step until every grid has finished its first episode (at most max_steps steps), resetting
     # the grids that finish (a finished grid is never stepped again); only each grid's first
     # episode is counted. A greedy agent on a small grid ends in tens of steps, so stopping
