@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -17,11 +18,14 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_hrl.trainers import TrainConfig
 from torchrl_hrl.trainers.run_directory import (
+    CONFIG_YAML,
     LOCK_NAME,
+    MANIFEST_NAME,
     RunDirectoryError,
     RunLock,
     config_digest,
     open_run_directory,
+    write_manifest,
 )
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
@@ -121,6 +125,7 @@ def test_a_lock_from_another_host_is_refused_with_how_to_clear_it(tmp_path: Path
 
 
 def test_a_directory_holding_a_run_needs_resume_or_overwrite(tmp_path: Path):
+    write_manifest(tmp_path)
     (tmp_path / "episodes.csv").write_text("episode\n1\n")
     (tmp_path / "summary.json").write_text("{}")
     (tmp_path / "notes.txt").write_text("mine")
@@ -131,14 +136,67 @@ def test_a_directory_holding_a_run_needs_resume_or_overwrite(tmp_path: Path):
     with pytest.raises(RunDirectoryError, match="no checkpoint.pt to resume from"):
         open_run_directory(tmp_path, resume=True, overwrite=False)
     lock = open_run_directory(tmp_path, resume=False, overwrite=True)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_NAME, "notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_NAME, MANIFEST_NAME, "notes.txt"]
     lock.release()
 
 
 def test_stale_checkpoint_temporaries_are_removed(tmp_path: Path):
     (tmp_path / ".checkpoint.pt.abc123.tmp").write_bytes(b"half")
     open_run_directory(tmp_path, resume=False, overwrite=False).release()
-    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in tmp_path.iterdir()] == [MANIFEST_NAME]  # written with the run
+    assert json.loads((tmp_path / MANIFEST_NAME).read_text())["files"] == [
+        "episodes.csv",
+        "summary.json",
+        "checkpoint.pt",
+        "config.yaml",
+        "logs",
+    ]
+
+
+def test_files_no_run_manifest_lists_are_refused_and_kept(tmp_path: Path):
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "mine.txt").write_text("mine")
+    (tmp_path / CONFIG_YAML).write_text("mine: 1\n")
+    for resume, overwrite in ((False, True), (False, False), (True, False)):
+        with pytest.raises(RunDirectoryError) as error:
+            open_run_directory(tmp_path, resume=resume, overwrite=overwrite)
+        assert str(error.value) == (
+            f"{tmp_path}: holds config.yaml, logs but no run manifest ({MANIFEST_NAME}) lists "
+            "them, so they are not a run's; move them away or choose another hydra.run.dir"
+        )
+    assert (tmp_path / "logs" / "mine.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [CONFIG_YAML, "logs"]
+
+
+def test_a_run_from_before_the_manifest_resumes_and_gets_one(tmp_path: Path):
+    for name in ("checkpoint.pt", CONFIG_YAML, "episodes.csv"):
+        (tmp_path / name).write_text("old run")
+    open_run_directory(tmp_path, resume=True, overwrite=False).release()
+    assert (tmp_path / MANIFEST_NAME).is_file()
+    open_run_directory(tmp_path, resume=False, overwrite=True).release()
+    assert [p.name for p in tmp_path.iterdir()] == [MANIFEST_NAME]
+
+
+@pytest.mark.parametrize("link", ["episodes.csv", "summary.json", "logs/scalars/train.csv", "logs"])
+def test_a_symlink_among_the_run_files_is_refused(tmp_path: Path, link: str):
+    run_dir, outside = tmp_path / "run", tmp_path / "outside"
+    (run_dir / "logs" / "scalars").mkdir(parents=True)
+    outside.mkdir()
+    (outside / "target").write_text("the user's")
+    for name in ("checkpoint.pt", CONFIG_YAML, "episodes.csv", "summary.json"):
+        (run_dir / name).write_text("run")
+    write_manifest(run_dir)
+    path = run_dir / link
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+    path.symlink_to(outside / "target" if "." in link else outside)
+    for resume, overwrite in ((True, False), (False, True)):
+        with pytest.raises(RunDirectoryError, match=f"^{path}: is a symlink; a run writes only"):
+            open_run_directory(run_dir, resume=resume, overwrite=overwrite)
+    assert (outside / "target").read_text() == "the user's"
+    assert path.is_symlink()
 
 
 def test_digest_changes_with_every_value_but_not_with_how_the_command_runs():

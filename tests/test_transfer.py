@@ -407,6 +407,10 @@ def test_the_reward90_figure_waits_for_90_percent_of_the_most_task_reward():
 # ------------------------------------------------------------------------------- directory
 def test_an_occupied_transfer_directory_is_refused_unless_overwritten(tmp_path: Path):
     (tmp_path / "task0").mkdir()
+    with pytest.raises(RunDirectoryError, match="holds task0 but no transfer_run.json, so they"):
+        open_transfer_directory(tmp_path, {}, overwrite=True, resume=False)
+    assert (tmp_path / "task0").is_dir()  # not a transfer run's: kept
+    (tmp_path / MANIFEST_JSON).write_text("{}")
     with pytest.raises(RunDirectoryError, match="holds an unfinished transfer run; resume="):
         open_transfer_directory(tmp_path, {}, overwrite=False, resume=False)
     (tmp_path / TRANSFER_JSON).write_text("{}")
@@ -416,6 +420,30 @@ def test_an_occupied_transfer_directory_is_refused_unless_overwritten(tmp_path: 
     with pytest.raises(RunDirectoryError, match="in use by pid"):
         open_transfer_directory(tmp_path, {}, overwrite=True, resume=False)
     lock.release()
+
+
+def test_overwrite_and_resume_of_a_transfer_run_touch_only_its_runs_files(tmp_path: Path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "mine.txt").write_text("the user's")
+    run_dir = tmp_path / "transfer"
+    for sub_dir in ("task0", "task1/scratch"):
+        (run_dir / sub_dir / "logs").mkdir(parents=True)
+        (run_dir / sub_dir / "episodes.csv").write_text("episode\n")
+    (run_dir / "task1" / "notes.txt").write_text("mine")
+    (run_dir / MANIFEST_JSON).write_text("{}")
+    (run_dir / "task1" / "transfer").symlink_to(outside)
+    for resume in (True, False):
+        with pytest.raises(RunDirectoryError, match="task1/transfer: is a symlink"):
+            open_transfer_directory(run_dir, {}, overwrite=True, resume=resume)
+    assert (outside / "mine.txt").read_text() == "the user's"
+    (run_dir / "task1" / "transfer").unlink()
+    open_transfer_directory(run_dir, {}, overwrite=True, resume=False).release()
+    assert sorted(p.relative_to(run_dir).as_posix() for p in run_dir.rglob("*")) == [
+        "task1",
+        "task1/notes.txt",
+        MANIFEST_JSON,
+    ]
 
 
 def test_a_resume_needs_an_unfinished_run_started_with_the_same_settings(tmp_path: Path):

@@ -1,11 +1,16 @@
 """One run per directory: a lock naming its writer, and no run replaced by accident.
 
 A run directory holds ``episodes.csv``, ``summary.json``, ``checkpoint.pt``, ``config.yaml`` and
-``logs/``. :func:`open_run_directory` is the only way the recipe starts writing into one: it
-takes the directory's lock (a second writer, on this host or another, stops with one line; the
-lock of a process that died is taken over), refuses a directory that already holds a run unless
-the run is resumed or ``overwrite`` is asked for, and removes the temporary files a killed save
-left behind.
+``logs/``, and the manifest ``.run_files.json`` listing them, written when the run starts: only
+what a manifest lists is ever removed (``overwrite``) or rewritten (resume). A directory holding
+such files without a manifest (a user's own ``config.yaml``) is refused, unless it is a run from
+before the manifest (it has ``checkpoint.pt``, ``config.yaml`` and ``episodes.csv``). A symlink
+among the run's files is refused: a run writes and removes only inside its directory.
+:func:`open_run_directory` is the only way the recipe starts writing into one: it takes the
+directory's lock (a second writer, on this host or another, stops with one line; the lock of a
+process that died is taken over), refuses a directory that already holds a run unless the run
+is resumed or ``overwrite`` is asked for, and removes the temporary files a killed save left
+behind.
 """
 
 from __future__ import annotations
@@ -24,8 +29,12 @@ from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME, remove_stale_temp_f
 
 LOCK_NAME = ".lock"
 CONFIG_YAML = "config.yaml"
-#: What a run writes into its directory; ``overwrite`` removes exactly these.
+#: What a run writes into its directory; ``overwrite`` removes at most these.
 RUN_ENTRIES = ("episodes.csv", "summary.json", CHECKPOINT_NAME, CONFIG_YAML, "logs")
+#: The manifest: the entries of :data:`RUN_ENTRIES` the run in the directory wrote.
+MANIFEST_NAME = ".run_files.json"
+#: What every run from before the manifest left once it had checkpointed: its manifest.
+LEGACY_RUN = (CHECKPOINT_NAME, CONFIG_YAML, "episodes.csv")
 #: Config keys that do not change what a run computes, left out of its digest.
 UNDIGESTED_KEYS = ("resume", "overwrite", "logger.progress")
 
@@ -50,7 +59,72 @@ def config_digest(config: dict[str, Any]) -> str:
 
 def holds_run(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds anything a run writes."""
-    return any((run_dir / entry).exists() for entry in RUN_ENTRIES)
+    return bool(_present(run_dir, RUN_ENTRIES))
+
+
+def _present(run_dir: Path, entries) -> list[str]:
+    """The ``entries`` of ``run_dir`` that exist (a dangling link counts)."""
+    return [
+        entry for entry in entries if (run_dir / entry).is_symlink() or (run_dir / entry).exists()
+    ]
+
+
+def run_files(run_dir: Path) -> tuple[str, ...] | None:
+    """The entries the run in ``run_dir`` wrote: its manifest's, or :data:`RUN_ENTRIES` for a
+    run from before the manifest; None when no run is recorded there. A manifest that is not
+    one (or names anything but :data:`RUN_ENTRIES`) raises :class:`RunDirectoryError`."""
+    manifest = run_dir / MANIFEST_NAME
+    if manifest.is_symlink():
+        raise RunDirectoryError(f"{manifest}: is a symlink; a run directory holds no links")
+    if not manifest.exists():
+        legacy = len(_present(run_dir, LEGACY_RUN)) == len(LEGACY_RUN)
+        return RUN_ENTRIES if legacy else None
+    try:
+        entries = json.loads(manifest.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        entries = None
+    if not isinstance(entries, list) or not set(entries) <= set(RUN_ENTRIES):
+        raise RunDirectoryError(
+            f"{manifest}: not a run manifest (a list of files among {list(RUN_ENTRIES)})"
+        )
+    return tuple(entries)
+
+
+def write_manifest(run_dir: Path, entries=RUN_ENTRIES) -> None:
+    """``run_dir``'s manifest listing ``entries``, written atomically."""
+    tmp = run_dir / f"{MANIFEST_NAME}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps({"files": list(entries)}) + "\n")
+    os.replace(tmp, run_dir / MANIFEST_NAME)
+
+
+def refuse_links(run_dir: Path, entries) -> None:
+    """:class:`RunDirectoryError` naming the first symlink among ``run_dir``'s ``entries`` or
+    anywhere under those that are directories: following one would write or remove files
+    outside the run."""
+    for entry in entries:
+        path = run_dir / entry
+        inside = [path]
+        if path.is_dir() and not path.is_symlink():
+            for parent, dirs, files in os.walk(path):
+                inside += [Path(parent) / name for name in (*dirs, *files)]
+        for link in filter(Path.is_symlink, inside):
+            raise RunDirectoryError(
+                f"{link}: is a symlink; a run writes only inside its directory (replace the link "
+                "by the file or choose another directory)"
+            )
+
+
+def remove_run_files(run_dir: Path, entries=RUN_ENTRIES) -> None:
+    """Removes ``entries`` of ``run_dir`` (files, or directories with all they hold) and its
+    manifest, after :func:`refuse_links`; nothing else in ``run_dir`` is touched."""
+    refuse_links(run_dir, entries)
+    for entry in entries:
+        path = run_dir / entry
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+    (run_dir / MANIFEST_NAME).unlink(missing_ok=True)
 
 
 def _process_alive(pid: int) -> bool:
@@ -172,13 +246,24 @@ def open_run_directory(run_dir: Path, *, resume: bool, overwrite: bool) -> RunLo
     """Lock ``run_dir`` for one run and make it ready to write; the caller releases the lock.
 
     ``resume``: the directory must hold a checkpoint. Otherwise a directory holding a run is
-    refused unless ``overwrite``, which removes that run's files. Stale checkpoint temporaries
-    are removed either way. Raises :class:`RunDirectoryError` (one line) and leaves the
-    directory as it was, apart from the lock taken over from a dead process.
+    refused unless ``overwrite``, which removes that run's files (those of its manifest). Run
+    files that no manifest lists, and symlinks among the run's files, are refused either way.
+    A resumed run from before the manifest gets one; a fresh run writes its own. Stale
+    checkpoint temporaries are removed either way. Raises :class:`RunDirectoryError` (one line)
+    and leaves the directory as it was, apart from the lock taken over from a dead process.
     """
     run_dir = Path(run_dir)
     lock = RunLock(run_dir).acquire()
     try:
+        owned = run_files(run_dir)
+        foreign = [entry for entry in _present(run_dir, RUN_ENTRIES) if entry not in (owned or ())]
+        if foreign:
+            raise RunDirectoryError(
+                f"{run_dir}: holds {', '.join(foreign)} but no run manifest ({MANIFEST_NAME}) "
+                "lists them, so they are not a run's; move them away or choose another "
+                "hydra.run.dir"
+            )
+        refuse_links(run_dir, RUN_ENTRIES)
         if resume and not (run_dir / CHECKPOINT_NAME).is_file():
             raise RunDirectoryError(f"{run_dir}: no {CHECKPOINT_NAME} to resume from")
         if not resume and not overwrite and holds_run(run_dir):
@@ -187,13 +272,9 @@ def open_run_directory(run_dir: Path, *, resume: bool, overwrite: bool) -> RunLo
                 f"{run_dir}: holds {state}; resume={run_dir} continues it, overwrite=true "
                 "replaces it, or choose another hydra.run.dir"
             )
-        if overwrite:
-            for entry in RUN_ENTRIES:
-                path = run_dir / entry
-                if path.is_dir():
-                    shutil.rmtree(path)
-                else:
-                    path.unlink(missing_ok=True)
+        if overwrite and owned is not None:
+            remove_run_files(run_dir, owned)
+        write_manifest(run_dir)  # the files this run writes (a resumed old run: its own)
         remove_stale_temp_files(run_dir)
     except BaseException:
         lock.release()

@@ -38,10 +38,10 @@ Every run of a transfer directory uses one option capacity, sized for all its ta
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -52,7 +52,12 @@ from torchrl_hrl.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_hrl.trainers.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.trainers.episodes import EpisodeLog
 from torchrl_hrl.trainers.factories import make_compression, most_task_reward, task_shape
-from torchrl_hrl.trainers.run_directory import RunDirectoryError, RunLock
+from torchrl_hrl.trainers.run_directory import (
+    RunDirectoryError,
+    RunLock,
+    refuse_links,
+    remove_run_files,
+)
 from torchrl_hrl.trainers.summary import first_trailing_episode
 from torchrl_hrl.trainers.trainer import HRLTrainer
 from torchrl_hrl.trainers.updates import HRLUpdater
@@ -245,6 +250,13 @@ def open_transfer_directory(
     run_dir = Path(run_dir)
     lock = RunLock(run_dir).acquire()
     try:
+        task_dirs = sorted(path.name for path in run_dir.glob("task[0-9]*"))
+        refuse_links(run_dir, [TRANSFER_JSON, MANIFEST_JSON, *task_dirs])
+        if task_dirs and not (run_dir / MANIFEST_JSON).is_file():
+            raise RunDirectoryError(
+                f"{run_dir}: holds {', '.join(task_dirs)} but no {MANIFEST_JSON}, so they are not "
+                "a transfer run's; move them away or choose another hydra.run.dir"
+            )
         if resume:
             _check_resumable(run_dir, started_with)
             return lock
@@ -264,8 +276,10 @@ def open_transfer_directory(
                 )
             for name in (TRANSFER_JSON, MANIFEST_JSON):
                 (run_dir / name).unlink(missing_ok=True)
-            for task_dir in run_dir.glob("task[0-9]*"):
-                shutil.rmtree(task_dir)
+            for task_dir in task_dirs:  # each run's own files, then the folders left empty
+                for sub_dir in (run_dir / task_dir / "transfer", run_dir / task_dir / "scratch"):
+                    _remove_run(sub_dir)
+                _remove_run(run_dir / task_dir)
         tmp = run_dir / f".{MANIFEST_JSON}.{os.getpid()}.tmp"
         tmp.write_text(json.dumps(started_with, indent=2) + "\n")
         os.replace(tmp, run_dir / MANIFEST_JSON)
@@ -301,9 +315,17 @@ def _trainer(config: TrainConfig, run_dir: Path, *, resume: bool) -> tuple[HRLTr
     if resume and (run_dir / CHECKPOINT_NAME).is_file():
         continued = dataclasses.replace(config, resume=str(run_dir))
         return HRLTrainer.from_config(continued, run_dir), True
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
+    _remove_run(run_dir)
     return HRLTrainer.from_config(config, run_dir), False
+
+
+def _remove_run(run_dir: Path) -> None:
+    """The files one run of a transfer directory wrote, and ``run_dir`` if that empties it:
+    a file of the user's there stays."""
+    if run_dir.is_dir():
+        remove_run_files(run_dir)
+        with contextlib.suppress(OSError):
+            run_dir.rmdir()
 
 
 # ------------------------------------------------------------------------------- the run
