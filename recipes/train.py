@@ -18,8 +18,10 @@ torchrl_hrl/trainers/config.py).
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
-cannot be resumed); 1 a non-finite update stopped the run (its last checkpoint resumes);
-128 + N stopped by signal N after writing a checkpoint. A sweep (``-m``) runs its jobs in
+cannot be resumed); 1 a non-finite number stopped the run (its last checkpoint, if it wrote one,
+resumes); 3 the file system refused a write (read-only, full, a file too large, no permission:
+one line naming the file; a checkpoint already written stays whole); 128 + N stopped by signal
+N after writing a checkpoint. A sweep (``-m``) runs its jobs in
 parallel, one per core (the joblib launcher; ``hydra/launcher=basic``: one after the other,
 ``=slurm``, ``=ray_cluster``: on a cluster, recipes/config/hydra/launcher/) and writes
 ``sweep.json`` (its wall time) into the sweep directory; a job refused or stopped by a
@@ -30,6 +32,7 @@ checkpoints its running jobs, starts no other, and exits 128 + N (recipes/sweep_
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import sys
@@ -83,6 +86,23 @@ def refuse(message: str) -> None:
     stop(message, 2)
 
 
+#: What a file system says when it cannot take the run's files: one line, exit 3, not a
+#: traceback (checkpoints are written atomically, so the last one stays whole).
+FILE_SYSTEM_ERRORS = frozenset(
+    {errno.EROFS, errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EACCES, errno.EPERM}
+)
+
+
+def stop_on_file_system_error(error: OSError, cfg: DictConfig) -> None:
+    """Stops with exit code 3 and one line naming the run directory (and the file, when the
+    error names one) for :data:`FILE_SYSTEM_ERRORS`; re-raises any other ``OSError``."""
+    if error.errno not in FILE_SYSTEM_ERRORS:
+        raise error
+    run_dir = cfg.get("resume") or HydraConfig.get().runtime.output_dir
+    where = f"{error.filename}: " if error.filename else ""
+    stop(f"file system error in {run_dir}: {where}{error.strerror}", 3)
+
+
 def remove_if_empty(directory: Path) -> None:
     """Hydra creates the run directory (and its parents) before the job starts: a refused run,
     or one resumed elsewhere, leaves none of them behind. Stops at the working directory."""
@@ -106,7 +126,10 @@ def write_config(run_dir: Path, config: TrainConfig) -> None:
 @hydra.main(version_base="1.3", config_path="config", config_name="train")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
-        return train_run(cfg, job)
+        try:
+            return train_run(cfg, job)
+        except OSError as error:
+            stop_on_file_system_error(error, cfg)
 
 
 def train_run(cfg: DictConfig, job: SweepJob) -> dict:

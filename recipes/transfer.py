@@ -31,9 +31,11 @@ transfer run is refused unless ``overwrite=true`` (replace it). A stopped run co
 its runs with a checkpoint go on from it, the rest start as they would have.
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
-key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite update
-stopped a run; 128 + N stopped by signal N (the finished runs and the stopped one's checkpoint
-stay, transfer.json is not written; ``resume=<dir>`` continues).
+key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite number
+stopped a run; 3 the file system refused a write (read-only, full, a file too large, no
+permission: one line naming the file); 128 + N stopped by signal N. After 1, 3 or 128 + N the
+finished runs and the checkpoints written stay, transfer.json is not written, and
+``resume=<dir>`` continues.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from command_line import check_command_line, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
 from sweep_stop import SweepJob, run_sweep  # noqa: E402
-from train import refuse, remove_if_empty, stop  # noqa: E402
+from train import refuse, remove_if_empty, stop, stop_on_file_system_error  # noqa: E402
 
 register_configs()
 
@@ -79,7 +81,10 @@ def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
 @hydra.main(version_base="1.3", config_path="config", config_name="transfer")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
-        return transfer_run(cfg, job)
+        try:
+            return transfer_run(cfg, job)
+        except OSError as error:
+            stop_on_file_system_error(error, cfg)
 
 
 def transfer_run(cfg: DictConfig, job: SweepJob) -> dict:

@@ -62,6 +62,17 @@ def test_a_nan_reward_stops_the_run_naming_the_update_and_batch(tmp_path: Path):
     assert resumed["episodes"] == 12
 
 
+def test_a_stop_before_the_first_checkpoint_says_there_is_none(tmp_path: Path):
+    trainer = HRLTrainer.from_config(tiny_config(checkpoint_every=100), tmp_path)
+    poison_worker_reward(trainer, from_batch=1)
+    with pytest.raises(NonFiniteUpdateError) as error:
+        trainer.train()
+    assert str(error.value).endswith(
+        f"; it came before the first checkpoint: {tmp_path} holds none"
+    )
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
 def test_a_nan_in_the_replay_buffer_stops_the_replay_update(tmp_path: Path):
     trainer = HRLTrainer.from_config(tiny_config(), tmp_path)
     buffer = trainer.updater.buffer
@@ -94,7 +105,7 @@ def test_an_inf_env_reward_stops_the_run_and_leaves_the_q_table_alone(tmp_path: 
 
     trainer.updater.learn = inf_reward_then_learn
     with pytest.raises(
-        NonFiniteUpdateError, match=r"^batch 3 .*: worker reward: env reward is inf; the last"
+        NonFiniteUpdateError, match=r"^batch 3 .*: worker reward: env reward is inf; "
     ):
         trainer.train()
     assert torch.equal(manager.q_table, before)

@@ -133,7 +133,7 @@ def test_a_directory_holding_a_run_needs_resume_or_overwrite(tmp_path: Path):
         open_run_directory(tmp_path, resume=False, overwrite=False)
     assert (tmp_path / "episodes.csv").read_text() == "episode\n1\n"
     assert not (tmp_path / LOCK_NAME).exists()
-    with pytest.raises(RunDirectoryError, match="no checkpoint.pt to resume from"):
+    with pytest.raises(RunDirectoryError, match="stopped before its first checkpoint, so nothing"):
         open_run_directory(tmp_path, resume=True, overwrite=False)
     lock = open_run_directory(tmp_path, resume=False, overwrite=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_NAME, MANIFEST_NAME, "notes.txt"]
@@ -151,6 +151,33 @@ def test_stale_checkpoint_temporaries_are_removed(tmp_path: Path):
         "config.yaml",
         "logs",
     ]
+
+
+def test_a_run_without_a_checkpoint_is_named_as_such_both_ways(tmp_path: Path):
+    write_manifest(tmp_path)
+    (tmp_path / CONFIG_YAML).write_text("seed: 0\n")  # a run killed before its checkpoint
+    with pytest.raises(RunDirectoryError) as error:
+        open_run_directory(tmp_path, resume=False, overwrite=False)
+    assert str(error.value) == (
+        f"{tmp_path}: holds a run stopped before its first checkpoint; overwrite=true starts it "
+        "again, or choose another hydra.run.dir"
+    )
+    with pytest.raises(RunDirectoryError) as error:
+        open_run_directory(tmp_path, resume=True, overwrite=False)
+    assert str(error.value) == (
+        f"{tmp_path}: holds a run stopped before its first checkpoint, so nothing to resume; "
+        f"the command without resume= and with hydra.run.dir={tmp_path} overwrite=true starts "
+        "it again"
+    )
+    open_run_directory(tmp_path, resume=False, overwrite=True).release()
+    assert [p.name for p in tmp_path.iterdir()] == [MANIFEST_NAME]
+
+
+def test_a_mistyped_resume_path_is_refused_and_not_created(tmp_path: Path):
+    missing = tmp_path / "no" / "such" / "run"
+    with pytest.raises(RunDirectoryError, match=f"^{missing}: no such run directory to resume$"):
+        open_run_directory(missing, resume=True, overwrite=False)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_files_no_run_manifest_lists_are_refused_and_kept(tmp_path: Path):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -151,6 +152,50 @@ def test_a_second_writer_is_stopped_in_one_line(tmp_path: Path):
     result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     assert not (run_dir / LOCK_NAME).exists()
+
+
+@pytest.mark.slow  # a run in a fresh process, about 20 s on 2 cores
+def test_a_file_system_error_is_one_line_with_its_own_exit_code(tmp_path: Path):
+    run_dir = tmp_path / "run"
+
+    def small_files() -> None:  # a file-size limit the checkpoint does not fit in
+        resource.setrlimit(resource.RLIMIT_FSIZE, (16_384, 16_384))
+
+    result = subprocess.run(
+        [sys.executable, TRAIN, *TINY, f"hydra.run.dir={run_dir}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=tmp_path,
+        preexec_fn=small_files,
+    )
+    assert result.returncode == 3, result.stderr[-2000:]
+    assert last_line(result) == f"file system error in {run_dir}: File too large"
+    assert not (run_dir / LOCK_NAME).exists()
+    assert not list(run_dir.glob(".checkpoint.pt.*.tmp"))
+
+
+@pytest.mark.slow  # three commands in fresh processes
+def test_a_run_stopped_before_its_first_checkpoint_is_named_so_and_overwrite_restarts_it(
+    tmp_path: Path,
+):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / ".run_files.json").write_text('{"files": ["episodes.csv", "config.yaml"]}')
+    (run_dir / "config.yaml").write_text("seed: 0\n")  # what a kill before the checkpoint left
+    result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert last_line(result) == (
+        f"run directory error: {run_dir}: holds a run stopped before its first checkpoint; "
+        "overwrite=true starts it again, or choose another hydra.run.dir"
+    )
+    result = train(*TINY, f"resume={run_dir}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "stopped before its first checkpoint, so nothing to resume" in last_line(result)
+    result = train(*TINY, f"hydra.run.dir={run_dir}", "overwrite=true", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (run_dir / "checkpoint.pt").is_file()
 
 
 def test_resume_refuses_identity_changes_and_shrinking_budgets_writing_nothing(tmp_path: Path):

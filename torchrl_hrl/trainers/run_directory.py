@@ -253,6 +253,8 @@ def open_run_directory(run_dir: Path, *, resume: bool, overwrite: bool) -> RunLo
     and leaves the directory as it was, apart from the lock taken over from a dead process.
     """
     run_dir = Path(run_dir)
+    if resume and not run_dir.is_dir():  # a mistyped path: refused, not created
+        raise RunDirectoryError(f"{run_dir}: no such run directory to resume")
     lock = RunLock(run_dir).acquire()
     try:
         owned = run_files(run_dir)
@@ -264,14 +266,23 @@ def open_run_directory(run_dir: Path, *, resume: bool, overwrite: bool) -> RunLo
                 "hydra.run.dir"
             )
         refuse_links(run_dir, RUN_ENTRIES)
-        if resume and not (run_dir / CHECKPOINT_NAME).is_file():
+        checkpointed = (run_dir / CHECKPOINT_NAME).is_file()
+        if resume and not checkpointed:
+            if holds_run(run_dir):  # stopped before its first checkpoint: nothing to continue
+                raise RunDirectoryError(
+                    f"{run_dir}: holds a run stopped before its first checkpoint, so nothing "
+                    f"to resume; the command without resume= and with hydra.run.dir={run_dir} "
+                    "overwrite=true starts it again"
+                )
             raise RunDirectoryError(f"{run_dir}: no {CHECKPOINT_NAME} to resume from")
         if not resume and not overwrite and holds_run(run_dir):
-            state = "a finished run" if (run_dir / "summary.json").exists() else "a run"
-            raise RunDirectoryError(
-                f"{run_dir}: holds {state}; resume={run_dir} continues it, overwrite=true "
-                "replaces it, or choose another hydra.run.dir"
-            )
+            if (run_dir / "summary.json").exists():
+                offer = f"a finished run; resume={run_dir} continues it, overwrite=true replaces it"
+            elif checkpointed:
+                offer = f"a run; resume={run_dir} continues it, overwrite=true replaces it"
+            else:
+                offer = "a run stopped before its first checkpoint; overwrite=true starts it again"
+            raise RunDirectoryError(f"{run_dir}: holds {offer}, or choose another hydra.run.dir")
         if overwrite and owned is not None:
             remove_run_files(run_dir, owned)
         write_manifest(run_dir)  # the files this run writes (a resumed old run: its own)

@@ -379,9 +379,12 @@ class HRLTrainer:
         try:
             figures = self.updater.learn(batch, episodes=self.episodes.count)
         except NonFiniteUpdateError as error:
+            if (self.run_dir / CHECKPOINT_NAME).is_file():
+                kept = f"the last checkpoint in {self.run_dir} is from before it"
+            else:
+                kept = f"it came before the first checkpoint: {self.run_dir} holds none"
             raise NonFiniteUpdateError(
-                f"batch {self.batches} (env steps {self.env_steps}): {error}; the last "
-                f"checkpoint in {self.run_dir} is from before it"
+                f"batch {self.batches} (env steps {self.env_steps}): {error}; {kept}"
             ) from None
         if self.syncs_weights:
             self.collector.update_policy_weights_()
