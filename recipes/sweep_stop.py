@@ -6,10 +6,11 @@ joblib's loky workers start in the sweep's process group and run each job in the
 thread. Ctrl-C would reach them all: an idle worker dies of KeyboardInterrupt, and the sweep's
 process, where joblib answers KeyboardInterrupt by killing every worker before it
 checkpoints. So a job run in a worker moves the worker into a process group of its own and
-registers its pid in ``<sweep dir>/.sweep_stop/``; :class:`SweepStop` catches the first signal
-in the sweep's process, writes the stop marker there and sends the signal on to each
-registered job, whose trainer checkpoints and stops as a single run does (SIGTERM from
-``kill`` reaches the sweep's process only, and goes the same way). :class:`SweepJob` keeps a
+registers its pid in ``<sweep dir>/.sweep_stop/<host>-<pid of the sweep>/`` (the sweep run's
+own: two sweeps sharing a sweep directory never share stop state); :class:`SweepStop` catches
+the first signal in the sweep's process, writes the stop marker there and sends the signal
+on to each registered job, whose trainer checkpoints and stops as a single run does (SIGTERM
+from ``kill`` reaches the sweep's process only, and goes the same way). :class:`SweepJob` keeps a
 signal that arrives before the trainer catches signals for the trainer, and refuses a job
 that starts once the marker is written. A second signal is left to the previous handlers:
 joblib kills its workers, as before. :func:`run_sweep` turns the sweep's exit into 128 + N.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable
@@ -34,8 +36,9 @@ from sweep_jobs import JobFailed, job_label
 
 from torchrl_hrl.trainers.trainer import STOP_SIGNALS, HRLTrainer
 
-#: The directory in a sweep's directory that holds the stop marker, the pids of the jobs
-#: running in workers and the lines of the stopped jobs; removed when the sweep ends.
+#: The directory in a sweep's directory that holds each sweep run's stop directory
+#: (:func:`stop_directory`): the stop marker, the pids of the jobs running in workers and the
+#: lines of the stopped jobs; each is removed when its sweep ends.
 STOP_DIR = ".sweep_stop"
 #: The stop marker: the number of the signal that stopped the sweep.
 SIGNAL_FILE = "signal"
@@ -43,6 +46,22 @@ SIGNAL_FILE = "signal"
 SWEEP_PID = "TORCHRL_HRL_SWEEP_PID"
 #: The launchers whose jobs run on this machine as the sweep's process or its children.
 LOCAL_LAUNCHERS = frozenset({"basic", "joblib"})
+
+
+def stop_directory(sweep_dir: Path, sweep_pid: int | str) -> Path:
+    """The stop directory of the sweep run by process ``sweep_pid`` of this host in
+    ``sweep_dir``: a second sweep in the same directory has its own."""
+    return Path(sweep_dir) / STOP_DIR / f"{socket.gethostname()}-{sweep_pid}"
+
+
+def _remove_stale_stop_directories(sweep_dir: Path) -> None:
+    """The stop directories of this host's sweeps in ``sweep_dir`` whose process is gone
+    (killed): another sweep's, still running, is left alone."""
+    prefix = f"{socket.gethostname()}-"
+    for directory in (Path(sweep_dir) / STOP_DIR).glob(f"{prefix}*"):
+        pid = directory.name.removeprefix(prefix)
+        if not pid.isdigit() or _parent_of(int(pid)) == -1:
+            shutil.rmtree(directory, ignore_errors=True)
 
 
 def stop_signal(directory: Path) -> int | None:
@@ -87,7 +106,7 @@ def job_stop_directory() -> Path | None:
     hydra = HydraConfig.get()
     if hydra.mode != RunMode.MULTIRUN:
         return None
-    return Path(str(hydra.sweep.dir)) / STOP_DIR
+    return stop_directory(Path(str(hydra.sweep.dir)), os.environ[SWEEP_PID])
 
 
 def record_stopped_job(line: str, number: int) -> None:
@@ -105,14 +124,14 @@ class SweepStop(Callback):
     >>> import os, signal, tempfile
     >>> from pathlib import Path
     >>> from omegaconf import OmegaConf
-    >>> from sweep_stop import STOP_DIR, SweepStop, stop_signal
+    >>> from sweep_stop import STOP_DIR, SweepStop, stop_directory, stop_signal
     >>> sweep = tempfile.mkdtemp()
     >>> runtime = {"choices": {"hydra/launcher": "joblib"}}
     >>> config = OmegaConf.create({"hydra": {"sweep": {"dir": sweep}, "runtime": runtime}})
     >>> catcher = SweepStop()
     >>> catcher.on_multirun_start(config)
     >>> signal.raise_signal(signal.SIGTERM)  # caught: the sweep goes on to its end
-    >>> stop_signal(Path(sweep) / STOP_DIR) == signal.SIGTERM
+    >>> stop_signal(stop_directory(Path(sweep), os.getpid())) == signal.SIGTERM
     True
     >>> catcher.on_multirun_end(config)
     >>> (Path(sweep) / STOP_DIR).exists(), signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
@@ -130,8 +149,9 @@ class SweepStop(Callback):
         in_main_thread = threading.current_thread() is threading.main_thread()
         if launcher not in LOCAL_LAUNCHERS or not in_main_thread:
             return
-        directory = Path(str(config.hydra.sweep.dir)) / STOP_DIR
-        shutil.rmtree(directory, ignore_errors=True)  # left by a sweep that was killed
+        sweep_dir = Path(str(config.hydra.sweep.dir))
+        _remove_stale_stop_directories(sweep_dir)  # left by sweeps that were killed
+        directory = stop_directory(sweep_dir, os.getpid())
         directory.mkdir(parents=True)
         SweepStop.active = directory
         os.environ[SWEEP_PID] = str(os.getpid())
@@ -156,7 +176,7 @@ class SweepStop(Callback):
         for number, handler in self.previous.items():
             signal.signal(number, handler)
         if SweepStop.active is not None:
-            shutil.rmtree(SweepStop.active, ignore_errors=True)
+            _remove_stop_directory(SweepStop.active)
             SweepStop.active = None
             os.environ.pop(SWEEP_PID, None)
 
@@ -244,5 +264,14 @@ def run_sweep(main: Callable[[], object]) -> None:
         )
         for line in sorted(directory.glob("job-*.txt")):
             sys.stderr.write(line.read_text())
-        shutil.rmtree(directory, ignore_errors=True)
+        _remove_stop_directory(directory)
         sys.exit(128 + number)
+
+
+def _remove_stop_directory(directory: Path) -> None:
+    """A sweep's own stop directory, and :data:`STOP_DIR` if no other sweep's is left in it."""
+    shutil.rmtree(directory, ignore_errors=True)
+    try:
+        directory.parent.rmdir()
+    except OSError:  # another sweep's stop directory is there
+        pass

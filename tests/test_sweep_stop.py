@@ -10,6 +10,7 @@ torch; the SIGTERM variant repeats all of it and is marked slow.
 from __future__ import annotations
 
 import doctest
+import os
 import signal
 import subprocess
 import sys
@@ -17,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 from tiny_runs import TINY
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
@@ -102,3 +104,25 @@ def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, n
 def test_the_sweep_stop_example_runs():
     results = doctest.testmod(sweep_stop, globs={})
     assert results.attempted > 0 and results.failed == 0
+
+
+def test_two_sweeps_in_one_directory_never_share_stop_state(tmp_path: Path, monkeypatch):
+    runtime = {"choices": {"hydra/launcher": "joblib"}}
+    config = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "runtime": runtime}})
+    first = sweep_stop.SweepStop()
+    first.on_multirun_start(config)
+    try:
+        mine = sweep_stop.stop_directory(tmp_path, os.getpid())
+        (mine / "123.pid").touch()  # a job of the first sweep, running
+        with monkeypatch.context() as other_process:  # a second sweep starts and ends
+            other_process.setattr(sweep_stop.os, "getpid", os.getppid)
+            second = sweep_stop.SweepStop()
+            second.on_multirun_start(config)
+            assert sweep_stop.SweepStop.active != mine
+            sweep_stop.mark_stopped(sweep_stop.SweepStop.active, signal.SIGTERM)
+            second.on_multirun_end(config)
+        assert (mine / "123.pid").exists() and sweep_stop.stop_signal(mine) is None
+    finally:
+        sweep_stop.SweepStop.active = mine
+        first.on_multirun_end(config)
+    assert not (tmp_path / sweep_stop.STOP_DIR).exists()  # the last sweep to end removes it
