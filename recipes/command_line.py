@@ -110,6 +110,11 @@ def _jobs(overrides: list[str], multirun: bool, root: type = TrainConfig) -> lis
         if override.is_hydra_override():
             continue  # hydra.* settings: Hydra's own checks
         _check_key(override.key_or_group.lstrip("+~"), root)
+        if override.is_delete():  # the run directory's name and the schema need every key
+            raise ValueError(
+                f"{override.input_line}: a config key cannot be deleted; set it instead "
+                f"({override.key_or_group.lstrip('~')}=<value>)"
+            )
         if override.is_sweep_override():
             if not multirun:
                 raise ValueError(

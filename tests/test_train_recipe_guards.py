@@ -15,7 +15,9 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
+from torchrl_hrl.trainers.config import FLOAT32_MAX
 from torchrl_hrl.trainers.run_directory import LOCK_NAME
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "recipes"))
@@ -63,6 +65,10 @@ REFUSALS = [
     ("loss.lr=inf", "loss.lr must be a finite number"),
     ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
     ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
+    ("manager.success_reward=1e308", "manager.success_reward must be a finite number within"),
+    ("manager.task_reward=1e39", "manager.task_reward must be a finite number within float32"),
+    ("~seed", "~seed: a config key cannot be deleted; set it instead (seed=<value>)"),
+    ("seed=null", "seed=null field 'seed' is not Optional"),
     ("manager.capacity=1", "manager.capacity must be >= 8"),
     ("device=cuda:7", "CUDA device"),
     ("device=foo", "device must be one of ('cpu', 'cuda')"),
@@ -81,6 +87,11 @@ def test_every_bad_value_or_key_is_one_line_naming_it(override: str, message: st
     line = check_command_line([*TINY, override])
     assert line is not None and line.startswith("config error: ") and message in line
     assert "\n" not in line
+
+
+def test_the_float32_bound_of_config_values_is_torchs():
+    assert FLOAT32_MAX == torch.finfo(torch.float32).max
+    assert check_command_line([*TINY, f"manager.task_reward={FLOAT32_MAX!r}"]) is None
 
 
 @pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")

@@ -35,13 +35,24 @@ def _check(condition: bool, key: str, message: str, value: object) -> None:
         raise ValueError(f"{key} {message}, got {value!r}")
 
 
+#: The largest float32, ``torch.finfo(torch.float32).max``: the rewards, rates and factors of a
+#: config are used in float32 tensors, where a larger value is inf.
+FLOAT32_MAX = 3.4028234663852886e38
+
+
 def _check_finite(group: object, prefix: str) -> None:
-    """Every float field of a config group is a finite number (nan and inf pass range checks
-    written as comparisons only half the time, so they are refused first)."""
+    """Every float field of a config group is a finite number, and one float32 holds (nan and
+    inf pass range checks written as comparisons only half the time, so they are refused
+    first; 1e39 is inf in the tensors it is used in)."""
     for item in fields(group):
         value = getattr(group, item.name)
         if isinstance(value, float):
-            _check(math.isfinite(value), f"{prefix}.{item.name}", "must be a finite number", value)
+            _check(
+                math.isfinite(value) and abs(value) <= FLOAT32_MAX,
+                f"{prefix}.{item.name}",
+                f"must be a finite number within float32's range (|value| <= {FLOAT32_MAX:.4g})",
+                value,
+            )
 
 
 def _check_unchanged(group: object, default: object, prefix: str, kind: str) -> None:
