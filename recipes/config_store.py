@@ -66,10 +66,11 @@ def run_digest(*, _root_: DictConfig) -> str:
 def run_env(choice: str, *, _root_: DictConfig) -> str:
     """``${run_env:<env group choice>}``: the choice, and for a MiniGrid or gymnasium env its id
     (less a ``MiniGrid-`` prefix; ``/`` and ``:`` read ``_``), so that a directory says which
-    env it holds: ``kdt8``, ``minigrid-DoorKey-16x16-v0``, ``gym-two_rooms_TwoRooms-v0``."""
+    env it holds: ``kdt8``, ``minigrid-DoorKey-16x16-v0``, ``gym-two_rooms_TwoRooms-v0``. A
+    ``kdt<N>`` choice names the grid's size as run (``env=kdt8 env.size=9``: ``kdt9``)."""
     env = _root_["env"]
     if env["name"] == "kdt":
-        return str(choice)
+        return f"kdt{env['size']}" if re.fullmatch(r"kdt\d+", str(choice)) else str(choice)
     env_id = str(env["id"]).removeprefix("MiniGrid-")
     return f"{choice}-{re.sub(r'[^A-Za-z0-9._-]', '_', env_id)}"
 

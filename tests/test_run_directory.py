@@ -30,7 +30,7 @@ from torchrl_hrl.trainers.run_directory import (
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 sys.path.insert(0, str(RECIPES))
-from config_store import register_configs, run_digest  # noqa: E402
+from config_store import register_configs, run_digest, run_env  # noqa: E402
 
 register_configs()
 
@@ -247,3 +247,10 @@ def test_the_recipe_digest_is_the_digest_of_the_built_config():
     from omegaconf import OmegaConf
 
     assert run_digest(_root_=cfg) == config_digest(asdict(OmegaConf.to_object(cfg)))
+
+
+@pytest.mark.parametrize(("overrides", "name"), [([], "kdt8"), (["env.size=9"], "kdt9")])
+def test_a_kdt_run_is_filed_under_its_grids_size(overrides: list[str], name: str):
+    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["env=kdt8", *overrides])
+    assert run_env("kdt8", _root_=cfg) == name

@@ -446,6 +446,13 @@ def test_overwrite_and_resume_of_a_transfer_run_touch_only_its_runs_files(tmp_pa
     ]
 
 
+def test_a_mistyped_transfer_resume_path_is_refused_and_not_created(tmp_path: Path):
+    missing = tmp_path / "no" / "such"
+    with pytest.raises(RunDirectoryError, match="no such transfer run directory to resume$"):
+        open_transfer_directory(missing, {}, overwrite=False, resume=True)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_resume_needs_an_unfinished_run_started_with_the_same_settings(tmp_path: Path):
     def resume(started_with: dict) -> None:
         open_transfer_directory(tmp_path, started_with, overwrite=False, resume=True).release()

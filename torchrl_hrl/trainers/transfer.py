@@ -248,6 +248,8 @@ def open_transfer_directory(
     :class:`~torchrl_hrl.trainers.RunDirectoryError` (one line); the caller releases the lock.
     """
     run_dir = Path(run_dir)
+    if resume and not run_dir.is_dir():  # a mistyped path: refused, not created
+        raise RunDirectoryError(f"{run_dir}: no such transfer run directory to resume")
     lock = RunLock(run_dir).acquire()
     try:
         task_dirs = sorted(path.name for path in run_dir.glob("task[0-9]*"))
