@@ -11,6 +11,7 @@ same config (``seed=0,0``) would get the same run directory: that is a mistake t
 from __future__ import annotations
 
 import itertools
+import os
 import sys
 from dataclasses import fields, is_dataclass
 from pathlib import Path
@@ -172,3 +173,21 @@ def check_command_line(
     except ValueError as error:
         return f"config error: {error}"
     return None
+
+
+def unwritable_directory(argv: list[str]) -> str | None:
+    """One line when the file system cannot take the directory Hydra makes for the command
+    (``hydra.run.dir``, or ``hydra.sweep.dir`` with ``-m``; the part before any ``${``):
+    Hydra makes it before the recipe runs and reports a failure as a traceback. Checked on
+    the nearest directory that exists (a read-only file system, no permission); not with
+    Hydra's own arguments (``--help``, ``--cfg``, ...), which write nothing."""
+    if any(arg.startswith("-") and arg not in MULTIRUN_FLAGS for arg in argv):
+        return None
+    multirun = any(arg in MULTIRUN_FLAGS for arg in argv)
+    key, default = ("hydra.sweep.dir", "multirun") if multirun else ("hydra.run.dir", "runs")
+    value = next((arg.split("=", 1)[1] for arg in argv if arg.startswith(f"{key}=")), default)
+    path = Path(value.split("${", 1)[0] or ".").absolute()
+    existing = next(parent for parent in (path, *path.parents) if parent.exists())
+    if existing.is_dir() and os.access(existing, os.W_OK | os.X_OK):
+        return None
+    return f"file system error: {key}={value}: {existing} cannot be written"

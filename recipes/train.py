@@ -56,7 +56,7 @@ from torchrl_hrl.trainers.trainer import TrainingInterrupted
 from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 
 sys.path.insert(0, str(Path(__file__).parent))
-from command_line import check_command_line, validated_config  # noqa: E402
+from command_line import check_command_line, unwritable_directory, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
 from sweep_jobs import JobFailed, export_recipes_path, job_label  # noqa: E402
 from sweep_stop import SweepJob, job_stop_directory, record_stopped_job, run_sweep  # noqa: E402
@@ -180,4 +180,7 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:])
     if refusal is not None:
         refuse(refusal)
+    unwritable = unwritable_directory(sys.argv[1:])
+    if unwritable is not None:
+        stop(unwritable, 3)
     run_sweep(main)

@@ -58,7 +58,7 @@ from torchrl_hrl.trainers.transfer import run_transfer, task_configs
 from torchrl_hrl.trainers.updates import NonFiniteUpdateError
 
 sys.path.insert(0, str(Path(__file__).parent))
-from command_line import check_command_line, validated_config  # noqa: E402
+from command_line import check_command_line, unwritable_directory, validated_config  # noqa: E402
 from config_store import register_configs  # noqa: E402
 from sweep_stop import SweepJob, run_sweep  # noqa: E402
 from train import refuse, remove_if_empty, stop, stop_on_file_system_error  # noqa: E402
@@ -139,4 +139,7 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:], config_name="transfer", root=TransferRunConfig)
     if refusal is not None:
         refuse(refusal)
+    unwritable = unwritable_directory(sys.argv[1:])
+    if unwritable is not None:
+        stop(unwritable, 3)
     run_sweep(main)

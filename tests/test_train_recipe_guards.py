@@ -21,7 +21,7 @@ from torchrl_hrl.trainers.config import FLOAT32_MAX
 from torchrl_hrl.trainers.run_directory import LOCK_NAME
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "recipes"))
-from command_line import check_command_line  # noqa: E402
+from command_line import check_command_line, unwritable_directory  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "recipes" / "train.py")
@@ -185,6 +185,24 @@ def test_a_file_system_error_is_one_line_with_its_own_exit_code(tmp_path: Path):
     assert last_line(result) == f"file system error in {run_dir}: File too large"
     assert not (run_dir / LOCK_NAME).exists()
     assert not list(run_dir.glob(".checkpoint.pt.*.tmp"))
+
+
+def test_a_run_directory_hydra_cannot_make_is_one_line_before_it_tries(tmp_path: Path, monkeypatch):
+    read_only = tmp_path / "read-only"
+    read_only.mkdir()
+    # os.access answers for a read-only file system or a directory without permission (root
+    # passes the permission bits, so the tests stand in for it)
+    monkeypatch.setattr(os, "access", lambda path, mode: Path(path) != read_only)
+    run_dir = f"{read_only}/a/b"
+    assert unwritable_directory([*TINY, f"hydra.run.dir={run_dir}"]) == (
+        f"file system error: hydra.run.dir={run_dir}: {read_only} cannot be written"
+    )
+    sweep_dir = f"{read_only}/sweeps/${{now:%H-%M}}"
+    assert unwritable_directory(["-m", f"hydra.sweep.dir={sweep_dir}"]) == (
+        f"file system error: hydra.sweep.dir={sweep_dir}: {read_only} cannot be written"
+    )
+    assert unwritable_directory([f"hydra.run.dir={tmp_path}/elsewhere"]) is None
+    assert unwritable_directory([f"hydra.run.dir={run_dir}", "--help"]) is None
 
 
 @pytest.mark.slow  # three commands in fresh processes
