@@ -254,7 +254,7 @@ def main() -> None:
     try:  # read once: the evaluation and the replay use the same checkpoint
         checkpoint = read_checkpoint(args.run_dir)
         # before anything reads the config: it may name a module (fitted_table builds a grid)
-        check_named_code(args.run_dir / CHECKPOINT_NAME, checkpoint["config"], allowed_code)
+        check_named_code(args.run_dir / CHECKPOINT_NAME, checkpoint.get("config"), allowed_code)
         kind = checkpoint["config"].get("agent", {}).get("kind", "hrl")
         if kind != "hrl":
             print(

@@ -23,7 +23,7 @@ def read_checkpoint(run_dir: str | Path) -> dict[str, Any]:
     return load_checkpoint(Path(run_dir) / CHECKPOINT_NAME)
 
 
-def named_code(config: dict[str, Any]) -> dict[str, str]:
+def named_code(config: object) -> dict[str, str]:
     """The values of a config (as nested dicts) that name a module to import when its env is
     built: ``env.id`` ``"module:Id"`` (gymnasium imports the module) and ``env.compression``
     ``"module:function"``, by dotted key."""
@@ -34,7 +34,7 @@ def named_code(config: dict[str, Any]) -> dict[str, str]:
     return {key: value for key, value in values.items() if isinstance(value, str) and ":" in value}
 
 
-def check_named_code(source: Path, saved: dict[str, Any], allowed: Mapping[str, str]) -> None:
+def check_named_code(source: Path, saved: object, allowed: Mapping[str, str]) -> None:
     """Raises :class:`CheckpointError` (one line) unless every module the ``saved`` config names
     (:func:`named_code`) is named the same in ``allowed``, the user's own command line: anyone
     can write a checkpoint whose digest matches, so what it names is not trusted."""

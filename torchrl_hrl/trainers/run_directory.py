@@ -22,6 +22,7 @@ import shutil
 import socket
 import sys
 import time
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,7 @@ def holds_run(run_dir: Path) -> bool:
     return bool(_present(run_dir, RUN_ENTRIES))
 
 
-def _present(run_dir: Path, entries) -> list[str]:
+def _present(run_dir: Path, entries: Iterable[str]) -> list[str]:
     """The ``entries`` of ``run_dir`` that exist (a dangling link counts)."""
     return [
         entry for entry in entries if (run_dir / entry).is_symlink() or (run_dir / entry).exists()
@@ -90,14 +91,15 @@ def run_files(run_dir: Path) -> tuple[str, ...] | None:
     return tuple(entries)
 
 
-def write_manifest(run_dir: Path, entries=RUN_ENTRIES) -> None:
-    """``run_dir``'s manifest listing ``entries``, written atomically."""
+def write_manifest(run_dir: Path) -> None:
+    """``run_dir``'s manifest, listing every entry a run writes (:data:`RUN_ENTRIES`), written
+    atomically."""
     tmp = run_dir / f"{MANIFEST_NAME}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps({"files": list(entries)}) + "\n")
+    tmp.write_text(json.dumps({"files": list(RUN_ENTRIES)}) + "\n")
     os.replace(tmp, run_dir / MANIFEST_NAME)
 
 
-def refuse_links(run_dir: Path, entries) -> None:
+def refuse_links(run_dir: Path, entries: Iterable[str]) -> None:
     """:class:`RunDirectoryError` naming the first symlink among ``run_dir``'s ``entries`` or
     anywhere under those that are directories: following one would write or remove files
     outside the run."""
@@ -114,7 +116,7 @@ def refuse_links(run_dir: Path, entries) -> None:
             )
 
 
-def remove_run_files(run_dir: Path, entries=RUN_ENTRIES) -> None:
+def remove_run_files(run_dir: Path, entries: Sequence[str] = RUN_ENTRIES) -> None:
     """Removes ``entries`` of ``run_dir`` (files, or directories with all they hold) and its
     manifest, after :func:`refuse_links`; nothing else in ``run_dir`` is touched."""
     refuse_links(run_dir, entries)
