@@ -152,6 +152,7 @@ class SweepStop(Callback):
         sweep_dir = Path(str(config.hydra.sweep.dir))
         _remove_stale_stop_directories(sweep_dir)  # left by sweeps that were killed
         directory = stop_directory(sweep_dir, os.getpid())
+        shutil.rmtree(directory, ignore_errors=True)  # a killed sweep's that had this pid
         directory.mkdir(parents=True)
         SweepStop.active = directory
         os.environ[SWEEP_PID] = str(os.getpid())

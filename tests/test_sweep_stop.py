@@ -126,3 +126,25 @@ def test_two_sweeps_in_one_directory_never_share_stop_state(tmp_path: Path, monk
         sweep_stop.SweepStop.active = mine
         first.on_multirun_end(config)
     assert not (tmp_path / sweep_stop.STOP_DIR).exists()  # the last sweep to end removes it
+
+
+def test_a_killed_sweeps_stop_state_is_cleared_by_the_next_sweep_there(tmp_path: Path):
+    runtime = {"choices": {"hydra/launcher": "joblib"}}
+    config = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "runtime": runtime}})
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    for pid in (dead.pid, os.getpid()):  # a killed sweep's, and one whose pid is reused
+        sweep_stop.mark_stopped(_made(sweep_stop.stop_directory(tmp_path, pid)), signal.SIGINT)
+    catcher = sweep_stop.SweepStop()
+    catcher.on_multirun_start(config)
+    try:
+        (mine,) = (tmp_path / sweep_stop.STOP_DIR).iterdir()
+        assert mine == sweep_stop.stop_directory(tmp_path, os.getpid())
+        assert sweep_stop.stop_signal(mine) is None
+    finally:
+        catcher.on_multirun_end(config)
+
+
+def _made(directory: Path) -> Path:
+    directory.mkdir(parents=True)
+    return directory
