@@ -17,6 +17,7 @@ sys.path.insert(0, str(RECIPES))
 from config_store import register_configs  # noqa: E402
 
 from torchrl_hrl.trainers import TrainConfig  # noqa: E402
+from torchrl_hrl.trainers.run_directory import write_manifest  # noqa: E402
 
 register_configs()
 TINY = [
@@ -118,6 +119,7 @@ def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
 
 
 def test_train_recipe_refuses_a_corrupt_checkpoint_in_one_line(tmp_path: Path):
+    write_manifest(tmp_path)  # a run's directory, whose checkpoint is damaged
     (tmp_path / "checkpoint.pt").write_bytes(b"\x00 truncated")
     result = run_recipe(str(RECIPES / "train.py"), f"resume={tmp_path}", *TINY)
     assert result.returncode == 2
