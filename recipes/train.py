@@ -18,10 +18,12 @@ torchrl_hrl/experiment/config.py).
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
-cannot be resumed); 1 a non-finite update stopped the run (its last checkpoint resumes);
-128 + N stopped by signal N after writing a checkpoint. A sweep (``-m``) runs its jobs in
-parallel, one per core (the joblib launcher; ``hydra/launcher=basic``: one after the other,
-``=slurm``, ``=ray_cluster``: on a cluster, recipes/config/hydra/launcher/) and writes
+cannot be resumed); 1 a non-finite number stopped the run (its last checkpoint, if it wrote one,
+resumes); 3 the file system refused a write (read-only, full, a file too large, no permission:
+one line naming the file; a checkpoint already written stays whole); 128 + N stopped by signal
+N after writing a checkpoint. A sweep (``-m``) runs its jobs in parallel, one per core (the
+joblib launcher; ``hydra/launcher=basic``: one after the other, ``=slurm``, ``=ray_cluster``: on
+a cluster, torchrl_hrl/experiment/cli/config/hydra/launcher/) and writes
 ``sweep.json`` (its wall time) into the sweep directory; a job refused or stopped by a
 non-finite update prints its line, prefixed ``job #<n> (<overrides>):``, the others run to the
 end, and the sweep exits 1 with that line again. Ctrl-C or SIGTERM of a joblib or basic sweep
@@ -44,10 +46,17 @@ from torchrl_hrl.experiment import CheckpointError, HRLTrainer, TrainConfig
 from torchrl_hrl.experiment.cli.command_line import (
     CONFIG_DIR,
     check_command_line,
+    unwritable_directory,
     validated_config,
 )
 from torchrl_hrl.experiment.cli.config_store import register_configs
-from torchrl_hrl.experiment.cli.recipe import refuse, remove_if_empty, stop, write_config
+from torchrl_hrl.experiment.cli.recipe import (
+    refuse,
+    remove_if_empty,
+    stop,
+    stop_on_file_system_error,
+    write_config,
+)
 from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
 from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
@@ -64,7 +73,10 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
-        return train_run(cfg, job)
+        try:
+            return train_run(cfg, job)
+        except OSError as error:
+            stop_on_file_system_error(error, cfg)
 
 
 def train_run(cfg: DictConfig, job: SweepJob) -> dict:
@@ -115,4 +127,7 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:])
     if refusal is not None:
         refuse(refusal)
+    unwritable = unwritable_directory(sys.argv[1:])
+    if unwritable is not None:
+        stop(unwritable, 3)
     run_sweep(main)

@@ -31,9 +31,11 @@ transfer run is refused unless ``overwrite=true`` (replace it). A stopped run co
 its runs with a checkpoint go on from it, the rest start as they would have.
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
-key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite update
-stopped a run; 128 + N stopped by signal N (the finished runs and the stopped one's checkpoint
-stay, transfer.json is not written; ``resume=<dir>`` continues).
+key, a config that cannot transfer, a locked or occupied directory); 1 a non-finite number
+stopped a run; 3 the file system refused a write (read-only, full, a file too large, no
+permission: one line naming the file); 128 + N stopped by signal N. After 1, 3 or 128 + N the
+finished runs and the checkpoints written stay, transfer.json is not written, and
+``resume=<dir>`` continues.
 """
 
 from __future__ import annotations
@@ -52,10 +54,16 @@ from torchrl_hrl.experiment import HRLTrainer, RunDirectoryError
 from torchrl_hrl.experiment.cli.command_line import (
     CONFIG_DIR,
     check_command_line,
+    unwritable_directory,
     validated_config,
 )
 from torchrl_hrl.experiment.cli.config_store import register_configs
-from torchrl_hrl.experiment.cli.recipe import refuse, remove_if_empty, stop
+from torchrl_hrl.experiment.cli.recipe import (
+    refuse,
+    remove_if_empty,
+    stop,
+    stop_on_file_system_error,
+)
 from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
 from torchrl_hrl.experiment.config import TransferRunConfig
 from torchrl_hrl.experiment.preflight import check_machine
@@ -81,7 +89,10 @@ def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="transfer")
 def main(cfg: DictConfig) -> dict:
     with SweepJob() as job:
-        return transfer_run(cfg, job)
+        try:
+            return transfer_run(cfg, job)
+        except OSError as error:
+            stop_on_file_system_error(error, cfg)
 
 
 def transfer_run(cfg: DictConfig, job: SweepJob) -> dict:
@@ -136,4 +147,7 @@ if __name__ == "__main__":
     refusal = check_command_line(sys.argv[1:], config_name="transfer", root=TransferRunConfig)
     if refusal is not None:
         refuse(refusal)
+    unwritable = unwritable_directory(sys.argv[1:])
+    if unwritable is not None:
+        stop(unwritable, 3)
     run_sweep(main)

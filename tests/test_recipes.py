@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 from torchrl_hrl.experiment import TrainConfig
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
 from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.run_directory import write_manifest
 
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
@@ -118,6 +119,7 @@ def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
 
 
 def test_train_recipe_refuses_a_corrupt_checkpoint_in_one_line(tmp_path: Path):
+    write_manifest(tmp_path)  # a run's directory, whose checkpoint is damaged
     (tmp_path / "checkpoint.pt").write_bytes(b"\x00 truncated")
     result = run_recipe(str(RECIPES / "train.py"), f"resume={tmp_path}", *TINY)
     assert result.returncode == 2

@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -14,8 +15,10 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
-from torchrl_hrl.experiment.cli.command_line import check_command_line
+from torchrl_hrl.experiment.cli.command_line import check_command_line, unwritable_directory
+from torchrl_hrl.experiment.config import FLOAT32_MAX
 from torchrl_hrl.experiment.run_directory import LOCK_NAME
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,6 +63,10 @@ REFUSALS = [
     ("loss.lr=inf", "loss.lr must be a finite number"),
     ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
     ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
+    ("manager.success_reward=1e308", "manager.success_reward must be a finite number within"),
+    ("manager.task_reward=1e39", "manager.task_reward must be a finite number within float32"),
+    ("~seed", "~seed: a config key cannot be deleted; set it instead (seed=<value>)"),
+    ("seed=null", "seed=null field 'seed' is not Optional"),
     ("manager.capacity=1", "manager.capacity must be >= 8"),
     ("device=cuda:7", "CUDA device"),
     ("device=foo", "device must be one of ('cpu', 'cuda')"),
@@ -78,6 +85,11 @@ def test_every_bad_value_or_key_is_one_line_naming_it(override: str, message: st
     line = check_command_line([*TINY, override])
     assert line is not None and line.startswith("config error: ") and message in line
     assert "\n" not in line
+
+
+def test_the_float32_bound_of_config_values_is_torchs():
+    assert FLOAT32_MAX == torch.finfo(torch.float32).max
+    assert check_command_line([*TINY, f"manager.task_reward={FLOAT32_MAX!r}"]) is None
 
 
 @pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")
@@ -149,6 +161,68 @@ def test_a_second_writer_is_stopped_in_one_line(tmp_path: Path):
     result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     assert not (run_dir / LOCK_NAME).exists()
+
+
+@pytest.mark.slow  # a run in a fresh process, about 20 s on 2 cores
+def test_a_file_system_error_is_one_line_with_its_own_exit_code(tmp_path: Path):
+    run_dir = tmp_path / "run"
+
+    def small_files() -> None:  # a file-size limit the checkpoint does not fit in
+        resource.setrlimit(resource.RLIMIT_FSIZE, (16_384, 16_384))
+
+    result = subprocess.run(
+        [sys.executable, TRAIN, *TINY, f"hydra.run.dir={run_dir}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=tmp_path,
+        preexec_fn=small_files,
+    )
+    assert result.returncode == 3, result.stderr[-2000:]
+    assert last_line(result) == f"file system error in {run_dir}: File too large"
+    assert not (run_dir / LOCK_NAME).exists()
+    assert not list(run_dir.glob(".checkpoint.pt.*.tmp"))
+
+
+def test_a_run_directory_hydra_cannot_make_is_one_line_before_it_tries(tmp_path: Path, monkeypatch):
+    read_only = tmp_path / "read-only"
+    read_only.mkdir()
+    # os.access answers for a read-only file system or a directory without permission (root
+    # passes the permission bits, so the tests stand in for it)
+    monkeypatch.setattr(os, "access", lambda path, mode: Path(path) != read_only)
+    run_dir = f"{read_only}/a/b"
+    assert unwritable_directory([*TINY, f"hydra.run.dir={run_dir}"]) == (
+        f"file system error: hydra.run.dir={run_dir}: {read_only} cannot be written"
+    )
+    sweep_dir = f"{read_only}/sweeps/${{now:%H-%M}}"
+    assert unwritable_directory(["-m", f"hydra.sweep.dir={sweep_dir}"]) == (
+        f"file system error: hydra.sweep.dir={sweep_dir}: {read_only} cannot be written"
+    )
+    assert unwritable_directory([f"hydra.run.dir={tmp_path}/elsewhere"]) is None
+    assert unwritable_directory([f"hydra.run.dir={run_dir}", "--help"]) is None
+
+
+@pytest.mark.slow  # three commands in fresh processes
+def test_a_run_stopped_before_its_first_checkpoint_is_named_so_and_overwrite_restarts_it(
+    tmp_path: Path,
+):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / ".run_files.json").write_text('{"files": ["episodes.csv", "config.yaml"]}')
+    (run_dir / "config.yaml").write_text("seed: 0\n")  # what a kill before the checkpoint left
+    result = train(*TINY, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert last_line(result) == (
+        f"run directory error: {run_dir}: holds a run stopped before its first checkpoint; "
+        "overwrite=true starts it again, or choose another hydra.run.dir"
+    )
+    result = train(*TINY, f"resume={run_dir}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "stopped before its first checkpoint, so nothing to resume" in last_line(result)
+    result = train(*TINY, f"hydra.run.dir={run_dir}", "overwrite=true", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (run_dir / "checkpoint.pt").is_file()
 
 
 def test_resume_refuses_identity_changes_and_shrinking_budgets_writing_nothing(tmp_path: Path):

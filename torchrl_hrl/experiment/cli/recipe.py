@@ -3,12 +3,14 @@ a sweep), removing the directories Hydra made for a refused run, and writing ``c
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hrl.experiment.cli.sweep_jobs import JobFailed, job_label
 from torchrl_hrl.experiment.cli.sweep_stop import job_stop_directory, record_stopped_job
@@ -36,6 +38,23 @@ def stop(message: str, code: int) -> None:
 
 def refuse(message: str) -> None:
     stop(message, 2)
+
+
+#: What a file system says when it cannot take the run's files: one line, exit 3, not a
+#: traceback (checkpoints are written atomically, so the last one stays whole).
+FILE_SYSTEM_ERRORS = frozenset(
+    {errno.EROFS, errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EACCES, errno.EPERM}
+)
+
+
+def stop_on_file_system_error(error: OSError, cfg: DictConfig) -> None:
+    """Stops with exit code 3 and one line naming the run directory (and the file, when the
+    error names one) for :data:`FILE_SYSTEM_ERRORS`; re-raises any other ``OSError``."""
+    if error.errno not in FILE_SYSTEM_ERRORS:
+        raise error
+    run_dir = cfg.get("resume") or HydraConfig.get().runtime.output_dir
+    where = f"{error.filename}: " if error.filename else ""
+    stop(f"file system error in {run_dir}: {where}{error.strerror}", 3)
 
 
 def remove_if_empty(directory: Path) -> None:
