@@ -118,7 +118,7 @@ def update_costs(architecture: str, repeats: int) -> dict[str, tuple[float, floa
         num_actions=NUM_ACTIONS,
     )
     batch = collector_batch(registry)
-    relabeler = OptionSegmentRelabeler(registry, max_option_steps=OPTION_STEPS)
+    relabeler = OptionSegmentRelabeler(registry, option_max_steps=OPTION_STEPS)
     buffer = make_sil_buffer(capacity=CAPACITY, batch_size=BATCH)
     while len(buffer) < CAPACITY:
         buffer.extend(relabeler(collector_batch(registry)))

@@ -101,7 +101,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
         workers.actor,
         workers.value,
         gamma=WORKER_GAMMA,
-        lmbda=0.95,
+        gae_lambda=0.95,
         entropy_coeff=0.001,  # not 0.01, which keeps the sampled workers visibly random
         critic_coeff=0.5,
     )
@@ -113,7 +113,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
     buffer = make_sil_buffer(capacity=10_000, batch_size=512, alpha=0.6, beta=0.1)
     relabeler = OptionSegmentRelabeler(  # a segment that reached z'' also succeeded for z->z''
         registry,
-        max_option_steps=OPTION_MAX_STEPS,
+        option_max_steps=OPTION_MAX_STEPS,
         gamma=WORKER_GAMMA,
         rewards=rewards,
         worker_keys=workers.actor.in_keys,
@@ -129,7 +129,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
             compression,
             InitTracker(),  # is_init: the manager picks an option at an episode's start
             option_state_primer(batch_size=(NUM_ENVS,)),  # the option state the env carries
-            OptionTermination(max_steps=OPTION_MAX_STEPS, gamma=MANAGER_GAMMA),
+            OptionTermination(option_max_steps=OPTION_MAX_STEPS, gamma=MANAGER_GAMMA),
         ),
     )
     # one step of every grid per iteration, so that discovery runs after each step (as in the

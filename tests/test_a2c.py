@@ -41,7 +41,7 @@ def _batch(option_rows=((4, 4, 4), (6, 6, 6))):
 
 def test_keys_and_estimator_follow_the_worker_mdp():
     workers = _workers("separate")
-    loss = make_worker_a2c_loss(workers.actor, workers.value, lmbda=0.9)
+    loss = make_worker_a2c_loss(workers.actor, workers.value, gae_lambda=0.9)
     assert loss.tensor_keys.reward == "worker_reward"
     assert loss.tensor_keys.done == "option_end"
     assert loss.tensor_keys.terminated == "option_terminated"
@@ -52,7 +52,7 @@ def test_keys_and_estimator_follow_the_worker_mdp():
 
 def test_gae_stops_at_the_end_of_an_option():
     workers = _workers("separate")
-    loss = make_worker_a2c_loss(workers.actor, workers.value, lmbda=1.0)
+    loss = make_worker_a2c_loss(workers.actor, workers.value, gae_lambda=1.0)
     data = _batch(((4, 4, 5), (6, 6, 6)))
     # in row 0 option 4 ends on step 1 and option 5 runs on step 2 with a large reward
     data["next", "option_end"][0, 1] = True

@@ -25,7 +25,15 @@ MODULES = modules_with_examples()
 
 
 def test_examples_are_found_in_every_subpackage():
-    for subpackage in ("envs", "compression", "options", "objectives", "data", "baselines", "experiment"):
+    for subpackage in (
+        "envs",
+        "compression",
+        "options",
+        "objectives",
+        "data",
+        "baselines",
+        "experiment",
+    ):
         assert any(name.startswith(f"torchrl_hrl.{subpackage}.") for name in MODULES), subpackage
 
 

@@ -261,8 +261,8 @@ def test_state_dict_round_trip_keeps_the_unfinished_segments():
         (NAV_0_1, 2, G * 0.8, 0.0),
         (NAV_0_1, 3, 0.8, 0.8),
     ]
-    with pytest.raises(ValueError, match="max_option_steps"):
-        OptionSegmentRelabeler(registry, max_option_steps=3).load_state_dict(relabeler.state_dict())
+    with pytest.raises(ValueError, match="option_max_steps"):
+        OptionSegmentRelabeler(registry, option_max_steps=3).load_state_dict(relabeler.state_dict())
     fresh = OptionSegmentRelabeler(registry)
     fresh.load_state_dict(OptionSegmentRelabeler(registry).state_dict())
     assert fresh.pending_steps == 0
@@ -317,8 +317,8 @@ def test_several_grids_in_one_batch_stay_apart():
 
 
 def test_bad_input_raises():
-    relabeler = OptionSegmentRelabeler(_registry(), max_option_steps=2)
-    with pytest.raises(ValueError, match="max_option_steps"):
+    relabeler = OptionSegmentRelabeler(_registry(), option_max_steps=2)
+    with pytest.raises(ValueError, match="option_max_steps"):
         relabeler(batch([step(NAV_0_1, 0)] * 3))
     relabeler.reset()
     relabeler(batch([step(NAV_0_1, 0)]))
@@ -330,8 +330,8 @@ def test_bad_input_raises():
     relabeler(batch([step(NAV_0_1, 0)]))
     with pytest.raises(ValueError, match="reset"):  # a new option without an end before it
         relabeler(batch([step(EXPLORE_0, 0, end=True)]))
-    with pytest.raises(ValueError, match="max_option_steps"):
-        OptionSegmentRelabeler(_registry(), max_option_steps=0)
+    with pytest.raises(ValueError, match="option_max_steps"):
+        OptionSegmentRelabeler(_registry(), option_max_steps=0)
     with pytest.raises(ValueError, match="gamma"):
         OptionSegmentRelabeler(_registry(), gamma=1.5)
 
@@ -464,7 +464,7 @@ def test_a_real_rollout_is_written_completely_and_consistently():
         KeyDoorTreasureEnv(size=8, batch_size=(rows,), seed=0),
         Compose(compression, InitTracker(), policy.primer(batch_size=(rows,)), termination),
     )
-    relabeler = OptionSegmentRelabeler(registry, max_option_steps=termination.max_steps)
+    relabeler = OptionSegmentRelabeler(registry, option_max_steps=termination.option_max_steps)
     state, rollouts, written = env.reset(), [], []
     for _ in range(3):
         rollout = env.rollout(

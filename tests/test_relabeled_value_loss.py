@@ -113,7 +113,7 @@ def test_td_lambda_on_a_time_contiguous_segment():
         },
         [1, 2],
     )
-    loss = RelabeledValueLoss(_critic(), gamma=0.9, lmbda=0.5)
+    loss = RelabeledValueLoss(_critic(), gamma=0.9, critic_lambda=0.5)
     # G1 = 0.8; G0 = 0.5 + 0.9 * ((1 - 0.5) * V(0, 2) + 0.5 * G1) = 0.5 + 0.9 * 0.9 = 1.31
     # errors: (1.31 - V(0, 1)=0.3)^2 = 1.0201 and (0.8 - V(0, 2)=1.0)^2 = 0.04
     assert loss(data)["loss_value"].item() == pytest.approx((1.0201 + 0.04) / 2, rel=1e-5)

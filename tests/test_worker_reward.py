@@ -59,7 +59,7 @@ def transition(option, next_region, *, event=0, reward=None, steps=0, terminated
 
 def worker_reward(td, *, rewards=None, max_steps=6):
     """The worker reward of ``td`` after OptionTermination ended (or not) its option."""
-    td = OptionTermination(max_steps=max_steps)(td)
+    td = OptionTermination(option_max_steps=max_steps)(td)
     module = WorkerReward(
         registry_with_options(), **({} if rewards is None else {"rewards": rewards})
     )

@@ -70,7 +70,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         registry (OptionRegistry): the options; relabelled options are registered here.
 
     Keyword Args:
-        max_option_steps (int): the options' step limit (``OptionTermination.max_steps``); an
+        option_max_steps (int): the options' step limit (``OptionTermination.option_max_steps``); an
             unfinished segment is at most this long. Defaults to ``6``.
         gamma (float): the worker discount. Defaults to ``0.99``.
         rewards (OptionRewards): the end bonuses, as given to ``OptionTermination``.
@@ -137,17 +137,17 @@ class OptionSegmentRelabeler(SetKeysMixin):
         self,
         registry: OptionRegistry,
         *,
-        max_option_steps: int = 6,
+        option_max_steps: int = 6,
         gamma: float = 0.99,
         rewards: OptionRewards = DEFAULT_OPTION_REWARDS,
         worker_keys: Sequence[NestedKey] = (),
     ) -> None:
-        if max_option_steps < 1:
-            raise ValueError(f"max_option_steps must be >= 1, got {max_option_steps}.")
+        if option_max_steps < 1:
+            raise ValueError(f"option_max_steps must be >= 1, got {option_max_steps}.")
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
         self.registry = registry
-        self.max_option_steps = max_option_steps
+        self.option_max_steps = option_max_steps
         self.gamma = gamma
         self.rewards = rewards
         self.worker_keys = tuple(worker_keys)
@@ -179,10 +179,10 @@ class OptionSegmentRelabeler(SetKeysMixin):
         carry, valid = state_dict["carry"], state_dict["carry_valid"]
         if (carry is None) != (valid is None):
             raise ValueError("state_dict needs both 'carry' and 'carry_valid', or neither.")
-        if valid is not None and valid.shape[1] != self.max_option_steps:
+        if valid is not None and valid.shape[1] != self.option_max_steps:
             raise ValueError(
                 f"state_dict holds segments of up to {valid.shape[1]} steps, this relabeler "
-                f"has max_option_steps={self.max_option_steps}."
+                f"has option_max_steps={self.option_max_steps}."
             )
         self._carry = None if carry is None else carry.clone()
         self._carry_valid = None if valid is None else valid.clone()
@@ -244,7 +244,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         counted in :attr:`dropped_steps`; it cannot be completed.
         """
         num_rows = batch.shape[0] if rows is None else int(rows.max()) + 1
-        width = self.max_option_steps
+        width = self.option_max_steps
         if self._carry is None:
             self._carry = self._empty_carry(batch, num_rows)
             self._carry_valid = torch.zeros(num_rows, width, dtype=torch.bool, device=batch.device)
@@ -275,13 +275,13 @@ class OptionSegmentRelabeler(SetKeysMixin):
         return torch.cat([carry, batch], 1), torch.cat([carry_valid, valid], 1)
 
     def _empty_carry(self, batch: TensorDictBase, rows: int) -> TensorDictBase:
-        return torch.zeros_like(batch[:1, :1]).expand(rows, self.max_option_steps).clone()
+        return torch.zeros_like(batch[:1, :1]).expand(rows, self.option_max_steps).clone()
 
     def _keep_unfinished(self, data: TensorDictBase, unfinished: Tensor, rows: Tensor | None):
-        width = self.max_option_steps
+        width = self.option_max_steps
         if unfinished[:, :-width].any():
             raise ValueError(
-                f"an option ran more than max_option_steps={width} steps without "
+                f"an option ran more than option_max_steps={width} steps without "
                 "('next', 'option_end'); use the step limit of OptionTermination."
             )
         if rows is None:

@@ -254,7 +254,7 @@ def _with_task_transforms(
     transforms.append(InitTracker())
     transforms.append(option_state_primer(batch_size=base.batch_size))
     transforms.append(
-        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma)
+        OptionTermination(option_max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma)
     )
     if config.collector.kind == "multiasync":
         transforms.append(EnvRowIndex(first_row=stream * base.batch_size[0]))
@@ -327,7 +327,7 @@ def make_env(
         make_compression(config),
         InitTracker(),
         option_state_primer(batch_size=(num_envs,)),
-        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
+        OptionTermination(option_max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
     )
     if config.collector.kind == "multiasync":
         transforms.append(EnvRowIndex(first_row=stream * num_envs))
@@ -439,7 +439,7 @@ def make_losses(config: TrainConfig, agent: Agent) -> Losses:
             workers.actor,
             workers.value,
             gamma=loss_cfg.gamma,
-            lmbda=loss_cfg.gae_lambda,
+            gae_lambda=loss_cfg.gae_lambda,
             entropy_coeff=loss_cfg.entropy_coeff,
             critic_coeff=loss_cfg.critic_coeff,
         ),
@@ -451,7 +451,7 @@ def make_losses(config: TrainConfig, agent: Agent) -> Losses:
             functional=False,  # the networks are used as they are; no parameter copies needed
         ),
         critic=RelabeledValueLoss(
-            workers.value, gamma=loss_cfg.gamma, lmbda=loss_cfg.critic_lambda
+            workers.value, gamma=loss_cfg.gamma, critic_lambda=loss_cfg.critic_lambda
         ),
     )
 
@@ -476,7 +476,7 @@ def make_replay(
     )
     relabeler = OptionSegmentRelabeler(
         agent.registry,
-        max_option_steps=config.manager.option_max_steps,
+        option_max_steps=config.manager.option_max_steps,
         gamma=config.loss.gamma,
         rewards=make_option_rewards(config),
         worker_keys=agent.workers.actor.in_keys,

@@ -23,7 +23,7 @@ class RelabeledValueLoss(LossModule):
     Relabelled transitions were never acted on by the option they are written for, so the
     on-policy A2C critic never sees them; this loss lets the critic learn from them too.
     Targets come from TorchRL's value estimators: TD(0) by default, TD(lambda) when
-    ``lmbda`` is given (TD(lambda) reads the last batch dimension as time, so feed it
+    ``critic_lambda`` is given (TD(lambda) reads the last batch dimension as time, so feed it
     time-contiguous ``[*B, T]`` data, not a shuffled replay sample). The worker MDP ends an
     episode where the option ends: ``("next", "option_end")`` is the done flag and
     ``("next", "option_terminated")`` the no-bootstrap flag. The critic is evaluated on
@@ -35,7 +35,7 @@ class RelabeledValueLoss(LossModule):
 
     Keyword Args:
         gamma (float): discount of the worker MDP. Defaults to ``0.99``.
-        lmbda (float, optional): use TD(lambda) with this lambda instead of TD(0).
+        critic_lambda (float, optional): use TD(lambda) with this lambda instead of TD(0).
         delay_value (bool): bootstrap from a target copy of the critic, updated by a TorchRL
             target-net updater (``SoftUpdate``/``HardUpdate``). Defaults to ``False``.
         loss_function (str): ``"l2"`` (default, the MSE), ``"l1"`` or ``"smooth_l1"``.
@@ -108,7 +108,7 @@ class RelabeledValueLoss(LossModule):
         critic_network: TensorDictModule,
         *,
         gamma: float = 0.99,
-        lmbda: float | None = None,
+        critic_lambda: float | None = None,
         delay_value: bool = False,
         loss_function: str = "l2",
         reduction: str = "mean",
@@ -122,8 +122,8 @@ class RelabeledValueLoss(LossModule):
             )
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
-        if lmbda is not None and not 0.0 <= lmbda <= 1.0:
-            raise ValueError(f"lmbda must be None or lie in [0, 1], got {lmbda}.")
+        if critic_lambda is not None and not 0.0 <= critic_lambda <= 1.0:
+            raise ValueError(f"critic_lambda must be None or lie in [0, 1], got {critic_lambda}.")
         if not (isinstance(use_prioritized_weights, bool) or use_prioritized_weights == "auto"):
             raise ValueError(
                 "use_prioritized_weights must be True, False or 'auto', "
@@ -137,10 +137,10 @@ class RelabeledValueLoss(LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.use_prioritized_weights = use_prioritized_weights
-        if lmbda is None:
+        if critic_lambda is None:
             self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
         else:
-            self.make_value_estimator(ValueEstimators.TDLambda, gamma=gamma, lmbda=lmbda)
+            self.make_value_estimator(ValueEstimators.TDLambda, gamma=gamma, lmbda=critic_lambda)
 
     @property
     def in_keys(self) -> list[NestedKey]:

@@ -14,7 +14,7 @@ def make_worker_a2c_loss(
     critic_network: TensorDictModule,
     *,
     gamma: float = 0.99,
-    lmbda: float = 0.95,
+    gae_lambda: float = 0.95,
     entropy_coeff: float = 0.01,
     critic_coeff: float = 1.0,
     loss_critic_type: str = "l2",
@@ -37,7 +37,7 @@ def make_worker_a2c_loss(
 
     Keyword Args:
         gamma (float): worker discount. Defaults to ``0.99``.
-        lmbda (float): GAE lambda. Defaults to ``0.95``.
+        gae_lambda (float): GAE lambda. Defaults to ``0.95``.
         entropy_coeff (float): entropy bonus weight. Defaults to ``0.01``.
         critic_coeff (float): critic loss weight. Defaults to ``1.0``.
         loss_critic_type (str): ``"l2"`` (default), ``"l1"`` or ``"smooth_l1"``.
@@ -52,14 +52,14 @@ def make_worker_a2c_loss(
         ...     TensorDictModule(torch.nn.Linear(3, 4), ["obs"], ["logits"]),
         ...     in_keys=["logits"], distribution_class=Categorical, return_log_prob=True)
         >>> critic = ValueOperator(torch.nn.Linear(3, 1), in_keys=["obs"])
-        >>> loss = make_worker_a2c_loss(actor, critic, lmbda=0.9)
+        >>> loss = make_worker_a2c_loss(actor, critic, gae_lambda=0.9)
         >>> loss.tensor_keys.reward
         'worker_reward'
     """
     if not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
-    if not 0.0 <= lmbda <= 1.0:
-        raise ValueError(f"lmbda must lie in [0, 1], got {lmbda}.")
+    if not 0.0 <= gae_lambda <= 1.0:
+        raise ValueError(f"gae_lambda must lie in [0, 1], got {gae_lambda}.")
     loss = A2CLoss(
         actor_network,
         critic_network,
@@ -70,5 +70,5 @@ def make_worker_a2c_loss(
     loss.set_keys(
         reward=keys.WORKER_REWARD, done=keys.OPTION_END, terminated=keys.OPTION_TERMINATED
     )
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=gae_lambda)
     return loss

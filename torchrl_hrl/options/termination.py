@@ -29,7 +29,7 @@ class OptionTermination(SetKeysMixin, Transform):
     - ``option``, ``option_start_region``, ``option_start_stage``: copied from the root;
     - ``option_steps``: one more; ``option_return``: plus ``gamma ** option_steps * reward``;
     - ``option_end`` ``[*B, 1]``: the region changed, a task event happened, the option ran
-      ``max_steps`` steps or the episode ended;
+      ``option_max_steps`` steps or the episode ended;
     - ``option_terminated`` ``[*B, 1]``: the option ended by its outcome (region change, event)
       or at the goal, i.e. not by its step limit or an env truncation alone: no bootstrap.
 
@@ -37,7 +37,7 @@ class OptionTermination(SetKeysMixin, Transform):
     ``option_terminated=False``. Append it after the compression and the policy's primer.
 
     Keyword Args:
-        max_steps (int): step limit of an option. Defaults to 6 (thesis).
+        option_max_steps (int): step limit of an option. Defaults to 6 (thesis).
         gamma (float): the manager's discount used in ``option_return``. Defaults to 0.9.
 
     Examples:
@@ -66,13 +66,13 @@ class OptionTermination(SetKeysMixin, Transform):
         option_end: NestedKey = keys.OPTION_END
         option_terminated: NestedKey = keys.OPTION_TERMINATED
 
-    def __init__(self, *, max_steps: int = 6, gamma: float = 0.9) -> None:
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}.")
+    def __init__(self, *, option_max_steps: int = 6, gamma: float = 0.9) -> None:
+        if option_max_steps < 1:
+            raise ValueError(f"option_max_steps must be >= 1, got {option_max_steps}.")
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma}.")
         super().__init__()
-        self.max_steps = max_steps
+        self.option_max_steps = option_max_steps
         self.gamma = gamma
         self._keys_changed()
 
@@ -92,7 +92,7 @@ class OptionTermination(SetKeysMixin, Transform):
         done = next_tensordict.get(k.done).squeeze(-1)
 
         by_outcome = (next_region != region) | (event > 0) | terminated
-        ended = by_outcome | done | (steps + 1 >= self.max_steps)
+        ended = by_outcome | done | (steps + 1 >= self.option_max_steps)
 
         for key in (k.option, k.option_start_region, k.option_start_stage):
             next_tensordict.set(key, tensordict.get(key))
