@@ -72,8 +72,8 @@ def test_a_region_change_or_a_task_event_ends_the_option_by_its_outcome():
 
 def test_step_limit_and_truncation_end_without_terminating():
     assert run(transition(next_region=0, steps=5)) == (True, False)
-    assert run(transition(next_region=0, steps=2), max_steps=3) == (True, False)
-    assert run(transition(next_region=0, steps=2), max_steps=4) == (False, False)
+    assert run(transition(next_region=0, steps=2), option_max_steps=3) == (True, False)
+    assert run(transition(next_region=0, steps=2), option_max_steps=4) == (False, False)
     assert run(transition(next_region=0, truncated=True)) == (True, False)
     # Region change at the step limit: the outcome counts, no bootstrap.
     assert run(transition(next_region=1, steps=5)) == (True, True)
@@ -197,7 +197,7 @@ def test_runs_in_parallel_sub_processes():
     assert torch.equal(rollout["next", "option_steps"], torch.arange(1, 9).expand(2, 4, 8))
 
 
-@pytest.mark.parametrize("kwargs", [{"max_steps": 0}, {"gamma": 1.5}])
+@pytest.mark.parametrize("kwargs", [{"option_max_steps": 0}, {"gamma": 1.5}])
 def test_bad_arguments_raise(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         OptionTermination(**kwargs)
