@@ -2,13 +2,47 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
+from torchrl.objectives import A2CLoss
 
 from torchrl_hrl.data import OptionSegmentRelabeler
-from torchrl_hrl.experiment.build import Agent, Losses
+from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss
+from torchrl_hrl.options import (
+    HierarchicalPolicy,
+    OptionDiscovery,
+    OptionRegistry,
+    OptionWorkers,
+    TabularManager,
+    WorkerReward,
+)
 from torchrl_hrl.options.registry import EXPLORATION
+
+
+@dataclass
+class Agent:
+    """The learner's parts: the registry that owns discovery, the policy, and the two batch
+    labellers that need the registry (discovery and the worker reward)."""
+
+    registry: OptionRegistry
+    manager: TabularManager
+    workers: OptionWorkers
+    policy: HierarchicalPolicy
+    discovery: OptionDiscovery
+    worker_reward: WorkerReward
+
+
+@dataclass
+class Losses:
+    """The three worker losses, all over the same networks."""
+
+    a2c: A2CLoss
+    sil: SILLoss
+    critic: RelabeledValueLoss
 
 
 class NonFiniteUpdateError(FloatingPointError):
@@ -34,6 +68,17 @@ def step_optimizer(
         value = float(loss) if what == "loss" else float(norm)
         raise NonFiniteUpdateError(f"{update} update: {what} is {value}")
     optimizer.step()
+
+
+def set_replay_batch_size(buffer: ReplayBuffer, batch_size: int) -> None:
+    """Make ``buffer.sample()`` draw ``batch_size`` items.
+
+    torchrl 0.15.0 has no public way: ``ReplayBuffer.batch_size`` is a read-only property,
+    ``load_state_dict`` restores the saved ``_batch_size`` over the constructor's, and
+    ``sample(batch_size=n)`` warns (once) whenever ``n`` differs from the constructor's. So the
+    attribute behind the property is set here, the one place that does it.
+    """
+    buffer._batch_size = batch_size
 
 
 class HRLUpdater:
@@ -106,13 +151,15 @@ class HRLUpdater:
         self.relabeler.load_state_dict(state["relabeler"])
         self.episode_offset = state.get("episode_offset", 0)  # absent before transfer runs
 
-    def apply_settings(self, *, lr: float, adam_eps: float, batch_size: int, beta: float) -> None:
-        """Settings a loaded optimiser and buffer state bring back from a checkpoint, replaced
-        by the current run's (a resumed run's continuable changes)."""
+    def apply_settings(self, config: Any) -> None:
+        """The settings a loaded optimiser and buffer state bring back from a checkpoint,
+        replaced by those of ``config`` (a resumed run's continuable changes): of a
+        :class:`~torchrl_hrl.experiment.TrainConfig` it reads ``loss.lr``, ``loss.adam_eps``,
+        ``replay.batch_size`` and ``replay.beta``."""
         for group in self.optimizer.param_groups:
-            group["lr"], group["eps"] = lr, adam_eps
-        self.buffer._batch_size = batch_size  # torchrl 0.15's ReplayBuffer has no setter for it
-        self.buffer.sampler.beta = beta
+            group["lr"], group["eps"] = config.loss.lr, config.loss.adam_eps
+        set_replay_batch_size(self.buffer, config.replay.batch_size)
+        self.buffer.sampler.beta = config.replay.beta
 
     def discover(self, batch: TensorDictBase) -> None:
         """Registers the options a collected batch (or part of one) reveals; the registry makes
@@ -164,7 +211,7 @@ class HRLUpdater:
             return {}
         agent = self.agent
         agent.worker_reward(batch)
-        agent.manager.episodes.fill_(episodes + self.episode_offset)
+        agent.manager.set_episodes(episodes + self.episode_offset)
         agent.manager.update(**agent.manager.completed_options(batch))
         figures = self._a2c_update(batch)
         transitions = self.relabeler(batch)

@@ -1,11 +1,13 @@
 """One round of learning of a flat baseline: PPO, or A2C with self-imitation.
 
 Both take the same ``[B, T]`` collector batches as :class:`~torchrl_hrl.experiment.HRLUpdater`
-and offer the trainer the same hooks, so one :class:`~torchrl_hrl.experiment.HRLTrainer` runs
+and offer the trainer the same hooks, so one :class:`~torchrl_hrl.experiment.Trainer` runs
 every agent with the same episode and env-step accounting.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -14,7 +16,7 @@ from torchrl.objectives import A2CLoss, ClipPPOLoss
 
 from torchrl_hrl.baselines.episode_returns import EpisodeReturns
 from torchrl_hrl.baselines.flat_agent import FlatActorCritic
-from torchrl_hrl.learner import step_optimizer
+from torchrl_hrl.learner import set_replay_batch_size, step_optimizer
 from torchrl_hrl.objectives import SILLoss
 
 
@@ -52,10 +54,12 @@ class _FlatUpdater:
         self.agent.load_state_dict(state["agent"])
         self.optimizer.load_state_dict(state["optimizer"])
 
-    def apply_settings(self, *, lr: float) -> None:
-        """The current run's learning rate over a loaded optimiser's (a resumed run)."""
+    def apply_settings(self, config: Any) -> None:
+        """The learning rate of ``config`` (``agent.lr`` of a
+        :class:`~torchrl_hrl.experiment.TrainConfig`) over a loaded optimiser's (a resumed
+        run)."""
         for group in self.optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = config.agent.lr
 
     def _step(self, loss: torch.Tensor, update: str) -> None:
         step_optimizer(self.optimizer, loss, update, max_grad_norm=self.max_grad_norm)
@@ -156,10 +160,12 @@ class FlatSILUpdater(_FlatUpdater):
         self.buffer.load_state_dict(state["buffer"])
         self.returns.load_state_dict(state["returns"])
 
-    def apply_settings(self, *, lr: float, batch_size: int, beta: float) -> None:
-        super().apply_settings(lr=lr)
-        self.buffer._batch_size = batch_size  # torchrl 0.15's ReplayBuffer has no setter for it
-        self.buffer.sampler.beta = beta
+    def apply_settings(self, config: Any) -> None:
+        """``agent.lr``, ``replay.batch_size`` and ``replay.beta`` of ``config`` over the
+        loaded optimiser's and buffer's (a resumed run)."""
+        super().apply_settings(config)
+        set_replay_batch_size(self.buffer, config.replay.batch_size)
+        self.buffer.sampler.beta = config.replay.beta
 
     def learn(self, batch: TensorDictBase, *, episodes: int) -> dict[str, float]:
         with torch.no_grad():

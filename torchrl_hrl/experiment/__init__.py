@@ -1,8 +1,7 @@
-"""The collector-driven training loop, its configuration, checkpoints and evaluation."""
+"""The collector-driven training loop and its hooks, its configuration, checkpoints and
+evaluation."""
 
 from torchrl_hrl.experiment.build import (
-    Agent,
-    Losses,
     make_agent,
     make_collector,
     make_compression,
@@ -39,8 +38,13 @@ from torchrl_hrl.experiment.run_directory import (
     open_run_directory,
 )
 from torchrl_hrl.experiment.summary import episodes_to_solve, summarise
-from torchrl_hrl.experiment.trainer import HRLTrainer, SingleCollectorState, TrainingInterrupted
-from torchrl_hrl.learner import HRLUpdater, NonFiniteUpdateError
+from torchrl_hrl.experiment.trainer import (
+    HRLTrainer,
+    SingleCollectorState,
+    Trainer,
+    TrainingInterrupted,
+)
+from torchrl_hrl.learner import Agent, HRLUpdater, Losses, NonFiniteUpdateError
 
 __all__ = [
     "Agent",
@@ -64,6 +68,7 @@ __all__ = [
     "RunLock",
     "SingleCollectorState",
     "TrainConfig",
+    "Trainer",
     "TrainingInterrupted",
     "check_machine",
     "config_digest",

@@ -22,7 +22,6 @@ from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollecto
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import Compose, EnvBase, InitTracker, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import A2CLoss
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_hrl import keys
@@ -34,6 +33,7 @@ from torchrl_hrl.envs.gym import ProgressReward, StageEvents
 from torchrl_hrl.envs.gym.batch import batched_gym_env
 from torchrl_hrl.envs.kdt import KeyDoorTreasureConfig, KeyDoorTreasureEnv, Stage
 from torchrl_hrl.experiment.config import FITTED_COMPRESSIONS, TrainConfig
+from torchrl_hrl.learner import Agent, Losses
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.options import (
     HierarchicalPolicy,
@@ -335,19 +335,6 @@ def make_env(
 
 
 # ---------------------------------------------------------------------------------- learner side
-@dataclass
-class Agent:
-    """The learner's parts: the registry that owns discovery, the policy, and the two batch
-    labellers that need the registry (discovery and the worker reward)."""
-
-    registry: OptionRegistry
-    manager: TabularManager
-    workers: OptionWorkers
-    policy: HierarchicalPolicy
-    discovery: OptionDiscovery
-    worker_reward: WorkerReward
-
-
 def make_agent(config: TrainConfig) -> Agent:
     """Registry, manager, workers and policy (on ``config.device``), plus the labellers."""
     manager_cfg = config.manager
@@ -420,15 +407,6 @@ def make_option_rewards(config: TrainConfig) -> OptionRewards:
         wrong_region=manager_cfg.wrong_region_reward,
         task_success=manager_cfg.task_reward,
     )
-
-
-@dataclass
-class Losses:
-    """The three worker losses, all over the same networks."""
-
-    a2c: A2CLoss
-    sil: SILLoss
-    critic: RelabeledValueLoss
 
 
 def make_losses(config: TrainConfig, agent: Agent) -> Losses:

@@ -46,8 +46,11 @@ class EpisodeLog:
         return self.limit is not None and self.count >= self.limit
 
     def record(self, batch: TensorDictBase, wall_s: float, env_steps: int = 0) -> list[dict]:
-        """Append the episodes that ended in ``batch`` (shape ``[B, T]``), ``env_steps`` frames
-        having been collected before it; return the new rows."""
+        """Append the episodes that ended in ``batch`` (shape ``[B, T]``, or ``[..., B, T]``
+        such as a ``MultiSyncCollector``'s stacked ``[W, B, T]``, whose rows are then taken in
+        order), ``env_steps`` frames having been collected before it; return the new rows."""
+        if batch.ndim != 2:  # every leading dim is a dim of rows that step together
+            batch = batch.reshape(-1, batch.shape[-1])
         nxt = batch.get("next")
         done = nxt.get(keys.DONE).squeeze(-1)
         # time-major order: episodes that ended earlier in the batch are counted first

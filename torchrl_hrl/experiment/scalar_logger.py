@@ -1,4 +1,6 @@
-"""Per-batch scalars through torchrl's loggers (csv by default)."""
+"""Per-batch scalars through torchrl's loggers (csv by default): the logger a
+:class:`~torchrl_hrl.experiment.LoggerConfig` names, and the truncation of a csv logger's files
+on resume. The hook that logs is :class:`~torchrl_hrl.experiment.hooks.ScalarLogger`."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 from torchrl.record.loggers import get_logger
+from torchrl.record.loggers.csv import CSVExperiment
 
 from torchrl_hrl.experiment.checkpoint import remove_stale_temp_files
 from torchrl_hrl.experiment.config import LoggerConfig
@@ -21,64 +24,58 @@ EXPERIMENT = "logs"
 _ROW = re.compile(rb"(-?[0-9]{1,19}),-?(?:[0-9]+(?:\.[0-9]*)?(?:e[+-]?[0-9]+)?|inf|nan)")
 
 
-class ScalarLogger:
-    """Writes a dict of scalars per collected batch, keyed by env steps.
+def make_logger(config: LoggerConfig, run_dir: Path):
+    """The torchrl logger ``config.backend`` names, writing under ``run_dir`` (``csv``:
+    ``<run_dir>/logs/scalars/<name>.csv``); ``None`` for ``none``. ``tensorboard`` and ``wandb``
+    need their package: a clear error says which is missing."""
+    backend = config.backend
+    package = BACKEND_PACKAGES.get(backend)
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ImportError(
+            f"logger.backend={backend!r} needs the {package!r} package: "
+            f"pip install {package} (or use logger.backend=csv)"
+        )
+    if backend == "none":
+        return None
+    kwargs = {"wandb_kwargs": {"project": config.project}} if backend == "wandb" else {}
+    return get_logger(backend, str(run_dir), EXPERIMENT, **kwargs)
 
-    ``csv`` writes ``<run_dir>/logs/scalars/<name>.csv``; ``tensorboard`` and ``wandb`` need their
-    package (a clear error says which is missing); ``none`` logs nothing.
+
+def truncate_scalars(logger, *, step: int) -> None:
+    """Keep, in each csv file of a torchrl csv ``logger``, only the well-formed rows logged at
+    or before ``step``; other loggers (and ``None``) are left as they are.
+
+    A run that died after its last checkpoint may have logged rows past it, and a killed
+    process may leave a half-written last line or NUL bytes: all of them are dropped, as is
+    any line that is not ``<int step>,<float value>`` ended by a newline (torchrl's csv logger
+    writes no header). Each file is rewritten atomically (temporary file and rename); file
+    handles the logger holds are closed first and reopen on its next ``log_scalar``. Never
+    raises on a file's content.
     """
+    experiment = getattr(logger, "experiment", None)
+    if not isinstance(experiment, CSVExperiment):
+        return
+    open_files = experiment.files
+    for path in sorted((Path(experiment.log_dir) / "scalars").glob("*.csv")):
+        remove_stale_temp_files(path.parent, path.name)
+        data = path.read_bytes()
+        # what follows the last newline is a half-written line
+        rows = [line + b"\n" for line in data.split(b"\n")[:-1] if _kept_row(line, step)]
+        kept = b"".join(rows)
+        if kept == data:
+            continue
+        for name in [name for name in open_files if Path(name) == path]:
+            open_files.pop(name).close()
+        _replace_contents(path, kept)
 
-    def __init__(self, config: LoggerConfig, run_dir: Path) -> None:
-        self.backend = config.backend
-        self.run_dir = Path(run_dir)
-        package = BACKEND_PACKAGES.get(self.backend)
-        if package is not None and importlib.util.find_spec(package) is None:
-            raise ImportError(
-                f"logger.backend={self.backend!r} needs the {package!r} package: "
-                f"pip install {package} (or use logger.backend=csv)"
-            )
-        self._logger = None
-        if self.backend != "none":
-            kwargs = (
-                {"wandb_kwargs": {"project": config.project}} if self.backend == "wandb" else {}
-            )
-            self._logger = get_logger(self.backend, str(self.run_dir), EXPERIMENT, **kwargs)
 
-    def log(self, scalars: dict[str, float], *, step: int) -> None:
-        if self._logger is None:
-            return
-        for name, value in scalars.items():
-            self._logger.log_scalar(name, float(value), step=step)
+def __getattr__(name: str):
+    # the hook that used to live here (torchrl_hrl.experiment.hooks imports this module)
+    if name == "ScalarLogger":
+        from torchrl_hrl.experiment.hooks import ScalarLogger
 
-    def truncate(self, *, step: int) -> None:
-        """Keep, in each csv file, only the well-formed rows logged at or before ``step``.
-
-        A run that died after its last checkpoint may have logged rows past it, and a killed
-        process may leave a half-written last line or NUL bytes: all of them are dropped, as
-        is any line that is not ``<int step>,<float value>`` ended by a newline (torchrl's csv
-        logger writes no header). Each file is rewritten atomically (temporary file and
-        rename); file handles this logger holds are closed first and reopen on the next
-        :meth:`log`. Never raises on a file's content.
-        """
-        if self.backend != "csv":
-            return
-        open_files = getattr(getattr(self._logger, "experiment", None), "files", {})
-        for path in sorted((self.run_dir / EXPERIMENT / "scalars").glob("*.csv")):
-            remove_stale_temp_files(path.parent, path.name)
-            data = path.read_bytes()
-            # what follows the last newline is a half-written line
-            rows = [line + b"\n" for line in data.split(b"\n")[:-1] if _kept_row(line, step)]
-            kept = b"".join(rows)
-            if kept == data:
-                continue
-            for name in [name for name in open_files if Path(name) == path]:
-                open_files.pop(name).close()
-            _replace_contents(path, kept)
-
-    def close(self) -> None:
-        experiment = getattr(self._logger, "experiment", None)
-        for handle in getattr(experiment, "files", {}).values():
-            handle.close()
+        return ScalarLogger
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _kept_row(line: bytes, step: int) -> bool:

@@ -1,23 +1,21 @@
-"""The training loop: collect, learn, log, checkpoint."""
+"""The training loop: collect, learn, and the hooks around it."""
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 import signal
-import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import BaseCollector, Collector, MultiCollector
-from tqdm import tqdm
+from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiCollector
+from torchrl.envs import EnvBase, TransformedEnv
 
-from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
+from torchrl_hrl import keys
 from torchrl_hrl.experiment.build import (
     make_agent,
     make_collector,
@@ -27,64 +25,122 @@ from torchrl_hrl.experiment.build import (
 )
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
+    CheckpointError,
     load_checkpoint,
     remove_stale_temp_files,
     save_checkpoint,
 )
 from torchrl_hrl.experiment.config import TrainConfig
-from torchrl_hrl.experiment.episodes import EPISODE_FIELDS, EpisodeLog
+from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
+from torchrl_hrl.experiment.hooks import (
+    STOP_SIGNALS,
+    Checkpointer,
+    EpisodeCSV,
+    Hook,
+    ProgressBar,
+    ScalarLogger,
+    SignalStop,
+)
 from torchrl_hrl.experiment.resume_policy import resume_changes
-from torchrl_hrl.experiment.scalar_logger import ScalarLogger
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.warmup import needs_warm_up, warm_up, with_saved_regions
 from torchrl_hrl.learner import HRLUpdater, NonFiniteUpdateError
 
+__all__ = [
+    "EPISODES_CSV",
+    "STAGES",
+    "STOP_SIGNALS",
+    "SUMMARY_JSON",
+    "HRLTrainer",
+    "SingleCollectorState",
+    "Trainer",
+    "TrainingInterrupted",
+    "Updater",
+]
+
 EPISODES_CSV = "episodes.csv"
 SUMMARY_JSON = "summary.json"
-
-
-#: Signals that stop a run at the next batch boundary, with a checkpoint.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The stages of the loop hooks register at, in the order they run (see
+#: :mod:`~torchrl_hrl.experiment.hooks`).
+STAGES = ("setup", "pre_steps_log", "post_steps_log", "post_batch", "shutdown")
 
 
 class TrainingInterrupted(RuntimeError):
-    """SIGINT or SIGTERM stopped the run at a batch boundary; its checkpoint is written."""
+    """SIGINT or SIGTERM stopped the run at a batch boundary; its checkpoint is written (when
+    the trainer has a checkpoint file)."""
 
-    def __init__(self, signal_number: int, episodes: int, checkpoint: Path) -> None:
+    def __init__(self, signal_number: int, episodes: int, checkpoint: Path | None) -> None:
         self.signal_number, self.episodes, self.checkpoint = signal_number, episodes, checkpoint
         name = signal.Signals(signal_number).name
-        super().__init__(
-            f"{name}: stopped after {episodes} episodes; checkpoint {checkpoint} written "
-            f"(resume={checkpoint.parent} continues the run)"
+        written = (
+            f"checkpoint {checkpoint} written (resume={checkpoint.parent} continues the run)"
+            if checkpoint is not None
+            else "no checkpoint (the trainer has no checkpoint file)"
         )
+        super().__init__(f"{name}: stopped after {episodes} episodes; {written}")
 
 
 class Stateful(Protocol):
-    def state_dict(self) -> dict: ...
+    def state_dict(self) -> Any: ...
 
-    def load_state_dict(self, state: dict) -> None: ...
+    def load_state_dict(self, state: Any) -> None: ...
+
+
+class RunningEnv(Protocol):
+    """An env that can save and restore its running episodes (e.g.
+    :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv`)."""
+
+    def running_state(self) -> dict: ...
+
+    def load_running_state(self, state: dict) -> None: ...
+
+
+def _base_env(env: EnvBase) -> EnvBase:
+    while isinstance(env, TransformedEnv):
+        env = env.base_env
+    return env
 
 
 class SingleCollectorState:
     """The acting side's exact state in a one-process ``Collector``: its running tensordict and
-    the env's dynamics (grids and random stream), so a resumed run continues its episodes."""
+    the running state of its env (grids and random stream), so a resumed run continues its
+    episodes. :meth:`of` builds it for a collector whose env can save its episodes."""
 
-    def __init__(self, collector: Collector, dynamics: KeyDoorTreasureDynamics) -> None:
+    def __init__(self, collector: Collector, env: RunningEnv) -> None:
         self.collector = collector
-        self.dynamics = dynamics
+        self.env = env
 
+    @classmethod
+    def of(cls, collector: BaseCollector) -> SingleCollectorState | None:
+        """The state of ``collector`` when it is a one-process ``Collector`` whose base env
+        (under its transforms) saves its running episodes; ``None`` otherwise (a resumed run
+        then starts fresh episodes)."""
+        if not isinstance(collector, Collector):
+            return None
+        env = _base_env(collector.env)
+        if not (hasattr(env, "running_state") and hasattr(env, "load_running_state")):
+            return None
+        return cls(collector, env)
+
+    # torchrl 0.15.0's Collector keeps the tensordict the next step starts from (the running
+    # episodes' observations and the policy's carried option state) in ``_carrier``, and no
+    # public API reads or writes it: ``Collector.state_dict()`` saves the transforms', the
+    # policy's and the frame counters' state and starts a fresh trajectory on load ("runtime
+    # environment state is not generally serializable"). An exact resume needs it, so it is
+    # read and updated in place here, and only here.
     def state_dict(self) -> dict:
-        return {"carrier": self.collector._carrier.clone(), "dynamics": self.dynamics.state_dict()}
+        return {"carrier": self.collector._carrier.clone(), "dynamics": self.env.running_state()}
 
     def load_state_dict(self, state: dict) -> None:
         self.collector._carrier.update(state["carrier"])
-        self.dynamics.load_state_dict(state["dynamics"])
+        self.env.load_running_state(state["dynamics"])
 
 
 class Updater(Stateful, Protocol):
-    """What the trainer asks of a learner (:class:`HRLUpdater`, and the flat baselines'
-    :class:`~torchrl_hrl.baselines.flat_learners.PPOUpdater` and ``FlatSILUpdater``)."""
+    """Every method the trainer calls on a learner (:class:`HRLUpdater`, and the flat
+    baselines' :class:`~torchrl_hrl.baselines.flat_learners.PPOUpdater` and
+    ``FlatSILUpdater``)."""
 
     def discover(self, batch: TensorDictBase) -> None:
         """Register what a collected part reveals (the hierarchy's new options)."""
@@ -95,6 +151,10 @@ class Updater(Stateful, Protocol):
     def reset_running(self) -> None:
         """Drop what belongs to the running episodes (a resume that starts fresh ones)."""
 
+    def apply_settings(self, config: TrainConfig) -> None:
+        """The continuable settings of ``config`` over those a loaded optimiser and buffer
+        brought back (:meth:`Trainer.from_config` on resume)."""
+
     def progress_figures(self) -> dict:
         """Shown on the progress bar."""
 
@@ -102,66 +162,161 @@ class Updater(Stateful, Protocol):
         """``policy_params``, ``value_params`` and ``options`` of ``summary.json``."""
 
 
-def _apply_resumed_settings(updater: Updater, config: TrainConfig) -> None:
-    """A resumed run's continuable optimiser and buffer settings over the loaded ones."""
-    if config.agent.kind == "hrl":
-        updater.apply_settings(
-            lr=config.loss.lr,
-            adam_eps=config.loss.adam_eps,
-            batch_size=config.replay.batch_size,
-            beta=config.replay.beta,
-        )
-    elif config.agent.kind == "flat_sil":
-        updater.apply_settings(
-            lr=config.agent.lr, batch_size=config.replay.batch_size, beta=config.replay.beta
-        )
-    else:
-        updater.apply_settings(lr=config.agent.lr)
+def _check_env_rows(collector: BaseCollector) -> None:
+    """A ``MultiAsyncCollector`` yields one worker's rows at a time: its envs must write
+    ``env_row`` (:class:`~torchrl_hrl.envs.EnvRowIndex`), which tells the learner whose rows a
+    batch holds. Each env factory is called once to read its spec (torch's random state is
+    kept: a factory may seed it)."""
+    if not isinstance(collector, MultiAsyncCollector):
+        return
+    factories = collector.create_env_fn
+    kwargs = getattr(collector, "create_env_kwargs", None) or [{}] * len(factories)
+    for index, (factory, factory_kwargs) in enumerate(zip(factories, kwargs)):
+        built = not isinstance(factory, EnvBase)
+        with torch.random.fork_rng(devices=[]):
+            env = factory(**(factory_kwargs or {})) if built else factory
+        try:
+            has_rows = keys.ENV_ROW in env.observation_spec.keys(True, True)
+        finally:
+            if built:
+                env.close()
+        if not has_rows:
+            raise ValueError(
+                f"MultiAsyncCollector: the env of worker {index} has no {keys.ENV_ROW!r}; end "
+                "each worker's env with torchrl_hrl.envs.EnvRowIndex(first_row=worker * B), "
+                "which tells the learner whose rows an asynchronous batch holds"
+            )
 
 
-class HRLTrainer:
+def _rows_by_time(part: TensorDictBase) -> TensorDictBase:
+    """A collected part as ``[rows, T]``: a stock ``MultiSyncCollector`` stacks its workers'
+    ``[B, T]`` parts into ``[W, B, T]``; an unbatched env's part is ``[T]``."""
+    if part.ndim == 2:
+        return part
+    return part.reshape(-1, part.shape[-1])
+
+
+class _ActingSide:
+    """The ``acting`` component: the collector's exact state when the trainer has one,
+    otherwise (or when the checkpoint holds none) fresh episodes, whose option segments the
+    learner then drops; either way a multi-process collector's workers get the loaded
+    weights."""
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.trainer = trainer
+
+    def state_dict(self) -> dict | None:
+        acting = self.trainer.acting_state
+        return None if acting is None else acting.state_dict()
+
+    def load_state_dict(self, state: dict | None) -> None:
+        trainer = self.trainer
+        if trainer.acting_state is not None and state is not None:
+            trainer.acting_state.load_state_dict(state)
+        else:  # fresh episodes: what the updater holds of the old ones is dropped
+            trainer.updater.reset_running()
+        if trainer.syncs_weights:
+            trainer.collector.update_policy_weights_()
+
+
+class _Counters:
+    """The ``counters`` component: the trainer's env steps, batches and wall time."""
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.trainer = trainer
+
+    def state_dict(self) -> dict:
+        trainer = self.trainer
+        return {
+            "env_steps": trainer.env_steps,
+            "batches": trainer.batches,
+            "wall_s": trainer.wall_before,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        trainer = self.trainer
+        trainer.env_steps = state["env_steps"]
+        trainer.batches = state["batches"]
+        trainer.wall_before = state["wall_s"]
+
+
+class _TorchRNG:
+    """The ``torch_rng`` component: torch's global CPU random state."""
+
+    def state_dict(self) -> torch.Tensor:
+        return torch.get_rng_state()
+
+    def load_state_dict(self, state: torch.Tensor) -> None:
+        torch.set_rng_state(state)
+
+
+class Trainer:
     """Runs a collector and an :class:`Updater` (the hierarchy's :class:`HRLUpdater` or a flat
-    baseline's) until ``episodes`` episodes have finished or ``env_steps`` are spent.
+    baseline's) until ``episodes`` episodes have finished or ``env_steps`` are spent. Its loop
+    collects and learns; everything else is a hook
+    (:mod:`~torchrl_hrl.experiment.hooks`) registered at a stage of the loop, as TorchRL's
+    ``Trainer.register_op`` does.
 
-    The collector yields ``[B, discovery_steps]`` parts; after each the updater discovers the
-    options it reveals (and a multi-process collector's workers get the new weights, registry
-    and Q-table included), so a new option is usable ``discovery_steps`` steps after it was
-    seen. Every ``steps_per_batch`` steps the parts form one learning batch: record the episodes
-    that ended, one round of updates, the figures to the logger. Everything needed to continue
-    (the updater's state, the episode log, counters, RNG, and the acting side's
-    ``acting_state`` when given) is checkpointed atomically at batch boundaries every
-    ``checkpoint_every`` episodes, at the end, and when SIGINT or SIGTERM arrive (the run then
-    stops at the batch boundary and raises :class:`TrainingInterrupted`); :meth:`load`
-    continues a run. A non-finite loss or gradient stops the run before its optimiser step
-    (:class:`NonFiniteUpdateError`, naming the update and the batch) with the last checkpoint
-    untouched. With ``acting_state`` (one-process collection) a resumed run ends exactly as the
-    uninterrupted one would; without it the resumed run starts fresh
-    episodes and drops the unfinished option segments of the old ones.
+    The collector yields ``[B, T]`` parts (a stock ``MultiSyncCollector``'s ``[W, B, T]`` are
+    taken as ``[W * B, T]``); after each the updater discovers the options it reveals (and a
+    multi-process collector's workers get the new weights, registry and Q-table included), so
+    a new option is usable ``T`` steps after it was seen. Every ``steps_per_batch`` steps the
+    parts form one learning batch: record the episodes that ended (the ``pre_steps_log``
+    hooks get them), one round of updates, the weight sync, the figures to the
+    ``post_steps_log`` hooks, then the ``post_batch`` hooks at the batch boundary.
+
+    Everything needed to continue is a named checkpoint component (:meth:`register_module`):
+    ``learner`` (the updater), ``acting`` (the acting side's ``acting_state``, when given),
+    ``episodes`` (the episode log), ``counters``, ``torch_rng`` and the hooks' own (the scalar
+    logger's ``logger``), next to the ``record`` entries. With a checkpoint file (``run_dir``)
+    it is written atomically at the end, when SIGINT or SIGTERM arrive (:class:`SignalStop`:
+    the run then stops at the batch boundary and raises :class:`TrainingInterrupted`) and as
+    the :class:`Checkpointer` schedules; :meth:`load` continues a run. A non-finite loss or
+    gradient stops the run before its optimiser step (:class:`NonFiniteUpdateError`, naming
+    the update and the batch) with the last checkpoint untouched. With ``acting_state``
+    (one-process collection) a resumed run ends exactly as the uninterrupted one would;
+    without it the resumed run starts fresh episodes and drops the unfinished option segments
+    of the old ones.
 
     Args:
-        collector: yields ``[B, T]`` batches from the policy of ``updater.agent``.
+        collector: yields ``[B, T]`` (or ``[W, B, T]``) batches from the policy of
+            ``updater.agent``. A ``MultiAsyncCollector`` whose envs do not write ``env_row``
+            (:class:`~torchrl_hrl.envs.EnvRowIndex`) is refused (``ValueError``).
         updater: learns from each batch.
         steps_per_batch: steps of a learning batch, a multiple of the collector's ``T``;
             ``None``: the collector's batches as they are.
 
     Keyword Args:
-        run_dir: where ``episodes.csv``, ``summary.json``, logs and the checkpoint go.
         episodes: the run stops after exactly this many finished episodes; ``None``: when
             ``env_steps`` are spent.
         env_steps: the run stops at the end of the batch that reaches this many env steps
             (whichever of the two budgets is spent first); ``None``: no env-step budget.
-        checkpoint_every: episodes between checkpoints (and one at the end); 0 = end only.
-        logger: per-batch scalars; ``None`` logs nothing.
-        progress: show a progress bar over episodes.
+        run_dir: where ``episodes.csv`` (:class:`EpisodeCSV`), ``summary.json`` and the
+            checkpoint go; ``None``: none of them.
+        checkpoint_every: with ``run_dir``, episodes between checkpoints (a
+            :class:`Checkpointer`; one at the end in any case); 0 = end only.
+        logger: per-batch scalars: any torchrl logger (``CSVLogger``, ``TensorboardLogger``,
+            ``WandbLogger``: anything with ``log_scalar``) or a :class:`ScalarLogger` hook;
+            ``None`` logs nothing.
+        progress: show a progress bar over episodes (:class:`ProgressBar`).
+        stop_on_signals: SIGINT and SIGTERM stop the run at the next batch boundary
+            (:class:`SignalStop`).
+        hooks: more hooks, registered after those above.
         acting_state: the collector's exact state, e.g. :class:`SingleCollectorState`.
         record: extra entries of ``summary.json`` and of the checkpoint (the recipe puts the
             config and the resume changes there).
 
     Examples:
-        >>> from torchrl_hrl.experiment import HRLTrainer, TrainConfig
-        >>> trainer = HRLTrainer.from_config(  # doctest: +SKIP
+        >>> from torchrl_hrl.experiment import Trainer, TrainConfig
+        >>> trainer = Trainer.from_config(  # doctest: +SKIP
         ...     TrainConfig(episodes=20), "runs/demo")
         >>> trainer.train()["final100_reward"]  # doctest: +SKIP
+
+        Built from objects, with a torchrl logger:
+
+        >>> from torchrl.record.loggers import CSVLogger
+        >>> trainer = Trainer(  # doctest: +SKIP
+        ...     collector, learner, episodes=200, logger=CSVLogger("run", log_dir="logs"))
     """
 
     def __init__(
@@ -170,12 +325,14 @@ class HRLTrainer:
         updater: Updater,
         *,
         steps_per_batch: int | None = None,
-        run_dir: str | Path,
-        episodes: int | None,
+        episodes: int | None = None,
         env_steps: int | None = None,
+        run_dir: str | Path | None = None,
         checkpoint_every: int = 250,
-        logger: ScalarLogger | None = None,
+        logger: Any = None,
         progress: bool = True,
+        stop_on_signals: bool = True,
+        hooks: Iterable[Hook] = (),
         acting_state: Stateful | None = None,
         record: dict | None = None,
     ) -> None:
@@ -186,14 +343,12 @@ class HRLTrainer:
                 raise ValueError(f"{name} must be >= 1 or None, got {value}.")
         if checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}.")
+        _check_env_rows(collector)
         self.collector = collector
         self.updater = updater
         self.steps_per_batch = steps_per_batch
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.checkpoint_every = checkpoint_every
-        self.logger = logger
-        self.progress = progress
+        self.run_dir = None if run_dir is None else Path(run_dir)
+        self.checkpoint_path = None if run_dir is None else self.run_dir / CHECKPOINT_NAME
         self.acting_state = acting_state
         self.record = record or {}
         self.syncs_weights = isinstance(collector, MultiCollector)
@@ -203,9 +358,67 @@ class HRLTrainer:
         self.batches = 0
         self.wall_before = 0.0
         self.stop_signal: int | None = None
+        self._ops: dict[str, list[tuple[Callable, dict]]] = {stage: [] for stage in STAGES}
+        self._modules: dict[str, Stateful] = {}
+        for name, module in (
+            ("learner", updater),
+            ("acting", _ActingSide(self)),
+            ("episodes", self.episodes),
+            ("counters", _Counters(self)),
+            ("torch_rng", _TorchRNG()),
+        ):
+            self.register_module(name, module)
+        if self.run_dir is not None:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            self._add(EpisodeCSV(self.run_dir / EPISODES_CSV))
+            if checkpoint_every > 0:
+                self._add(Checkpointer(every=checkpoint_every))
+        if logger is not None:
+            self._add(logger if isinstance(logger, ScalarLogger) else ScalarLogger(logger))
+        if progress:
+            self._add(ProgressBar())
+        if stop_on_signals:
+            self._add(SignalStop())
+        for hook in hooks:
+            self._add(hook)
+
+    # ----------------------------------------------------------------------------- hooks
+    def register_op(self, stage: str, op: Callable, **kwargs) -> None:
+        """Run ``op`` at ``stage`` (one of :data:`STAGES`), after the ops registered there
+        before it, with ``kwargs`` after the stage's own arguments."""
+        if stage not in self._ops:
+            raise ValueError(f"unknown stage {stage!r}; the stages are {', '.join(STAGES)}")
+        self._ops[stage].append((op, kwargs))
+
+    def _add(self, hook: Hook) -> None:
+        hook.register(self)  # the hook registers its ops and its state, as torchrl's do
+
+    def register_module(self, name: str, module: Stateful) -> None:
+        """Save ``module``'s ``state_dict()`` under ``name`` in every checkpoint and restore it
+        with ``load_state_dict`` on load, in the order of registration."""
+        if name in self._modules or name in self.record:
+            raise RuntimeError(f"{name} is already registered, choose a different name.")
+        for method in ("state_dict", "load_state_dict"):
+            if not callable(getattr(module, method, None)):
+                raise TypeError(f"checkpoint component {name!r} has no {method}()")
+        self._modules[name] = module
+
+    @property
+    def modules(self) -> dict[str, Stateful]:
+        """The named checkpoint components, in the order they are loaded."""
+        return dict(self._modules)
+
+    def _run(self, stage: str, *args) -> None:
+        for op, kwargs in self._ops[stage]:
+            op(*args, **kwargs)
+
+    def request_stop(self, signal_number: int) -> None:
+        """Stop at the next batch boundary, writing the checkpoint, and raise
+        :class:`TrainingInterrupted` for ``signal_number``."""
+        self.stop_signal = signal_number
 
     @classmethod
-    def from_config(cls, config: TrainConfig, run_dir: str | Path) -> HRLTrainer:
+    def from_config(cls, config: TrainConfig, run_dir: str | Path) -> Trainer:
         """The recipe's run: every part built from ``config`` by the factories. With
         ``config.resume`` the checkpoint there is read and its config compared first (a change
         :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before anything is built),
@@ -241,12 +454,9 @@ class HRLTrainer:
             updater = make_flat_updater(config, flat_agent)
             policy, steps_per_batch = flat_agent.actor, None  # a batch is one collected part
         collector = make_collector(config, policy)
-        acting_state = None
-        # one process on Key-Door-Treasure: the env's whole state is its dynamics; a MiniGrid
-        # run resumes with fresh episodes (the gymnasium envs' state is not saved)
-        if isinstance(collector, Collector) and config.env.name == "kdt":
-            base_env = getattr(collector.env, "base_env", collector.env)
-            acting_state = SingleCollectorState(collector, base_env.dynamics)
+        # one process over an env that saves its running episodes (Key-Door-Treasure's): a
+        # resumed run continues them; MiniGrid and gymnasium runs resume with fresh episodes
+        acting_state = SingleCollectorState.of(collector)
         trainer = cls(
             collector,
             updater,
@@ -266,7 +476,7 @@ class HRLTrainer:
         if saved is not None:
             trainer.load_state_dict(saved)
             # the loaded optimiser and buffer carry the old settings: the new ones win
-            _apply_resumed_settings(updater, config)
+            updater.apply_settings(config)
         return trainer
 
     def start_after(self, rollout: TensorDictBase, *, wall_s: float) -> None:
@@ -278,53 +488,36 @@ class HRLTrainer:
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict:
-        """Run until the episode budget is spent; returns the summary.
+        """Run until the budget is spent; returns the summary.
 
         Raises:
-            TrainingInterrupted: SIGINT or SIGTERM arrived; the checkpoint at the batch
-                boundary after it is written.
+            TrainingInterrupted: a stop was requested (SIGINT or SIGTERM); the checkpoint at
+                the batch boundary after it is written.
             NonFiniteUpdateError: a loss or gradient was not finite; nothing of that batch was
                 applied or saved.
         """
-        remove_stale_temp_files(self.run_dir)
-        episodes_file = self._open_episode_csv()
-        progress = tqdm(
-            total=self.episodes.limit,
-            initial=self.episodes.count,
-            disable=not self.progress,
-            desc="episodes",
-            unit="ep",
-        )
-        next_checkpoint = self._next_checkpoint()
+        if self.checkpoint_path is not None:
+            remove_stale_temp_files(self.checkpoint_path.parent, self.checkpoint_path.name)
         start = time.perf_counter() - self.wall_before
         parts = iter(self.collector)
-        previous_handlers = self._catch_stop_signals()
         try:
+            self._run("setup")
             while not self.budget_spent:
                 if self.stop_signal is not None:
                     self.wall_before = time.perf_counter() - start
                     raise TrainingInterrupted(self.stop_signal, self.episodes.count, self.save())
                 batch = self.collect_batch(parts)
-                new_rows = self._process(batch, time.perf_counter() - start)
-                self._write_rows(episodes_file, new_rows)
-                progress.update(len(new_rows))
-                if new_rows:
-                    progress.set_postfix(self._recent(new_rows))
+                self._process(batch, time.perf_counter() - start)
                 self.wall_before = time.perf_counter() - start
-                if self.episodes.count >= next_checkpoint and not self.budget_spent:
-                    self.save()
-                    next_checkpoint = self._next_checkpoint()
+                if not self.budget_spent:
+                    self._run("post_batch")
         finally:
-            for number, handler in previous_handlers.items():
-                signal.signal(number, handler)
-            progress.close()
-            episodes_file.close()
+            self._run("shutdown")
         self.wall_before = time.perf_counter() - start
         self.save()
         summary = self.summary()
-        (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
-        if self.logger is not None:
-            self.logger.close()
+        if self.run_dir is not None:
+            (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
         self.collector.shutdown()
         return summary
 
@@ -334,29 +527,11 @@ class HRLTrainer:
         budget = self.env_step_budget
         return self.episodes.full or (budget is not None and self.env_steps >= budget)
 
-    def _catch_stop_signals(self) -> dict[int, Any]:
-        """Turn SIGINT / SIGTERM into a stop at the next batch boundary (main thread only: a
-        trainer run in another thread keeps the process's handlers). A second signal while
-        stopping is left to the previous handler, so a hung run can still be killed."""
-        if threading.current_thread() is not threading.main_thread():
-            return {}
-        previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
-
-        def stop(number, frame) -> None:
-            if self.stop_signal is not None:
-                signal.signal(number, previous[number])
-                signal.raise_signal(number)
-            self.stop_signal = number
-
-        for number in STOP_SIGNALS:
-            signal.signal(number, stop)
-        return previous
-
     def collect_batch(self, parts) -> TensorDictBase:
         """One learning batch from the collector's parts, discovering after each part."""
         batch, steps = None, 0
         while True:
-            part = next(parts)
+            part = _rows_by_time(next(parts))
             self.updater.discover(part)
             length = part.shape[-1]
             last = self.steps_per_batch is None or steps + length >= self.steps_per_batch
@@ -372,53 +547,24 @@ class HRLTrainer:
             if last:
                 return batch
 
-    def _process(self, batch, wall_s: float) -> list[dict]:
+    def _process(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
+        """Record the batch's episodes, learn from it, sync the workers; the log hooks run."""
         new_rows = self.episodes.record(batch, wall_s, env_steps=self.env_steps)
         self.env_steps += batch.numel()
         self.batches += 1
+        self._run("pre_steps_log", new_rows)
         try:
             figures = self.updater.learn(batch, episodes=self.episodes.count)
         except NonFiniteUpdateError as error:
+            where = "" if self.checkpoint_path is None else f" in {self.run_dir}"
             raise NonFiniteUpdateError(
                 f"batch {self.batches} (env steps {self.env_steps}): {error}; the last "
-                f"checkpoint in {self.run_dir} is from before it"
+                f"checkpoint{where} is from before it"
             ) from None
         if self.syncs_weights:
             self.collector.update_policy_weights_()
-        if self.logger is not None:
-            figures["episodes"] = float(self.episodes.count)
-            self.logger.log(figures, step=self.env_steps)
+        self._run("post_steps_log", figures)
         return new_rows
-
-    def _recent(self, new_rows: list[dict]) -> dict:
-        recent = self.episodes.rows[-20:]
-        return {
-            "reward": f"{sum(r['task_reward'] for r in recent) / len(recent):.2f}",
-            "steps": f"{sum(r['steps'] for r in recent) / len(recent):.1f}",
-            **self.updater.progress_figures(),
-        }
-
-    def _next_checkpoint(self) -> int:
-        every = self.checkpoint_every
-        if every == 0:
-            return math.inf
-        return (self.episodes.count // every + 1) * every
-
-    def _open_episode_csv(self):
-        """``episodes.csv`` rewritten from the episode log (so a resumed run logs no episode
-        twice), then appended to as episodes finish."""
-        handle = open(self.run_dir / EPISODES_CSV, "w", newline="")
-        writer = csv.DictWriter(handle, fieldnames=EPISODE_FIELDS)
-        writer.writeheader()
-        writer.writerows(self.episodes.rows)
-        handle.flush()
-        return handle
-
-    @staticmethod
-    def _write_rows(handle, rows: list[dict]) -> None:
-        if rows:
-            csv.DictWriter(handle, fieldnames=EPISODE_FIELDS).writerows(rows)
-            handle.flush()
 
     def summary(self) -> dict:
         return {
@@ -429,39 +575,40 @@ class HRLTrainer:
 
     # ----------------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
+        """The ``record`` entries and each component's state under its name."""
         return {
             **self.record,
-            "learner": self.updater.state_dict(),
-            "acting": None if self.acting_state is None else self.acting_state.state_dict(),
-            "episodes": self.episodes.state_dict(),
-            "counters": {
-                "env_steps": self.env_steps,
-                "batches": self.batches,
-                "wall_s": self.wall_before,
-            },
-            "torch_rng": torch.get_rng_state(),
+            **{name: module.state_dict() for name, module in self._modules.items()},
         }
 
-    def save(self) -> Path:
-        return save_checkpoint(self.state_dict(), self.run_dir / CHECKPOINT_NAME)
+    def save(self) -> Path | None:
+        """Write :meth:`state_dict` to the checkpoint file (``None``: the trainer has none)."""
+        if self.checkpoint_path is None:
+            return None
+        return save_checkpoint(self.state_dict(), self.checkpoint_path)
 
     def load(self, path: str | Path) -> None:
         """Continue from a checkpoint file (:class:`CheckpointError`: one line on why not)."""
         self.load_state_dict(load_checkpoint(path))
 
     def load_state_dict(self, state: dict) -> None:
-        """Continue from :meth:`state_dict`'s output."""
-        self.updater.load_state_dict(state["learner"])
-        if self.acting_state is not None and state["acting"] is not None:
-            self.acting_state.load_state_dict(state["acting"])
-        else:  # fresh episodes: what the updater holds of the old ones is dropped
-            self.updater.reset_running()
-        if self.syncs_weights:
-            self.collector.update_policy_weights_()
-        self.episodes.load_state_dict(state["episodes"])
-        self.env_steps = state["counters"]["env_steps"]
-        self.batches = state["counters"]["batches"]
-        self.wall_before = state["counters"]["wall_s"]
-        torch.set_rng_state(state["torch_rng"])
-        if self.logger is not None:
-            self.logger.truncate(step=self.env_steps)
+        """Continue from :meth:`state_dict`'s output, component by component in the order of
+        registration. A checkpoint written before hooks had named components (format 2, this
+        layout less the hooks') loads as well: each such hook supplies its state from it
+        (``state_before_hooks``). A component missing otherwise raises
+        :class:`CheckpointError`."""
+        for name, module in self._modules.items():
+            if name in state:
+                module_state = state[name]
+            elif callable(getattr(module, "state_before_hooks", None)):
+                module_state = module.state_before_hooks(state)
+            else:
+                saved = sorted(key for key in state if key != "format_version")
+                raise CheckpointError(
+                    f"checkpoint has no {name!r} component (it holds {', '.join(saved)})"
+                )
+            module.load_state_dict(module_state)
+
+
+#: The name before the trainer ran every agent.
+HRLTrainer = Trainer

@@ -148,6 +148,12 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         )
         self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
 
+    def set_episodes(self, count: int) -> None:
+        """The episodes finished so far, which drive :attr:`epsilon`. The counter is a buffer
+        written in place, so a collector's workers get it with the policy weights; a hand-built
+        loop sets it before each manager update."""
+        self.episodes.fill_(count)
+
     @property
     def epsilon(self) -> float:
         """``max(epsilon_min, epsilon_init * epsilon_decay ** episodes)``."""

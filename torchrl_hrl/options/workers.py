@@ -282,7 +282,9 @@ class OptionNetwork(nn.Module):
         mode, rows, num_inputs = self.config.table_evaluation, option.numel(), self.num_inputs
         # Under vmap (TorchRL's value estimators call the critic so, over stacked copies of its
         # parameters and buffers) neither the number of registered options nor a batch's
-        # distinct options can be read as a size.
+        # distinct options can be read as a size. torch 2.13 has no public test for a vmapped
+        # tensor (torch.func offers none; reading a size under vmap raises instead), so the
+        # functorch binding behind torch.func.vmap is asked.
         if mode == "rows" or torch._C._functorch.is_batchedtensor(option):
             return None
         # A small batch (a collector step) goes row by row without reading the registry's
@@ -394,7 +396,13 @@ class _TensorOutputs:
     """Mixin for a ``TensorDictModule`` whose network returns plain tensors: writes them as
     they are. ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which
     for a tensor ends in an ``importlib`` lookup of pandas (about 60 us per output, dozens of
-    network calls per collected batch)."""
+    network calls per collected batch).
+
+    This overrides ``TensorDictModule._write_to_tensordict``, a private method of tensordict
+    0.15.7: it is the one place that writes a module's outputs, and no public argument skips
+    the ``from_any`` conversion. Anything but the plain case (an output tensordict, out keys,
+    ``inplace`` other than ``True``) goes to tensordict's own method.
+    """
 
     def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
         if tensordict_out is not None or self.inplace is not True:

@@ -302,6 +302,16 @@ class KeyDoorTreasureEnv(EnvBase):
         else:
             self.dynamics.seed(seed)
 
+    def running_state(self) -> dict[str, torch.Tensor]:
+        """Everything needed to continue the running episodes exactly: the grids' tensors and
+        the random stream (:meth:`load_running_state` restores it). A collector's own
+        ``state_dict`` holds no state of its env's episodes."""
+        return self.dynamics.state_dict()
+
+    def load_running_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Continue from :meth:`running_state`'s output."""
+        self.dynamics.load_state_dict(state)
+
     def optimal_steps(self) -> torch.Tensor:
         """Fewest actions start -> key -> door -> goal for each grid's layout and episode start.
 

@@ -32,7 +32,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from torchrl_hrl.experiment.cli.sweep_jobs import JobFailed, job_label
-from torchrl_hrl.experiment.trainer import STOP_SIGNALS, HRLTrainer
+from torchrl_hrl.experiment.trainer import STOP_SIGNALS, Trainer
 
 #: The directory in a sweep's directory that holds the stop marker, the pids of the jobs
 #: running in workers and the lines of the stopped jobs; removed when the sweep ends.
@@ -169,7 +169,7 @@ class SweepJob:
         self.directory: Path | None = None  # the sweep's stop directory
         self.in_worker = False  # the job runs in a joblib worker, not in the sweep's process
         self.signal: int | None = None  # a signal that came before a trainer caught it
-        self.trainer: HRLTrainer | None = None  # the trainer that trains now
+        self.trainer: Trainer | None = None  # the trainer that trains now
         self.previous: dict[int, Any] = {}  # each signal's handler before the job
 
     def __enter__(self) -> SweepJob:
@@ -210,7 +210,7 @@ class SweepJob:
         if self.trainer is not None:
             self.trainer.stop_signal = number
 
-    def watch(self, trainer: HRLTrainer) -> None:
+    def watch(self, trainer: Trainer) -> None:
         """``trainer`` trains next: a signal caught before it was built stops it at once."""
         self.trainer = trainer
         if self.signal is not None:
