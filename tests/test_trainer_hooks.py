@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import torchrl.checkpoint
 from tensordict import TensorDict
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs.utils import ExplorationType
@@ -217,6 +218,7 @@ def test_hooks_run_at_their_stages_and_their_state_is_a_named_component(tmp_path
     assert again.batches == n and other.batches == n
     with pytest.raises(CheckpointError, match="checkpoint has no 'recorder' component"):
         other.load_state_dict({k: v for k, v in state.items() if k != "recorder"})
+    assert issubclass(CheckpointError, torchrl.checkpoint.CheckpointError)  # one except for both
 
 
 def test_a_scalar_logger_hook_truncates_a_torchrl_csv_logger_on_load(tmp_path: Path):

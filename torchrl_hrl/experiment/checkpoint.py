@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torchrl.checkpoint
 from tensordict import LazyStackedTensorDict, NonTensorData, TensorDict, TensorDictBase
 
 __all__ = [
@@ -66,8 +67,9 @@ _PLAIN_LEAVES = (
 )
 
 
-class CheckpointError(RuntimeError):
-    """A checkpoint is missing, unreadable, or does not match the run that loads it."""
+class CheckpointError(torchrl.checkpoint.CheckpointError):
+    """A checkpoint is missing, unreadable, or does not match the run that loads it. A kind of
+    ``torchrl.checkpoint.CheckpointError``, so one ``except`` catches either's."""
 
 
 def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
