@@ -296,8 +296,9 @@ class Trainer:
         checkpoint_every: with ``run_dir``, episodes between checkpoints (a
             :class:`Checkpointer`; one at the end in any case); 0 = end only.
         logger: per-batch scalars: any torchrl logger (``CSVLogger``, ``TensorboardLogger``,
-            ``WandbLogger``: anything with ``log_scalar``) or a :class:`ScalarLogger` hook;
-            ``None`` logs nothing.
+            ``WandbLogger``: anything with ``log_scalar``), a
+            :class:`~torchrl_hrl.experiment.LoggerConfig` (its backend under ``run_dir``) or a
+            :class:`ScalarLogger` hook; ``None`` logs nothing.
         progress: show a progress bar over episodes (:class:`ProgressBar`).
         stop_on_signals: SIGINT and SIGTERM stop the run at the next batch boundary
             (:class:`SignalStop`).
@@ -374,7 +375,9 @@ class Trainer:
             if checkpoint_every > 0:
                 self._add(Checkpointer(every=checkpoint_every))
         if logger is not None:
-            self._add(logger if isinstance(logger, ScalarLogger) else ScalarLogger(logger))
+            if not isinstance(logger, ScalarLogger):  # a LoggerConfig's writes under run_dir
+                logger = ScalarLogger(logger, self.run_dir)
+            self._add(logger)
         if progress:
             self._add(ProgressBar())
         if stop_on_signals:
