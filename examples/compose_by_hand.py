@@ -164,7 +164,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
         outcomes += finished_episodes(batch, frames, episodes - len(outcomes))
         frames += batch.numel()
         worker_reward(batch)  # 2. the worker reward ("next", "worker_reward") of each step
-        manager.episodes.fill_(len(outcomes))  # epsilon decays per finished episode
+        manager.set_episodes(len(outcomes))  # epsilon decays per finished episode
         manager.update(**manager.completed_options(batch))  # 3. SMDP Q-learning
         with torch.no_grad():  # 4. A2C on the batch: GAE first, exploration options excluded
             a2c.value_estimator(batch)

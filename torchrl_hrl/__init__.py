@@ -42,7 +42,7 @@ from torchrl_hrl.options import (
 
 if TYPE_CHECKING:
     from torchrl_hrl.experiment.config import TrainConfig
-    from torchrl_hrl.experiment.trainer import HRLTrainer as Trainer
+    from torchrl_hrl.experiment.trainer import Trainer
     from torchrl_hrl.learner import HRLUpdater
 
 __version__ = "0.1.0"
@@ -84,14 +84,7 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     if name not in _LAZY:
         raise AttributeError(f"module 'torchrl_hrl' has no attribute {name!r}")
-    # The application package first: torchrl_hrl.learner imports torchrl_hrl.experiment.build
-    # (its Agent and Losses), which a fresh `import torchrl_hrl.learner` enters half-built.
-    importlib.import_module("torchrl_hrl.experiment")
-    module = importlib.import_module(_LAZY[name])
-    if name == "Trainer" and not hasattr(module, "Trainer"):
-        value = module.HRLTrainer  # the trainer's name until its rename to Trainer lands
-    else:
-        value = getattr(module, name)
+    value = getattr(importlib.import_module(_LAZY[name]), name)
     globals()[name] = value  # later accesses skip this function
     return value
 
