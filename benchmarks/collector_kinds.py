@@ -43,8 +43,8 @@ from tensordict import TensorDictBase
 
 from torchrl_hrl.experiment import (
     CollectorConfig,
-    EnvConfig,
     HRLTrainer,
+    KDTEnvConfig,
     LoggerConfig,
     TrainConfig,
 )
@@ -95,7 +95,7 @@ def start_run(
 ) -> KindRun:
     """The recipe's run of ``size`` x ``size`` with this collector kind."""
     config = TrainConfig(
-        env=EnvConfig(size=size, num_envs=grids),
+        env=KDTEnvConfig(size=size, num_envs=grids),
         collector=CollectorConfig(steps_per_batch=steps, kind=kind, workers=workers),
         logger=LoggerConfig(backend="none", progress=False),
         checkpoint_every=0,

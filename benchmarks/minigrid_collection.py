@@ -36,7 +36,12 @@ from machine_info import describe_machine, load_average
 from torch import nn
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_agent, make_collector
+from torchrl_hrl.experiment import (
+    MiniGridEnvConfig,
+    TrainConfig,
+    make_agent,
+    make_collector,
+)
 
 ENV_IDS = ("MiniGrid-DoorKey-8x8-v0", "MiniGrid-DoorKey-16x16-v0")
 NUM_ENVS = 16
@@ -79,7 +84,7 @@ def timed_fps(parts: Iterator, frames: int) -> float:
 
 def measure(env_id: str, *, num_envs: int, frames: int, warmup: int, repeats: int) -> dict:
     """Median frames/s of both policies on ``env_id``, the options registered, the policy share."""
-    config = TrainConfig(env=EnvConfig(name="minigrid", id=env_id, num_envs=num_envs))
+    config = TrainConfig(env=MiniGridEnvConfig(id=env_id, num_envs=num_envs))
     agent = make_agent(config)
     hierarchical = make_collector(config, agent.policy)
     random_policy = RandomPolicy(hierarchical.env.full_action_spec)

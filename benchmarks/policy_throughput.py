@@ -35,9 +35,9 @@ from torchrl.modules import ProbabilisticActor
 
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 from torchrl_hrl.experiment import (
-    AgentConfig,
     CollectorConfig,
-    EnvConfig,
+    FlatPPOConfig,
+    KDTEnvConfig,
     TrainConfig,
     make_agent,
     make_collector,
@@ -110,12 +110,12 @@ def make_policy_collector(*, size: int, policy: str, batch: int, steps: int) -> 
         return make_baseline_collector(size=size, batch=batch, steps=steps, network=network)
     if policy == FLAT:
         config = TrainConfig(
-            env=EnvConfig(size=size, num_envs=batch),
-            agent=AgentConfig(kind="flat_ppo", steps_per_batch=steps),
+            env=KDTEnvConfig(size=size, num_envs=batch),
+            agent=FlatPPOConfig(steps_per_batch=steps),
         )
         return make_collector(config, make_flat_agent(config).actor)
     config = TrainConfig(
-        env=EnvConfig(size=size, num_envs=batch),
+        env=KDTEnvConfig(size=size, num_envs=batch),
         worker=WorkerConfig(architecture=policy),
         # whole batches of `steps` steps: acting alone, no per-step hand-over for discovery
         collector=CollectorConfig(steps_per_batch=steps, steps_per_discovery=steps),

@@ -37,7 +37,13 @@ from multiprocessing import get_context
 import torch
 from machine_info import describe_machine, load_average
 
-from torchrl_hrl.experiment import BudgetConfig, CollectorConfig, EnvConfig, HRLTrainer, TrainConfig
+from torchrl_hrl.experiment import (
+    BudgetConfig,
+    CollectorConfig,
+    HRLTrainer,
+    KDTEnvConfig,
+    TrainConfig,
+)
 from torchrl_hrl.options.workers import OPTION_STORAGES
 
 ARCHITECTURES = ("separate", "multihead")
@@ -70,7 +76,7 @@ def timed_run(size: int, architecture: str, storage: str, args: argparse.Namespa
     torch.set_num_threads(1)
     frames = args.num_envs * CollectorConfig().steps_per_batch  # env steps of one batch
     config = TrainConfig(
-        env=EnvConfig(size=size, num_envs=args.num_envs),
+        env=KDTEnvConfig(size=size, num_envs=args.num_envs),
         budget=BudgetConfig(env_steps=(args.warmup_batches + args.timed_batches) * frames),
         episodes=None,
         seed=0,

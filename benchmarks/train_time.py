@@ -18,15 +18,19 @@ import tempfile
 import torch
 from machine_info import describe_machine
 
-from torchrl_hrl.experiment import EnvConfig, HRLTrainer, TrainConfig
+from torchrl_hrl.experiment import (
+    HRLTrainer,
+    KDTEnvConfig,
+    TrainConfig,
+)
 
 ARCHITECTURES = ("separate", "multihead")
 
 
 def run_once(size: int, architecture: str, seed: int, episodes: int) -> dict:
     config = TrainConfig(episodes=episodes, seed=seed, checkpoint_every=0)
-    defaults = EnvConfig()
-    config.env = EnvConfig(size=size, num_envs=defaults.num_envs if size == 8 else 32)
+    defaults = KDTEnvConfig()
+    config.env = KDTEnvConfig(size=size, num_envs=defaults.num_envs if size == 8 else 32)
     config.worker.architecture = architecture
     config.logger.progress = False
     config.logger.backend = "none"

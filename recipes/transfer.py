@@ -66,14 +66,14 @@ from torchrl_hrl.learner import NonFiniteUpdateError
 register_configs()
 
 
-def announce(run_dir: Path, env_tasks: list[int], job: SweepJob):
+def announce(run_dir: Path, env_tasks: list, job: SweepJob):
     """The ``on_start`` hook of :func:`run_transfer`: one line per run as it starts, and the
     run's trainer handed to the sweep's stop (torchrl_hrl/experiment/cli/sweep_stop.py)."""
 
     def on_start(position: int, variant: str, trainer: HRLTrainer) -> None:
         job.watch(trainer)
         where = trainer.run_dir.relative_to(run_dir)
-        print(f"task {position} (env.task={env_tasks[position]}, {variant}): {where}", flush=True)
+        print(f"task {position} (env task {env_tasks[position]}, {variant}): {where}", flush=True)
 
     return on_start
 
@@ -91,7 +91,9 @@ def transfer_run(cfg: DictConfig, job: SweepJob) -> dict:
     try:
         config: TransferRunConfig = validated_config(cfg, TransferRunConfig)
         train_config = config.train_config()
-        configs = task_configs(train_config, config.tasks, config.task_stride)
+        configs = task_configs(
+            train_config, config.tasks, config.task_stride, config.transfer.env_ids
+        )
         check_machine(configs[0])  # sized for all the tasks
     except ValueError as error:  # a bad value: stop before anything is built, naming the key
         remove_if_empty(hydra_dir)
@@ -107,7 +109,7 @@ def transfer_run(cfg: DictConfig, job: SweepJob) -> dict:
             run_dir,
             config.transfer,
             task_stride=config.task_stride,
-            on_start=announce(run_dir, [c.env.task for c in configs], job),
+            on_start=announce(run_dir, [c.env.task_label() for c in configs], job),
         )
     except RunDirectoryError as error:
         remove_if_empty(run_dir)

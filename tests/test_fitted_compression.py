@@ -24,7 +24,14 @@ from torchrl_hrl.compression.fitted import (
 from torchrl_hrl.compression.graph import TransitionGraphCompression
 from torchrl_hrl.compression.kmeans import KMeansCompression
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
-from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import (
+    GymEnvConfig,
+    HRLTrainer,
+    KDTEnvConfig,
+    MiniGridEnvConfig,
+    ReplayConfig,
+    TrainConfig,
+)
 from torchrl_hrl.experiment import trainer as trainer_module
 from torchrl_hrl.experiment.build import make_compression, make_env
 from torchrl_hrl.experiment.warmup import warm_up
@@ -40,7 +47,7 @@ def kdt_config(
     max_steps: int = 300,
     **overrides,
 ) -> TrainConfig:
-    env = EnvConfig(
+    env = KDTEnvConfig(
         size=size,
         compression=compression,
         num_envs=4,
@@ -211,7 +218,7 @@ def test_fourrooms_graph_regions_do_not_straddle_a_wall(seed):
 
     config = TrainConfig(
         seed=seed,
-        env=EnvConfig(name="minigrid", id="MiniGrid-FourRooms-v0", compression="graph"),
+        env=MiniGridEnvConfig(id="MiniGrid-FourRooms-v0", compression="graph"),
     )
     fitted = warm_up(config)
     passable, _ = layout_cells(config.env.id, seed=seed)
@@ -278,16 +285,20 @@ def test_collector_workers_get_the_frozen_partition():
         ({"compression": "graph", "layout": "per_episode"}, "env.layout must be 'per_run'"),
         ({"compression": "connected", "regions": [0, 1]}, "env.regions is the fitted"),
         ({"compression": "graph", "regions": [0, -2]}, "env.regions must hold region ids"),
-        ({"name": "gym", "compression": "graph"}, "env.compression must be 'module:function'"),
     ],
 )
 def test_config_refusals(settings, message):
     with pytest.raises(ValueError, match=message):
-        EnvConfig(**settings)
+        KDTEnvConfig(**settings)
+
+
+def test_a_gymnasium_env_names_its_compression():
+    with pytest.raises(ValueError, match="env.compression must be 'module:function'"):
+        GymEnvConfig(compression="graph")
 
 
 def test_make_compression_needs_the_fitted_partition():
     with pytest.raises(ValueError, match="env.compression=graph needs its fitted partition"):
-        make_compression(TrainConfig(env=EnvConfig(compression="graph")))
+        make_compression(TrainConfig(env=KDTEnvConfig(compression="graph")))
     with pytest.raises(ValueError, match=r"env.regions must hold one region per cell of the 8 x 8"):
-        make_compression(TrainConfig(env=EnvConfig(compression="graph", regions=[0, 0])))
+        make_compression(TrainConfig(env=KDTEnvConfig(compression="graph", regions=[0, 0])))

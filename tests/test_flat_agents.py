@@ -15,17 +15,19 @@ from tensordict import TensorDict
 from torchrl_hrl.baselines import DiscreteInput, EpisodeReturns, OneHotEncoder, discrete_input
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 from torchrl_hrl.experiment import (
-    AgentConfig,
     BudgetConfig,
     CollectorConfig,
-    EnvConfig,
+    FlatPPOConfig,
+    FlatSILConfig,
+    HRLAgentConfig,
     HRLTrainer,
     LossConfig,
+    MiniGridEnvConfig,
     NonFiniteUpdateError,
     TrainConfig,
     resume_changes,
 )
-from torchrl_hrl.experiment.config import agent_preset
+from torchrl_hrl.experiment.agents import agent_options
 from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 
@@ -34,7 +36,7 @@ QUIET = {"progress": False, "backend": "none"}
 
 def flat_config(kind: str = "flat_ppo", **agent) -> TrainConfig:
     """The recipe's ``agent=<kind>``, with ``agent`` overrides."""
-    config = TrainConfig(agent=replace(agent_preset(kind), **agent))
+    config = TrainConfig(agent=replace(agent_options()[kind], **agent))
     config.logger.backend, config.logger.progress = "none", False
     return config
 
@@ -160,21 +162,16 @@ def test_a_non_finite_flat_loss_is_refused_before_the_step():
 @pytest.mark.parametrize(
     ("build", "key"),
     [
-        (lambda: AgentConfig(kind="hrl", lr=1e-3), "agent.lr"),
-        (lambda: AgentConfig(kind="flat_ppo", sil_updates=2), "agent.sil_updates"),
-        (lambda: AgentConfig(kind="flat_sil", epochs=2), "agent.epochs"),
-        (lambda: AgentConfig(kind="dqn"), "agent.kind"),
-        (lambda: AgentConfig(kind="flat_ppo", clip_epsilon=1.5), "agent.clip_epsilon"),
+        (lambda: FlatPPOConfig(kind="dqn"), "agent.kind"),
+        (lambda: FlatPPOConfig(clip_epsilon=1.5), "agent.clip_epsilon"),
         (lambda: BudgetConfig(env_steps=0), "budget.env_steps"),
         (lambda: TrainConfig(episodes=None), "episodes"),
         (
-            lambda: TrainConfig(agent=AgentConfig(kind="flat_ppo"), loss=LossConfig(lr=1e-3)),
+            lambda: TrainConfig(agent=FlatPPOConfig(), loss=LossConfig(lr=1e-3)),
             "loss.lr",
         ),
         (
-            lambda: TrainConfig(
-                agent=AgentConfig(kind="flat_sil"), collector=CollectorConfig(kind="multisync")
-            ),
+            lambda: TrainConfig(agent=FlatSILConfig(), collector=CollectorConfig(kind="multisync")),
             "collector.kind",
         ),
     ],
@@ -182,6 +179,20 @@ def test_a_non_finite_flat_loss_is_refused_before_the_step():
 def test_bad_flat_settings_name_their_key(build, key: str):
     with pytest.raises(ValueError, match=rf"^{key} "):
         build()
+
+
+@pytest.mark.parametrize(
+    ("kind", "settings"),
+    [
+        (HRLAgentConfig, {"lr": 1e-3}),
+        (FlatPPOConfig, {"sil_updates": 2}),
+        (FlatSILConfig, {"epochs": 2}),
+    ],
+)
+def test_each_kind_has_only_its_own_fields(kind, settings: dict):
+    # another kind's setting is no keyword of it (on the command line: "not a config key")
+    with pytest.raises(TypeError, match=next(iter(settings))):
+        kind(**settings)
 
 
 def test_resume_may_raise_the_env_step_budget_but_not_lower_it_or_change_the_agent():
@@ -194,7 +205,7 @@ def test_resume_may_raise_the_env_step_budget_but_not_lower_it_or_change_the_age
     lowered = replace(raised, budget=BudgetConfig(env_steps=500))
     with pytest.raises(ResumeRefusedError, match="cannot lower budget.env_steps"):
         resume_changes(old, asdict(lowered), episode=5)
-    other = replace(raised, agent=AgentConfig(kind="flat_sil"))
+    other = replace(raised, agent=FlatSILConfig())
     with pytest.raises(ResumeRefusedError, match="agent.kind"):
         resume_changes(old, asdict(other), episode=5)
 
@@ -274,7 +285,7 @@ def test_a_budget_spent_before_any_episode_ends_still_writes_a_summary(tmp_path:
 def test_flat_agents_run_on_minigrid(tmp_path: Path):
     config = replace(
         flat_config("flat_ppo", steps_per_batch=16),
-        env=EnvConfig(name="minigrid", id="MiniGrid-DoorKey-5x5-v0", num_envs=4),
+        env=MiniGridEnvConfig(id="MiniGrid-DoorKey-5x5-v0", num_envs=4),
         episodes=None,
         budget=BudgetConfig(env_steps=256),
     )

@@ -10,7 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import (
+    GymEnvConfig,
+    HRLTrainer,
+    ReplayConfig,
+    TrainConfig,
+)
 from torchrl_hrl.experiment.build import make_agent, make_env, task_shape
 from torchrl_hrl.experiment.preflight import check_machine
 
@@ -25,9 +30,9 @@ def examples_on_path(monkeypatch):
 
 
 def gym_config(resume: str | None = None, episodes: int = 12, **env) -> TrainConfig:
-    settings = {"name": "gym", "reward": "native", "num_envs": 4, "max_steps": 60}
+    settings = {"reward": "native", "num_envs": 4, "max_steps": 60}
     config = TrainConfig(
-        env=EnvConfig(**(settings | TWO_ROOMS | env)),
+        env=GymEnvConfig(**(settings | TWO_ROOMS | env)),
         episodes=episodes,
         checkpoint_every=6,
         replay=ReplayConfig(batch_size=64),
@@ -75,9 +80,9 @@ def test_what_the_env_lacks_is_refused_before_anything_is_built(env: dict, messa
 
 def test_a_gym_compression_must_be_module_colon_function():
     with pytest.raises(ValueError, match="env.compression must be 'module:function'"):
-        EnvConfig(name="gym", compression="tiles")
-    with pytest.raises(ValueError, match="env.slip is a Key-Door-Treasure setting"):
-        EnvConfig(name="gym", compression="m:f", slip=0.3)
+        GymEnvConfig(compression="tiles")
+    with pytest.raises(TypeError, match="slip"):  # a Key-Door-Treasure field, not a gym one
+        GymEnvConfig(compression="m:f", slip=0.3)
 
 
 def test_the_readme_command_runs(tmp_path: Path):

@@ -371,8 +371,8 @@ def test_progress_is_the_episodes_highest_stage():
 
 
 def test_an_action_subset_renumbers_minigrids_actions():
+    from torchrl_hrl.envs.minigrid.config import MINIGRID_ACTION_NAMES
     from torchrl_hrl.envs.minigrid.env import MiniGridActionSubset
-    from torchrl_hrl.experiment.config import MINIGRID_ACTION_NAMES
 
     assert MINIGRID_ACTION_NAMES == tuple(action.name for action in Actions)
     subset = ["left", "right", "forward", "pickup", "toggle"]

@@ -15,6 +15,7 @@ from gymnasium.envs.registration import load_env_creator
 from minigrid.core.world_object import Goal, Wall
 
 from torchrl_hrl.envs.kdt.dynamics import task_seed
+from torchrl_hrl.envs.minigrid.config import MINIGRID_TASK_IDS
 from torchrl_hrl.envs.minigrid.env import (
     TASK_ENVS,
     layout_cells,
@@ -24,9 +25,14 @@ from torchrl_hrl.envs.minigrid.env import (
     most_task_reward,
     task_goal,
 )
-from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_env
+from torchrl_hrl.experiment import (
+    GymEnvConfig,
+    KDTEnvConfig,
+    MiniGridEnvConfig,
+    TrainConfig,
+    make_env,
+)
 from torchrl_hrl.experiment.build import most_task_reward as config_most_task_reward
-from torchrl_hrl.experiment.config import MINIGRID_TASK_IDS
 
 FOUR_ROOMS = "MiniGrid-FourRooms-v0"
 DOORKEY_8 = "MiniGrid-DoorKey-8x8-v0"
@@ -170,7 +176,7 @@ def test_the_batched_env_gives_each_grid_the_task_of_its_world():
 
 
 def test_a_config_task_reaches_the_env_through_make_env():
-    config = TrainConfig(seed=4, env=EnvConfig(name="minigrid", id=FOUR_ROOMS, num_envs=2, task=3))
+    config = TrainConfig(seed=4, env=MiniGridEnvConfig(id=FOUR_ROOMS, num_envs=2, task=3))
     env = make_env(config)
     env.reset()
     goal = task_goal(FOUR_ROOMS, layout_seed=layout_seeds(4, 1)[0], task=3)
@@ -184,10 +190,10 @@ def test_envs_without_tasks_and_per_episode_layouts_are_refused():
     with pytest.raises(ValueError, match=r"^task=2 needs layout='per_run'"):
         make_minigrid_gym(FOUR_ROOMS, seed=1, task=2, layout="per_episode")
     with pytest.raises(ValueError, match=f"^env.task is not supported by env.id={DOORKEY_8}: "):
-        EnvConfig(name="minigrid", id=DOORKEY_8, task=0)
-    with pytest.raises(ValueError, match="^env.task is a Key-Door-Treasure setting"):
-        EnvConfig(name="gym", id="two_rooms:TwoRooms-v0", compression="m:f", task=0)
-    EnvConfig(name="minigrid", id=FOUR_ROOMS, task=0)  # accepted
+        MiniGridEnvConfig(id=DOORKEY_8, task=0)
+    with pytest.raises(TypeError, match="task"):  # a gymnasium env has no env.task
+        GymEnvConfig(id="two_rooms:TwoRooms-v0", compression="m:f", task=0)
+    MiniGridEnvConfig(id=FOUR_ROOMS, task=0)  # accepted
 
 
 def test_the_config_ids_with_tasks_are_the_registered_task_envs():
@@ -205,9 +211,9 @@ def test_the_config_ids_with_tasks_are_the_registered_task_envs():
 @pytest.mark.parametrize(("env_id", "most"), [(FOUR_ROOMS, 1), (DOORKEY_8, 3), (MULTI_ROOM_4, 4)])
 def test_the_most_task_reward_counts_doors_keys_and_the_goal(env_id, most):
     assert most_task_reward(env_id, seed=0) == most
-    config = TrainConfig(env=EnvConfig(name="minigrid", id=env_id))
+    config = TrainConfig(env=MiniGridEnvConfig(id=env_id))
     assert config_most_task_reward(config) == most
 
 
 def test_the_most_task_reward_of_key_door_treasure_is_key_door_goal():
-    assert config_most_task_reward(TrainConfig(env=EnvConfig(size=16, task=2))) == 3
+    assert config_most_task_reward(TrainConfig(env=KDTEnvConfig(size=16, task=2))) == 3

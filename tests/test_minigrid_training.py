@@ -9,7 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import (
+    HRLTrainer,
+    KDTEnvConfig,
+    MiniGridEnvConfig,
+    ReplayConfig,
+    TrainConfig,
+)
 from torchrl_hrl.experiment.build import make_agent, make_compression, make_env, task_shape
 from torchrl_hrl.experiment.cli.command_line import check_command_line
 
@@ -19,7 +25,7 @@ DOORKEY_5 = "MiniGrid-DoorKey-5x5-v0"
 
 
 def minigrid_config(**overrides) -> TrainConfig:
-    env = EnvConfig(name="minigrid", id=DOORKEY_5, compression="tiles", num_envs=4, max_steps=60)
+    env = MiniGridEnvConfig(id=DOORKEY_5, compression="tiles", num_envs=4, max_steps=60)
     settings = {"episodes": 12, "checkpoint_every": 6, "replay": ReplayConfig(batch_size=64)}
     config = TrainConfig(env=env, **(settings | overrides))
     config.logger.progress = False
@@ -27,23 +33,32 @@ def minigrid_config(**overrides) -> TrainConfig:
 
 
 @pytest.mark.parametrize(
-    ("settings", "message"),
+    ("family", "settings", "error", "message"),
     [
-        ({"name": "atari"}, "env.name must be one of"),
+        (KDTEnvConfig, {"name": "atari"}, ValueError, "env.name is 'kdt' for KDTEnvConfig"),
         (
-            {"name": "minigrid", "compression": "connected", "layout": "per_episode"},
+            MiniGridEnvConfig,
+            {"compression": "connected", "layout": "per_episode"},
+            ValueError,
             "env.compression must be 'tiles' with env.layout=per_episode",
         ),
-        ({"name": "kdt", "reward": "native"}, "env.reward must be 'progress' with env.name=kdt"),
-        ({"name": "minigrid", "reward": "sparse"}, "env.reward must be one of"),
-        ({"name": "minigrid", "actions": ["left", "jump"]}, "env.actions must be distinct names"),
-        ({"name": "kdt", "actions": ["left"]}, "env.actions is a MiniGrid setting"),
-        ({"name": "minigrid", "compression": "tiles", "slip": 0.3}, "env.slip is a Key-Door"),
+        (MiniGridEnvConfig, {"reward": "sparse"}, ValueError, "env.reward must be one of"),
+        (
+            MiniGridEnvConfig,
+            {"actions": ["left", "jump"]},
+            ValueError,
+            "env.actions must be distinct names",
+        ),
+        # each family has its own fields only: another family's is no keyword of it (on the
+        # command line: "env.slip is not a config key")
+        (KDTEnvConfig, {"reward": "native"}, TypeError, "reward"),
+        (KDTEnvConfig, {"actions": ["left"]}, TypeError, "actions"),
+        (MiniGridEnvConfig, {"compression": "tiles", "slip": 0.3}, TypeError, "slip"),
     ],
 )
-def test_minigrid_settings_are_checked(settings: dict, message: str):
-    with pytest.raises(ValueError, match=message):
-        EnvConfig(**settings)
+def test_minigrid_settings_are_checked(family, settings: dict, error, message: str):
+    with pytest.raises(error, match=message):
+        family(**settings)
 
 
 def test_the_learner_is_sized_by_the_minigrid_task():

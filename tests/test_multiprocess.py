@@ -15,7 +15,13 @@ from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import ExplorationType
 
-from torchrl_hrl.experiment import EnvConfig, TrainConfig, make_agent, make_collector, make_env
+from torchrl_hrl.experiment import (
+    KDTEnvConfig,
+    TrainConfig,
+    make_agent,
+    make_collector,
+    make_env,
+)
 from torchrl_hrl.options import OptionKind
 
 GRIDS = 8
@@ -24,7 +30,7 @@ BATCHES = 16  # 3,200 frames, as many as grids x steps x batches
 
 
 def config(kind: str = "single") -> TrainConfig:
-    run = TrainConfig(env=EnvConfig(size=8, num_envs=GRIDS), seed=0)
+    run = TrainConfig(env=KDTEnvConfig(size=8, num_envs=GRIDS), seed=0)
     run.collector.kind = kind
     run.collector.steps_per_batch = STEPS
     run.collector.steps_per_discovery = STEPS  # the same parts from every collector

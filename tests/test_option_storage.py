@@ -20,8 +20,8 @@ from registries import registry_with
 
 from torchrl_hrl.experiment import (
     CollectorConfig,
-    EnvConfig,
     HRLTrainer,
+    KDTEnvConfig,
     TrainConfig,
 )
 from torchrl_hrl.options import OptionRegistry, OptionWorkers, StackedLinear, WorkerConfig
@@ -171,7 +171,7 @@ def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(tmp_path: P
     so smaller blocks are not the whole allocation's numbers on every CPU)."""
     runs = {}
     for storage in ("full", "on_demand"):
-        config = tiny_config(storage, env=EnvConfig(size=16, num_envs=8, max_steps=600))
+        config = tiny_config(storage, env=KDTEnvConfig(size=16, num_envs=8, max_steps=600))
         config.worker.architecture = architecture
         trainer = HRLTrainer.from_config(config, tmp_path / storage)
         trainer.train()
@@ -183,7 +183,7 @@ def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(tmp_path: P
 def test_a_resumed_run_grows_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
     monkeypatch.setattr(workers_module, "OPTION_BLOCK", 2)
     # short episodes: checkpoints come while options are still being discovered
-    short = {"checkpoint_every": 4, "env": EnvConfig(size=8, num_envs=4, max_steps=100)}
+    short = {"checkpoint_every": 4, "env": KDTEnvConfig(size=8, num_envs=4, max_steps=100)}
     whole = HRLTrainer.from_config(tiny_config("on_demand", **short), tmp_path / "whole")
     whole.train()
     killed = HRLTrainer.from_config(tiny_config("on_demand", **short), tmp_path / "killed")

@@ -13,8 +13,8 @@ from tiny_runs import tiny_config
 from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 from torchrl_hrl.experiment import (
     CollectorConfig,
-    EnvConfig,
     HRLTrainer,
+    KDTEnvConfig,
     TrainConfig,
     evaluate,
 )
@@ -159,7 +159,7 @@ def test_training_learns_on_a_small_grid(tmp_path: Path, kind: str):
 @pytest.mark.parametrize("size", [8, 16])
 def test_thesis_protocol_targets(tmp_path: Path, size: int, architecture: str):
     """One seed of the thesis protocol against the RESULTS.md targets (minutes per case)."""
-    config = TrainConfig(env=EnvConfig(size=size, num_envs=16 if size == 8 else 32))
+    config = TrainConfig(env=KDTEnvConfig(size=size, num_envs=16 if size == 8 else 32))
     config.worker.architecture = architecture
     config.logger.progress = False
     summary = HRLTrainer.from_config(config, tmp_path).train()

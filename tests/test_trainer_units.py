@@ -11,10 +11,11 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_hrl.experiment import (
-    EnvConfig,
     EpisodeLog,
+    KDTEnvConfig,
     LossConfig,
     ManagerConfig,
+    MiniGridEnvConfig,
     TrainConfig,
     episodes_to_solve,
     summarise,
@@ -140,13 +141,13 @@ def test_rows_from_before_the_env_steps_column_give_no_env_step_figures():
 @pytest.mark.parametrize(
     ("build", "key"),
     [
-        (lambda: EnvConfig(size=8, region_size=3), "env.region_size"),
-        (lambda: EnvConfig(size=4), "env.size"),
-        (lambda: EnvConfig(slip=1.5), "env.slip"),
-        (lambda: EnvConfig(task=-1), "env.task"),
-        (lambda: EnvConfig(task=1, layout="per_episode"), "env.layout"),
-        (lambda: EnvConfig(keep_door=True), "env.keep_door"),
-        (lambda: EnvConfig(name="minigrid", task=1), "env.task"),
+        (lambda: KDTEnvConfig(size=8, region_size=3), "env.region_size"),
+        (lambda: KDTEnvConfig(size=4), "env.size"),
+        (lambda: KDTEnvConfig(slip=1.5), "env.slip"),
+        (lambda: KDTEnvConfig(task=-1), "env.task"),
+        (lambda: KDTEnvConfig(task=1, layout="per_episode"), "env.layout"),
+        (lambda: KDTEnvConfig(keep_door=True), "env.keep_door"),
+        (lambda: MiniGridEnvConfig(task=1), "env.task"),
         (lambda: LossConfig(lr=-1e-3), "loss.lr"),
         (lambda: ManagerConfig(alpha=2.0), "manager.alpha"),
         (lambda: TrainConfig(episodes=0), "episodes"),
@@ -160,7 +161,7 @@ def test_bad_config_values_name_their_key(build, key):
 def test_config_round_trips_through_a_dict():
     from dataclasses import asdict
 
-    config = TrainConfig(seed=3, env=EnvConfig(size=16, num_envs=4))
+    config = TrainConfig(seed=3, env=KDTEnvConfig(size=16, num_envs=4))
     assert TrainConfig.from_dict(asdict(config)) == config
     with pytest.raises(ValueError, match="unknown config keys"):
         TrainConfig.from_dict({**asdict(config), "sede": 1})
@@ -179,7 +180,7 @@ def test_missing_logger_package_is_named(tmp_path: Path, backend: str, monkeypat
 def test_a_task_reaches_the_env_and_keeps_the_world_of_the_seed():
     from torchrl_hrl.experiment import make_env
 
-    envs = [make_env(TrainConfig(env=EnvConfig(task=k, num_envs=2))) for k in (0, 1)]
+    envs = [make_env(TrainConfig(env=KDTEnvConfig(task=k, num_envs=2))) for k in (0, 1)]
     first, second = (env.base_env.dynamics for env in envs)
     assert torch.equal(first.wall_col, second.wall_col)  # one world
     moved = [not torch.equal(getattr(first, n), getattr(second, n)) for n in ("key_x", "goal_x")]

@@ -18,10 +18,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hrl.data import make_sil_buffer
 from torchrl_hrl.experiment import (
-    AgentConfig,
-    EnvConfig,
     EpisodeLog,
+    FlatPPOConfig,
+    GymEnvConfig,
     HRLTrainer,
+    KDTEnvConfig,
+    MiniGridEnvConfig,
     ReplayConfig,
     RunDirectoryError,
     TrainConfig,
@@ -179,22 +181,24 @@ def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
     TransferConfig(keep_registry=False, keep_manager=True, **nothing)  # accepted
     config = TrainConfig()
     for kwargs, message in (
-        ({"env": EnvConfig(name="minigrid")}, r"^env\.id has no tasks, so no transfer run"),
+        ({"env": MiniGridEnvConfig()}, r"^env\.id has no tasks, so no transfer run"),
         (
-            {"env": EnvConfig(name="gym", id="two_rooms:TwoRooms-v0", compression="m:f")},
-            r"^env\.name must be 'kdt' or 'minigrid'",
+            {"env": GymEnvConfig(id="two_rooms:TwoRooms-v0", compression="m:f")},
+            r"^transfer\.env_ids must name one gymnasium id per task",
         ),
     ):
         with pytest.raises(ValueError, match=message):
             check_transfer(TrainConfig(**kwargs), 3)
     with pytest.raises(ValueError, match=r"^tasks must be >= 2"):
         check_transfer(config, 1)
-    with pytest.raises(ValueError, match=r"^agent\.kind must be 'hrl'"):
-        TransferRunConfig(agent=AgentConfig(kind="flat_ppo"))
+    with pytest.raises(ValueError, match=r"^agent\.kind must be one that transfers"):
+        TransferRunConfig(agent=FlatPPOConfig())
+    with pytest.raises(ValueError, match=r"^transfer\.env_ids names the gymnasium ids"):
+        check_transfer(config, 2, env_ids=["a", "b"])
 
 
 def test_task_configs_share_one_capacity_sized_for_all_tasks():
-    config = TrainConfig(env=EnvConfig(size=8, task=2))
+    config = TrainConfig(env=KDTEnvConfig(size=8, task=2))
     configs = task_configs(config, 3)
     assert [c.env.task for c in configs] == [2, 3, 4]
     # 8 region ids, 3 events: one task's 5 * 8 + 3 * 3 = 49, and 9 task options per further task
@@ -202,7 +206,7 @@ def test_task_configs_share_one_capacity_sized_for_all_tasks():
     assert {c.manager.capacity for c in configs} == {67}
     assert [c.env.task for c in task_configs(config, 3, task_stride=0)] == [2, 2, 2]
     assert [c.env.task for c in task_configs(config, 3, task_stride=2)] == [2, 4, 6]
-    fixed = TrainConfig(env=EnvConfig(size=8))
+    fixed = TrainConfig(env=KDTEnvConfig(size=8))
     fixed.manager.capacity = 30
     assert transfer_capacity(fixed, 3) == 30
 
@@ -211,7 +215,7 @@ def tiny_config(**overrides) -> TrainConfig:
     settings = {
         "episodes": 8,
         "checkpoint_every": 0,
-        "env": EnvConfig(size=8, num_envs=4, max_steps=60),
+        "env": KDTEnvConfig(size=8, num_envs=4, max_steps=60),
         "replay": ReplayConfig(batch_size=32),
     }
     config = TrainConfig(**(settings | overrides))
@@ -330,7 +334,7 @@ def test_a_tiny_transfer_run(tiny_transfer: tuple[Path, dict, dict]):
 def test_a_tiny_transfer_run_on_four_rooms(tmp_path: Path):
     """Two FourRooms tasks: the goal moves, the walls (so the compression) stay. About 8 s on
     2 loaded cores (three runs of 4 episodes): the one end-to-end check of MiniGrid transfer."""
-    env = EnvConfig(name="minigrid", id="MiniGrid-FourRooms-v0", num_envs=4, max_steps=40)
+    env = MiniGridEnvConfig(id="MiniGrid-FourRooms-v0", num_envs=4, max_steps=40)
     result = run_transfer(tiny_config(env=env, episodes=4), 2, tmp_path)
     saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
     assert saved == json.loads(json.dumps(result))

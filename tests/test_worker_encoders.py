@@ -16,7 +16,12 @@ from registries import registry_with
 from tensordict import TensorDict
 
 from torchrl_hrl.data import OptionSegmentRelabeler
-from torchrl_hrl.experiment import EnvConfig, HRLTrainer, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import (
+    HRLTrainer,
+    KDTEnvConfig,
+    ReplayConfig,
+    TrainConfig,
+)
 from torchrl_hrl.experiment.build import worker_in_features
 from torchrl_hrl.options import OptionWorkers, WorkerConfig
 from torchrl_hrl.options.registry import NAVIGATION
@@ -223,7 +228,7 @@ def small_config(**overrides) -> TrainConfig:
     settings = {
         "episodes": 8,
         "checkpoint_every": 4,
-        "env": EnvConfig(size=8, num_envs=4, max_steps=40),
+        "env": KDTEnvConfig(size=8, num_envs=4, max_steps=40),
         "replay": ReplayConfig(batch_size=32),
         "worker": WorkerConfig(encoder="mlp", input_keys=["position", "stage"]),
     }

@@ -2,7 +2,11 @@
 20-step episodes, no checkpoints between batches) for the tests that start real sweeps, and
 ``tiny_config``, a small in-process run."""
 
-from torchrl_hrl.experiment import EnvConfig, ReplayConfig, TrainConfig
+from torchrl_hrl.experiment import (
+    KDTEnvConfig,
+    ReplayConfig,
+    TrainConfig,
+)
 
 TINY = [
     "env.num_envs=2",
@@ -19,7 +23,7 @@ def tiny_config(**overrides) -> TrainConfig:
     settings = {
         "episodes": 16,
         "checkpoint_every": 6,
-        "env": EnvConfig(size=8, num_envs=4),
+        "env": KDTEnvConfig(size=8, num_envs=4),
         "replay": ReplayConfig(batch_size=64),
     }
     config = TrainConfig(**(settings | overrides))

@@ -1,5 +1,12 @@
 """The collector-driven training loop, its configuration, checkpoints and evaluation."""
 
+from torchrl_hrl.envs.family import EnvConfig
+from torchrl_hrl.envs.gym.config import GymEnvConfig
+from torchrl_hrl.envs.kdt.config import KDTEnvConfig
+from torchrl_hrl.envs.minigrid.config import MiniGridEnvConfig
+from torchrl_hrl.experiment.agents import AgentConfig
+from torchrl_hrl.experiment.agents.flat import FlatPPOConfig, FlatSILConfig
+from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
 from torchrl_hrl.experiment.build import (
     Agent,
     Losses,
@@ -18,10 +25,8 @@ from torchrl_hrl.experiment.checkpoint import (
     save_checkpoint,
 )
 from torchrl_hrl.experiment.config import (
-    AgentConfig,
     BudgetConfig,
     CollectorConfig,
-    EnvConfig,
     LoggerConfig,
     LossConfig,
     ManagerConfig,
@@ -50,12 +55,18 @@ __all__ = [
     "CollectorConfig",
     "EnvConfig",
     "EpisodeLog",
+    "FlatPPOConfig",
+    "FlatSILConfig",
+    "GymEnvConfig",
+    "HRLAgentConfig",
     "HRLTrainer",
     "HRLUpdater",
+    "KDTEnvConfig",
     "LoggerConfig",
     "LossConfig",
     "Losses",
     "ManagerConfig",
+    "MiniGridEnvConfig",
     "NonFiniteUpdateError",
     "ReplayConfig",
     "ResumeRefusedError",

@@ -9,31 +9,25 @@ the registry, the Q-table and the worker networks as policy weights.
 
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass, replace
 from functools import partial
-from typing import Any
 
-import gymnasium as gym
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.envs import Compose, EnvBase, InitTracker, StepCounter, TransformedEnv
+from torchrl.envs import Compose, EnvBase, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import A2CLoss
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from torchrl_hrl import keys
-from torchrl_hrl.compression import ConnectedRegionCompression, RegionCompression
 from torchrl_hrl.compression.base import StateCompression
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import EnvRowIndex
-from torchrl_hrl.envs.gym import ProgressReward, StageEvents
-from torchrl_hrl.envs.gym.batch import batched_gym_env
-from torchrl_hrl.envs.kdt import KeyDoorTreasureConfig, KeyDoorTreasureEnv, Stage
-from torchrl_hrl.experiment.config import FITTED_COMPRESSIONS, TrainConfig
+from torchrl_hrl.envs.family import TaskShape
+from torchrl_hrl.envs.kdt.config import STREAM_SEED_STRIDE
+from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.options import (
     HierarchicalPolicy,
@@ -47,248 +41,40 @@ from torchrl_hrl.options import (
     option_state_primer,
 )
 
-# Seeds of the env streams of collector workers 1, 2, ... (worker 0 uses the run's seed as is,
-# so a single-process run is unchanged); the layout is always drawn from the run's seed.
-_STREAM_SEED_STRIDE = 1_000_003
-
 
 # ------------------------------------------------------------------------------------ env side
-@dataclass(frozen=True)
-class TaskShape:
-    """What the learner's tables are sized by: the env's task stages and its action count."""
-
-    num_stages: int  # stages; the task events are 1 .. num_stages (the last: the goal)
-    num_actions: int
-
-
+# What each env family builds and says is a method of its config (torchrl_hrl.envs.family); these
+# read it off ``config.env`` with the run's seed and device.
 def task_shape(config: TrainConfig) -> TaskShape:
-    """The stages and actions of ``config.env``'s task. (The MiniGrid modules are imported
-    here and below only when used: ``minigrid`` adds a quarter second to every import.)"""
-    if config.env.name == "gym":
-        return _gym_task_shape(_make_gym_base(config, num_envs=1), config.env.id)
-    if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid.env import DEFAULT_MAX_DOORS, MINIGRID_ACTIONS
-
-        # the stage counts doors opened, their keys and a useful key in hand: at most
-        # 2 * max_doors
-        return TaskShape(
-            num_stages=2 * DEFAULT_MAX_DOORS + 1,
-            num_actions=len(config.env.actions) or MINIGRID_ACTIONS,
-        )
-    rules = KeyDoorTreasureConfig(size=config.env.size, interaction=config.env.interaction)
-    return TaskShape(num_stages=len(Stage), num_actions=rules.num_actions)
+    """The stages and actions of ``config.env``'s task."""
+    return config.env.task_shape(seed=config.seed, device=config.device)
 
 
 def most_task_reward(config: TrainConfig) -> int:
     """The most task reward of an episode of ``config.env``'s task, as the episode log counts
-    it (the final stage plus the goal): its number of task events. On Key-Door-Treasure and
-    gymnasium envs :func:`task_shape`'s ``num_stages`` (the highest stage, plus the goal: 3 on
-    Key-Door-Treasure); on MiniGrid, where ``task_shape`` bounds every layout, the layout's
-    (:func:`~torchrl_hrl.envs.minigrid.env.most_task_reward`: 1 on FourRooms)."""
-    if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid.env import most_task_reward as layout_most_task_reward
-
-        return layout_most_task_reward(
-            config.env.id, seed=config.seed, env_kwargs=_minigrid_kwargs(config)
-        )
-    return task_shape(config).num_stages
-
-
-def _gym_task_shape(base: EnvBase, env_id: str) -> TaskShape:
-    """Stages and actions of a gymnasium env, read off its specs: ``stage`` and the action
-    must be discrete."""
-    specs = {"stage": base.observation_spec.get("stage", None), "action": base.action_spec}
-    counts = {}
-    for name, spec in specs.items():
-        if spec is None:
-            raise ValueError(
-                f"env.id={env_id}: its observation has no 'stage' key (it has "
-                f"{sorted(base.observation_spec.keys())}); observe the task stage as an integer "
-                "(0 when the task has no sub-goals)"
-            )
-        counts[name] = getattr(getattr(spec, "space", None), "n", None)
-        if not isinstance(counts[name], int):
-            raise ValueError(f"env.id={env_id}: its {name} space must be Discrete, got {spec}")
-    return TaskShape(num_stages=counts["stage"], num_actions=counts["action"])
-
-
-def _gym_compression(config: TrainConfig) -> StateCompression:
-    """``env.compression`` "module:function" of a gym run, called."""
-    module_name, _, function_name = config.env.compression.partition(":")
-    try:
-        function = getattr(importlib.import_module(module_name), function_name)
-    except (ImportError, AttributeError) as error:
-        raise ValueError(
-            f"env.compression={config.env.compression}: cannot import it ({error})"
-        ) from None
-    compression = function()
-    if not isinstance(compression, StateCompression):
-        raise ValueError(
-            f"env.compression={config.env.compression} returned {type(compression).__name__}, "
-            "not a torchrl_hrl.compression.StateCompression"
-        )
-    return compression
-
-
-def _make_gym_base(config: TrainConfig, num_envs: int) -> EnvBase:
-    """``num_envs`` of the gymnasium env ``config.env.id``, seeded from the run's seed."""
-    module_name, _, env_name = config.env.id.rpartition(":")
-    try:  # what gym.make("module:Id") does, with one-line errors
-        if module_name:
-            importlib.import_module(module_name)
-        gym.spec(env_name)
-    except (ImportError, gym.error.Error) as error:
-        raise ValueError(f"env.id={config.env.id}: {error}") from None
-    base = batched_gym_env([partial(gym.make, config.env.id)] * num_envs, device=config.device)
-    base.set_seed(config.seed)
-    return base
+    it (the final stage plus the goal): its number of task events (3 on Key-Door-Treasure, 1 on
+    FourRooms)."""
+    return config.env.most_task_reward(seed=config.seed, device=config.device)
 
 
 def grid_size(config: TrainConfig) -> tuple[int, int]:
-    """``(width, height)`` of ``config.env``'s grid (Key-Door-Treasure or MiniGrid)."""
-    if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid.env import grid_shape
-
-        return grid_shape(config.env.id)
-    return config.env.size, config.env.size
-
-
-def _fitted_compression(config: TrainConfig) -> StateCompression:
-    """The saved partition ``env.regions`` of a kmeans / graph run, as its compression (the
-    modules are imported here: scikit-learn and networkx cost a second to import)."""
-    from torchrl_hrl.compression.graph import TransitionGraphCompression
-    from torchrl_hrl.compression.kmeans import KMeansCompression
-
-    env_cfg = config.env
-    if not env_cfg.regions:
-        raise ValueError(
-            f"env.compression={env_cfg.compression} needs its fitted partition in env.regions: "
-            "HRLTrainer.from_config fits one in a warm-up (torchrl_hrl.experiment.warmup)"
-        )
-    width, height = grid_size(config)
-    if len(env_cfg.regions) != width * height:
-        raise ValueError(
-            f"env.regions must hold one region per cell of the {width} x {height} grid "
-            f"({width * height} values), got {len(env_cfg.regions)}"
-        )
-    table = torch.tensor(env_cfg.regions, dtype=torch.long).view(height, width)
-    compression_class = {"kmeans": KMeansCompression, "graph": TransitionGraphCompression}
-    return compression_class[env_cfg.compression](table, with_direction=env_cfg.name == "minigrid")
+    """``(width, height)`` of ``config.env``'s grid."""
+    return config.env.grid_size()
 
 
 def make_compression(config: TrainConfig) -> StateCompression:
-    """The compression of ``config.env`` (stateless; the connected one reads the env's walls;
-    MiniGrid's tiling also gives the worker the agent's facing; a gym run's is the user's;
-    kmeans / graph read the partition their warm-up fitted, ``env.regions``)."""
-    if config.env.name == "gym":
-        return _gym_compression(config)
-    if config.env.compression in FITTED_COMPRESSIONS:
-        return _fitted_compression(config)
-    if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid import compression as minigrid_compression
-        from torchrl_hrl.envs.minigrid import env as minigrid_env
-
-        if config.env.compression == "connected":
-            passable, doors = minigrid_env.layout_cells(
-                config.env.id, seed=config.seed, env_kwargs=_minigrid_kwargs(config)
-            )
-            return minigrid_compression.connected_oriented_tiling(
-                passable, config.env.region_size, doorways=doors
-            )
-        width, height = minigrid_env.grid_shape(config.env.id)
-        return minigrid_compression.oriented_tiling(width, height, config.env.region_size)
-    compression_class = {"tiles": RegionCompression, "connected": ConnectedRegionCompression}
-    return compression_class[config.env.compression](
-        size=config.env.size, region_size=config.env.region_size
-    )
-
-
-def _minigrid_kwargs(config: TrainConfig) -> dict[str, Any]:
-    """Keyword arguments of ``gym.make`` for ``config.env``'s MiniGrid task."""
-    return {"max_steps": config.env.max_steps}
-
-
-def _make_minigrid_base(config: TrainConfig, num_envs: int):
-    """The batched MiniGrid env of ``config.env`` (one layout per run, drawn from the seed; with
-    ``env.task`` that task of the seed's world)."""
-    from torchrl_hrl.envs.minigrid.env import make_minigrid_env
-
-    return make_minigrid_env(
-        config.env.id,
-        num_envs=num_envs,
-        seed=config.seed,
-        layout=config.env.layout,
-        device=config.device,
-        actions=list(config.env.actions) or None,
-        task=config.env.task,
-        env_kwargs=_minigrid_kwargs(config),
-    )
-
-
-def _with_task_transforms(
-    config: TrainConfig, base: EnvBase, num_stages: int, stream: int
-) -> TransformedEnv:
-    """A MiniGrid or gymnasium ``base`` under the method's transforms: compression, task events
-    from the stage, the progress reward (``env.reward="progress"``), a step counter where the
-    env has none (it also truncates at ``env.max_steps``), then the option machinery. A flat
-    agent's env has the same events, reward and step counter, and neither the compression
-    nor the option machinery."""
-    env_cfg, manager_cfg = config.env, config.manager
-    observed = set(base.observation_spec.keys())
-    events = StageEvents(num_stages)
-    options = config.agent.kind == "hrl"
-    transforms = Compose(make_compression(config), events) if options else Compose(events)
-    if env_cfg.reward == "progress":
-        if keys.PROGRESS not in observed:
-            raise ValueError(
-                f"env.reward=progress: env.id={env_cfg.id} does not observe {keys.PROGRESS!r} "
-                "(the highest stage of the episode); set env.reward=native"
-            )
-        transforms.append(ProgressReward(events.goal_event))
-    if keys.ELAPSED_STEPS not in observed:
-        transforms.append(
-            StepCounter(max_steps=env_cfg.max_steps, step_count_key=keys.ELAPSED_STEPS)
-        )
-    if not options:
-        return TransformedEnv(base, transforms)
-    transforms.append(InitTracker())
-    transforms.append(option_state_primer(batch_size=base.batch_size))
-    transforms.append(
-        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma)
-    )
-    if config.collector.kind == "multiasync":
-        transforms.append(EnvRowIndex(first_row=stream * base.batch_size[0]))
-    return TransformedEnv(base, transforms)
+    """The compression of ``config.env`` (stateless; kmeans / graph read the partition their
+    warm-up fitted, ``env.regions``)."""
+    return config.env.make_compression(seed=config.seed)
 
 
 def make_base_env(config: TrainConfig, *, num_envs: int, stream: int = 0) -> EnvBase:
-    """The bare env of ``config.env`` without any transform (Key-Door-Treasure or MiniGrid):
-    ``num_envs`` grids of the layout drawn from ``config.seed``; on Key-Door-Treasure
-    ``stream > 0`` gives them another random stream of slips and starts. The warm-up of a
-    fitted compression walks it."""
-    env_cfg = config.env
-    if env_cfg.name == "minigrid":
-        return _make_minigrid_base(config, num_envs)
-    if env_cfg.name == "gym":
-        return _make_gym_base(config, num_envs)
-    base_env = KeyDoorTreasureEnv(
-        size=env_cfg.size,
-        batch_size=(num_envs,),
-        slip=env_cfg.slip,
-        max_steps=env_cfg.max_steps,
-        interaction=env_cfg.interaction,
-        layout=env_cfg.layout,
-        share_layout=True,
-        fixed_start=env_cfg.fixed_start,
-        bump_penalty=env_cfg.bump_penalty,
-        device=config.device,
-        seed=config.seed,
-        task=env_cfg.task,
-        keep_door=env_cfg.keep_door,
+    """The bare env of ``config.env`` without any transform: ``num_envs`` grids of the layout
+    drawn from ``config.seed``; ``stream > 0`` gives them another random stream of slips and
+    starts where the family has one. The warm-up of a fitted compression walks it."""
+    return config.env.make_base_env(
+        num_envs=num_envs, seed=config.seed, device=config.device, stream=stream
     )
-    if stream > 0:  # same layout, another stream of slips and starts
-        base_env.dynamics.generator.manual_seed(config.seed + _STREAM_SEED_STRIDE * stream)
-    return base_env
 
 
 def make_env(
@@ -297,41 +83,46 @@ def make_env(
     num_envs: int | None = None,
     stream: int = 0,
     seed_process: bool = False,
+    compression: StateCompression | None = None,
 ) -> EnvBase:
     """The env stack of one actor: ``num_envs`` grids sharing the layout drawn from
     ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
     ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
-    collector worker's policy then samples the same actions in every run.
+    collector worker's policy then samples the same actions in every run. ``compression``:
+    the one to put in the stack (built from ``config`` when ``None``; one instance belongs to
+    one stack).
 
-    Transforms, in order: compression, ``InitTracker``, option-state primer,
-    ``OptionTermination``, and with ``collector.kind="multiasync"`` ``EnvRowIndex`` (rows
-    ``stream * num_envs + b``, which tell the relabeller whose batch it gets). Picklable
-    through ``functools.partial``, as multi-process collectors need. A flat agent
-    (``agent.kind`` other than "hrl") gets the env without the compression and the option
-    state: on Key-Door-Treasure the bare ``KeyDoorTreasureEnv``.
+    Transforms, in order: compression, the family's task transforms
+    (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_transforms`: none on Key-Door-Treasure),
+    ``InitTracker``, option-state primer, ``OptionTermination``, and with
+    ``collector.kind="multiasync"`` ``EnvRowIndex`` (rows ``stream * num_envs + b``, which tell
+    the relabeller whose batch it gets). Picklable through ``functools.partial``, as
+    multi-process collectors need. An agent without options (the flat baselines) gets the env
+    without the compression and the option state: the bare base env when the family adds no
+    task transforms.
     """
-    env_cfg, manager_cfg = config.env, config.manager
-    num_envs = num_envs or env_cfg.num_envs
+    manager_cfg = config.manager
+    num_envs = num_envs or config.env.num_envs
     if seed_process:
-        torch.manual_seed(config.seed + _STREAM_SEED_STRIDE * (stream + 1))
-    # MiniGrid's per-run layout fixes the start too, so every stream is the same grid there
+        # a collector worker's own torch stream (the learner process is seeded once, in
+        # HRLTrainer.from_config); kept so that a worker's actions are the same in every run
+        torch.manual_seed(config.seed + STREAM_SEED_STRIDE * (stream + 1))
     base_env = make_base_env(config, num_envs=num_envs, stream=stream)
-    if env_cfg.name == "minigrid":
-        return _with_task_transforms(config, base_env, task_shape(config).num_stages, stream)
-    if env_cfg.name == "gym":
-        num_stages = _gym_task_shape(base_env, env_cfg.id).num_stages
-        return _with_task_transforms(config, base_env, num_stages, stream)
-    if config.agent.kind != "hrl":
-        return base_env
-    transforms = Compose(
-        make_compression(config),
-        InitTracker(),
-        option_state_primer(batch_size=(num_envs,)),
-        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma),
+    options = config.agent.uses_options
+    transforms = []
+    if options:
+        transforms.append(make_compression(config) if compression is None else compression)
+    transforms += config.env.task_transforms(base_env)
+    if not options:
+        return TransformedEnv(base_env, Compose(*transforms)) if transforms else base_env
+    transforms.append(InitTracker())
+    transforms.append(option_state_primer(batch_size=base_env.batch_size))
+    transforms.append(
+        OptionTermination(max_steps=manager_cfg.option_max_steps, gamma=manager_cfg.gamma)
     )
     if config.collector.kind == "multiasync":
         transforms.append(EnvRowIndex(first_row=stream * num_envs))
-    return TransformedEnv(base_env, transforms)
+    return TransformedEnv(base_env, Compose(*transforms))
 
 
 # ---------------------------------------------------------------------------------- learner side
@@ -348,10 +139,11 @@ class Agent:
     worker_reward: WorkerReward
 
 
-def make_agent(config: TrainConfig) -> Agent:
-    """Registry, manager, workers and policy (on ``config.device``), plus the labellers."""
+def make_agent(config: TrainConfig, compression: StateCompression | None = None) -> Agent:
+    """Registry, manager, workers and policy (on ``config.device``), plus the labellers, sized
+    by ``compression`` (built from ``config`` when ``None``)."""
     manager_cfg = config.manager
-    compression = make_compression(config)
+    compression = make_compression(config) if compression is None else compression
     task = task_shape(config)
     registry = OptionRegistry(
         num_regions=compression.num_regions,
@@ -485,21 +277,27 @@ def make_replay(
 
 
 # ------------------------------------------------------------------------------------ collection
-def make_collector(config: TrainConfig, policy: TensorDictModuleBase):
+def make_collector(
+    config: TrainConfig,
+    policy: TensorDictModuleBase,
+    *,
+    compression: StateCompression | None = None,
+):
     """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
     ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
     ``MultiAsyncCollector``: each worker's batch as it comes). Every iteration yields
     ``[rows, discovery_steps]`` batches (a flat agent's: ``[rows, agent.steps_per_batch]``,
     with one process), which the trainer gathers into learning batches of
     ``steps_per_batch`` steps; multi-process workers keep their own copy of the
-    weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``."""
+    weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``.
+    ``compression``: what the one-process collector's env stack compresses with (the agent's,
+    so the run builds one); the workers of the multi-process kinds build their own."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
     # a flat agent's batch is one collected part (it has no options to discover between parts)
-    flat = config.agent.kind != "hrl"
-    steps = config.agent.steps_per_batch if flat else collector_cfg.discovery_steps
+    steps = config.agent.collected_steps(config)
     common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
     if collector_cfg.kind == "single":
-        env = make_env(config, num_envs=num_envs)
+        env = make_env(config, num_envs=num_envs, compression=compression)
         return Collector(
             env,
             policy,

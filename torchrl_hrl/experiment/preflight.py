@@ -17,14 +17,8 @@ from pathlib import Path
 import torch
 
 from torchrl_hrl.compression.base import StateCompression
-from torchrl_hrl.experiment.build import (
-    make_compression,
-    make_env,
-    task_shape,
-    worker_in_features,
-)
+from torchrl_hrl.experiment.build import make_compression, task_shape, worker_in_features
 from torchrl_hrl.experiment.config import TrainConfig
-from torchrl_hrl.experiment.flat_build import make_flat_agent
 from torchrl_hrl.experiment.scalar_logger import BACKEND_PACKAGES
 from torchrl_hrl.experiment.warmup import needs_warm_up
 
@@ -86,7 +80,10 @@ def available_memory() -> int:
 
 
 def check_machine(config: TrainConfig) -> None:
-    """Raise ``ValueError`` naming the config key when this machine cannot run ``config``."""
+    """Raise ``ValueError`` naming the config key when this machine cannot run ``config``: its
+    device, its logger's package, then what the env family
+    (:meth:`~torchrl_hrl.envs.family.EnvConfig.preflight`) and the agent kind
+    (:meth:`~torchrl_hrl.experiment.agents.AgentConfig.preflight`) check."""
     device = torch.device(config.device)
     if device.type == "cuda":
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
@@ -102,11 +99,14 @@ def check_machine(config: TrainConfig) -> None:
             f"logger.backend={config.logger.backend!r} needs the {package!r} package, which is "
             f"not installed (pip install {package}, or logger.backend=csv or none)"
         )
-    if config.agent.kind != "hrl":  # its env and its input keys; it has no tables to size
-        make_flat_agent(config)
-        return
-    if config.env.name == "gym":  # a user's env: its keys and spaces, before anything is written
-        make_env(config, num_envs=1).close()
+    config.env.preflight(seed=config.seed, device=config.device)
+    config.agent.preflight(config)
+
+
+def check_tables(config: TrainConfig) -> None:
+    """The hierarchy's tables on this machine: the option capacity holds one exploration option
+    per region of the compression, and their memory fits (not known before the warm-up of a
+    fitted compression: then nothing is checked)."""
     if needs_warm_up(config):  # the regions are not known before the warm-up fits them
         return
     compression = make_compression(config)
@@ -120,9 +120,8 @@ def check_machine(config: TrainConfig) -> None:
     estimate, free = estimate_memory(config, compression), available_memory()
     if estimate.peak > free:
         raise ValueError(
-            f"env.size={config.env.size} (with env.region_size={config.env.region_size}, "
-            f"{num_regions} regions, {capacity} options) needs about {estimate.peak / 2**30:.1f} "
-            f"GiB of memory (Q-table {estimate.q_table / 2**30:.1f} GiB) but this machine has "
-            f"{free / 2**30:.1f} GiB available: use a smaller env.size or a larger "
-            "env.region_size"
+            f"{config.env.describe_size()} ({num_regions} regions, {capacity} options) needs "
+            f"about {estimate.peak / 2**30:.1f} GiB of memory (Q-table "
+            f"{estimate.q_table / 2**30:.1f} GiB) but this machine has {free / 2**30:.1f} GiB "
+            "available: use a smaller grid or a larger env.region_size"
         )

@@ -74,16 +74,31 @@ class ResumeRefusedError(ValueError):
     """A resume asks for a change its rule refuses."""
 
 
-def field_names(config: type = TrainConfig, prefix: str = "") -> list[str]:
-    """Every leaf field of a config dataclass, dotted."""
+def field_names(config: type | object = TrainConfig, prefix: str = "") -> list[str]:
+    """Every leaf field of a config dataclass (or of a config, whose env family's and agent
+    kind's fields are then those of its own classes), dotted."""
     names = []
     for item in fields(config):
         name = f"{prefix}{item.name}"
-        default = item.default_factory() if callable(item.default_factory) else item.default
-        if is_dataclass(default):
-            names += field_names(type(default), f"{name}.")
+        if isinstance(config, type):
+            value = item.default_factory() if callable(item.default_factory) else item.default
+        else:
+            value = getattr(config, item.name)
+        if is_dataclass(value):
+            names += field_names(value if not isinstance(config, type) else type(value), f"{name}.")
         else:
             names.append(name)
+    return names
+
+
+def _leaf_names(config: dict[str, Any], prefix: str = "") -> list[str]:
+    """Every leaf of a config as nested dicts, dotted."""
+    names = []
+    for key, value in config.items():
+        if isinstance(value, dict):
+            names += _leaf_names(value, f"{prefix}{key}.")
+        else:
+            names.append(f"{prefix}{key}")
     return names
 
 
@@ -98,13 +113,13 @@ def rule_of(name: str) -> ResumeRule:
 BUDGET_FIELDS = ("episodes", "budget.env_steps")
 
 
-def _leaf(config: dict[str, Any], name: str) -> Any:
+def _leaf(config: dict[str, Any], name: str, *, default: bool = True) -> Any:
     """The value of a dotted field; a field the saved config predates has its default (the
-    value that run ran with)."""
+    value that run ran with), one that no default has (another family's) ``None``."""
     node: Any = config
     for part in name.split("."):
-        if part not in node:
-            return _leaf(asdict(TrainConfig()), name)
+        if not isinstance(node, dict) or part not in node:
+            return _leaf(asdict(TrainConfig()), name, default=False) if default else None
         node = node[part]
     return node
 
@@ -115,10 +130,14 @@ def _lowered(old: int | None, new: int | None) -> bool:
 
 def resume_changes(saved: dict[str, Any], new: dict[str, Any], *, episode: int) -> list[dict]:
     """The continuable changes from a checkpoint's config ``saved`` to ``new`` (both as nested
-    dicts), as ``{"episode", "key", "old", "new"}`` records; raises
-    :class:`ResumeRefusedError` (one line) at the first change its rule refuses."""
+    dicts, ``saved`` as this version's classes hold it: ``asdict(TrainConfig.from_dict(...))``),
+    as ``{"episode", "key", "old", "new"}`` records; raises :class:`ResumeRefusedError` (one
+    line) at the first change its rule refuses. The fields compared are those of ``new``'s env
+    family and agent kind, then any other of ``saved``'s (an env family or agent kind changed:
+    refused by ``env.name`` / ``agent.kind`` first)."""
     changes = []
-    for name in field_names():
+    names = list(dict.fromkeys(_leaf_names(new) + _leaf_names(saved)))
+    for name in names:
         old, value = _leaf(saved, name), _leaf(new, name)
         if old == value or name in COMMAND_FIELDS:
             continue

@@ -18,27 +18,21 @@ from torchrl.collectors import BaseCollector, Collector, MultiCollector
 from tqdm import tqdm
 
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
-from torchrl_hrl.experiment.build import (
-    make_agent,
-    make_collector,
-    make_losses,
-    make_optimizer,
-    make_replay,
-)
+from torchrl_hrl.experiment.build import make_collector, make_compression
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
+    CheckpointError,
     load_checkpoint,
     remove_stale_temp_files,
     save_checkpoint,
 )
 from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.experiment.episodes import EPISODE_FIELDS, EpisodeLog
-from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
 from torchrl_hrl.experiment.resume_policy import resume_changes
 from torchrl_hrl.experiment.scalar_logger import ScalarLogger
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.warmup import needs_warm_up, warm_up, with_saved_regions
-from torchrl_hrl.learner import HRLUpdater, NonFiniteUpdateError
+from torchrl_hrl.learner import NonFiniteUpdateError
 
 EPISODES_CSV = "episodes.csv"
 SUMMARY_JSON = "summary.json"
@@ -100,23 +94,6 @@ class Updater(Stateful, Protocol):
 
     def summary_figures(self) -> dict:
         """``policy_params``, ``value_params`` and ``options`` of ``summary.json``."""
-
-
-def _apply_resumed_settings(updater: Updater, config: TrainConfig) -> None:
-    """A resumed run's continuable optimiser and buffer settings over the loaded ones."""
-    if config.agent.kind == "hrl":
-        updater.apply_settings(
-            lr=config.loss.lr,
-            adam_eps=config.loss.adam_eps,
-            batch_size=config.replay.batch_size,
-            beta=config.replay.beta,
-        )
-    elif config.agent.kind == "flat_sil":
-        updater.apply_settings(
-            lr=config.agent.lr, batch_size=config.replay.batch_size, beta=config.replay.beta
-        )
-    else:
-        updater.apply_settings(lr=config.agent.lr)
 
 
 class HRLTrainer:
@@ -206,51 +183,50 @@ class HRLTrainer:
 
     @classmethod
     def from_config(cls, config: TrainConfig, run_dir: str | Path) -> HRLTrainer:
-        """The recipe's run: every part built from ``config`` by the factories. With
-        ``config.resume`` the checkpoint there is read and its config compared first (a change
-        :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before anything is built),
-        then loaded, with the continuable changes applied and recorded."""
+        """The recipe's run: every part built once from ``config``, by its env family and its
+        agent kind. With ``config.resume`` the checkpoint there is read and its config compared
+        first (a change :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before
+        anything is built), then loaded, with the continuable changes applied and recorded."""
         saved, changes, warm, warmup_record = None, [], None, {}
         if config.resume is not None:
             saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)
             done = len(saved["episodes"]["rows"])
+            try:  # the saved config as this version's classes hold it (an older one too)
+                saved_config = asdict(TrainConfig.from_dict(saved["config"]))
+            except (TypeError, ValueError) as error:
+                raise CheckpointError(
+                    f"{Path(config.resume) / CHECKPOINT_NAME}: its config does not load ({error})"
+                ) from None
             # a fitted compression is reloaded from the saved config, never fitted again
-            config = with_saved_regions(config, saved["config"])
+            config = with_saved_regions(config, saved_config)
             warmup_record = saved.get("warmup", {})
             changes = saved.get("changes", []) + resume_changes(
-                saved["config"], asdict(config), episode=done
+                saved_config, asdict(config), episode=done
             )
         elif needs_warm_up(config):
             warm = warm_up(config)
             config, warmup_record = warm.config, warm.record()
+        # ---- the seed: the learner process's torch stream is set here, and only here (the env
+        # draws its layout and slips from its own generator seeded from config.seed; collector
+        # workers and the warm-up walk seed streams of their own, build.make_env / warmup)
         torch.manual_seed(config.seed)
-        if config.agent.kind == "hrl":
-            agent = make_agent(config)
-            updater = HRLUpdater(
-                agent,
-                make_losses(config, agent),
-                make_optimizer(config, agent),
-                *make_replay(config, agent),
-                sil_updates=config.loss.sil_updates,
-                critic_updates=config.loss.critic_updates,
-                max_grad_norm=config.loss.max_grad_norm,
-            )
-            policy, steps_per_batch = agent.policy, config.collector.steps_per_batch
-        else:
-            flat_agent = make_flat_agent(config)
-            updater = make_flat_updater(config, flat_agent)
-            policy, steps_per_batch = flat_agent.actor, None  # a batch is one collected part
-        collector = make_collector(config, policy)
+        # ---- the parts, each built once: the compression (shared by the learner's tables and
+        # the one-process collector's env stack), the learner, the collector and its env
+        compression = make_compression(config) if config.agent.uses_options else None
+        learner = config.agent.build(config, compression)
+        collector = make_collector(config, learner.policy, compression=compression)
         acting_state = None
-        # one process on Key-Door-Treasure: the env's whole state is its dynamics; a MiniGrid
-        # run resumes with fresh episodes (the gymnasium envs' state is not saved)
-        if isinstance(collector, Collector) and config.env.name == "kdt":
+        # one process and a family whose env state can be saved (Key-Door-Treasure's dynamics):
+        # a resumed run continues its episodes; otherwise it resumes with fresh episodes
+        if isinstance(collector, Collector):
             base_env = getattr(collector.env, "base_env", collector.env)
-            acting_state = SingleCollectorState(collector, base_env.dynamics)
+            env_state = config.env.env_state(base_env)
+            if env_state is not None:
+                acting_state = SingleCollectorState(collector, env_state)
         trainer = cls(
             collector,
-            updater,
-            steps_per_batch=steps_per_batch,
+            learner.updater,
+            steps_per_batch=learner.steps_per_batch,
             run_dir=run_dir,
             episodes=config.episodes,
             env_steps=config.budget.env_steps,
@@ -266,7 +242,7 @@ class HRLTrainer:
         if saved is not None:
             trainer.load_state_dict(saved)
             # the loaded optimiser and buffer carry the old settings: the new ones win
-            _apply_resumed_settings(updater, config)
+            learner.updater.apply_settings(**config.agent.resumed_settings(config))
         return trainer
 
     def start_after(self, rollout: TensorDictBase, *, wall_s: float) -> None:

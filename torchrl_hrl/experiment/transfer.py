@@ -112,21 +112,26 @@ def transfer_capacity(config: TrainConfig, tasks: int) -> int:
     return one_task + (tasks - 1) * 3 * num_events
 
 
-def task_configs(config: TrainConfig, tasks: int, task_stride: int = 1) -> list[TrainConfig]:
-    """The config of each task: ``config`` with ``env.task`` = the first task (``env.task``, 0
-    when null) plus ``i * task_stride``, and the capacity of :func:`transfer_capacity`, written
-    out so that every run's checkpoint rebuilds its networks."""
-    first = config.env.task or 0
+def task_configs(
+    config: TrainConfig, tasks: int, task_stride: int = 1, env_ids: list[str] | None = None
+) -> list[TrainConfig]:
+    """The config of each task: ``config`` with the env of the task as its family names it
+    (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`: on the grid families ``env.task`` =
+    the first task, 0 when null, plus ``i * task_stride``; on gymnasium the i-th of
+    ``env_ids``), and the capacity of :func:`transfer_capacity`, written out so that every
+    run's checkpoint rebuilds its networks. ``ValueError`` (naming the key) for a config that
+    cannot transfer."""
+    envs = check_transfer(config, tasks, task_stride, env_ids)
     manager = dataclasses.replace(config.manager, capacity=transfer_capacity(config, tasks))
     return [
         dataclasses.replace(
             config,
-            env=dataclasses.replace(config.env, task=first + i * task_stride),
+            env=env,
             manager=manager,
             resume=None,  # the transfer directory's; each run finds its own checkpoint
             overwrite=False,
         )
-        for i in range(tasks)
+        for env in envs
     ]
 
 
@@ -317,9 +322,9 @@ def run_transfer(
     on_start: StartHook | None = None,
 ) -> dict:
     """Trains ``tasks`` tasks of ``config``'s world in sequence (``env.task + i *
-    task_stride``), each from the learner of the one before as ``switches`` say (default:
-    :class:`TransferConfig`'s), and each again from scratch; writes ``transfer.json`` into
-    ``run_dir`` and returns what it holds.
+    task_stride``; on gymnasium the ids ``switches.env_ids``), each from the learner of the one
+    before as ``switches`` say (default: :class:`TransferConfig`'s), and each again from
+    scratch; writes ``transfer.json`` into ``run_dir`` and returns what it holds.
 
     ``run_dir`` is locked for the run and refused when it holds a transfer run, unless
     ``config.overwrite``. With ``config.resume`` (the directory of a stopped transfer run,
@@ -332,18 +337,16 @@ def run_transfer(
     written and the finished runs and the stopped one's checkpoint stay.
 
     Examples:
-        >>> from torchrl_hrl.experiment import EnvConfig, TrainConfig
+        >>> from torchrl_hrl.experiment import KDTEnvConfig, TrainConfig
         >>> from torchrl_hrl.experiment.transfer import run_transfer
         >>> result = run_transfer(  # doctest: +SKIP
-        ...     TrainConfig(env=EnvConfig(size=16, num_envs=32)), 3, "runs/transfer-demo")
+        ...     TrainConfig(env=KDTEnvConfig(size=16, num_envs=32)), 3, "runs/transfer-demo")
         >>> result["tasks"]["1"]["transfer"]["env_steps_to_solve"]  # doctest: +SKIP
     """
     switches = switches or TransferConfig()
-    check_transfer(config, tasks)
-    run_dir = Path(run_dir)
     resume = config.resume is not None
     run_dir = Path(config.resume) if resume else Path(run_dir)
-    configs = task_configs(config, tasks, task_stride)
+    configs = task_configs(config, tasks, task_stride, switches.env_ids)
     most_reward = most_task_reward(configs[0])  # tasks of one world share their task events
     started_with = manifest(config, tasks, task_stride, switches)
     lock = open_transfer_directory(run_dir, started_with, overwrite=config.overwrite, resume=resume)
@@ -377,8 +380,8 @@ def run_transfer(
                     previous, previous_episodes = trainer.updater, trainer.episodes.count
             results[str(index)] = entry
         result = {
-            "first_task": configs[0].env.task,
-            "env_tasks": [task_config.env.task for task_config in configs],
+            "first_task": configs[0].env.task_label(),
+            "env_tasks": [task_config.env.task_label() for task_config in configs],
             "most_task_reward": most_reward,
             "tasks": results,
             "switches": dataclasses.asdict(switches),

@@ -22,7 +22,7 @@ from tensordict import TensorDictBase
 from torchrl_hrl import keys
 from torchrl_hrl.compression.fitted import GridWalk, RegionTableCompression, gap_cells
 from torchrl_hrl.experiment.build import grid_size, make_base_env
-from torchrl_hrl.experiment.config import FITTED_COMPRESSIONS, TrainConfig
+from torchrl_hrl.experiment.config import TrainConfig
 
 #: The Key-Door-Treasure random stream of the warm-up's grids (collector workers use streams
 #: 0 .. workers - 1), and the offset of its action seed from the run's seed.
@@ -31,11 +31,7 @@ WARMUP_STREAM = 4099
 
 def needs_warm_up(config: TrainConfig) -> bool:
     """A hierarchy whose compression is fitted and not given (``env.regions`` empty)."""
-    return (
-        config.agent.kind == "hrl"
-        and config.env.compression in FITTED_COMPRESSIONS
-        and not config.env.regions
-    )
+    return config.agent.uses_options and config.env.fitted and not config.env.regions
 
 
 def with_saved_regions(config: TrainConfig, saved: dict) -> TrainConfig:
@@ -43,7 +39,7 @@ def with_saved_regions(config: TrainConfig, saved: dict) -> TrainConfig:
     reloads it) when ``config`` gives none; otherwise ``config`` unchanged (a different
     partition is then refused by the resume rules, as any change of ``env`` is)."""
     regions = saved.get("env", {}).get("regions", [])
-    if config.env.compression not in FITTED_COMPRESSIONS or config.env.regions or not regions:
+    if not config.env.fitted or config.env.regions or not regions:
         return config
     return replace(config, env=replace(config.env, regions=list(regions)))
 
@@ -78,17 +74,10 @@ def layout_masks(config: TrainConfig, base) -> tuple[torch.Tensor, torch.Tensor]
     """``(passable, doorways)`` bool ``[height, width]`` of the run's layout: the cells that
     are not walls, and the cells that are regions of their own: every one-cell gap in a wall
     (:func:`~torchrl_hrl.compression.fitted.gap_cells`: Key-Door-Treasure's door,
-    FourRooms' hallways) and MiniGrid's doors. A region then never reaches through a doorway
-    into the next room."""
-    if config.env.name == "minigrid":
-        from torchrl_hrl.envs.minigrid.env import layout_cells
-
-        passable, doors = layout_cells(
-            config.env.id, seed=config.seed, env_kwargs={"max_steps": config.env.max_steps}
-        )
-    else:
-        passable = ~base.dynamics.wall_grid()[0].cpu()
-        doors = torch.zeros_like(passable)
+    FourRooms' hallways) and the family's doors (MiniGrid's;
+    :meth:`~torchrl_hrl.envs.family.GridEnvConfig.layout_masks`). A region then never reaches
+    through a doorway into the next room."""
+    passable, doors = config.env.layout_masks(base, seed=config.seed)
     return passable, doors | gap_cells(passable)
 
 
@@ -116,26 +105,26 @@ def fit_compression(
     from torchrl_hrl.compression.graph import TransitionGraphCompression
     from torchrl_hrl.compression.kmeans import KMeansCompression
 
-    env_cfg, minigrid = config.env, config.env.name == "minigrid"
+    env_cfg, with_direction = config.env, config.env.with_direction
     if env_cfg.compression == "kmeans":
         visited = int((walk.visits > 0).sum())
         k = env_cfg.kmeans_k or math.ceil(visited / env_cfg.region_cells)
         return KMeansCompression.fit(
-            walk, k=k, seed=config.seed, doorways=doorways, with_direction=minigrid
+            walk, k=k, seed=config.seed, doorways=doorways, with_direction=with_direction
         )
     return TransitionGraphCompression.fit(
         walk,
         target_size=env_cfg.region_cells,
         seed=config.seed,
         doorways=doorways,
-        with_direction=minigrid,
+        with_direction=with_direction,
     )
 
 
 def warm_up(config: TrainConfig) -> WarmUp:
     """Walk, fit and freeze ``config``'s compression (deterministic on CPU for a seed: the
     actions come from a generator of their own, the run's torch stream is left as it was)."""
-    if config.env.compression not in FITTED_COMPRESSIONS:
+    if not config.env.fitted:
         raise ValueError(
             f"env.compression={config.env.compression} is not fitted: it needs no warm-up"
         )

@@ -11,7 +11,7 @@ same config (``seed=0,0``) would get the same run directory: that is a mistake t
 from __future__ import annotations
 
 import itertools
-from dataclasses import fields, is_dataclass
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -20,7 +20,9 @@ from hydra.errors import HydraException, OverrideParseException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_hrl.envs.family import EnvConfig, env_families, env_family
 from torchrl_hrl.experiment import TrainConfig
+from torchrl_hrl.experiment.agents import AgentConfig, agent_kind, agent_kinds
 from torchrl_hrl.experiment.cli.config_store import register_configs
 from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.run_directory import config_digest
@@ -29,6 +31,42 @@ CONFIG_DIR = Path(__file__).resolve().parent / "config"
 MULTIRUN_FLAGS = ("-m", "--multirun")
 #: Most jobs of a sweep composed up front (each takes a few milliseconds).
 MAX_CHECKED_JOBS = 4096
+#: The configs (by digest) whose machine check :func:`check_command_line` passed in this
+#: process: the recipe does not check them again (:func:`check_machine_once`). A job that a
+#: launcher starts in another process or on another machine is checked there.
+_MACHINE_CHECKED: set[str] = set()
+
+
+def check_machine_once(config: TrainConfig) -> None:
+    """:func:`~torchrl_hrl.experiment.preflight.check_machine`, unless this process already
+    ran it on ``config`` (the command line's check of the same job)."""
+    digest = config_digest(asdict(config))
+    if digest not in _MACHINE_CHECKED:
+        check_machine(config)
+        _MACHINE_CHECKED.add(digest)
+
+
+def _schema_of(default: object, value: object) -> type:
+    """The dataclass a composed group is checked against: the default's, or for the env and the
+    agent the class its family or kind names (``env.name``, ``agent.kind``)."""
+    if isinstance(value, dict):
+        if isinstance(default, EnvConfig) and "name" in value:
+            return env_family(value["name"])
+        if isinstance(default, AgentConfig) and "kind" in value:
+            return agent_kind(value["kind"])
+    return type(default)
+
+
+def _field_names(node: object) -> list[str]:
+    """The fields of a config group; for the env and the agent those of every registered family
+    or kind (an override is checked before the family is known)."""
+    if isinstance(node, EnvConfig):
+        classes = list(env_families().values())
+    elif isinstance(node, AgentConfig):
+        classes = list(agent_kinds().values())
+    else:
+        classes = [type(node)]
+    return list(dict.fromkeys(item.name for cls in classes for item in fields(cls)))
 
 
 def _unknown_keys(node: dict, schema: type, prefix: str = "") -> list[str]:
@@ -42,29 +80,31 @@ def _unknown_keys(node: dict, schema: type, prefix: str = "") -> list[str]:
         item = names[key]
         default = item.default_factory() if callable(item.default_factory) else item.default
         if is_dataclass(default) and isinstance(value, dict):
-            unknown += _unknown_keys(value, type(default), f"{prefix}{key}.")
+            unknown += _unknown_keys(value, _schema_of(default, value), f"{prefix}{key}.")
     return unknown
 
 
 def _not_a_key(key: str, root: type = TrainConfig) -> str:
     """The message for a dotted key the config does not have, with the keys its group has."""
-    schema: type = root
+    node: object = root()
     for part in key.split(".")[:-1]:
-        value = getattr(schema(), part, None)
+        value = getattr(node, part, None)
         if not is_dataclass(value):
             break
-        schema = type(value)
-    allowed = ", ".join(item.name for item in fields(schema))
+        node = value
+    allowed = ", ".join(_field_names(node))
     return f"{key} is not a config key (allowed: {allowed})"
 
 
 def _check_key(key: str, root: type = TrainConfig) -> None:
-    """``ValueError`` unless ``key`` (dotted, a group or a field) is in the config."""
+    """``ValueError`` unless ``key`` (dotted, a group or a field) is in the config (an env or
+    agent field: in some family or kind; the composed config is checked against the chosen
+    one)."""
     node: object = root()
     for part in key.split("."):
-        if not is_dataclass(node) or part not in {item.name for item in fields(node)}:
+        if not is_dataclass(node) or part not in _field_names(node):
             raise ValueError(_not_a_key(key, root))
-        node = getattr(node, part)
+        node = getattr(node, part, None)
 
 
 def validated_config(cfg: DictConfig, root: type = TrainConfig) -> TrainConfig:
@@ -146,7 +186,7 @@ def check_command_line(
             for number, job in enumerate(jobs):
                 composed = compose(config_name=config_name, overrides=job)
                 config = validated_config(composed, root)
-                check_machine(config)
+                check_machine_once(config)
                 directory = getattr(config, "resume", None) or config_digest(
                     OmegaConf.to_container(composed, resolve=True)
                 )

@@ -1,46 +1,31 @@
-"""Hydra config groups of the recipes, built from the library's structured configs."""
-
-import re
+"""Hydra config groups of the recipes, built from the library's structured configs: the env=
+options of every registered env family (torchrl_hrl.envs.family), the agent= options of every
+agent kind (torchrl_hrl.experiment.agents), and the run-level groups."""
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_hrl.envs.family import EnvConfig, env_family, env_options
 from torchrl_hrl.experiment import (
     CollectorConfig,
-    EnvConfig,
     LoggerConfig,
     LossConfig,
     ManagerConfig,
     ReplayConfig,
     TrainConfig,
 )
-from torchrl_hrl.experiment.config import AGENT_KINDS, TransferRunConfig, agent_preset
+from torchrl_hrl.experiment.agents import AgentConfig, agent_options
+from torchrl_hrl.experiment.config import TransferRunConfig
 from torchrl_hrl.experiment.run_directory import config_digest
 from torchrl_hrl.options import WorkerConfig
 
+#: The groups besides env= and agent= (whose options come from the registries of env families,
+#: torchrl_hrl.envs.family, and agent kinds, torchrl_hrl.experiment.agents).
 GROUPS = {
-    "env": {
-        "kdt8": EnvConfig(size=8, region_size=4, num_envs=16),
-        "kdt16": EnvConfig(size=16, region_size=4, num_envs=32),
-        "kdt24": EnvConfig(size=24, region_size=4, num_envs=32),
-        "kdt32": EnvConfig(size=32, region_size=4, num_envs=32),
-        # a MiniGrid task (env.id=MiniGrid-DoorKey-16x16-v0, ...), one layout per run
-        "minigrid": EnvConfig(name="minigrid", region_size=4, num_envs=16),
-        # any gymnasium env (env.id=module:Id, env.compression=module:function); the default is
-        # the package's own grid through gymnasium (README, "Your own environment")
-        "gym": EnvConfig(
-            name="gym",
-            id="torchrl_hrl/KeyDoorTreasure-8x8-v0",
-            compression="torchrl_hrl.compression:RegionCompression",
-            reward="native",
-            num_envs=16,
-        ),
-    },
     "worker": {
         "separate": WorkerConfig(architecture="separate"),
         "multihead": WorkerConfig(architecture="multihead"),
     },
-    "agent": {kind: agent_preset(kind) for kind in AGENT_KINDS},
     "manager": {"default": ManagerConfig(), "reference": ManagerConfig(reference_update=True)},
     "loss": {"default": LossConfig()},
     "replay": {"default": ReplayConfig()},
@@ -49,6 +34,24 @@ GROUPS = {
         name: LoggerConfig(backend=name) for name in ("csv", "tensorboard", "wandb", "none")
     },
 }
+
+
+def groups() -> dict[str, dict[str, object]]:
+    """Every config group's options: ``env=`` (each registered env family's options, those of
+    the modules named in ``TORCHRL_HRL_ENV_FAMILIES`` included), ``agent=`` (each agent kind's)
+    and :data:`GROUPS`."""
+    return {"env": env_options(), "agent": agent_options(), **GROUPS}
+
+
+def schema(root: type) -> DictConfig:
+    """The structured config of ``root`` (a :class:`TrainConfig`) whose ``env`` and ``agent``
+    nodes are typed by the base classes, so that Hydra's merge of the chosen ``env=`` /
+    ``agent=`` option makes them that family's or kind's class (a node typed by the default's
+    class, Key-Door-Treasure's, would refuse MiniGrid's)."""
+    node = OmegaConf.structured(root)
+    node.env = OmegaConf.structured(EnvConfig)
+    node.agent = OmegaConf.structured(AgentConfig)
+    return node
 
 
 def run_digest(*, _root_: DictConfig) -> str:
@@ -64,20 +67,20 @@ def run_digest(*, _root_: DictConfig) -> str:
 
 
 def run_env(choice: str, *, _root_: DictConfig) -> str:
-    """``${run_env:<env group choice>}``: the choice, and for a MiniGrid or gymnasium env its id
-    (less a ``MiniGrid-`` prefix; ``/`` and ``:`` read ``_``), so that a directory says which
-    env it holds: ``kdt8``, ``minigrid-DoorKey-16x16-v0``, ``gym-two_rooms_TwoRooms-v0``."""
+    """``${run_env:<env group choice>}``: the env family's label of the choice
+    (:meth:`~torchrl_hrl.envs.family.EnvConfig.run_label`: the choice, and for a MiniGrid or
+    gymnasium env its id, less a ``MiniGrid-`` prefix, ``/`` and ``:`` reading ``_``), so that a
+    directory says which env it holds: ``kdt8``, ``minigrid-DoorKey-16x16-v0``,
+    ``gym-two_rooms_TwoRooms-v0``."""
     env = _root_["env"]
-    if env["name"] == "kdt":
-        return str(choice)
-    env_id = str(env["id"]).removeprefix("MiniGrid-")
-    return f"{choice}-{re.sub(r'[^A-Za-z0-9._-]', '_', env_id)}"
+    return env_family(str(env["name"])).run_label(str(choice), env)
 
 
 def run_agent(agent: str, worker: str) -> str:
-    """``${run_agent:<agent choice>,<worker choice>}``: the worker architecture for the
-    hierarchy (``separate``, ``multihead``), else the flat agent (``flat_ppo``)."""
-    return str(worker) if agent == "hrl" else str(agent)
+    """``${run_agent:<agent choice>,<worker choice>}``: the agent kind's label
+    (:meth:`~torchrl_hrl.experiment.agents.AgentConfig.run_label`): the worker architecture for
+    the hierarchy (``separate``, ``multihead``), else the flat agent (``flat_ppo``)."""
+    return agent_options()[str(agent)].run_label(str(agent), str(worker))
 
 
 def register_resolvers() -> None:
@@ -92,9 +95,9 @@ def register_resolvers() -> None:
 def register_configs() -> None:
     register_resolvers()
     store = ConfigStore.instance()
-    store.store(name="train_schema", node=TrainConfig)
-    store.store(name="transfer_schema", node=TransferRunConfig)  # recipes/transfer.py
-    for group, options in GROUPS.items():
+    store.store(name="train_schema", node=schema(TrainConfig))
+    store.store(name="transfer_schema", node=schema(TransferRunConfig))  # recipes/transfer.py
+    for group, options in groups().items():
         for name, node in options.items():
             store.store(group=group, name=name, node=node)
 
