@@ -229,14 +229,18 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from torchrl_hrl.experiment import CheckpointError
+    from torchrl_hrl.experiment import CheckpointError, TrainConfig
     from torchrl_hrl.experiment.evaluation import evaluate, read_checkpoint
 
     torch.set_num_threads(1)
     try:  # read once: the evaluation and the replay use the same checkpoint
         checkpoint = read_checkpoint(args.run_dir)
-        kind = checkpoint["config"].get("agent", {}).get("kind", "hrl")
-        if kind != "hrl":
+        try:  # the saved config as this version's classes hold it (an older one too)
+            config = TrainConfig.from_dict(checkpoint["config"])
+        except (TypeError, ValueError) as error:
+            raise CheckpointError(f"{args.run_dir}: its config does not load ({error})") from None
+        kind = config.agent.kind
+        if not config.agent.uses_options:
             print(
                 f"evaluate.py: error: {args.run_dir} is a flat baseline (agent.kind={kind}); "
                 "evaluate.py replays the hierarchy's options (its episodes.csv and summary.json "
@@ -244,20 +248,20 @@ def main() -> None:
                 file=sys.stderr,
             )
             sys.exit(2)
-        env_config = checkpoint["config"]["env"]
-        if args.regions and not env_config.get("regions"):
+        env_config = config.env
+        if args.regions and not getattr(env_config, "regions", None):
             print(
                 f"evaluate.py: error: --regions draws a fitted partition; this run's "
-                f"env.compression={env_config.get('compression')} has none (allowed: a run with "
+                f"env.compression={env_config.compression} has none (allowed: a run with "
                 "env.compression=kmeans or graph)",
                 file=sys.stderr,
             )
             sys.exit(2)
-        drawn = env_config.get("name", "kdt") == "kdt"
+        drawn = env_config.renders
         if not drawn and (args.gif or args.png):
             print(
                 "evaluate.py: error: --gif and --png draw Key-Door-Treasure runs only; this "
-                "run is MiniGrid",
+                f"run is env.name={env_config.name}",
                 file=sys.stderr,
             )
             sys.exit(2)
@@ -265,6 +269,11 @@ def main() -> None:
         frames, texts, captions, table = (
             record_rollout(args.run_dir, checkpoint) if drawn else ([], [], [], None)
         )
+    except (TypeError, ValueError) as error:  # a saved config this version does not load
+        print(
+            f"checkpoint error: {args.run_dir}: its config does not load ({error})", file=sys.stderr
+        )
+        sys.exit(2)
     except CheckpointError as error:  # missing, corrupt, or not an agent of this version
         print(f"checkpoint error: {error}", file=sys.stderr)
         sys.exit(2)
@@ -285,12 +294,8 @@ def main() -> None:
         save_strip(frames, captions, table, args.png)
         print(f"wrote {args.png}")
     if args.regions:
-        env_config = checkpoint["config"]["env"]
-        name = env_config["id"] if env_config["name"] == "minigrid" else f"kdt{env_config['size']}"
-        title = (
-            f"{name} seed {checkpoint['config']['seed']}: env.compression="
-            + (env_config["compression"])
-        )
+        name = env_config.table_key()[1]
+        title = f"{name} seed {config.seed}: env.compression={env_config.compression}"
         save_regions(fitted_table(checkpoint), title, args.regions)
         print(f"wrote {args.regions}")
 

@@ -45,6 +45,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from torchrl_hrl.envs.family import env_config_from_dict  # noqa: E402
+from torchrl_hrl.experiment.agents import agent_kind, agent_kinds  # noqa: E402
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval  # noqa: E402
 
 # The columns of episodes.csv: torchrl_hrl.experiment.episodes.EPISODE_FIELDS, written out here so
@@ -76,7 +78,6 @@ SUMMARY_COLUMNS = (
 # summary.json's env steps at which the trailing 100 episodes were first all solved (and also
 # at most TARGET_RATIO times the optimal steps); int, null (never) or absent (older runs)
 ENV_STEP_TARGETS = {"solve": "env_steps_to_solve", "ratio": "env_steps_to_ratio"}
-FLAT_KINDS = ("flat_ppo", "flat_sil")  # config.agent.kind of the flat baselines
 TRAILING = 100  # the window of the env-step figures, as of summary.json's final100_* figures
 TARGET_RATIO = 1.5  # torchrl_hrl.experiment.summary.TARGET_RATIO
 GRID_POINTS = 200  # env steps at which the seeds of a group are averaged
@@ -85,14 +86,22 @@ SWEEP_JSON = "sweep.json"  # torchrl_hrl/experiment/cli/sweep_jobs.py, SWEEP_JSO
 
 
 class Task(tuple):
-    """``(is_minigrid, size, id, actions)`` of a run's env: sorts Key-Door-Treasure grids by
-    size, then MiniGrid ids; a MiniGrid action subset (``env.actions``) is a task of its own."""
+    """``(by_id, order, name, actions)`` of a run's env, from its family's ``table_key``
+    (torchrl_hrl.envs.family.EnvConfig): sorts Key-Door-Treasure grids by size, then the envs
+    named by their ids (``by_id``: the order is ``sys.maxsize``); a MiniGrid action subset
+    (``env.actions``) is a task of its own."""
 
     @classmethod
     def of(cls, env: dict) -> Task:
-        if env.get("name", "kdt") == "minigrid":
-            return cls((True, 0, env["id"], len(env.get("actions") or [])))
-        return cls((False, env["size"], f"{env['size']}x{env['size']}", 0))
+        """The task of a saved ``config.env`` (any version's; :class:`BadRun` if it does not
+        load)."""
+        try:
+            config = env_config_from_dict(env)
+        except (TypeError, ValueError) as error:
+            raise BadRun(f"summary.json's config.env does not load ({error})") from None
+        order, name = config.table_key()
+        actions = len(getattr(config, "actions", None) or [])
+        return cls((order == sys.maxsize, order, name, actions))
 
     @property
     def name(self) -> str:
@@ -154,7 +163,11 @@ def agent_label(config: dict) -> str:
     agent = config.get("agent", {"kind": "hrl"})
     if not isinstance(agent, dict) or not isinstance(agent.get("kind"), str):
         raise BadRun("summary.json has no config.agent.kind")
-    if agent["kind"] != "hrl":
+    try:
+        kind = agent_kind(agent["kind"])
+    except ValueError as error:
+        raise BadRun(f"summary.json's {error}") from None
+    if not kind.uses_options:  # a flat baseline: its kind
         return agent["kind"]
     worker = config.get("worker")
     if not isinstance(worker, dict) or not isinstance(worker.get("architecture"), str):
@@ -174,10 +187,9 @@ def load_summary(path: Path) -> dict:
     config = summary.get("config")
     config = config if isinstance(config, dict) else {}
     env = config.get("env")
-    if not isinstance(env, dict) or not isinstance(env.get("size"), int):
-        raise BadRun("summary.json has no integer config.env.size")
-    if env.get("name", "kdt") == "minigrid" and not isinstance(env.get("id"), str):
-        raise BadRun("summary.json has no config.env.id for its MiniGrid env")
+    if not isinstance(env, dict):
+        raise BadRun("summary.json has no config.env")
+    Task.of(env)
     agent_label(config)
     for column in ("episodes", *SUMMARY_COLUMNS):
         value = summary.get(column)
@@ -298,7 +310,8 @@ def group_runs(runs: list[dict]) -> dict[tuple[Task, str], list[dict]]:
 
 
 def label_order(label: str) -> tuple:
-    return (label in FLAT_KINDS, label)
+    kinds = agent_kinds()
+    return (label in kinds and not kinds[label].uses_options, label)
 
 
 def colours(groups) -> dict[str, str]:

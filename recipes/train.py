@@ -44,12 +44,12 @@ from torchrl_hrl.experiment import CheckpointError, HRLTrainer, TrainConfig
 from torchrl_hrl.experiment.cli.command_line import (
     CONFIG_DIR,
     check_command_line,
+    check_machine_once,
     validated_config,
 )
 from torchrl_hrl.experiment.cli.config_store import register_configs
 from torchrl_hrl.experiment.cli.recipe import refuse, remove_if_empty, stop, write_config
 from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
-from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
@@ -72,7 +72,7 @@ def train_run(cfg: DictConfig, job: SweepJob) -> dict:
     hydra_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config: TrainConfig = validated_config(cfg)
-        check_machine(config)
+        check_machine_once(config)  # not again when the command line's check ran it
     except ValueError as error:  # a bad value: stop before anything is built, naming the key
         remove_if_empty(hydra_dir)
         refuse(f"config error: {error}")

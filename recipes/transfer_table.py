@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_hrl.envs.family import env_config_from_dict
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 
@@ -64,11 +65,13 @@ def load(paths: list[Path]) -> list[dict]:
 
 
 def grid(env: dict) -> tuple[int, str]:
-    """The sort key and name of a run's grid: ``(size, "16x16")`` on Key-Door-Treasure, after
-    every size ``(inf, id)`` on any other env (whose ``size`` is unused)."""
-    if env["name"] == "kdt":
-        return env["size"], f"{env['size']}x{env['size']}"
-    return sys.maxsize, env["id"]
+    """The sort key and name of a run's grid (its env family's ``table_key``): ``(size,
+    "16x16")`` on Key-Door-Treasure, after every size ``(sys.maxsize, id)`` on an env named by
+    its id."""
+    try:
+        return env_config_from_dict(env).table_key()
+    except ValueError as error:
+        raise KeyError(str(error)) from None
 
 
 def cell(values: list) -> str:

@@ -237,7 +237,8 @@ def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(tmp_path
     doorkey = {"name": "minigrid", "id": "MiniGrid-DoorKey-8x8-v0", "size": 8}
     write_run(sweep / "kdt")
     write_run(sweep / "all-actions", env=doorkey)
-    write_run(sweep / "five-actions", env={**doorkey, "actions": ["left"] * 5})
+    actions = ["left", "right", "forward", "pickup", "toggle"]
+    write_run(sweep / "five-actions", env={**doorkey, "actions": actions})
     result = run_recipe("plot.py", sweep, "--out", out)
     assert result.returncode == 0, result.stderr[-2000:]
     for stem in ("8x8", "MiniGrid-DoorKey-8x8-v0", "MiniGrid-DoorKey-8x8-v0-5actions"):

@@ -352,6 +352,27 @@ def test_a_tiny_transfer_run_on_four_rooms(tmp_path: Path):
     assert trained.any() and kept["registry"]["active"][trained].all()
 
 
+#: The gymnasium ids of the package's own grid that share one observation (8 x 8)
+GYM_IDS = ["torchrl_hrl/KeyDoorTreasure-8x8-v0", "torchrl_hrl/KeyDoorTreasure-v0"]
+
+
+def test_a_tiny_transfer_run_over_gymnasium_ids(tmp_path: Path):
+    """A gymnasium family names its tasks by id (``transfer.env_ids``): two of the package's
+    own ids, three runs of 4 episodes on two grids."""
+    env = GymEnvConfig(reward="native", num_envs=2, max_steps=40)
+    switches = TransferConfig(env_ids=GYM_IDS)
+    result = run_transfer(tiny_config(env=env, episodes=4), 2, tmp_path, switches)
+    saved = json.loads((tmp_path / TRANSFER_JSON).read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert saved["env_tasks"] == GYM_IDS and saved["first_task"] == GYM_IDS[0]
+    for position, run in enumerate(("task0", "task1/transfer", "task1/scratch")):
+        summary = json.loads((tmp_path / run / "summary.json").read_text())
+        assert summary["config"]["env"]["id"] == GYM_IDS[min(position, 1)]
+        assert summary["episodes"] == 4
+    with pytest.raises(ValueError, match=r"^transfer\.env_ids must name one gymnasium id"):
+        run_transfer(tiny_config(env=env), 3, tmp_path / "other", switches)
+
+
 # ------------------------------------------------------------------------------- figures
 def test_figures_of_a_run_golden_values():
     """150 episodes, 10 env steps each; episodes 1-30 end with the door open (reward 2),

@@ -33,6 +33,7 @@ import importlib
 import math
 import os
 import re
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
@@ -169,6 +170,16 @@ class EnvConfig:
     def grid_size(self) -> tuple[int, int]:
         """``(width, height)`` of the env's grid (what a fitted compression tiles)."""
         raise ValueError(f"env.name={self.name}: its observation is not a grid of known size")
+
+    def table_key(self) -> tuple[int, str]:
+        """The sort key and name of the env in the recipes' tables and plots
+        (``recipes/plot.py``, ``recipes/transfer_table.py``): ``(side, "16x16")`` for a grid
+        whose size is the setting, after every such grid ``(sys.maxsize, id)`` for an env named
+        by its id."""
+        return sys.maxsize, self.name
+
+    #: Whether ``recipes/evaluate.py`` can draw its frames (--gif, --png).
+    renders: ClassVar[bool] = False
 
     def describe_size(self) -> str:
         """The setting to shrink when a run does not fit the machine (preflight's message)."""

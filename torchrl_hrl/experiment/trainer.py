@@ -210,9 +210,12 @@ class HRLTrainer:
         # draws its layout and slips from its own generator seeded from config.seed; collector
         # workers and the warm-up walk seed streams of their own, build.make_env / warmup)
         torch.manual_seed(config.seed)
-        # ---- the parts, each built once: the compression (shared by the learner's tables and
-        # the one-process collector's env stack), the learner, the collector and its env
-        compression = make_compression(config) if config.agent.uses_options else None
+        # ---- the parts, each built once: the compression (the warm-up's fitted one, or the
+        # config's; shared by the learner's tables and the one-process collector's env stack),
+        # the learner, the collector and its env
+        compression = None
+        if config.agent.uses_options:
+            compression = warm.compression if warm is not None else make_compression(config)
         learner = config.agent.build(config, compression)
         collector = make_collector(config, learner.policy, compression=compression)
         acting_state = None

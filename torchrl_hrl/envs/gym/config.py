@@ -4,6 +4,7 @@ compression's inputs and an integer ``stage`` (docs/ARCHITECTURE.md, "Your own e
 from __future__ import annotations
 
 import importlib
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import partial
@@ -129,6 +130,9 @@ class GymEnvConfig(EnvConfig):
             return gym_task_shape(base, self.id)
         finally:
             base.close()
+
+    def table_key(self) -> tuple[int, str]:
+        return sys.maxsize, self.id
 
     def describe_size(self) -> str:
         return f"env.compression={self.compression}"

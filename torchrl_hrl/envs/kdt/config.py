@@ -107,6 +107,11 @@ class KDTEnvConfig(GridEnvConfig):
     def grid_size(self) -> tuple[int, int]:
         return self.size, self.size
 
+    renders = True
+
+    def table_key(self) -> tuple[int, str]:
+        return self.size, f"{self.size}x{self.size}"
+
     def describe_size(self) -> str:
         return f"env.size={self.size} with env.region_size={self.region_size}"
 

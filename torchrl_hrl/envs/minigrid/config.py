@@ -4,6 +4,7 @@ the methods that build (it costs a quarter second to import)."""
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -168,6 +169,9 @@ class MiniGridEnvConfig(GridEnvConfig):
         from torchrl_hrl.envs.minigrid.env import grid_shape
 
         return grid_shape(self.id)
+
+    def table_key(self) -> tuple[int, str]:
+        return sys.maxsize, self.id
 
     def describe_size(self) -> str:
         return f"env.id={self.id} with env.region_size={self.region_size}"
