@@ -12,9 +12,10 @@ digits of the whole config, so runs that differ in any value never share one (sw
 logs/ and checkpoint.pt, and a .lock while a process writes it. A directory that holds a run is
 refused unless ``resume=<dir>`` (continue it; see torchrl_hrl/experiment/resume_policy.py for
 what may change) or ``overwrite=true`` (replace it). Ctrl-C or SIGTERM stop the run at the
-next batch with a checkpoint. Config groups: env, worker, manager, loss, replay, collector,
-logger (see torchrl_hrl/experiment/cli/config_store.py; every field is documented in
-torchrl_hrl/experiment/config.py).
+next batch with a checkpoint. Config groups: env, agent, worker, manager, loss, replay, collector,
+logger (see torchrl_hrl/experiment/cli/config_store.py; every field is documented where it is
+defined: torchrl_hrl/experiment/config.py, each env family's torchrl_hrl/envs/<family>/config.py,
+torchrl_hrl/experiment/agents/).
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that

@@ -5,6 +5,8 @@
     python recipes/transfer.py env=kdt8 env.task=0 env.keep_door=true  # only key and goal move
     python recipes/transfer.py env=kdt16 tasks=2 task_stride=0  # task 0 again: the ceiling
     python recipes/transfer.py env=minigrid env.id=MiniGrid-FourRooms-v0 tasks=3 seed=0
+    python recipes/transfer.py env=gym tasks=2 \\
+        transfer.env_ids=[torchrl_hrl/KeyDoorTreasure-8x8-v0,torchrl_hrl/KeyDoorTreasure-v0]
     python recipes/transfer.py transfer.keep_manager=true       # keep the Q-table and epsilon too
     python recipes/transfer.py transfer.keep_registry=false transfer.keep_networks=false \\
         transfer.keep_optimizer=false transfer.keep_buffer=false   # nothing kept: scratch twice

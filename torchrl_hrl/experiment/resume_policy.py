@@ -15,6 +15,8 @@ import enum
 from dataclasses import asdict, fields, is_dataclass
 from typing import Any
 
+from torchrl_hrl.envs.family import EnvConfig, env_families
+from torchrl_hrl.experiment.agents import AgentConfig, agent_kinds
 from torchrl_hrl.experiment.config import TrainConfig
 
 
@@ -75,17 +77,22 @@ class ResumeRefusedError(ValueError):
 
 
 def field_names(config: type | object = TrainConfig, prefix: str = "") -> list[str]:
-    """Every leaf field of a config dataclass (or of a config, whose env family's and agent
-    kind's fields are then those of its own classes), dotted."""
+    """Every leaf field of a config dataclass, dotted: for its env and agent those of every
+    registered env family and agent kind (of a config instance: of its own classes)."""
     names = []
     for item in fields(config):
         name = f"{prefix}{item.name}"
-        if isinstance(config, type):
-            value = item.default_factory() if callable(item.default_factory) else item.default
-        else:
+        if not isinstance(config, type):
             value = getattr(config, item.name)
-        if is_dataclass(value):
-            names += field_names(value if not isinstance(config, type) else type(value), f"{name}.")
+            names += field_names(value, f"{name}.") if is_dataclass(value) else [name]
+            continue
+        value = item.default_factory() if callable(item.default_factory) else item.default
+        if isinstance(value, EnvConfig | AgentConfig):
+            classes = env_families() if isinstance(value, EnvConfig) else agent_kinds()
+            leaves = [field_names(cls, f"{name}.") for cls in classes.values()]
+            names += list(dict.fromkeys(leaf for group in leaves for leaf in group))
+        elif is_dataclass(value):
+            names += field_names(type(value), f"{name}.")
         else:
             names.append(name)
     return names

@@ -4,13 +4,15 @@ The protocol of Steccanella et al. 2020 on Key-Door-Treasure: tasks ``0, 1, 2, .
 seed share the world (the wall column; with ``env.keep_door`` the door too) and move key, door
 and treasure (:class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv`, "Tasks"); on MiniGrid's FourRooms
 they share the walls, their openings and the start, and move the goal
-(:func:`~torchrl_hrl.envs.minigrid.env.task_goal`). From one task to the next
-the option registry, the workers' networks, their optimiser and the SIL buffer are kept, the
-manager's Q-table and epsilon schedule start afresh, and each task gets the whole budget of the
-config (``episodes``, ``budget.env_steps``). A kept registry's navigation and task options are
-dormant in the new task (:meth:`~torchrl_hrl.options.OptionRegistry.make_dormant`) until it
-observes them again: an option of the old task whose transition the new one never shows is
-never offered. :class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
+(:func:`~torchrl_hrl.envs.minigrid.env.task_goal`); on gymnasium the tasks are the ids of
+``transfer.env_ids``, which share the observation the compression reads. Any env family that can
+name its tasks transfers (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`). From one task
+to the next the option registry, the workers' networks, their optimiser and the SIL buffer are
+kept, the manager's Q-table and epsilon schedule start afresh, and each task gets the whole
+budget of the config (``episodes``, ``budget.env_steps``). A kept registry's navigation and task
+options are dormant in the new task (:meth:`~torchrl_hrl.options.OptionRegistry.make_dormant`)
+until it observes them again: an option of the old task whose transition the new one never
+shows is never offered. :class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
 
 Beside the transfer sequence the same tasks are trained from scratch (a fresh learner per task),
 the baseline a transfer is judged against. The first task has nothing to take over: its one run

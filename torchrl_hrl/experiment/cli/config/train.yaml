@@ -1,4 +1,6 @@
-# Defaults of recipes/train.py. Every field is documented in torchrl_hrl/experiment/config.py.
+# Defaults of recipes/train.py. Every field is documented where it is defined: the run's groups in
+# torchrl_hrl/experiment/config.py, the env= families in torchrl_hrl/envs/<family>/config.py
+# (registered in torchrl_hrl/envs/family.py), the agent= kinds in torchrl_hrl/experiment/agents/.
 defaults:
   - train_schema
   - env: kdt8

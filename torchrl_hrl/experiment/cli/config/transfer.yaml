@@ -1,6 +1,7 @@
 # Defaults of recipes/transfer.py: the train recipe's groups and values (recipes/config/train.yaml),
 # the number of tasks and the switches (TransferRunConfig and TransferConfig in
-# torchrl_hrl/experiment/config.py, where every field is documented).
+# torchrl_hrl/experiment/config.py, where every field is documented; transfer.env_ids names the
+# tasks of env=gym).
 defaults:
   - transfer_schema
   - env: kdt8
