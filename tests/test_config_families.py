@@ -4,7 +4,7 @@ only."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -184,3 +184,31 @@ def test_the_transfer_recipe_composes_a_gymnasium_task_sequence():
         )
     config = OmegaConf.to_object(composed)
     assert isinstance(config, TransferRunConfig) and config.transfer.env_ids == ids
+
+
+def test_a_checkpoint_saved_before_the_split_resumes_and_evaluates(tmp_path):
+    """A run's checkpoint whose config is in the one-class form of before the split: the resume
+    compares it as this version's classes hold it (no change), and evaluation rebuilds it."""
+    from tiny_runs import tiny_config
+
+    from torchrl_hrl.experiment import HRLTrainer, evaluate, load_checkpoint, save_checkpoint
+    from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME
+
+    config = tiny_config(episodes=6)
+    HRLTrainer.from_config(config, tmp_path).train()
+    path = tmp_path / CHECKPOINT_NAME
+    state = load_checkpoint(path)
+    saved = state["config"]
+    new_env = saved["env"]
+    state["config"] = saved | {
+        "env": OLD_ENV | new_env | {"id": "MiniGrid-DoorKey-8x8-v0", "reward": "progress"},
+        "agent": OLD_AGENT,
+    }
+    assert set(state["config"]["env"]) > set(new_env)  # the old form: every family's fields
+    save_checkpoint(state, path)
+    resumed = replace(config, resume=str(tmp_path), episodes=8)
+    summary = HRLTrainer.from_config(resumed, tmp_path).train()
+    assert summary["episodes"] == 8 and summary["changes"] == [
+        {"episode": 6, "key": "episodes", "old": 6, "new": 8}
+    ]
+    assert len(evaluate(tmp_path, episodes=2)) == 2

@@ -32,8 +32,7 @@ from torchrl.envs import EnvBase, Transform
 from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.compression.base import StateCompression
 from torchrl_hrl.envs.family import EnvConfig, TaskShape, check, register_env_family
-from torchrl_hrl.envs.gym import batched_gym_env
-from torchrl_hrl.envs.minigrid.config import stage_transforms
+from torchrl_hrl.envs.gym import batched_gym_env, stage_transforms
 
 ROOT = Path(__file__).resolve().parent.parent
 

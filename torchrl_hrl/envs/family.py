@@ -23,8 +23,13 @@ The options (``{"corridor": ...}``) become Hydra's ``env=corridor``. The recipes
 in the modules named by the environment variable :data:`FAMILY_MODULES_VARIABLE`
 (``TORCHRL_HRL_ENV_FAMILIES=my_package.corridor,other.module``, comma-separated), imported before
 the config groups are registered and before a saved config is rebuilt, so
-``TORCHRL_HRL_ENV_FAMILIES=corridor python recipes/train.py env=corridor`` trains it and
-``recipes/evaluate.py`` reloads its checkpoints (``tests/test_toy_env_family.py`` does both).
+``TORCHRL_HRL_ENV_FAMILIES=corridor python recipes/train.py env=corridor`` trains it and its
+saved configs (checkpoints, ``summary.json``) load again (``tests/test_toy_env_family.py``). A
+variable rather than a command-line override: the ``env=`` options must be registered before
+Hydra composes the command line, and a launcher's job processes inherit the variable. An env
+that does not observe the task events and ``elapsed_steps`` itself adds the transforms that make
+them in :meth:`EnvConfig.task_transforms`
+(:func:`~torchrl_hrl.envs.gym.stage_transforms` for a gymnasium-style ``stage``).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import os
 import re
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
 import torch
@@ -358,8 +363,6 @@ class GridEnvConfig(EnvConfig):
     def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
         """Tasks ``env.task + i * task_stride`` (``env.task`` null: from 0) of the seed's
         world."""
-        from dataclasses import replace
-
         check(
             not env_ids,
             "transfer.env_ids",

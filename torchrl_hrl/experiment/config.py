@@ -1,8 +1,16 @@
 """Structured configuration of a training run; every field documented, every value checked.
 
-The dataclasses double as Hydra schemas (``recipes/train.py`` registers them), so a misspelt key
-is refused by Hydra and a bad value by ``__post_init__`` before anything is built. Defaults are
-the thesis's table 4.1 unless a comment says otherwise (sources in ``docs/FIDELITY.md``).
+This module holds the run-level groups (:class:`TrainConfig` and its manager, loss, replay,
+collector, budget and logger groups; the transfer recipe's :class:`TransferRunConfig` and
+:class:`TransferConfig`). The ``env`` group is an env family's class
+(:mod:`torchrl_hrl.envs.family`: ``KDTEnvConfig``, ``MiniGridEnvConfig``, ``GymEnvConfig``, each
+in its family's ``config.py``) and the ``agent`` group an agent kind's
+(:mod:`torchrl_hrl.experiment.agents`); each documents and checks its own fields.
+
+The dataclasses double as Hydra schemas (``recipes/train.py`` registers them,
+``torchrl_hrl/experiment/cli/config_store.py``), so a misspelt key is refused by Hydra and a bad
+value by ``__post_init__`` before anything is built. Defaults are the thesis's table 4.1 unless a
+comment says otherwise (sources in ``docs/FIDELITY.md``).
 """
 
 from __future__ import annotations

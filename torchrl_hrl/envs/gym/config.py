@@ -23,6 +23,7 @@ from torchrl_hrl.envs.family import (
     register_env_family,
 )
 from torchrl_hrl.envs.gym.batch import batched_gym_env
+from torchrl_hrl.envs.gym.task_transforms import stage_transforms
 
 
 def gym_task_shape(base: EnvBase, env_id: str) -> TaskShape:
@@ -106,8 +107,6 @@ class GymEnvConfig(EnvConfig):
         return compression
 
     def task_transforms(self, base: EnvBase) -> list[Transform]:
-        from torchrl_hrl.envs.minigrid.config import stage_transforms
-
         return stage_transforms(
             base,
             num_stages=gym_task_shape(base, self.id).num_stages,

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import torch
-from torchrl.envs import EnvBase, StepCounter, Transform
+from torchrl.envs import EnvBase, Transform
 
 from torchrl_hrl import keys
 from torchrl_hrl.compression.base import StateCompression
@@ -28,29 +28,6 @@ MINIGRID_ACTION_NAMES = ("left", "right", "forward", "pickup", "drop", "toggle",
 # The MiniGrid ids with tasks (the envs of torchrl_hrl.envs.minigrid.env.TASK_ENVS; tests check
 # them against minigrid's registry)
 MINIGRID_TASK_IDS = ("MiniGrid-FourRooms-v0",)
-
-
-def stage_transforms(
-    base: EnvBase, *, num_stages: int, reward: str, max_steps: int, env_id: str
-) -> list[Transform]:
-    """The transforms a gymnasium-style ``base`` needs under the method: task events from the
-    stage, the progress reward (``reward="progress"``), and a step counter where the env has
-    none (it also truncates at ``max_steps``). Shared by the MiniGrid and gymnasium families."""
-    from torchrl_hrl.envs.gym import ProgressReward, StageEvents
-
-    observed = set(base.observation_spec.keys())
-    events = StageEvents(num_stages)
-    transforms: list[Transform] = [events]
-    if reward == "progress":
-        if keys.PROGRESS not in observed:
-            raise ValueError(
-                f"env.reward=progress: env.id={env_id} does not observe {keys.PROGRESS!r} "
-                "(the highest stage of the episode); set env.reward=native"
-            )
-        transforms.append(ProgressReward(events.goal_event))
-    if keys.ELAPSED_STEPS not in observed:
-        transforms.append(StepCounter(max_steps=max_steps, step_count_key=keys.ELAPSED_STEPS))
-    return transforms
 
 
 @dataclass
@@ -140,6 +117,8 @@ class MiniGridEnvConfig(GridEnvConfig):
         return minigrid_compression.oriented_tiling(width, height, self.region_size)
 
     def task_transforms(self, base: EnvBase) -> list[Transform]:
+        from torchrl_hrl.envs.gym.task_transforms import stage_transforms
+
         return stage_transforms(
             base,
             num_stages=self.task_shape(seed=0).num_stages,
