@@ -3,9 +3,9 @@
 Counted by wrapping the constructors of every compression (``StateCompression.__init__``) and of
 every bare env (``EnvBase.__init__`` of anything but a ``TransformedEnv``) while
 ``HRLTrainer.from_config`` builds a run. Before the families were types (at 7086868) a one-hot
-8x8 run built 2 compressions and 1 env there (3 compressions with the recipe's preflight, which
-also ran twice), a fitted (graph) run 3 compressions and 2 envs, an ``mlp``-encoder run 3
-compressions and 2 envs.
+8x8 run built 2 compressions and 1 env there (plus 1 compression in each of the recipe's two
+preflights), a fitted (graph) run 3 compressions and 2 envs, an ``mlp``-encoder run 3
+compressions and 2 envs, a flat baseline 2 envs.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from tiny_runs import TINY, tiny_config
 from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_hrl.compression.base import StateCompression
-from torchrl_hrl.experiment import HRLTrainer
+from torchrl_hrl.experiment import FlatPPOConfig, HRLTrainer, ReplayConfig
 from torchrl_hrl.experiment.cli import command_line
 from torchrl_hrl.experiment.cli.command_line import check_command_line, check_machine_once
 
@@ -56,6 +56,17 @@ def built(monkeypatch) -> collections.Counter:
             "graph",
             lambda c: replace(c, env=replace(c.env, compression="graph")),
             {"compressions": 1, "envs": 2},
+        ),
+        # the env stack's spec sizes the mlp workers and the flat agent's networks
+        (
+            "mlp",
+            lambda c: replace(c, worker=replace(c.worker, encoder="mlp", input_keys=["position"])),
+            {"compressions": 1, "envs": 1},
+        ),
+        (
+            "flat_ppo",
+            lambda c: replace(c, agent=FlatPPOConfig(), replay=ReplayConfig()),
+            {"envs": 1},
         ),
     ],
 )

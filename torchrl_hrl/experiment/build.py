@@ -16,7 +16,7 @@ from functools import partial
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import Composite, TensorDictReplayBuffer
 from torchrl.envs import Compose, EnvBase, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import A2CLoss
@@ -139,9 +139,14 @@ class Agent:
     worker_reward: WorkerReward
 
 
-def make_agent(config: TrainConfig, compression: StateCompression | None = None) -> Agent:
+def make_agent(
+    config: TrainConfig,
+    compression: StateCompression | None = None,
+    spec: Composite | None = None,
+) -> Agent:
     """Registry, manager, workers and policy (on ``config.device``), plus the labellers, sized
-    by ``compression`` (built from ``config`` when ``None``)."""
+    by ``compression`` (built from ``config`` when ``None``) and the env stack's observation
+    ``spec`` (read off a stack of its own when ``None``; only ``mlp`` workers read it)."""
     manager_cfg = config.manager
     compression = make_compression(config) if compression is None else compression
     task = task_shape(config)
@@ -170,7 +175,7 @@ def make_agent(config: TrainConfig, compression: StateCompression | None = None)
         replace(config.worker, option_storage=storage),
         num_cells=compression.cells_per_region,
         num_actions=task.num_actions,
-        in_features=worker_in_features(config),
+        in_features=worker_in_features(config, spec),
     )
     policy = HierarchicalPolicy(manager, workers.actor).to(config.device)
     return Agent(
@@ -183,15 +188,22 @@ def make_agent(config: TrainConfig, compression: StateCompression | None = None)
     )
 
 
-def worker_in_features(config: TrainConfig) -> int | None:
-    """The width of the ``mlp`` workers' input: the features of ``config.worker.input_keys``
-    in the env's observation spec, past its batch dims. ``None`` for the one-hot encoder,
-    which the compression sizes."""
-    if config.worker.encoder != "mlp":
-        return None
+def observation_spec(config: TrainConfig) -> Composite:
+    """The observation spec of ``config``'s env stack, read off a one-grid stack built for it
+    (when the run's own stack is not built yet)."""
     env = make_env(config, num_envs=1)
     spec = env.observation_spec
     env.close()
+    return spec
+
+
+def worker_in_features(config: TrainConfig, spec: Composite | None = None) -> int | None:
+    """The width of the ``mlp`` workers' input: the features of ``config.worker.input_keys``
+    in the env's observation spec ``spec`` (:func:`observation_spec` when ``None``), past its
+    batch dims. ``None`` for the one-hot encoder, which the compression sizes."""
+    if config.worker.encoder != "mlp":
+        return None
+    spec = observation_spec(config) if spec is None else spec
     available = list(spec.keys(True, True))
     features = 0
     for key in config.worker.input_keys:
@@ -282,6 +294,7 @@ def make_collector(
     policy: TensorDictModuleBase,
     *,
     compression: StateCompression | None = None,
+    env: EnvBase | None = None,
 ):
     """``config.collector.kind``: one process (``Collector``, which runs ``policy`` itself), or
     ``workers`` processes (``MultiSyncCollector``: one batch of all of them per iteration;
@@ -290,14 +303,16 @@ def make_collector(
     with one process), which the trainer gathers into learning batches of
     ``steps_per_batch`` steps; multi-process workers keep their own copy of the
     weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``.
-    ``compression``: what the one-process collector's env stack compresses with (the agent's,
+    ``env``: the one-process collector's env stack when it is built already (the run's, whose
+    spec sized the learner), else ``compression``: what that stack compresses with (the agent's,
     so the run builds one); the workers of the multi-process kinds build their own."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
     # a flat agent's batch is one collected part (it has no options to discover between parts)
     steps = config.agent.collected_steps(config)
     common = {"total_frames": -1, "exploration_type": ExplorationType.RANDOM}
     if collector_cfg.kind == "single":
-        env = make_env(config, num_envs=num_envs, compression=compression)
+        if env is None:
+            env = make_env(config, num_envs=num_envs, compression=compression)
         return Collector(
             env,
             policy,

@@ -5,9 +5,11 @@ env and collector come from :func:`~torchrl_hrl.experiment.make_env` and
 
 from __future__ import annotations
 
+from torchrl.data import Composite
+
 from torchrl_hrl.baselines.flat_agent import FlatActorCritic, discrete_input
 from torchrl_hrl.baselines.flat_learners import FlatSILUpdater, PPOUpdater
-from torchrl_hrl.experiment.build import make_env, task_shape
+from torchrl_hrl.experiment.build import observation_spec, task_shape
 from torchrl_hrl.experiment.config import TrainConfig
 
 
@@ -25,11 +27,10 @@ def flat_input_keys(config: TrainConfig) -> list[str]:
     return list(config.env.flat_input_keys)
 
 
-def make_flat_agent(config: TrainConfig) -> FlatActorCritic:
-    """The actor and critic over ``flat_input_keys``, sized by one env's specs."""
-    env = make_env(config, num_envs=1)
-    spec = env.observation_spec
-    env.close()
+def make_flat_agent(config: TrainConfig, spec: Composite | None = None) -> FlatActorCritic:
+    """The actor and critic over ``flat_input_keys``, sized by the env stack's observation
+    ``spec`` (read off a one-grid stack of its own when ``None``)."""
+    spec = observation_spec(config) if spec is None else spec
     input_keys = flat_input_keys(config)
     agent = FlatActorCritic(
         input_keys,

@@ -18,7 +18,7 @@ from torchrl.collectors import BaseCollector, Collector, MultiCollector
 from tqdm import tqdm
 
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
-from torchrl_hrl.experiment.build import make_collector, make_compression
+from torchrl_hrl.experiment.build import make_collector, make_compression, make_env
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -211,13 +211,18 @@ class HRLTrainer:
         # workers and the warm-up walk seed streams of their own, build.make_env / warmup)
         torch.manual_seed(config.seed)
         # ---- the parts, each built once: the compression (the warm-up's fitted one, or the
-        # config's; shared by the learner's tables and the one-process collector's env stack),
-        # the learner, the collector and its env
+        # config's), the one-process collector's env stack (holding that compression; its spec
+        # sizes the learner), the learner, the collector (a multi-process one's workers build
+        # their own stacks)
         compression = None
         if config.agent.uses_options:
             compression = warm.compression if warm is not None else make_compression(config)
-        learner = config.agent.build(config, compression)
-        collector = make_collector(config, learner.policy, compression=compression)
+        env = None
+        if config.collector.kind == "single":
+            env = make_env(config, compression=compression)
+        spec = None if env is None else env.observation_spec
+        learner = config.agent.build(config, compression, spec)
+        collector = make_collector(config, learner.policy, compression=compression, env=env)
         acting_state = None
         # one process and a family whose env state can be saved (Key-Door-Treasure's dynamics):
         # a resumed run continues its episodes; otherwise it resumes with fresh episodes

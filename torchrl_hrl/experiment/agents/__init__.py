@@ -20,6 +20,7 @@ from torchrl_hrl.envs.family import check, check_finite
 
 if TYPE_CHECKING:
     from tensordict.nn import TensorDictModuleBase
+    from torchrl.data import Composite
 
     from torchrl_hrl.compression.base import StateCompression
     from torchrl_hrl.experiment.config import TrainConfig
@@ -71,9 +72,15 @@ class AgentConfig:
         """``ValueError`` (naming the key) for a setting of another group that this kind does
         not read or cannot run with; called by ``TrainConfig.__post_init__``."""
 
-    def build(self, config: TrainConfig, compression: StateCompression | None = None) -> Learner:
-        """The learner of the run and the policy the collector runs; ``compression``: the
-        run's, built once (``None``: the kind builds what it needs)."""
+    def build(
+        self,
+        config: TrainConfig,
+        compression: StateCompression | None = None,
+        spec: Composite | None = None,
+    ) -> Learner:
+        """The learner of the run and the policy the collector runs; ``compression`` and
+        ``spec`` (the observation spec of the run's env stack): the run's, built once (``None``:
+        the kind builds what it needs)."""
         raise NotImplementedError(f"{type(self).__name__}.build")
 
     def collected_steps(self, config: TrainConfig) -> int:

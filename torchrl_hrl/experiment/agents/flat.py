@@ -18,6 +18,8 @@ from torchrl_hrl.envs.family import check
 from torchrl_hrl.experiment.agents import AgentConfig, Learner, register_agent
 
 if TYPE_CHECKING:
+    from torchrl.data import Composite
+
     from torchrl_hrl.baselines.flat_agent import FlatActorCritic
     from torchrl_hrl.compression.base import StateCompression
     from torchrl_hrl.experiment.config import TrainConfig
@@ -85,12 +87,17 @@ class FlatAgentConfig(AgentConfig):
     #: The run's groups of the hierarchy that this kind does not read (a change is refused).
     ignored: ClassVar[tuple[str, ...]] = ("worker", "manager", "loss")
 
-    def build(self, config: TrainConfig, compression: StateCompression | None = None) -> Learner:
+    def build(
+        self,
+        config: TrainConfig,
+        compression: StateCompression | None = None,
+        spec: Composite | None = None,
+    ) -> Learner:
         """The actor and critic (:func:`~torchrl_hrl.experiment.flat_build.make_flat_agent`) and
         the kind's updater; a collected part is one learning batch."""
         from torchrl_hrl.experiment.flat_build import make_flat_agent
 
-        agent = make_flat_agent(config)
+        agent = make_flat_agent(config, spec)
         return Learner(self.build_updater(config, agent), agent.actor, None)
 
     def build_updater(self, config: TrainConfig, agent: FlatActorCritic) -> Any:

@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any
 from torchrl_hrl.experiment.agents import AgentConfig, Learner, register_agent
 
 if TYPE_CHECKING:
+    from torchrl.data import Composite
+
     from torchrl_hrl.compression.base import StateCompression
     from torchrl_hrl.experiment.config import TrainConfig
 
@@ -22,7 +24,12 @@ class HRLAgentConfig(AgentConfig):
 
     uses_options = True
 
-    def build(self, config: TrainConfig, compression: StateCompression | None = None) -> Learner:
+    def build(
+        self,
+        config: TrainConfig,
+        compression: StateCompression | None = None,
+        spec: Composite | None = None,
+    ) -> Learner:
         from torchrl_hrl.experiment.build import (
             make_agent,
             make_losses,
@@ -31,7 +38,7 @@ class HRLAgentConfig(AgentConfig):
         )
         from torchrl_hrl.learner import HRLUpdater
 
-        agent = make_agent(config, compression)
+        agent = make_agent(config, compression, spec)
         updater = HRLUpdater(
             agent,
             make_losses(config, agent),
