@@ -12,9 +12,10 @@ digits of the whole config, so runs that differ in any value never share one (sw
 logs/ and checkpoint.pt, and a .lock while a process writes it. A directory that holds a run is
 refused unless ``resume=<dir>`` (continue it; see torchrl_hrl/experiment/resume_policy.py for
 what may change) or ``overwrite=true`` (replace it). Ctrl-C or SIGTERM stop the run at the
-next batch with a checkpoint. Config groups: env, worker, manager, loss, replay, collector,
-logger (see torchrl_hrl/experiment/cli/config_store.py; every field is documented in
-torchrl_hrl/experiment/config.py).
+next batch with a checkpoint. Config groups: env, agent, worker, manager, loss, replay, collector,
+logger (see torchrl_hrl/experiment/cli/config_store.py; every field is documented where it is
+defined: torchrl_hrl/experiment/config.py, each env family's torchrl_hrl/envs/<family>/config.py,
+torchrl_hrl/experiment/agents/).
 
 Exit codes: 0 done; 2 refused before anything was written (one line on stderr: a bad value or
 key, a missing package, a machine too small, a locked or occupied directory, a checkpoint that
@@ -46,6 +47,7 @@ from torchrl_hrl.experiment import CheckpointError, HRLTrainer, TrainConfig
 from torchrl_hrl.experiment.cli.command_line import (
     CONFIG_DIR,
     check_command_line,
+    check_machine_once,
     unwritable_directory,
     validated_config,
 )
@@ -58,7 +60,6 @@ from torchrl_hrl.experiment.cli.recipe import (
     write_config,
 )
 from torchrl_hrl.experiment.cli.sweep_stop import SweepJob, run_sweep
-from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
@@ -84,7 +85,7 @@ def train_run(cfg: DictConfig, job: SweepJob) -> dict:
     hydra_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config: TrainConfig = validated_config(cfg)
-        check_machine(config)
+        check_machine_once(config)  # not again when the command line's check ran it
     except ValueError as error:  # a bad value: stop before anything is built, naming the key
         remove_if_empty(hydra_dir)
         refuse(f"config error: {error}")

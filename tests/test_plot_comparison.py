@@ -336,4 +336,3 @@ def test_curves_are_step_functions_of_env_steps_averaged_on_a_common_grid(tmp_pa
     assert np.isnan(mean[~defined]).all() and np.isnan(low[~defined]).all()
     assert np.allclose(mean[defined], 0.5)
     assert np.allclose(low[defined], 0.0) and np.allclose(high[defined], 1.0)
-

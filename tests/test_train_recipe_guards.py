@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchrl_hrl.envs.family import FLOAT32_MAX
 from torchrl_hrl.experiment.cli.command_line import check_command_line, unwritable_directory
-from torchrl_hrl.experiment.config import FLOAT32_MAX
 from torchrl_hrl.experiment.run_directory import LOCK_NAME
 
 ROOT = Path(__file__).resolve().parent.parent

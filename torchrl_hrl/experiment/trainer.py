@@ -16,13 +16,7 @@ from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, Mu
 from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_hrl import keys
-from torchrl_hrl.experiment.build import (
-    make_agent,
-    make_collector,
-    make_losses,
-    make_optimizer,
-    make_replay,
-)
+from torchrl_hrl.experiment.build import make_collector, make_compression, make_env
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -32,7 +26,6 @@ from torchrl_hrl.experiment.checkpoint import (
 )
 from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.experiment.episodes import EpisodeLog
-from torchrl_hrl.experiment.flat_build import make_flat_agent, make_flat_updater
 from torchrl_hrl.experiment.hooks import (
     STOP_SIGNALS,
     Checkpointer,
@@ -45,7 +38,7 @@ from torchrl_hrl.experiment.hooks import (
 from torchrl_hrl.experiment.resume_policy import resume_changes
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.warmup import needs_warm_up, warm_up, with_saved_regions
-from torchrl_hrl.learner import HRLUpdater, NonFiniteUpdateError
+from torchrl_hrl.learner import NonFiniteUpdateError
 
 __all__ = [
     "EPISODES_CSV",
@@ -422,48 +415,54 @@ class Trainer:
 
     @classmethod
     def from_config(cls, config: TrainConfig, run_dir: str | Path) -> Trainer:
-        """The recipe's run: every part built from ``config`` by the factories. With
-        ``config.resume`` the checkpoint there is read and its config compared first (a change
-        :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before anything is built),
-        then loaded, with the continuable changes applied and recorded."""
+        """The recipe's run: every part built once from ``config``, by its env family and its
+        agent kind. With ``config.resume`` the checkpoint there is read and its config compared
+        first (a change :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before
+        anything is built), then loaded, with the continuable changes applied and recorded."""
         saved, changes, warm, warmup_record = None, [], None, {}
         if config.resume is not None:
             saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)
             done = len(saved["episodes"]["rows"])
+            try:  # the saved config as this version's classes hold it (an older one too)
+                saved_config = asdict(TrainConfig.from_dict(saved["config"]))
+            except (TypeError, ValueError) as error:
+                raise CheckpointError(
+                    f"{Path(config.resume) / CHECKPOINT_NAME}: its config does not load ({error})"
+                ) from None
             # a fitted compression is reloaded from the saved config, never fitted again
-            config = with_saved_regions(config, saved["config"])
+            config = with_saved_regions(config, saved_config)
             warmup_record = saved.get("warmup", {})
             changes = saved.get("changes", []) + resume_changes(
-                saved["config"], asdict(config), episode=done
+                saved_config, asdict(config), episode=done
             )
         elif needs_warm_up(config):
             warm = warm_up(config)
             config, warmup_record = warm.config, warm.record()
+        # ---- the seed: the learner process's torch stream is set here, and only here (the env
+        # draws its layout and slips from its own generator seeded from config.seed; collector
+        # workers and the warm-up walk seed streams of their own, build.make_env / warmup)
         torch.manual_seed(config.seed)
-        if config.agent.kind == "hrl":
-            agent = make_agent(config)
-            updater = HRLUpdater(
-                agent,
-                make_losses(config, agent),
-                make_optimizer(config, agent),
-                *make_replay(config, agent),
-                sil_updates=config.loss.sil_updates,
-                critic_updates=config.loss.critic_updates,
-                max_grad_norm=config.loss.max_grad_norm,
-            )
-            policy, steps_per_batch = agent.policy, config.collector.steps_per_batch
-        else:
-            flat_agent = make_flat_agent(config)
-            updater = make_flat_updater(config, flat_agent)
-            policy, steps_per_batch = flat_agent.actor, None  # a batch is one collected part
-        collector = make_collector(config, policy)
+        # ---- the parts, each built once: the compression (the warm-up's fitted one, or the
+        # config's), the one-process collector's env stack (holding that compression; its spec
+        # sizes the learner), the learner, the collector (a multi-process one's workers build
+        # their own stacks)
+        compression = None
+        if config.agent.uses_options:
+            compression = warm.compression if warm is not None else make_compression(config)
+        env = None
+        if config.collector.kind == "single":
+            env = make_env(config, compression=compression)
+        spec = None if env is None else env.observation_spec
+        learner = config.agent.build(config, compression, spec)
+        collector = make_collector(config, learner.policy, compression=compression, env=env)
+        updater = learner.updater
         # one process over an env that saves its running episodes (Key-Door-Treasure's): a
         # resumed run continues them; MiniGrid and gymnasium runs resume with fresh episodes
         acting_state = SingleCollectorState.of(collector)
         trainer = cls(
             collector,
             updater,
-            steps_per_batch=steps_per_batch,
+            steps_per_batch=learner.steps_per_batch,
             run_dir=run_dir,
             episodes=config.episodes,
             env_steps=config.budget.env_steps,
