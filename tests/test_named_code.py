@@ -15,7 +15,8 @@ import tiny_runs
 import torch
 
 from torchrl_hrl.data.prioritized_sampler import TorchPrioritizedSampler
-from torchrl_hrl.experiment import CheckpointError, EnvConfig, HRLTrainer, save_checkpoint
+from torchrl_hrl.envs.gym.config import GymEnvConfig
+from torchrl_hrl.experiment import CheckpointError, HRLTrainer, save_checkpoint
 from torchrl_hrl.experiment.evaluation import evaluate
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 
@@ -68,6 +69,11 @@ def test_evaluate_imports_the_module_the_user_named(tmp_path, probe):
     assert probe.exists()
 
 
+def python_path() -> list[str]:
+    """The entries of this process's ``PYTHONPATH``, for a child that must import the same."""
+    return [entry for entry in os.environ.get("PYTHONPATH", "").split(os.pathsep) if entry]
+
+
 def test_the_evaluate_recipe_refuses_code_named_by_a_checkpoint_in_one_line(tmp_path, probe):
     run_dir = run_naming(tmp_path / "run", "named_code_probe:make")
     result = subprocess.run(
@@ -76,7 +82,7 @@ def test_the_evaluate_recipe_refuses_code_named_by_a_checkpoint_in_one_line(tmp_
         text=True,
         timeout=120,
         check=False,
-        env=os.environ | {"PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])},
+        env=os.environ | {"PYTHONPATH": os.pathsep.join([str(tmp_path), *python_path()])},
     )
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip().splitlines() == [
@@ -89,7 +95,7 @@ def test_the_evaluate_recipe_refuses_code_named_by_a_checkpoint_in_one_line(tmp_
 
 def test_resume_builds_only_what_the_command_line_names(tmp_path, probe):
     run_dir = run_naming(tmp_path / "run", "named_code_probe:make")
-    env = EnvConfig(name="gym", id="CartPole-v1", compression="other:make", num_envs=4)
+    env = GymEnvConfig(id="CartPole-v1", compression="other:make", num_envs=4)
     config = tiny_runs.tiny_config(env=env, resume=str(run_dir))
     with pytest.raises(ResumeRefusedError, match=r"^resume cannot change env.compression \("):
         HRLTrainer.from_config(config, run_dir)

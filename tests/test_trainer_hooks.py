@@ -19,10 +19,10 @@ from torchrl.record.loggers import CSVLogger
 
 from torchrl_hrl.experiment import (
     CheckpointError,
-    EnvConfig,
     EpisodeLog,
     HRLTrainer,
     HRLUpdater,
+    KDTEnvConfig,
     ReplayConfig,
     TrainConfig,
     Trainer,
@@ -42,7 +42,7 @@ def old_checkpoint_config() -> TrainConfig:
     config = TrainConfig(
         episodes=16,
         checkpoint_every=6,
-        env=EnvConfig(size=8, num_envs=4),
+        env=KDTEnvConfig(size=8, num_envs=4),
         replay=ReplayConfig(batch_size=32, capacity=256),
     )
     config.logger.progress = False
@@ -59,7 +59,7 @@ def episode_rows(path: Path) -> list[dict]:
 def small_config(kind: str = "single") -> TrainConfig:
     """Two grids of 8x8 per process, 20-step episodes, SIL batches of 32."""
     config = TrainConfig(
-        env=EnvConfig(size=8, num_envs=2, max_steps=20), replay=ReplayConfig(batch_size=32)
+        env=KDTEnvConfig(size=8, num_envs=2, max_steps=20), replay=ReplayConfig(batch_size=32)
     )
     config.collector.kind = kind
     config.collector.steps_per_batch = config.collector.steps_per_discovery = 10

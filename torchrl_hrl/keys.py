@@ -27,6 +27,9 @@ TERMINATED = "terminated"
 TRUNCATED = "truncated"
 IS_INIT = "is_init"  # torchrl's InitTracker
 
+# --- observed by oriented envs (MiniGrid's MiniGridStateObservation) --------------------------
+DIRECTION = "direction"  # int64 [*B] the agent's facing, read by the oriented compressions
+
 # --- written by the compression -------------------------------------------------------------
 REGION = "region"  # int64 [*B] abstract state
 LOCAL_CELL = "local_cell"  # int64 [*B] the cell inside the region (the one-hot workers' input)

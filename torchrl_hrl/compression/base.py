@@ -22,6 +22,11 @@ def _next_key(key: NestedKey) -> tuple[str, ...]:
     return ("next", *key) if isinstance(key, tuple) else ("next", key)
 
 
+#: Facings of an oriented observation (MiniGrid's ``agent_dir``: 0 east, 1 south, 2 west,
+#: 3 north); an oriented compression's local cell is ``cell * DIRECTIONS + direction``.
+DIRECTIONS = 4
+
+
 class StateCompression(SetKeysMixin, Transform, abc.ABC):
     """Interface of a compression: ``in_keys -> (region, local_cell)``.
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from tensordict import TensorDictBase
 
 from torchrl_hrl.compression.base import RegionCompression
-from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
 
 
 def block_parts(passable: torch.Tensor, region_size: int) -> torch.Tensor:
@@ -82,8 +83,9 @@ class ConnectedRegionCompression(RegionCompression):
     ``region = block * max_parts + part``, with parts numbered in row-major order of their first
     cell. ``local_cell`` is unchanged (the cell inside its block).
 
-    It reads the walls of the :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv` it is appended to,
-    recomputing its table at every reset where a layout changed. Called directly on
+    It reads the walls from ``passable`` or, by default, from the base env it is appended to,
+    which must have a ``passable_cells()`` method (:class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv`
+    has), recomputing its table at every reset where a layout changed. Called directly on
     tensordicts (e.g. replay samples) it needs the grids of the env to share one layout, or
     positions whose leading dimension is the env's grid index.
 
@@ -92,6 +94,9 @@ class ConnectedRegionCompression(RegionCompression):
         region_size: block side; must divide ``size``.
         max_parts: parts a block may fall into (2 for one inner wall; a layout needing more
             raises ``ValueError``).
+        passable: a function of no arguments returning the passable cells, bool
+            ``[grids, size, size]`` indexed ``[grid, y, x]`` (doors passable); ``None``: the
+            base env's ``passable_cells()``.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -107,36 +112,38 @@ class ConnectedRegionCompression(RegionCompression):
         size: int = 8,
         region_size: int = 4,
         max_parts: int = 2,
+        passable: Callable[[], torch.Tensor] | None = None,
     ) -> None:
         if not isinstance(max_parts, int) or max_parts < 1:
             raise ValueError(f"max_parts must be an integer >= 1, got {max_parts!r}")
         super().__init__(size=size, region_size=region_size)
         self.max_parts = max_parts
+        self.passable = passable
         self._table: torch.Tensor | None = None  # region id per grid and cell, [n, size, size]
-        self._layout: torch.Tensor | None = None  # the layout tensors the table was built from
+        self._layout: torch.Tensor | None = None  # the passable cells the table was built from
         self._shared = False
 
     @property
     def num_regions(self) -> int:
         return super().num_regions * self.max_parts
 
-    def _dynamics(self) -> KeyDoorTreasureDynamics:
-        parent = self.parent
-        dynamics = getattr(getattr(parent, "base_env", None), "dynamics", None)
-        if not isinstance(dynamics, KeyDoorTreasureDynamics):
+    def _passable_cells(self) -> torch.Tensor:
+        if self.passable is not None:
+            return self.passable()
+        cells = getattr(getattr(self.parent, "base_env", None), "passable_cells", None)
+        if cells is None:
             raise RuntimeError(
-                "ConnectedRegionCompression reads the walls of a KeyDoorTreasureEnv: append it "
-                "to a TransformedEnv whose base env is one"
+                "ConnectedRegionCompression reads the walls of the env it is appended to: append "
+                "it to a TransformedEnv whose base env has passable_cells() (KeyDoorTreasureEnv "
+                "has), or give it passable="
             )
-        return dynamics
+        return cells()
 
     def refresh(self) -> None:
         """Rebuild the region table if the env's layouts changed since it was built."""
-        dynamics = self._dynamics()
-        layout = torch.stack((dynamics.wall_col, dynamics.door_row))
-        if self._layout is not None and torch.equal(layout, self._layout):
+        passable = self._passable_cells()
+        if self._layout is not None and torch.equal(passable, self._layout):
             return
-        passable = ~dynamics.wall_grid()  # the door cell is not a wall: counted open
         part = block_parts(passable, self.region_size)
         if int(part.max()) >= self.max_parts:
             raise ValueError(
@@ -148,7 +155,7 @@ class ConnectedRegionCompression(RegionCompression):
             coords.view(1, -1) // self.region_size
         )
         self._table = blocks.unsqueeze(0) * self.max_parts + part
-        self._layout = layout.clone()
+        self._layout = passable.clone()
         self._shared = bool((self._table == self._table[:1]).all())
 
     def _reset(

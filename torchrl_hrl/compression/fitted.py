@@ -19,8 +19,8 @@ import torch
 from torch import Tensor
 from torchrl.data import Composite
 
-from torchrl_hrl.compression.base import StateCompression
-from torchrl_hrl.envs.minigrid.compression import DIRECTION, DIRECTIONS
+from torchrl_hrl import keys
+from torchrl_hrl.compression.base import DIRECTIONS, StateCompression
 
 OUTSIDE = -1  # the region id of a cell no region holds (a wall) in a region table
 
@@ -210,7 +210,7 @@ class RegionTableCompression(StateCompression):
     def _keys_changed(self) -> None:
         super()._keys_changed()
         if self.with_direction:
-            self.in_keys = [self.tensor_keys.position, DIRECTION]
+            self.in_keys = [self.tensor_keys.position, keys.DIRECTION]
 
     @property
     def num_regions(self) -> int:

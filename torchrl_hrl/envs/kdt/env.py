@@ -302,6 +302,12 @@ class KeyDoorTreasureEnv(EnvBase):
         else:
             self.dynamics.seed(seed)
 
+    def passable_cells(self) -> torch.Tensor:
+        """Bool ``[grids, size, size]``, ``[grid, y, x]``: the cells that are not walls (the door
+        counted open), which :class:`~torchrl_hrl.compression.ConnectedRegionCompression` cuts
+        its blocks along."""
+        return ~self.dynamics.wall_grid()
+
     def running_state(self) -> dict[str, torch.Tensor]:
         """Everything needed to continue the running episodes exactly: the grids' tensors and
         the random stream (:meth:`load_running_state` restores it). A collector's own

@@ -14,11 +14,10 @@ import torch
 from torch import Tensor, nn
 
 from torchrl_hrl import keys
-from torchrl_hrl.compression.base import CallableCompression, RegionCompression
+from torchrl_hrl.compression.base import DIRECTIONS, CallableCompression, RegionCompression
 from torchrl_hrl.compression.connected import block_parts
 
-DIRECTIONS = 4  # MiniGrid's agent_dir: 0 east, 1 south, 2 west, 3 north
-DIRECTION = "direction"  # the key of torchrl_hrl.envs.minigrid.env.MiniGridStateObservation
+DIRECTION = keys.DIRECTION  # the facing MiniGridStateObservation observes (0 east, ... 3 north)
 
 
 def _oriented_blocks(
