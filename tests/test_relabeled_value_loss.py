@@ -149,7 +149,7 @@ def test_state_dict_round_trip():
         ({"reduction": "avg"}, "reduction"),
         ({"loss_function": "huber"}, "loss_function"),
         ({"gamma": 1.5}, "gamma"),
-        ({"lmbda": -0.1}, "lmbda"),
+        ({"critic_lambda": -0.1}, "critic_lambda"),
         ({"use_prioritized_weights": 1}, "use_prioritized_weights"),
     ],
 )
