@@ -5,15 +5,11 @@
     python recipes/transfer.py env=minigrid env.id=MiniGrid-FourRooms-v0 tasks=3 seed=0
     python recipes/transfer.py env=gym tasks=2 \\
         transfer.env_ids=[torchrl_hrl/KeyDoorTreasure-8x8-v0,torchrl_hrl/KeyDoorTreasure-v0]
-    python recipes/transfer.py transfer.keep_manager=true       # keep the Q-table and epsilon too
 
-Tasks ``env.task, env.task + task_stride, ...`` of the world of ``seed`` are trained one after
-the other, each from the learner of the one before (what is kept: ``transfer.keep_*``,
-TransferConfig in torchrl_hrl/experiment/config.py), and every task but the first from scratch
-too. The run directory holds ``task0/``, ``task<i>/transfer/``, ``task<i>/scratch/`` and
-``transfer.json`` (torchrl_hrl/experiment/transfer.py); ``resume=<dir>`` continues a stopped one.
-Every train recipe override applies to every run; docs/USAGE.md has the details, and the exit
-codes are the train recipe's (torchrl_hrl/experiment/cli/recipe.py).
+Each task starts from the learner of the one before (what is kept: ``transfer.keep_*``,
+torchrl_hrl/experiment/config.py), and every task but the first is trained from scratch too;
+every train override applies to every run. Directory layout, figures and ``resume=``:
+torchrl_hrl/experiment/transfer.py and docs/USAGE.md; exit codes: experiment/cli/recipe.py.
 """
 
 from __future__ import annotations
