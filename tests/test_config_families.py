@@ -91,6 +91,12 @@ def test_a_config_saved_before_the_split_loads_as_its_family_and_kind():
         assert TrainConfig.from_dict(asdict(saved)) == saved
 
 
+def test_a_renamed_key_of_a_saved_config_loads_under_its_new_name():
+    saved = asdict(TrainConfig())
+    saved["manager"]["task_reward"] = saved["manager"].pop("task_success_reward") * 0 + 0.7
+    assert TrainConfig.from_dict(saved).manager.task_success_reward == 0.7
+
+
 def test_a_saved_config_with_a_key_no_version_had_is_refused():
     with pytest.raises(ValueError, match=r"env: unknown config keys \['colour'\]"):
         TrainConfig.from_dict(old_config({"colour": "red"}))

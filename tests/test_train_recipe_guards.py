@@ -62,9 +62,12 @@ REFUSALS = [
     ("seed=2^64", "cannot parse the override"),
     ("loss.lr=inf", "loss.lr must be a finite number"),
     ("loss.lr=1e30", "loss.lr must be in (0, 1]"),
-    ("manager.task_reward=nan", "manager.task_reward must be a finite number"),
+    ("manager.task_success_reward=nan", "manager.task_success_reward must be a finite number"),
     ("manager.success_reward=1e308", "manager.success_reward must be a finite number within"),
-    ("manager.task_reward=1e39", "manager.task_reward must be a finite number within float32"),
+    (
+        "manager.task_success_reward=1e39",
+        "manager.task_success_reward must be a finite number within float32",
+    ),
     ("~seed", "~seed: a config key cannot be deleted; set it instead (seed=<value>)"),
     ("seed=null", "seed=null field 'seed' is not Optional"),
     ("manager.capacity=1", "manager.capacity must be >= 8"),
@@ -89,7 +92,7 @@ def test_every_bad_value_or_key_is_one_line_naming_it(override: str, message: st
 
 def test_the_float32_bound_of_config_values_is_torchs():
     assert FLOAT32_MAX == torch.finfo(torch.float32).max
-    assert check_command_line([*TINY, f"manager.task_reward={FLOAT32_MAX!r}"]) is None
+    assert check_command_line([*TINY, f"manager.task_success_reward={FLOAT32_MAX!r}"]) is None
 
 
 @pytest.mark.skipif(importlib.util.find_spec("wandb") is not None, reason="wandb is installed")

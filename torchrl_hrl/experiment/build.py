@@ -209,7 +209,7 @@ def make_option_rewards(config: TrainConfig) -> OptionRewards:
     return OptionRewards(
         success=manager_cfg.success_reward,
         wrong_region=manager_cfg.wrong_region_reward,
-        task_success=manager_cfg.task_reward,
+        task_success=manager_cfg.task_success_reward,
     )
 
 

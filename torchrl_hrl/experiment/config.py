@@ -28,6 +28,8 @@ from torchrl_hrl.options.workers import WorkerConfig
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 COLLECTOR_KINDS = ("single", "multisync", "multiasync")
 DEVICE_TYPES = ("cpu", "cuda")
+#: Config keys renamed since runs were saved, by group: old name -> new name.
+RENAMED_KEYS = {"manager": {"task_reward": "task_success_reward"}}
 SEED_LIMIT = 2**32  # numpy's and the env's seeds are unsigned 32-bit
 
 
@@ -48,7 +50,9 @@ class ManagerConfig:
     option_max_steps: int = 6  # an option ends after this many steps ("steps per iteration")
     success_reward: float = 0.8  # worker reward for reaching the target region
     wrong_region_reward: float = -0.1  # worker reward for leaving into another region
-    task_reward: float = 1.0  # worker reward for the task event a task option aims for
+    # worker reward for the task event a task option aims for (not episodes.csv's task_reward,
+    # the task events an episode reached)
+    task_success_reward: float = 1.0
     reference_update: bool = False  # reproduce the thesis code's SMDP update (docs/METHOD.md §3)
     # also credit an exploration option's outcome (a task event, a region entered) to the
     # discovered option that names it (TabularManager.completed_options; docs/FIDELITY.md)
@@ -311,6 +315,12 @@ class TrainConfig:
             "logger": LoggerConfig,
             "agent": agent_config_from_dict,
             "budget": BudgetConfig,
+        }
+        data = {  # keys renamed since a config was saved: the old name loads as the new
+            group: {RENAMED_KEYS.get(group, {}).get(k, k): v for k, v in values.items()}
+            if isinstance(values, dict)
+            else values
+            for group, values in data.items()
         }
         unknown = set(data) - {f for f in cls.__dataclass_fields__}
         if unknown:

@@ -41,7 +41,7 @@ RESUME_RULES: dict[str, ResumeRule] = {
     "manager.option_max_steps": ResumeRule.IDENTITY,
     "manager.success_reward": ResumeRule.IDENTITY,
     "manager.wrong_region_reward": ResumeRule.IDENTITY,
-    "manager.task_reward": ResumeRule.IDENTITY,
+    "manager.task_success_reward": ResumeRule.IDENTITY,
     "manager.reference_update": ResumeRule.IDENTITY,
     "manager.credit_exploration": ResumeRule.IDENTITY,
     "loss": ResumeRule.CONTINUABLE,
