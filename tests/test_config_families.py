@@ -93,7 +93,8 @@ def test_a_config_saved_before_the_split_loads_as_its_family_and_kind():
 
 def test_a_renamed_key_of_a_saved_config_loads_under_its_new_name():
     saved = asdict(TrainConfig())
-    saved["manager"]["task_reward"] = saved["manager"].pop("task_success_reward") * 0 + 0.7
+    del saved["manager"]["task_success_reward"]
+    saved["manager"]["task_reward"] = 0.7  # the old name, as a checkpoint before it holds it
     assert TrainConfig.from_dict(saved).manager.task_success_reward == 0.7
 
 
