@@ -207,6 +207,7 @@ class HRLUpdater:
         agent = self.agent
         agent.worker_reward(batch)
         agent.manager.set_episodes(episodes + self.episode_offset)
+        agent.manager.count_env_steps(batch.numel())
         agent.manager.update(**agent.manager.completed_options(batch))
         figures = self._a2c_update(batch)
         transitions = self.relabeler(batch)

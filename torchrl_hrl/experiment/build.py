@@ -152,6 +152,9 @@ def make_agent(
         epsilon_min=manager_cfg.epsilon_min,
         reference_update=manager_cfg.reference_update,
         credit_exploration=manager_cfg.credit_exploration,
+        exploration=manager_cfg.exploration,
+        epsilon_schedule=manager_cfg.epsilon_schedule,
+        count_lambda=manager_cfg.count_lambda,
     )
     # multi-process collectors share the weights' memory, whose shapes must never change
     storage = config.worker.option_storage

@@ -23,6 +23,7 @@ from torchrl_hrl.envs.family import check_finite as _check_finite
 from torchrl_hrl.envs.kdt.config import KDTEnvConfig
 from torchrl_hrl.experiment.agents import AgentConfig, agent_config_from_dict
 from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
+from torchrl_hrl.options.manager import EpsilonSchedule, Exploration
 from torchrl_hrl.options.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
@@ -44,9 +45,19 @@ class ManagerConfig:
     capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
-    epsilon_init: float = 0.995  # epsilon at episode 0
-    epsilon_decay: float = 0.95  # per-episode factor of epsilon
-    epsilon_min: float = 0.005  # floor of epsilon
+    # how options are chosen when exploring (torchrl_hrl.options.Exploration): "epsilon", a
+    # random option with probability epsilon on the clock of epsilon_schedule; "count", epsilon
+    # per manager state from its own decision count and the state's least-tried option
+    exploration: str = "epsilon"
+    # what epsilon decays over under exploration="epsilon": "episodes" finished (the thesis),
+    # "env_steps" or "decisions" (options completed); epsilon_decay is the factor per unit
+    epsilon_schedule: str = "episodes"
+    epsilon_init: float = 0.995  # epsilon at clock 0 (and of a state never decided in)
+    epsilon_decay: float = 0.95  # factor of epsilon per unit of epsilon_schedule
+    epsilon_min: float = 0.005  # floor of epsilon (both explorations)
+    # exploration="count": a state's epsilon is epsilon_init * exp(-count_lambda * decisions
+    # taken in it), floored at epsilon_min
+    count_lambda: float = 0.02
     option_max_steps: int = 6  # an option ends after this many steps ("steps per iteration")
     success_reward: float = 0.8  # worker reward for reaching the target region
     wrong_region_reward: float = -0.1  # worker reward for leaving into another region
@@ -65,6 +76,11 @@ class ManagerConfig:
         for name in ("alpha", "gamma", "epsilon_init", "epsilon_decay", "epsilon_min"):
             value = getattr(self, name)
             _check(0.0 <= value <= 1.0, f"manager.{name}", "must be in [0, 1]", value)
+        for name, enum in (("exploration", Exploration), ("epsilon_schedule", EpsilonSchedule)):
+            allowed = [member.value for member in enum]
+            value = getattr(self, name)
+            _check(value in allowed, f"manager.{name}", f"must be one of {allowed}", value)
+        _check(self.count_lambda >= 0, "manager.count_lambda", "must be >= 0", self.count_lambda)
         _check(
             self.option_max_steps >= 1,
             "manager.option_max_steps",

@@ -2,7 +2,12 @@
 tabular manager, the option workers and the hierarchical policy."""
 
 from torchrl_hrl.options.discovery import OptionDiscovery
-from torchrl_hrl.options.manager import MissingOptionStateError, TabularManager
+from torchrl_hrl.options.manager import (
+    EpsilonSchedule,
+    Exploration,
+    MissingOptionStateError,
+    TabularManager,
+)
 from torchrl_hrl.options.policy import HierarchicalPolicy, option_state_primer
 from torchrl_hrl.options.registry import OptionKind, OptionRegistry, RegistryOwnershipError
 from torchrl_hrl.options.rewards import OptionRewards, WorkerReward, option_outcome
@@ -11,6 +16,8 @@ from torchrl_hrl.options.termination import OptionTermination
 from torchrl_hrl.options.workers import OptionWorkers, WorkerConfig
 
 __all__ = [
+    "EpsilonSchedule",
+    "Exploration",
     "HierarchicalPolicy",
     "MissingOptionStateError",
     "OptionDiscovery",

@@ -1,8 +1,11 @@
-"""The tabular manager: epsilon-greedy option choice and SMDP Q-learning over (stage, region)."""
+"""The tabular manager: epsilon-greedy or count-based option choice and SMDP Q-learning over
+(stage, region)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
+from enum import StrEnum
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -33,6 +36,25 @@ class OptionStateKeys:
         return [getattr(self, field.name) for field in fields(OptionStateKeys)]
 
 
+class Exploration(StrEnum):
+    """How :class:`TabularManager` explores (``manager.exploration``)."""
+
+    #: a random option with probability epsilon, epsilon on the clock of :class:`EpsilonSchedule`
+    EPSILON = "epsilon"
+    #: epsilon per manager state from that state's own decision count, and the least-tried
+    #: option of the state when exploring (pseudo-counts over (state, option))
+    COUNT = "count"
+
+
+class EpsilonSchedule(StrEnum):
+    """What epsilon decays over under :attr:`Exploration.EPSILON` (``manager.epsilon_schedule``):
+    ``epsilon = max(epsilon_min, epsilon_init * epsilon_decay ** clock)``."""
+
+    EPISODES = "episodes"  #: episodes finished (set by the trainer: :meth:`TabularManager.set_episodes`)
+    ENV_STEPS = "env_steps"  #: env steps learnt from (:meth:`TabularManager.count_env_steps`)
+    DECISIONS = "decisions"  #: options completed and learnt from (:meth:`TabularManager.update`)
+
+
 class MissingOptionStateError(KeyError):
     """The policy ran on a tensordict without the option state its env must provide."""
 
@@ -48,11 +70,30 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
     ``(stage, region)``: uniformly at random with probability :attr:`epsilon`, else greedily with
     ties broken uniformly at random. Elsewhere the running option and its carried state are kept.
 
+    How it explores is ``exploration`` (:class:`Exploration`):
+
+    - ``"epsilon"``: ``epsilon = max(epsilon_min, epsilon_init * epsilon_decay ** clock)``, the
+      clock being what ``epsilon_schedule`` names (:class:`EpsilonSchedule`): episodes finished
+      (the thesis's schedule), env steps or decisions learnt from. Counted over episodes, the
+      grids of a batch start their first episodes together at ``epsilon_init``, however many
+      decisions they take; the other two clocks move as soon as anything is learnt.
+    - ``"count"``: pseudo-counts ``N(s, o)`` of the decisions taken in each manager state ``s``.
+      The state's epsilon is ``max(epsilon_min, epsilon_init * exp(-count_lambda * N(s)))``
+      with ``N(s) = sum_o N(s, o)``: a state seldom met explores, one met often exploits, so a
+      state first reached late in training (a new region, a new stage) is explored then. An
+      exploring choice is an available option of the fewest decisions in ``s`` (ties
+      uniformly at random), so every option of a state is tried before any is tried twice.
+
+    The counts (and the Q-table) start at zero with every new manager, which is how a transfer
+    run's new task starts unless it keeps the manager.
+
     Under a non-random exploration type (``set_exploration_type(ExplorationType.DETERMINISTIC)``
     and the like) it acts greedily and avoids exploration options unless nothing else is available.
 
-    The Q-table and the ``episodes`` counter (set by the trainer, it drives epsilon) are buffers,
-    so they reach a collector's workers with the policy weights. The manager never registers
+    The Q-table, the ``episodes`` and ``env_steps`` clocks and the ``decision_counts`` are
+    buffers, so they reach a collector's workers with the policy weights. A hand-built loop
+    calls :meth:`set_episodes` (and :meth:`count_env_steps` for the env-step clock) before each
+    :meth:`update`; :meth:`update` counts the decisions. The manager never registers
     options: every region has its exploration option from the start, and everything else is
     discovered on the learner (:class:`~torchrl_hrl.options.OptionDiscovery`).
 
@@ -76,6 +117,12 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         credit_exploration (bool): :meth:`completed_options` also credits what an exploration
             option achieved to the discovered option named by that outcome (see there).
             Defaults to ``False`` (the thesis's update); the recipe's default turns it on.
+        exploration (Exploration or str): ``"epsilon"`` or ``"count"`` (above).
+            Defaults to ``"epsilon"``.
+        epsilon_schedule (EpsilonSchedule or str): the clock of ``"epsilon"`` exploration.
+            Defaults to ``"episodes"``.
+        count_lambda (float): the decay rate of ``"count"`` exploration's epsilon per decision
+            taken in a state. Defaults to 0.005.
 
     Examples:
         >>> import torch
@@ -112,6 +159,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
 
     q_table: Tensor
     episodes: Tensor
+    env_steps: Tensor
+    decision_counts: Tensor
 
     def __init__(
         self,
@@ -124,6 +173,9 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         epsilon_min: float = 0.005,
         reference_update: bool = False,
         credit_exploration: bool = False,
+        exploration: Exploration | str = Exploration.EPSILON,
+        epsilon_schedule: EpsilonSchedule | str = EpsilonSchedule.EPISODES,
+        count_lambda: float = 0.005,
     ) -> None:
         super().__init__()
         for name, value in (
@@ -135,6 +187,11 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         ):
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value}.")
+        if not (math.isfinite(count_lambda) and count_lambda >= 0.0):
+            raise ValueError(f"count_lambda must be finite and >= 0, got {count_lambda}.")
+        self.exploration = _member(Exploration, exploration, "exploration")
+        self.epsilon_schedule = _member(EpsilonSchedule, epsilon_schedule, "epsilon_schedule")
+        self.count_lambda = count_lambda
         self.registry = registry
         self.alpha = alpha
         self.gamma = gamma
@@ -148,6 +205,14 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
         )
         self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
+        self.register_buffer("env_steps", torch.zeros((), dtype=torch.long))
+        self.register_buffer("decision_counts", torch.zeros_like(self.q_table, dtype=torch.long))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # a state saved before the env-step clock and the counts existed: they start at zero
+        for name in ("env_steps", "decision_counts"):
+            state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def set_episodes(self, count: int) -> None:
         """The episodes finished so far, which drive :attr:`epsilon`. The counter is a buffer
@@ -155,10 +220,33 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         loop sets it before each manager update."""
         self.episodes.fill_(count)
 
+    def count_env_steps(self, steps: int) -> None:
+        """Adds ``steps`` env steps to the clock of ``epsilon_schedule="env_steps"`` (a buffer,
+        written in place); the trainer calls it with every batch it learns from."""
+        self.env_steps.add_(steps)
+
     @property
     def epsilon(self) -> float:
-        """``max(epsilon_min, epsilon_init * epsilon_decay ** episodes)``."""
-        return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(self.episodes))
+        """Under ``"epsilon"`` exploration ``max(epsilon_min, epsilon_init * epsilon_decay **
+        clock)``; under ``"count"`` the mean epsilon of the states decided in so far (the
+        figure the progress bar and the logs show)."""
+        if self.exploration is Exploration.COUNT:
+            per_state = self.decision_counts.sum(-1)
+            visited = per_state[per_state > 0]
+            if not visited.numel():
+                return max(self.epsilon_min, self.epsilon_init)
+            return float(self._count_epsilon(visited).mean())
+        clock = {
+            EpsilonSchedule.EPISODES: self.episodes,
+            EpsilonSchedule.ENV_STEPS: self.env_steps,
+            EpsilonSchedule.DECISIONS: self.decision_counts.sum(),
+        }[self.epsilon_schedule]
+        return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(clock))
+
+    def _count_epsilon(self, decisions: Tensor) -> Tensor:
+        """The epsilon of manager states that have taken ``decisions`` decisions."""
+        decayed = self.epsilon_init * torch.exp(-self.count_lambda * decisions.double())
+        return decayed.clamp_min(self.epsilon_min)
 
     def _keys_changed(self) -> None:
         k = self.tensor_keys
@@ -207,11 +295,18 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         q_values = self.q_table[stage, region, :num_options].masked_fill(~available, float("-inf"))
         best = available & (q_values == q_values.amax(-1, keepdim=True))
         chosen = _uniform_choice(best)
-        if not greedy:
+        if greedy:
+            return chosen
+        if self.exploration is Exploration.COUNT:
+            counts = self.decision_counts[stage, region, :num_options]
+            fewest = counts.masked_fill(~available, torch.iinfo(counts.dtype).max)
+            random_option = _uniform_choice(available & (fewest == fewest.amin(-1, keepdim=True)))
+            epsilon = self._count_epsilon(counts.sum(-1)).to(torch.get_default_dtype())
+        else:
             random_option = _uniform_choice(available)
-            explore = torch.rand(stage.shape, device=stage.device) < self.epsilon
-            chosen = torch.where(explore, random_option, chosen)
-        return chosen
+            epsilon = self.epsilon
+        explore = torch.rand(stage.shape, device=stage.device) < epsilon
+        return torch.where(explore, random_option, chosen)
 
     def update(
         self,
@@ -224,8 +319,13 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         next_stage: Tensor,
         next_region: Tensor,
         terminal: Tensor,
+        decided: Tensor | None = None,
     ) -> Tensor:
         """One SMDP Q-learning step on a batch of completed options; returns their TD errors.
+
+        ``decided`` marks the rows that were the manager's own decisions, which
+        ``decision_counts`` counts (the rows of exploration credit are not; all rows when
+        ``None``).
 
         ``Q[s, o] += alpha * (R + gamma**k * max_{o' available in s'} Q[s', o'] * (1 - terminal)
         - Q[s, o])`` with ``s = (stage, region)`` where the option started, ``R`` its discounted
@@ -264,6 +364,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             ("Q-value", q_flat[index] + step[index]),
         )
         q_flat.add_(step)
+        counted = index if decided is None else index[decided]
+        self.decision_counts.view(-1).index_add_(0, counted, torch.ones_like(counted))
         return td_error
 
     def completed_options(self, batch: TensorDictBase) -> TensorDict:
@@ -293,6 +395,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
                 "next_stage": nxt.get(k.stage)[ended],
                 "next_region": nxt.get(k.region)[ended],
                 "terminal": nxt.get(k.terminated).squeeze(-1)[ended],
+                "decided": ended[ended],  # every row a decision (exploration credit's are not)
             },
             batch_size=[int(ended.sum())],
         )
@@ -311,7 +414,17 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         valid &= registry.available[completed["stage"], region, credited.clamp_min(0)]
         copies = completed[valid]
         copies.set("option", credited[valid])
+        copies.set("decided", torch.zeros_like(copies["decided"]))
         return torch.cat([completed, copies])
+
+
+def _member(enum: type[StrEnum], value: str, name: str) -> StrEnum:
+    """``enum(value)``, or a ``ValueError`` naming ``name`` and the allowed values."""
+    try:
+        return enum(value)
+    except ValueError:
+        allowed = [member.value for member in enum]
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}.") from None
 
 
 def _uniform_choice(mask: Tensor) -> Tensor:
