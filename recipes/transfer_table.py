@@ -3,15 +3,17 @@
     python recipes/transfer_table.py runs/            # every transfer.json under runs/
     python recipes/transfer_table.py runs/ --figures episodes_to_solve episodes_to_reward90
 
-Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py)
-or a directory of them. Runs are grouped by grid (a Key-Door-Treasure size, or a MiniGrid id)
-and worker architecture; for each task after the first and each figure (by default env steps
-until the trailing 100 episodes are first all solved, and until their mean task reward first
-reaches 90% of the most an episode can collect: 3 on Key-Door-Treasure, 1 on FourRooms;
-``--figures`` picks others of transfer.json's, e.g. the episodes of those two) it prints the median
-over worlds (seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over
-the worlds that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and
-the worst world), a world where one of the two never got there left out of the speed-up.
+Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py) or
+a directory of them. Runs are grouped by grid (a Key-Door-Treasure size, or a MiniGrid id),
+worker architecture, manager exploration (``manager.exploration``) and grids stepped together
+(``env.num_envs``, whose first round of episodes floors every figure); for each task after the
+first and each figure (by default env steps until the trailing 100 episodes are first all
+solved, and until their mean task reward first reaches 90% of the most an episode can collect: 3
+on Key-Door-Treasure, 1 on FourRooms; ``--figures`` picks others of transfer.json's, e.g. the
+episodes of those two) it prints the median over worlds (seeds) of the transfer and of the
+scratch runs, with 95% bootstrap intervals over the worlds that got there ("k/n"), and the per-
+world speed-up scratch / transfer (median, and the worst world), a world where one of the two
+never got there left out of the speed-up.
 Prints a Markdown table; writes nothing.
 """
 
@@ -56,9 +58,16 @@ def load(paths: list[Path]) -> list[dict]:
     for file in sorted(found.values()):
         try:
             data = json.loads(file.read_text())
-            env, worker = data["config"]["env"], data["config"]["worker"]["architecture"]
-            tasks = data["tasks"]
-            results.append({"grid": grid(env), "worker": worker, "tasks": tasks})
+            config = data["config"]
+            env, worker = config["env"], config["worker"]["architecture"]
+            # a transfer.json from before manager.exploration explored by epsilon
+            exploration = config["manager"].get("exploration", "epsilon")
+            results.append(
+                {
+                    "group": (grid(env), worker, exploration, env["num_envs"]),
+                    "tasks": data["tasks"],
+                }
+            )
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             fail(f"{file}: not a transfer.json of recipes/transfer.py ({type(error).__name__})")
     return results
@@ -94,20 +103,21 @@ def speed_up(transfer: list, scratch: list) -> str:
 def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:
     groups = defaultdict(list)
     for result in results:
-        groups[(result["grid"], result["worker"])].append(result["tasks"])
+        groups[result["group"]].append(result["tasks"])
     lines = [
-        "| grid | architecture | task | figure | transfer: median [95% CI] | scratch | "
-        "speed-up scratch / transfer: median (worst) |",
-        "|---|---|---|---|---|---|---|",
+        "| grid | architecture | exploration | grids | task | figure | transfer: median [95% CI] "
+        "| scratch | speed-up scratch / transfer: median (worst) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for ((_, name), worker), worlds in sorted(groups.items()):
+    for ((_, name), worker, exploration, num_envs), worlds in sorted(groups.items()):
         for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
             for figure in figures:
                 runs = [tasks[task] for tasks in worlds if task in tasks]
                 transfer = [run["transfer"][figure] for run in runs]
                 scratch = [run["scratch"][figure] for run in runs]
                 lines.append(
-                    f"| {name} | {worker} | {task} | {figure} | {cell(transfer)} | "
+                    f"| {name} | {worker} | {exploration} | {num_envs} | {task} | {figure} | "
+                    f"{cell(transfer)} | "
                     f"{cell(scratch)} | {speed_up(transfer, scratch)} |"
                 )
     return "\n".join(lines)

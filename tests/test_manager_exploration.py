@@ -7,8 +7,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_hrl.options import EpsilonSchedule, Exploration, OptionRegistry, TabularManager
 from tests.test_manager import EXPLORE_0, NAV_0_1, NAV_0_2, TASK_0_KEY, region_zero_registry, state
+from torchrl_hrl.options import EpsilonSchedule, Exploration, OptionRegistry, TabularManager
 
 
 def completed(options, *, stage=0, region=0):
@@ -119,7 +119,8 @@ def test_counts_survive_a_state_dict_round_trip_and_old_states_load():
     restored.load_state_dict(manager.state_dict())
     assert torch.equal(restored.decision_counts, manager.decision_counts)
     assert restored.env_steps.item() == 11
-    old = {k: v for k, v in manager.state_dict().items() if k not in ("env_steps", "decision_counts")}
+    new = ("env_steps", "decision_counts")
+    old = {k: v for k, v in manager.state_dict().items() if k not in new}
     fresh = TabularManager(region_zero_registry())
     fresh.load_state_dict(old)  # a state saved before the counts existed
     assert fresh.decision_counts.sum().item() == 0 and fresh.env_steps.item() == 0

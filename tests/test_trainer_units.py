@@ -122,6 +122,33 @@ def test_env_steps_to_solve_and_to_ratio_golden_values():
     assert summary["env_steps_to_ratio"] == 7 * 200
 
 
+def test_env_steps_to_reward90_is_the_papers_figure_golden_values():
+    log = EpisodeLog(limit=None)
+    # 20 episodes that reach only the key (reward 1 of 3), then episodes with all three events
+    rewards = [1] * 20 + [3] * 120
+    log.rows = [
+        {
+            "solved": int(r == 3),
+            "steps": 50,
+            "optimal_steps": 10,
+            "task_reward": r,
+            "env_steps": 50 * i,
+        }
+        for i, r in enumerate(rewards, start=1)
+    ]
+    # the trailing-100 mean reaches 2.7 when at most 15 of its episodes earned 1:
+    # (15 * 1 + 85 * 3) / 100 = 2.7, the window ending at episode 105
+    summary = summarise(log, env_steps=50 * 140, wall_s=0.0, most_task_reward=3)
+    assert summary["env_steps_to_reward90"] == 50 * 105
+    # all solved first at episode 120: the solve figure waits 15 episodes longer
+    assert summary["env_steps_to_solve"] == 50 * 120
+    assert "env_steps_to_reward90" not in summarise(log, env_steps=7000, wall_s=0.0)
+    short = EpisodeLog(limit=None)
+    short.rows = log.rows[:99]
+    figures = summarise(short, env_steps=50 * 99, wall_s=0.0, most_task_reward=3)
+    assert figures["env_steps_to_reward90"] is None
+
+
 def test_episode_rows_count_the_env_steps_up_to_their_last_step():
     log = EpisodeLog(limit=None)
     rows = log.record(fake_batch({(2, 1): SOLVED, (0, 3): KEY_ONLY}), 0.0, env_steps=30)

@@ -10,11 +10,16 @@ from pathlib import Path
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 
-KDT8 = {"name": "kdt", "size": 8, "id": "MiniGrid-DoorKey-8x8-v0"}
+KDT8 = {"name": "kdt", "size": 8, "id": "MiniGrid-DoorKey-8x8-v0", "num_envs": 16}
 
 
 def write_world(
-    path: Path, seed: int, transfer: int | None, scratch: int | None, env: dict = KDT8
+    path: Path,
+    seed: int,
+    transfer: int | None,
+    scratch: int | None,
+    env: dict = KDT8,
+    manager: dict | None = None,
 ) -> None:
     figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
 
@@ -23,7 +28,12 @@ def write_world(
         return {**figures, "env_steps_to_solve": steps, "episodes_to_solve": episodes}
 
     data = {
-        "config": {"env": env, "worker": {"architecture": "separate"}, "seed": seed},
+        "config": {
+            "env": env,
+            "worker": {"architecture": "separate"},
+            "manager": {} if manager is None else manager,  # {}: from before manager.exploration
+            "seed": seed,
+        },
         "tasks": {
             "0": {"transfer": run(100), "scratch": run(100)},
             "1": {"transfer": run(transfer), "scratch": run(scratch)},
@@ -51,23 +61,38 @@ def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path
     assert result.returncode == 0, result.stderr
     (row,) = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[:4] == ["8x8", "separate", "1", "env_steps_to_solve"]
-    assert cells[4].startswith("1,500 [") and cells[4].endswith("(2/3)")
-    assert cells[5].startswith("3,000 [") and cells[5].endswith("(3/3)")
+    assert cells[:6] == ["8x8", "separate", "epsilon", "16", "1", "env_steps_to_solve"]
+    assert cells[6].startswith("1,500 [") and cells[6].endswith("(2/3)")
+    assert cells[7].startswith("3,000 [") and cells[7].endswith("(3/3)")
     # speed-ups 3.0 and 1.0; the world transfer never solved is left out
-    assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
+    assert cells[8] == "2.00 (worst 1.00, 2 worlds)"
     episodes = run_table(tmp_path, "--figures", "episodes_to_solve")
     assert episodes.returncode == 0, episodes.stderr
     rows = [line for line in episodes.stdout.splitlines() if line.startswith("| 8x8")]
     (row,) = rows
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[3] == "episodes_to_solve" and cells[4].startswith("15 [")
-    assert cells[6] == "2.00 (worst 1.00, 2 worlds)"
+    assert cells[5] == "episodes_to_solve" and cells[6].startswith("15 [")
+    assert cells[8] == "2.00 (worst 1.00, 2 worlds)"
+
+
+def test_explorations_and_batch_sizes_are_groups_of_their_own(tmp_path: Path):
+    write_world(tmp_path / "eps", 0, transfer=1000, scratch=3000)
+    write_world(tmp_path / "count", 0, transfer=500, scratch=3000, manager={"exploration": "count"})
+    write_world(tmp_path / "four", 0, transfer=900, scratch=900, env={**KDT8, "num_envs": 4})
+    result = run_table(tmp_path)
+    assert result.returncode == 0, result.stderr
+    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
+    groups = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    assert [(g[2], g[3], g[8]) for g in groups] == [
+        ("count", "16", "6.00 (worst 6.00, 1 worlds)"),
+        ("epsilon", "4", "1.00 (worst 1.00, 1 worlds)"),
+        ("epsilon", "16", "3.00 (worst 3.00, 1 worlds)"),
+    ]
 
 
 def test_a_minigrid_world_is_its_own_group_named_by_its_id(tmp_path: Path):
     write_world(tmp_path / "kdt", 0, transfer=1000, scratch=3000)
-    four_rooms = {"name": "minigrid", "size": 8, "id": "MiniGrid-FourRooms-v0"}
+    four_rooms = {"name": "minigrid", "size": 8, "id": "MiniGrid-FourRooms-v0", "num_envs": 8}
     write_world(tmp_path / "four_rooms", 0, transfer=500, scratch=500, env=four_rooms)
     result = run_table(tmp_path)
     assert result.returncode == 0, result.stderr

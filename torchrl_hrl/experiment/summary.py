@@ -10,6 +10,11 @@ from torchrl_hrl.experiment.episodes import EpisodeLog
 
 #: The steps ratio that counts as learnt (the targets of docs/RESULTS.md).
 TARGET_RATIO = 1.5
+#: Episodes of the trailing windows of ``env_steps_to_solve`` and ``env_steps_to_reward90``.
+WINDOW = 100
+#: The share of the most task reward of an episode that ``env_steps_to_reward90`` waits for
+#: (the figure of Steccanella et al. 2020: a 100-episode mean return of 90% of the maximum).
+REWARD_FRACTION = 0.9
 
 
 def episodes_to_solve(
@@ -52,12 +57,32 @@ def first_trailing_episode(
     return int(hits[0]) + window if hits.numel() else None
 
 
-def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 100) -> dict:
+def first_trailing_mean(values: torch.Tensor, threshold: float, window: int = WINDOW) -> int | None:
+    """First episode (1-based) at which the mean of ``values`` over the trailing ``window``
+    episodes reaches ``threshold``; ``None`` if it never does (or fewer episodes ran)."""
+    if values.numel() < window:
+        return None
+    sums = values.double().unfold(0, window, 1).sum(-1)
+    hits = (sums >= threshold * window - 1e-6).nonzero()  # 2.7 is not exact in binary
+    return int(hits[0]) + window if hits.numel() else None
+
+
+def summarise(
+    log: EpisodeLog,
+    *,
+    env_steps: int,
+    wall_s: float,
+    final: int = 100,
+    most_task_reward: int | None = None,
+) -> dict:
     """``summary.json`` figures: final-``final`` means, solve rate, steps ratio, solve episode,
     and the env steps at which the trailing 100 episodes were first all solved
     (``env_steps_to_solve``) and also at most 1.5x the optimal steps
-    (``env_steps_to_ratio``); ``None`` where never (and every figure of a run that finished
-    no episode)."""
+    (``env_steps_to_ratio``); with ``most_task_reward``, the env steps at which the trailing
+    100 episodes' mean task reward first reached 90% of it (``env_steps_to_reward90``, the
+    paper's figure); ``None`` where never (and every figure of a run that finished no
+    episode)."""
+    reward90 = {} if most_task_reward is None else {"env_steps_to_reward90": None}
     if log.count == 0:  # an env-step budget spent before any episode ended
         figures = ("reward", "steps", "steps_ratio", "solve_rate")
         return {
@@ -68,6 +93,7 @@ def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 10
             "episodes_to_solve": None,
             "env_steps_to_solve": None,
             "env_steps_to_ratio": None,
+            **reward90,
         }
     tail = slice(max(log.count - final, 0), log.count)
     steps = log.column("steps")
@@ -75,6 +101,10 @@ def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 10
     solved = log.column("solved")
     # rows of a run resumed from before the env_steps column have no env-step figures
     env_steps_at = log.column("env_steps") if all("env_steps" in r for r in log.rows) else None
+    if most_task_reward is not None:
+        episode = first_trailing_mean(log.column("task_reward"), REWARD_FRACTION * most_task_reward)
+        at = None if episode is None or env_steps_at is None else int(env_steps_at[episode - 1])
+        reward90 = {"env_steps_to_reward90": at}
     return {
         "episodes": log.count,
         "env_steps": int(env_steps),
@@ -93,4 +123,5 @@ def summarise(log: EpisodeLog, *, env_steps: int, wall_s: float, final: int = 10
                 ("ratio", first_trailing_episode(solved, ratio, max_ratio=TARGET_RATIO)),
             )
         },
+        **reward90,
     }

@@ -16,7 +16,12 @@ from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, Mu
 from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_hrl import keys
-from torchrl_hrl.experiment.build import make_collector, make_compression, make_env
+from torchrl_hrl.experiment.build import (
+    make_collector,
+    make_compression,
+    make_env,
+    most_task_reward,
+)
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -299,6 +304,9 @@ class Trainer:
         acting_state: the collector's exact state, e.g. :class:`SingleCollectorState`.
         record: extra entries of ``summary.json`` and of the checkpoint (the recipe puts the
             config and the resume changes there).
+        most_task_reward: the most task reward of an episode (the env's task events), which
+            ``summary.json``'s ``env_steps_to_reward90`` takes 90% of; ``None`` leaves that
+            figure out.
 
     Examples:
         >>> from torchrl_hrl.experiment import Trainer, TrainConfig
@@ -329,6 +337,7 @@ class Trainer:
         hooks: Iterable[Hook] = (),
         acting_state: Stateful | None = None,
         record: dict | None = None,
+        most_task_reward: int | None = None,
     ) -> None:
         if episodes is None and env_steps is None:
             raise ValueError("a run needs a budget: episodes, env_steps or both.")
@@ -345,6 +354,7 @@ class Trainer:
         self.checkpoint_path = None if run_dir is None else self.run_dir / CHECKPOINT_NAME
         self.acting_state = acting_state
         self.record = record or {}
+        self.most_task_reward = most_task_reward
         self.syncs_weights = isinstance(collector, MultiCollector)
         self.episodes = EpisodeLog(limit=episodes)
         self.env_step_budget = env_steps
@@ -472,6 +482,7 @@ class Trainer:
             acting_state=acting_state,
             record={"config": asdict(config), "changes": changes}
             | ({"warmup": warmup_record} if warmup_record else {}),
+            most_task_reward=most_task_reward(config),
         )
         if warm is not None:
             trainer.start_after(warm.rollout, wall_s=warm.wall_s)
@@ -574,7 +585,12 @@ class Trainer:
 
     def summary(self) -> dict:
         return {
-            **summarise(self.episodes, env_steps=self.env_steps, wall_s=self.wall_before),
+            **summarise(
+                self.episodes,
+                env_steps=self.env_steps,
+                wall_s=self.wall_before,
+                most_task_reward=self.most_task_reward,
+            ),
             **self.updater.summary_figures(),
             **self.record,
         }

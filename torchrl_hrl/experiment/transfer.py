@@ -60,19 +60,18 @@ from torchrl_hrl.experiment.run_directory import (
     refuse_links,
     remove_run_files,
 )
-from torchrl_hrl.experiment.summary import first_trailing_episode
+from torchrl_hrl.experiment.summary import (
+    REWARD_FRACTION,
+    WINDOW,
+    first_trailing_episode,
+    first_trailing_mean,
+)
 from torchrl_hrl.experiment.trainer import HRLTrainer
 from torchrl_hrl.learner import HRLUpdater
 
 TRANSFER_JSON = "transfer.json"
 #: What a transfer run was started with, which its resume must match.
 MANIFEST_JSON = "transfer_run.json"
-#: Episodes of the trailing window the figures of :data:`TASK_FIGURES` are taken over.
-WINDOW = 100
-#: The share of the most task reward of an episode (the env's task events,
-#: :func:`~torchrl_hrl.experiment.build.most_task_reward`: 3 on Key-Door-Treasure, key, door
-#: and goal; 1 on FourRooms, the goal) that ``env_steps_to_reward90`` waits for.
-REWARD_FRACTION = 0.9
 #: What transfer.json holds for each run, and what each figure means.
 TASK_FIGURES = {
     "run_dir": "the run's directory, relative to the transfer directory",
@@ -180,16 +179,6 @@ def _load_but_registry(module: torch.nn.Module, state: dict, registry: torch.nn.
 
 
 # ------------------------------------------------------------------------------- figures
-def first_trailing_mean(values: torch.Tensor, threshold: float, window: int = WINDOW) -> int | None:
-    """First episode (1-based) at which the mean of ``values`` over the trailing ``window``
-    episodes reaches ``threshold``; ``None`` if it never does (or fewer episodes ran)."""
-    if values.numel() < window:
-        return None
-    sums = values.double().unfold(0, window, 1).sum(-1)
-    hits = (sums >= threshold * window - 1e-6).nonzero()  # 2.7 is not exact in binary
-    return int(hits[0]) + window if hits.numel() else None
-
-
 def run_figures(log: EpisodeLog, summary: dict, run_dir: str, most_reward: int) -> dict:
     """The :data:`TASK_FIGURES` of one finished run from its episode log and summary;
     ``most_reward`` is the most task reward of an episode (:func:`most_task_reward`)."""

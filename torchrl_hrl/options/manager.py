@@ -50,7 +50,8 @@ class EpsilonSchedule(StrEnum):
     """What epsilon decays over under :attr:`Exploration.EPSILON` (``manager.epsilon_schedule``):
     ``epsilon = max(epsilon_min, epsilon_init * epsilon_decay ** clock)``."""
 
-    EPISODES = "episodes"  #: episodes finished (set by the trainer: :meth:`TabularManager.set_episodes`)
+    #: episodes finished (set by the trainer: :meth:`TabularManager.set_episodes`)
+    EPISODES = "episodes"
     ENV_STEPS = "env_steps"  #: env steps learnt from (:meth:`TabularManager.count_env_steps`)
     DECISIONS = "decisions"  #: options completed and learnt from (:meth:`TabularManager.update`)
 
@@ -122,7 +123,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         epsilon_schedule (EpsilonSchedule or str): the clock of ``"epsilon"`` exploration.
             Defaults to ``"episodes"``.
         count_lambda (float): the decay rate of ``"count"`` exploration's epsilon per decision
-            taken in a state. Defaults to 0.005.
+            taken in a state. Defaults to 0.02.
 
     Examples:
         >>> import torch
@@ -175,7 +176,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         credit_exploration: bool = False,
         exploration: Exploration | str = Exploration.EPSILON,
         epsilon_schedule: EpsilonSchedule | str = EpsilonSchedule.EPISODES,
-        count_lambda: float = 0.005,
+        count_lambda: float = 0.02,
     ) -> None:
         super().__init__()
         for name, value in (
