@@ -396,11 +396,14 @@ def test_figures_of_a_run_golden_values():
     assert figures["episodes_to_solve"] == 130 and figures["env_steps_to_solve"] == 1300
     assert figures["episodes_to_reward90"] == 100 and figures["env_steps_to_reward90"] == 1000
     assert figures["final100_solve_rate"] == 1.0 and figures["final100_steps_ratio"] == 2.0
+    # 100 episodes of 5 optimal steps: no run of them gets there in fewer than 500 env steps
+    assert figures["env_steps_floor"] == 500
     short = EpisodeLog(limit=None)
     short.rows = log.rows[:99]
     short_summary = summarise(short, env_steps=990, wall_s=1.0) | {"options": 9}
     figures = run_figures(short, short_summary, "r", most_reward=3)
     assert figures["episodes_to_solve"] is None and figures["env_steps_to_reward90"] is None
+    assert figures["env_steps_floor"] is None
 
 
 def test_the_reward90_figure_waits_for_90_percent_of_the_most_task_reward():

@@ -86,6 +86,9 @@ TASK_FIGURES = {
     "90% of the most an episode can collect (most_task_reward: 2.7 of 3 on Key-Door-Treasure, "
     "0.9 of 1 on FourRooms); null if never",
     "episodes_to_reward90": "the episode (1-based) at which that happens; null if never",
+    "env_steps_floor": "the optimal steps of the run's first 100 episodes, summed: no run of "
+    "these episodes reaches either trailing-100 figure in fewer env steps (a run of several "
+    "grids spends more: the others' unfinished episodes); null if fewer ran",
     "final100_reward": "mean task reward of the last 100 episodes (summary.json)",
     "final100_solve_rate": "solve rate of the last 100 episodes (summary.json)",
     "final100_steps_ratio": "mean steps / optimal steps of the last 100 episodes (summary.json)",
@@ -187,8 +190,10 @@ def run_figures(log: EpisodeLog, summary: dict, run_dir: str, most_reward: int) 
         env_steps = log.column("env_steps")
         solve = first_trailing_episode(solved, torch.zeros_like(solved), window=WINDOW)
         reward90 = first_trailing_mean(reward, REWARD_FRACTION * most_reward)
+        optimal = log.column("optimal_steps")
+        floor = int(optimal[:WINDOW].sum()) if log.count >= WINDOW else None
     else:
-        solve = reward90 = None
+        solve = reward90 = floor = None
     figures = {
         "run_dir": run_dir,
         "episodes": summary["episodes"],
@@ -197,6 +202,7 @@ def run_figures(log: EpisodeLog, summary: dict, run_dir: str, most_reward: int) 
         "episodes_to_solve": solve,
         "env_steps_to_reward90": None if reward90 is None else int(env_steps[reward90 - 1]),
         "episodes_to_reward90": reward90,
+        "env_steps_floor": floor,
         **{key: summary[key] for key in ("final100_reward", "final100_solve_rate")},
         "final100_steps_ratio": summary["final100_steps_ratio"],
         "options": summary["options"],
