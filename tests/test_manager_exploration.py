@@ -133,24 +133,8 @@ def test_counts_survive_a_state_dict_round_trip_and_old_states_load():
         ({"epsilon_schedule": "minutes"}, "epsilon_schedule"),
         ({"count_lambda": -1.0}, "count_lambda"),
         ({"count_lambda": math.inf}, "count_lambda"),
-        ({"count_bonus": -0.1}, "count_bonus"),
     ],
 )
 def test_bad_exploration_settings_raise_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
         TabularManager(OptionRegistry(num_regions=1, capacity=1), **kwargs)
-
-
-def test_count_bonus_rewards_reaching_a_state_seldom_decided_in():
-    registry = region_zero_registry()
-    manager = TabularManager(registry, exploration="count", count_bonus=0.3)
-    # (0, 1) has had 3 decisions: an option ending there gains 0.3 / sqrt(3 + 1) = 0.15
-    manager.update(**completed([1, 1, 1], region=1))
-    rows = completed([NAV_0_1]) | {"next_region": torch.tensor([1])}
-    td_error = manager.update(**rows)
-    # region 1's only option (its exploration option) has Q = 0.1 * (0.3 / sqrt(1)) after the
-    # first update, ... : read it back rather than repeat the arithmetic
-    next_value = manager.q_table[0, 1, 1].item()
-    assert td_error.item() == pytest.approx(0.15 + 0.9 * next_value)
-    plain = TabularManager(region_zero_registry(), exploration="epsilon", count_bonus=0.3)
-    assert plain.update(**rows).item() == 0.0  # the bonus belongs to count exploration only

@@ -155,7 +155,6 @@ def make_agent(
         exploration=manager_cfg.exploration,
         epsilon_schedule=manager_cfg.epsilon_schedule,
         count_lambda=manager_cfg.count_lambda,
-        count_bonus=manager_cfg.count_bonus,
     )
     # multi-process collectors share the weights' memory, whose shapes must never change
     storage = config.worker.option_storage

@@ -58,9 +58,6 @@ class ManagerConfig:
     # exploration="count": a state's epsilon is epsilon_init * exp(-count_lambda * decisions
     # taken in it), floored at epsilon_min
     count_lambda: float = 0.02
-    # exploration="count": an option's SMDP target gains count_bonus / sqrt(N(s') + 1) for the
-    # state s' it reached, N(s') the decisions taken there (a novelty reward); 0 adds none
-    count_bonus: float = 0.0
     option_max_steps: int = 6  # an option ends after this many steps ("steps per iteration")
     success_reward: float = 0.8  # worker reward for reaching the target region
     wrong_region_reward: float = -0.1  # worker reward for leaving into another region
@@ -84,7 +81,6 @@ class ManagerConfig:
             value = getattr(self, name)
             _check(value in allowed, f"manager.{name}", f"must be one of {allowed}", value)
         _check(self.count_lambda >= 0, "manager.count_lambda", "must be >= 0", self.count_lambda)
-        _check(self.count_bonus >= 0, "manager.count_bonus", "must be >= 0", self.count_bonus)
         _check(
             self.option_max_steps >= 1,
             "manager.option_max_steps",

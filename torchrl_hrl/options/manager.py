@@ -124,9 +124,6 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             Defaults to ``"episodes"``.
         count_lambda (float): the decay rate of ``"count"`` exploration's epsilon per decision
             taken in a state. Defaults to 0.02.
-        count_bonus (float): under ``"count"``, the SMDP target of an option that reached
-            state ``s'`` gains ``count_bonus / sqrt(N(s') + 1)``, a novelty reward that draws
-            the greedy choice toward states seldom decided in. Defaults to 0 (none).
 
     Examples:
         >>> import torch
@@ -180,7 +177,6 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         exploration: Exploration | str = Exploration.EPSILON,
         epsilon_schedule: EpsilonSchedule | str = EpsilonSchedule.EPISODES,
         count_lambda: float = 0.02,
-        count_bonus: float = 0.0,
     ) -> None:
         super().__init__()
         for name, value in (
@@ -197,9 +193,6 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         self.exploration = _member(Exploration, exploration, "exploration")
         self.epsilon_schedule = _member(EpsilonSchedule, epsilon_schedule, "epsilon_schedule")
         self.count_lambda = count_lambda
-        if not (math.isfinite(count_bonus) and count_bonus >= 0.0):
-            raise ValueError(f"count_bonus must be finite and >= 0, got {count_bonus}.")
-        self.count_bonus = count_bonus
         self.registry = registry
         self.alpha = alpha
         self.gamma = gamma
@@ -359,10 +352,6 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         next_q = next_q.masked_fill(~next_available, float("-inf"))
         next_value = next_q.amax(-1).masked_fill(~next_available.any(-1), 0.0)
         target = option_return + self.gamma**duration * next_value * (~terminal)
-        if self.exploration is Exploration.COUNT and self.count_bonus > 0:
-            # a novelty reward for reaching a state seldom decided in: values lead there
-            reached = self.decision_counts[next_stage, next_region].sum(-1)
-            target = target + self.count_bonus * (reached + 1.0).rsqrt()
         q_flat = self.q_table.view(-1)
         index = (stage * self.registry.num_regions + region) * self.registry.capacity + option
         td_error = target - q_flat[index]
