@@ -71,6 +71,7 @@ REFUSALS = [
     ("~seed", "~seed: a config key cannot be deleted; set it instead (seed=<value>)"),
     ("seed=null", "seed=null field 'seed' is not Optional"),
     ("manager.capacity=1", "manager.capacity must be >= 8"),
+    ("manager.exploration=ucb", "manager.exploration must be one of ['epsilon', 'count']"),
     ("device=cuda:7", "CUDA device"),
     ("device=foo", "device must be one of ('cpu', 'cuda')"),
     ("+foo=1", "foo is not a config key (allowed: env, worker"),
