@@ -121,9 +121,11 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
 
     # ---- the env stack: stateless transforms only; everything that learns is above
     env = TransformedEnv(
-        # 20% slipped moves, 300-step episodes, all grids on the one layout the seed draws
+        # 20% slipped moves, 300-step episodes, every grid in world `seed` (its one layout);
+        # `seed` also seeds the stream of slips and starts (a second worker: another seed, the
+        # same world)
         KeyDoorTreasureEnv(
-            size=SIZE, batch_size=(NUM_ENVS,), slip=0.2, max_steps=300, share_layout=True, seed=seed
+            size=SIZE, batch_size=(NUM_ENVS,), slip=0.2, max_steps=300, world=seed, seed=seed
         ),
         Compose(
             compression,

@@ -40,7 +40,7 @@ def set_layout(
     dyn.door_open.fill_(False)
     dyn.step_count.zero_()
     dyn.event.zero_()
-    dyn.refresh_start_cost(torch.ones(dyn.num_grids, dtype=torch.bool, device=dyn.device))
+    dyn.refresh_layout(torch.ones(dyn.num_grids, dtype=torch.bool, device=dyn.device))
 
 
 def hand_built_env(

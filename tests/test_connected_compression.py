@@ -75,10 +75,11 @@ def test_table_follows_new_layouts_at_reset():
 
 def test_per_grid_layouts_need_the_grid_index():
     env = TransformedEnv(
-        KeyDoorTreasureEnv(size=8, batch_size=(8,), seed=0), ConnectedRegionCompression(8, 4)
+        KeyDoorTreasureEnv(size=8, batch_size=(8,), share_layout=False),
+        ConnectedRegionCompression(8, 4),
     )
     env.reset()
-    assert not env.transform._shared  # seed 0 gives these 8 grids tables of their own
+    assert not env.transform._shared  # world 0 gives these 8 grids tables of their own
     with pytest.raises(ValueError, match="grid index as leading dimension"):
         env.transform.compress(torch.tensor([[1, 1]]))
     assert env.rollout(5)["region"].shape == (8, 5)

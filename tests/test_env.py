@@ -73,6 +73,7 @@ def test_unbatched_specs_have_no_batch_dimension():
         "elapsed_steps": (),
         "event": (),
         "optimal_steps": (),
+        "world": (),
     }
     assert env.full_reward_spec["reward"].shape == (1,)
     assert env.full_action_spec["action"].shape == ()
@@ -181,23 +182,27 @@ def test_same_seed_same_trajectories(interaction):
     assert not torch.equal(first["next", "position"], other["next", "position"])
 
 
-def test_set_seed_replays_the_same_layouts_and_starts():
-    env = KeyDoorTreasureEnv(size=8, batch_size=(32,))
+def test_set_seed_replays_the_same_stream_in_the_same_world():
+    env = KeyDoorTreasureEnv(size=8, batch_size=(32,), share_layout=False)
     env.set_seed(11)
+    env.reset()
     first = snapshot(env)
     for action in random_actions(env, 20, seed=0):
         step(env, action)
     env.set_seed(11)
+    env.reset()
     again = snapshot(env)
     for name in STATE_TENSORS:
         assert torch.equal(first[name], again[name]), name
 
 
-def test_different_seeds_give_different_layouts():
-    seen = {tuple(layouts(KeyDoorTreasureEnv(size=8, seed=seed))[0].tolist()) for seed in range(8)}
+def test_different_worlds_give_different_layouts():
+    seen = {
+        tuple(layouts(KeyDoorTreasureEnv(size=8, world=world))[0].tolist()) for world in range(8)
+    }
     assert len(seen) > 1
-    batch_a = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), seed=0))
-    batch_b = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), seed=1))
+    batch_a = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), world=0, share_layout=False))
+    batch_b = layouts(KeyDoorTreasureEnv(size=16, batch_size=(64,), world=1, share_layout=False))
     assert not torch.equal(batch_a, batch_b)
     assert len({tuple(row) for row in batch_a.tolist()}) > 1, "grids of one batch differ"
 

@@ -2,7 +2,9 @@
 
 The digests in ``ROLLOUT_DIGESTS``, ``GYM_DIGESTS`` and ``EXPERT_DIGESTS`` were recorded with the
 helpers below from commit 52ab339, before tasks existed (the goal was the constant
-``size - 2``; ``goal_cell`` then returned it): ``task=None`` must reproduce them bit for bit.
+``size - 2``; ``goal_cell`` then returned it), and before world and stream were apart (one
+seed drew both; every grid had its own layout by default): ``task=None`` with ``world`` and
+``seed`` both that seed and ``share_layout=False`` must reproduce them bit for bit.
 """
 
 from __future__ import annotations
@@ -34,11 +36,16 @@ def layout(env: KeyDoorTreasureEnv | KeyDoorTreasureGymEnv) -> torch.Tensor:
 # ------------------------------------------------------------------------------- digests
 #: Env options of the bit-identity cases (task=None): every branch of the layout and start draws.
 DIGEST_VARIANTS = {
-    "contact": {},
-    "explicit": {"interaction": "explicit"},
+    "contact": {"share_layout": False},
+    "explicit": {"interaction": "explicit", "share_layout": False},
     "per_episode_shared": {"layout": "per_episode", "share_layout": True},
-    "fixed_start_bump": {"fixed_start": True, "bump_penalty": 0.1},
+    "fixed_start_bump": {"fixed_start": True, "bump_penalty": 0.1, "share_layout": False},
 }
+
+
+def world_of(seed: int, variant: str) -> int | None:
+    """The world that replays the one-seed env of ``seed`` (``per_episode`` takes none)."""
+    return None if DIGEST_VARIANTS[variant].get("layout") == "per_episode" else seed
 
 
 def _digest(tensors) -> str:
@@ -52,7 +59,12 @@ def _digest(tensors) -> str:
 def rollout_digest(size: int, seed: int, variant: str, steps: int = 150) -> str:
     """Hash of a seeded-random-action rollout (auto-reset) of 8 grids and their layouts."""
     env = KeyDoorTreasureEnv(
-        size=size, batch_size=(8,), max_steps=40, seed=seed, **DIGEST_VARIANTS[variant]
+        size=size,
+        batch_size=(8,),
+        max_steps=40,
+        world=world_of(seed, variant),
+        seed=seed,
+        **DIGEST_VARIANTS[variant],
     )
     actions = torch.randint(
         env.config.num_actions, (steps, 8), generator=torch.Generator().manual_seed(seed + 99)
@@ -73,7 +85,7 @@ def rollout_digest(size: int, seed: int, variant: str, steps: int = 150) -> str:
 
 def gym_digest(size: int, seed: int, steps: int = 150) -> str:
     """Hash of a seeded-random-action run of the gymnasium env (reset on episode end)."""
-    env = KeyDoorTreasureGymEnv(size=size, max_steps=40)
+    env = KeyDoorTreasureGymEnv(size=size, max_steps=40, world=seed)
     generator = torch.Generator().manual_seed(seed + 99)
     obs, info = env.reset(seed=seed)
     values = [info["optimal_steps"]]
@@ -227,7 +239,13 @@ def expert_action(dyn, grid: int) -> int:
 def expert_digest(size: int, seed: int, interaction: str, steps: int = 120) -> str:
     """Hash of a rollout of 4 grids that follow a short solution (slip 0.2, auto-reset)."""
     env = KeyDoorTreasureEnv(
-        size=size, batch_size=(4,), max_steps=60, interaction=interaction, seed=seed
+        size=size,
+        batch_size=(4,),
+        max_steps=60,
+        interaction=interaction,
+        world=seed,
+        seed=seed,
+        share_layout=False,
     )
     dyn = env.dynamics
     td = env.reset()
@@ -331,7 +349,7 @@ def test_task_none_gym_runs_are_bit_identical_to_before_tasks(size, seed):
 
 
 def test_task_none_goal_is_the_bottom_right_cell():
-    dyn = KeyDoorTreasureEnv(size=11, batch_size=(16,), seed=0).dynamics
+    dyn = KeyDoorTreasureEnv(size=11, batch_size=(16,), world=0, seed=0).dynamics
     assert (dyn.goal_x == 9).all() and (dyn.goal_y == 9).all()
 
 
@@ -345,7 +363,8 @@ def test_task_seed_is_the_documented_seed_sequence_child():
     assert task_seed(-1, 3) == task_seed(2**64 - 1, 3) == 6490050908560867017
 
 
-#: Tasks 0, 1, 2 of seed 7, size 16, two grids: wall, door, key x, key y, goal x, goal y.
+#: Tasks 0, 1, 2 of world 7, size 16, two grids of their own layouts: wall, door, key x, key y,
+#: goal x, goal y.
 PINNED_TASKS = {
     0: [[8, 11, 7, 6, 13, 3], [4, 12, 3, 1, 11, 6]],
     1: [[8, 12, 1, 2, 9, 11], [4, 8, 3, 3, 13, 3]],
@@ -356,7 +375,9 @@ PINNED_TASKS = {
 @pytest.mark.parametrize("task", list(PINNED_TASKS))
 def test_task_layouts_are_pinned(task):
     """Task ``K`` of a seed is a fixed layout: these values must never change."""
-    env = KeyDoorTreasureEnv(size=16, batch_size=(2,), seed=7, task=task)
+    env = KeyDoorTreasureEnv(
+        size=16, batch_size=(2,), world=7, seed=7, task=task, share_layout=False
+    )
     assert layout(env).tolist() == PINNED_TASKS[task]
 
 
@@ -364,7 +385,7 @@ def test_task_layouts_are_pinned(task):
 @pytest.mark.parametrize("size", [5, 8, 16])
 def test_tasks_of_one_seed_share_the_wall_column_of_task_none(size, share_layout):
     for seed in range(4):
-        kwargs = dict(size=size, batch_size=(6,), seed=seed, share_layout=share_layout)
+        kwargs = dict(size=size, batch_size=(6,), world=seed, seed=seed, share_layout=share_layout)
         world = KeyDoorTreasureEnv(**kwargs).dynamics.wall_col
         for task in range(4):
             assert torch.equal(KeyDoorTreasureEnv(task=task, **kwargs).dynamics.wall_col, world)
@@ -372,7 +393,7 @@ def test_tasks_of_one_seed_share_the_wall_column_of_task_none(size, share_layout
 
 def test_keep_door_keeps_task_0s_door_and_every_wall():
     for seed in range(5):
-        kwargs = dict(size=16, batch_size=(4,), seed=seed)
+        kwargs = dict(size=16, batch_size=(4,), world=seed, seed=seed)
         first = KeyDoorTreasureEnv(task=0, **kwargs)
         walls = first.dynamics.wall_grid()
         doors = set()
@@ -391,7 +412,11 @@ def test_different_tasks_give_different_key_and_goal_cells():
     all_differ = 0
     for seed in range(10):
         cells = {
-            tuple(layout(KeyDoorTreasureEnv(size=16, seed=seed, task=task))[0, 2:].tolist())
+            tuple(
+                layout(KeyDoorTreasureEnv(size=16, world=seed, seed=seed, task=task))[
+                    0, 2:
+                ].tolist()
+            )
             for task in range(4)
         }
         all_differ += len(cells) == 4
@@ -400,7 +425,9 @@ def test_different_tasks_give_different_key_and_goal_cells():
 
 @pytest.mark.parametrize("size", [5, 8, 16])
 def test_task_cells_lie_in_their_rooms(size):
-    env = KeyDoorTreasureEnv(size=size, batch_size=(256,), seed=1, task=3)
+    env = KeyDoorTreasureEnv(
+        size=size, batch_size=(256,), world=1, seed=1, task=3, share_layout=False
+    )
     dyn = env.dynamics
     wall, last = dyn.wall_col, size - 2
     assert ((wall >= 2) & (wall <= size - 3)).all()
@@ -419,15 +446,17 @@ def test_task_cells_lie_in_their_rooms(size):
 
 def test_task_draws_leave_the_env_stream_as_task_none_does():
     """The start draws and slips of a task follow the stream of ``task=None`` for the seed."""
-    none = KeyDoorTreasureEnv(size=16, batch_size=(8,), seed=3)
+    none = KeyDoorTreasureEnv(size=16, batch_size=(8,), world=3, seed=3)
     for task in (0, 5):
-        env = KeyDoorTreasureEnv(size=16, batch_size=(8,), seed=3, task=task)
+        env = KeyDoorTreasureEnv(size=16, batch_size=(8,), world=3, seed=3, task=task)
         assert torch.equal(env.dynamics.generator.get_state(), none.dynamics.generator.get_state())
 
 
 def test_two_envs_built_alike_play_alike_and_seeds_differ():
     def run(seed: int, task: int) -> torch.Tensor:
-        env = KeyDoorTreasureEnv(size=16, batch_size=(8,), max_steps=30, seed=seed, task=task)
+        env = KeyDoorTreasureEnv(
+            size=16, batch_size=(8,), max_steps=30, world=seed, seed=seed, task=task
+        )
         moves = torch.randint(4, (60, 8), generator=torch.Generator().manual_seed(0))
         td, positions = env.reset(), []
         for action in moves:
@@ -441,24 +470,23 @@ def test_two_envs_built_alike_play_alike_and_seeds_differ():
     assert not torch.equal(run(2, 1)[: 8 * 6], run(2, 2)[: 8 * 6])
 
 
-def test_set_seed_redraws_the_task_of_the_new_seed():
-    env = KeyDoorTreasureEnv(size=16, batch_size=(4,), seed=0, task=2)
-    env.set_seed(9)
-    assert torch.equal(
-        layout(env), layout(KeyDoorTreasureEnv(size=16, batch_size=(4,), seed=9, task=2))
-    )
-    # a later reseed of the stream alone (as the trainer's acting streams do) keeps the task
+def test_set_seed_moves_the_stream_and_keeps_the_task():
+    env = KeyDoorTreasureEnv(size=16, batch_size=(4,), world=0, seed=0, task=2)
     before = layout(env).clone()
-    env.dynamics.generator.manual_seed(12345)
+    env.set_seed(9)
     env.reset()
     assert torch.equal(layout(env), before)
+    other = KeyDoorTreasureEnv(size=16, batch_size=(4,), world=9, seed=9, task=2)
+    assert not torch.equal(layout(other), before), "another world is another layout"
 
 
 # ------------------------------------------------------------------------------- the goal
 @pytest.mark.parametrize("interaction", ["contact", "explicit"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_episode_terminates_at_the_task_goal(interaction, seed):
-    env = KeyDoorTreasureEnv(size=16, slip=0.0, seed=seed, task=seed + 1, interaction=interaction)
+    env = KeyDoorTreasureEnv(
+        size=16, slip=0.0, world=seed, seed=seed, task=seed + 1, interaction=interaction
+    )
     dyn = env.dynamics
     optimal = int(env.optimal_steps())
     steps = solve(env)
@@ -471,12 +499,12 @@ def test_episode_terminates_at_the_task_goal(interaction, seed):
 
 
 def test_the_old_corner_is_floor_when_the_goal_moved():
-    env = KeyDoorTreasureEnv(size=8, slip=0.0, seed=0, task=0)
+    env = KeyDoorTreasureEnv(size=8, slip=0.0, world=0, seed=0, task=0)
     dyn = env.dynamics
     set_layout(dyn, wall_col=3, door_row=6, key=(1, 1), agent=(6, 5))
     dyn.goal_x.fill_(4)
     dyn.goal_y.fill_(1)
-    dyn.refresh_start_cost(torch.ones(1, dtype=torch.bool))
+    dyn.refresh_layout(torch.ones(1, dtype=torch.bool))
     nxt = env.step(action_td(env, torch.tensor([2])))["next"]  # SOUTH onto the old goal (6, 6)
     assert nxt["position"][0].tolist() == [6, 6]
     assert not bool(nxt["terminated"][0]) and float(nxt["reward"][0]) == 0.0
@@ -499,12 +527,12 @@ def test_optimal_steps_of_a_hand_solved_grid(interaction, expected):
     2 right and 3 up to the goal: 12. explicit: 1 up to (1, 2), pickup, 2 down, toggle,
     1 into the door, 5 to the goal: 11.
     """
-    env = KeyDoorTreasureEnv(size=6, slip=0.0, seed=0, task=0, interaction=interaction)
+    env = KeyDoorTreasureEnv(size=6, slip=0.0, world=0, seed=0, task=0, interaction=interaction)
     dyn = env.dynamics
     set_layout(dyn, wall_col=2, door_row=4, key=(1, 1), agent=(1, 3))
     dyn.goal_x.fill_(4)
     dyn.goal_y.fill_(1)
-    dyn.refresh_start_cost(torch.ones(1, dtype=torch.bool))
+    dyn.refresh_layout(torch.ones(1, dtype=torch.bool))
     assert int(env.optimal_steps()) == expected == solution_length(dyn, 0)
     assert len(solve(env)) == expected
 
@@ -513,7 +541,7 @@ def test_optimal_steps_of_a_hand_solved_grid(interaction, expected):
 def test_optimal_steps_match_a_state_bfs_on_task_layouts(interaction):
     for task in range(3):
         env = KeyDoorTreasureEnv(
-            size=7, batch_size=(12,), seed=task, task=task, interaction=interaction
+            size=7, batch_size=(12,), world=task, seed=task, task=task, interaction=interaction
         )
         for _ in range(2):  # the layout's start, then a new episode's
             optimal = env.optimal_steps().tolist()
@@ -522,7 +550,7 @@ def test_optimal_steps_match_a_state_bfs_on_task_layouts(interaction):
 
 
 def test_render_draws_the_task_goal():
-    env = KeyDoorTreasureEnv(size=16, seed=4, task=1)
+    env = KeyDoorTreasureEnv(size=16, world=4, seed=4, task=1)
     dyn = env.dynamics
     rows = env.render().splitlines()
     gx, gy = goal_cell(dyn, 0)
@@ -533,12 +561,12 @@ def test_render_draws_the_task_goal():
 
 # ------------------------------------------------------------------------------- state
 def test_state_dict_round_trip_carries_the_goal():
-    source = KeyDoorTreasureEnv(size=16, batch_size=(4,), max_steps=50, seed=1, task=2)
+    source = KeyDoorTreasureEnv(size=16, batch_size=(4,), max_steps=50, world=1, seed=1, task=2)
     source.rollout(7, break_when_any_done=False)
     state = source.dynamics.state_dict()
     assert torch.equal(state["goal_x"], source.dynamics.goal_x)
     assert torch.equal(state["goal_y"], source.dynamics.goal_y)
-    target = KeyDoorTreasureEnv(size=16, batch_size=(4,), max_steps=50, seed=8, task=0)
+    target = KeyDoorTreasureEnv(size=16, batch_size=(4,), max_steps=50, world=8, seed=8, task=0)
     target.dynamics.load_state_dict(state)
     assert torch.equal(layout(target), layout(source))
     assert torch.equal(target.optimal_steps(), source.optimal_steps())
@@ -553,10 +581,10 @@ def test_state_dict_round_trip_carries_the_goal():
 
 def test_a_state_without_goal_entries_loads_with_the_fixed_goal():
     """Checkpoints written before tasks existed have no goal entries; their goal was fixed."""
-    env = KeyDoorTreasureEnv(size=8, batch_size=(3,), seed=0)
+    env = KeyDoorTreasureEnv(size=8, batch_size=(3,), world=0, seed=0)
     state = env.dynamics.state_dict()
     del state["goal_x"], state["goal_y"]
-    other = KeyDoorTreasureEnv(size=8, batch_size=(3,), seed=1, task=1)
+    other = KeyDoorTreasureEnv(size=8, batch_size=(3,), world=1, seed=1, task=1)
     other.dynamics.load_state_dict(state)
     assert (other.dynamics.goal_x == 6).all() and (other.dynamics.goal_y == 6).all()
     assert torch.equal(other.optimal_steps(), env.optimal_steps())
@@ -587,13 +615,13 @@ def test_bad_tasks_raise_one_line_value_errors(kwargs, named):
     "env_id", ["torchrl_hrl/KeyDoorTreasure-16x16-v0", "torchrl_hrl/KeyDoorTreasure-v0"]
 )
 def test_gymnasium_ids_pass_the_task_through(env_id):
-    env = gym.make(env_id, task=2, keep_door=True)
+    env = gym.make(env_id, world=5, task=2, keep_door=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
     _, info = env.reset(seed=5)
     size = env.unwrapped.config.size
-    torchrl_env = KeyDoorTreasureEnv(size=size, seed=5, task=2, keep_door=True)
+    torchrl_env = KeyDoorTreasureEnv(size=size, world=5, seed=5, task=2, keep_door=True)
     torchrl_env.reset()  # gymnasium's reset(seed=) reseeds (a start drawn) and resets (another)
     assert env.unwrapped.config.task == 2 and env.unwrapped.config.keep_door
     assert torch.equal(layout(env.unwrapped), layout(torchrl_env))

@@ -158,7 +158,7 @@ def test_shortest_path_reaches_the_goal_on_its_last_action(env_id, seed):
 
 
 def test_hand_counted_doorkey_5x5():
-    # Seed 1 draws (W wall, K key, L locked door, G goal, v agent facing south):
+    # World 82 draws (W wall, K key, L locked door, G goal, v agent facing south):
     #   W W W W W
     #   W . W . W
     #   W v L . W
@@ -168,7 +168,7 @@ def test_hand_counted_doorkey_5x5():
     # from south to east (1), walk door cell, (3, 2) and goal (3 forwards) and turn once more
     # from east to south before the last one (1): at least 7. And 7 suffice: pickup, left,
     # toggle, forward, forward, right, forward.
-    env = make_minigrid_gym("MiniGrid-DoorKey-5x5-v0", seed=1)
+    env = make_minigrid_gym("MiniGrid-DoorKey-5x5-v0", seed=82)
     env.reset()
     base = env.unwrapped
     assert (tuple(int(v) for v in base.agent_pos), base.agent_dir) == ((1, 2), 1)

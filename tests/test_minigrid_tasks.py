@@ -1,7 +1,10 @@
 """Tasks of a MiniGrid world: ``task=None`` unchanged, walls and start kept, the goal moved.
 
 The digests in ``ROLLOUT_DIGESTS`` were recorded with :func:`rollout_digest` from commit
-96075a1, before MiniGrid tasks existed: ``task=None`` must reproduce them bit for bit.
+96075a1, before MiniGrid tasks existed: ``task=None`` must reproduce them bit for bit. The two
+without ``share_layout`` were recorded anew when every seed of the module became a world seed
+(each grid's world ``layout_seeds(seed, 4)[i]`` is now generated from ``layout_seed`` of it, as
+every other world; shared grids are unchanged).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from torchrl_hrl.envs.minigrid.config import MINIGRID_TASK_IDS
 from torchrl_hrl.envs.minigrid.env import (
     TASK_ENVS,
     layout_cells,
+    layout_seed,
     layout_seeds,
     make_minigrid_env,
     make_minigrid_gym,
@@ -78,10 +82,10 @@ def rollout_digest(env_id: str, seed: int, layout: str, share: bool, steps: int 
 
 ROLLOUT_DIGESTS = {
     (FOUR_ROOMS, 0, "per_run", True): "2800744b9de08361",
-    (FOUR_ROOMS, 0, "per_run", False): "9522a9fd9ffe242a",
+    (FOUR_ROOMS, 0, "per_run", False): "1e9fb26a9a276909",
     (FOUR_ROOMS, 0, "per_episode", True): "ca1d97a1bcfcaae6",
     (FOUR_ROOMS, 3, "per_run", True): "2e87a2ce059715a0",
-    (DOORKEY_8, 3, "per_run", False): "769fc9a7d619a63a",
+    (DOORKEY_8, 3, "per_run", False): "4629d03f0107cf44",
     (MULTI_ROOM_4, 0, "per_run", True): "83d8becb692ecc58",
 }
 
@@ -115,17 +119,16 @@ def start(env: gym.Env) -> tuple[tuple[int, int], int]:
 
 @pytest.mark.parametrize("seed", range(5))
 def test_tasks_keep_the_walls_and_the_start_and_move_only_the_goal(seed):
-    layout_seed = layout_seeds(seed, 1)[0]
-    world = make_minigrid_gym(FOUR_ROOMS, seed=layout_seed)
+    world = make_minigrid_gym(FOUR_ROOMS, seed=seed)
     world.reset()
     passable, _ = layout_cells(FOUR_ROOMS, seed=seed)
     for task in range(4):
-        env = make_minigrid_gym(FOUR_ROOMS, seed=layout_seed, task=task)
+        env = make_minigrid_gym(FOUR_ROOMS, seed=seed, task=task)
         obs, _ = env.reset()
         assert walls(env) == walls(world)
         assert torch.equal(~torch.tensor(walls(env)).view(passable.shape), passable)
         assert start(env) == start(world)
-        goal = task_goal(FOUR_ROOMS, layout_seed=layout_seed, task=task)
+        goal = task_goal(FOUR_ROOMS, seed=seed, task=task)
         assert goals(env) == [goal] and goal != start(env)[0]
         # the world's free cells hold nothing but the goal: nothing else moved
         others = [obj for obj in grid_objects(env) if obj is not None and not isinstance(obj, Wall)]
@@ -136,8 +139,7 @@ def test_tasks_keep_the_walls_and_the_start_and_move_only_the_goal(seed):
 
 
 def test_the_goal_is_the_documented_draw_and_pinned():
-    layout_seed = layout_seeds(7, 1)[0]
-    world = make_minigrid_gym(FOUR_ROOMS, seed=layout_seed)
+    world = make_minigrid_gym(FOUR_ROOMS, seed=7)
     world.reset()
     grid, here = world.unwrapped.grid, start(world)[0]
     free = [
@@ -146,19 +148,19 @@ def test_the_goal_is_the_documented_draw_and_pinned():
         for x in range(grid.width)
         if not isinstance(grid.get(x, y), Wall) and (x, y) != here
     ]
-    ranking = sorted(range(len(free)), key=lambda i: task_seed(layout_seed, i))
-    drawn = [task_goal(FOUR_ROOMS, layout_seed=layout_seed, task=k) for k in range(3)]
+    ranking = sorted(range(len(free)), key=lambda i: task_seed(layout_seed(7), i))
+    drawn = [task_goal(FOUR_ROOMS, seed=7, task=k) for k in range(3)]
     assert drawn == [free[ranking[k]] for k in range(3)]
     # the ranking wraps around after the last free cell
-    assert task_goal(FOUR_ROOMS, layout_seed=layout_seed, task=len(free) + 1) == drawn[1]
+    assert task_goal(FOUR_ROOMS, seed=7, task=len(free) + 1) == drawn[1]
     # pinned: the same on every machine and run
     assert drawn == [(6, 7), (15, 13), (11, 4)]
 
 
 def test_distinct_tasks_have_distinct_goals_and_worlds_differ():
     for seed in range(10):
-        assert len({task_goal(FOUR_ROOMS, layout_seed=seed, task=k) for k in range(8)}) == 8
-    firsts = {task_goal(FOUR_ROOMS, layout_seed=seed, task=0) for seed in range(10)}
+        assert len({task_goal(FOUR_ROOMS, seed=seed, task=k) for k in range(8)}) == 8
+    firsts = {task_goal(FOUR_ROOMS, seed=seed, task=0) for seed in range(10)}
     assert len(firsts) >= 8, f"task 0 of 10 worlds has only {len(firsts)} goals"
 
 
@@ -166,12 +168,9 @@ def test_the_batched_env_gives_each_grid_the_task_of_its_world():
     shared = make_minigrid_env(FOUR_ROOMS, num_envs=3, seed=2, task=1)
     own = make_minigrid_env(FOUR_ROOMS, num_envs=3, seed=2, task=1, share_layout=False)
     shared.reset(), own.reset()
-    world = layout_seeds(2, 1)[0]
-    assert [goals(sub) for sub in shared._env.envs] == [
-        [task_goal(FOUR_ROOMS, layout_seed=world, task=1)]
-    ] * 3
+    assert [goals(sub) for sub in shared._env.envs] == [[task_goal(FOUR_ROOMS, seed=2, task=1)]] * 3
     assert [goals(sub) for sub in own._env.envs] == [
-        [task_goal(FOUR_ROOMS, layout_seed=s, task=1)] for s in layout_seeds(2, 3)
+        [task_goal(FOUR_ROOMS, seed=s, task=1)] for s in layout_seeds(2, 3)
     ]
 
 
@@ -179,7 +178,7 @@ def test_a_config_task_reaches_the_env_through_make_env():
     config = TrainConfig(seed=4, env=MiniGridEnvConfig(id=FOUR_ROOMS, num_envs=2, task=3))
     env = make_env(config)
     env.reset()
-    goal = task_goal(FOUR_ROOMS, layout_seed=layout_seeds(4, 1)[0], task=3)
+    goal = task_goal(FOUR_ROOMS, seed=4, task=3)
     assert [goals(sub) for sub in env.base_env._env.envs] == [[goal], [goal]]
 
 

@@ -124,7 +124,9 @@ def test_set_keys_renames_what_it_reads():
 
 
 def test_set_keys_rejects_unknown_names():
-    with pytest.raises(ValueError, match=r"\['bogus'\].*accepted: \['event', 'region', 'stage'\]"):
+    with pytest.raises(
+        ValueError, match=r"\['bogus'\].*accepted: \['event', 'region', 'stage', 'world'\]"
+    ):
         OptionDiscovery(OptionRegistry(num_regions=4, capacity=8)).set_keys(bogus="x")
 
 

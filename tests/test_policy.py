@@ -124,8 +124,9 @@ def test_options_end_within_their_step_limit(run):
 
 def test_discovered_options_grow_as_the_agent_explores(run):
     _, policy, sizes, _ = run
-    assert sizes == sorted(sizes) and sizes[-1] > sizes[0] > 0
     registry = policy.manager.registry
+    # from the regions' exploration options on: every grid walks the one world's layout
+    assert sizes == sorted(sizes) and sizes[0] > registry.num_regions
     assert (registry.kind == NAVIGATION).any()
 
 

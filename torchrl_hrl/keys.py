@@ -20,6 +20,7 @@ PROGRESS = "progress"  # int64 [*B] the highest stage of the episode so far (Min
 EVENT = "event"  # int64 [*B] task event of the last step (torchrl_hrl.envs.kdt.codes.TaskEvent)
 ELAPSED_STEPS = "elapsed_steps"  # int64 [*B] steps taken in the current episode
 OPTIMAL_STEPS = "optimal_steps"  # int64 [*B] fewest actions solving the current episode
+WORLD = "world"  # int64 [*B] digest of the grid's world: grids of one world share it
 ACTION = "action"
 REWARD = "reward"
 DONE = "done"

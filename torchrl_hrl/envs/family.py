@@ -63,6 +63,18 @@ BUILTIN_FAMILY_MODULES = (
 )
 
 
+#: The distance between the stream seeds of two collector workers (:func:`stream_seed`).
+STREAM_SEED_STRIDE = 1_000_003
+
+
+def stream_seed(seed: int, stream: int) -> int:
+    """The seed of random stream ``stream`` of a run seeded ``seed``: ``seed`` itself for stream
+    0 (a one-process run), ``seed + STREAM_SEED_STRIDE * stream`` otherwise, so that the
+    workers of one run and the runs of nearby seeds draw apart. The world (the layout) is
+    always the run's seed's: a stream moves slips, starts and sampling only."""
+    return seed + STREAM_SEED_STRIDE * stream
+
+
 def check(condition: bool, key: str, message: str, value: object) -> None:
     """``ValueError`` ``"<key> <message>, got <value>"`` unless ``condition``."""
     if not condition:
@@ -148,9 +160,9 @@ class EnvConfig:
     def make_base_env(
         self, *, num_envs: int, seed: int, device: torch.device | str, stream: int = 0
     ) -> EnvBase:
-        """The bare env: ``num_envs`` grids of the layout drawn from ``seed``, on ``device``;
-        ``stream > 0`` gives them another random stream of their own where the family has one
-        (the layout stays the seed's)."""
+        """The bare env: ``num_envs`` grids of the world of ``seed`` (its layout), on
+        ``device``; ``stream > 0`` gives them the random stream :func:`stream_seed` ``(seed,
+        stream)`` of their own where the family has one (the world stays the seed's)."""
         raise NotImplementedError(f"{type(self).__name__}.make_base_env")
 
     def make_compression(self, *, seed: int) -> StateCompression:

@@ -24,8 +24,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from torchrl_hrl.compression.base import StateCompression
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import EnvRowIndex
-from torchrl_hrl.envs.family import TaskShape
-from torchrl_hrl.envs.kdt.config import STREAM_SEED_STRIDE
+from torchrl_hrl.envs.family import TaskShape, stream_seed
 from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.learner import Agent, Losses
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
@@ -69,9 +68,10 @@ def make_compression(config: TrainConfig) -> StateCompression:
 
 
 def make_base_env(config: TrainConfig, *, num_envs: int, stream: int = 0) -> EnvBase:
-    """The bare env of ``config.env`` without any transform: ``num_envs`` grids of the layout
-    drawn from ``config.seed``; ``stream > 0`` gives them another random stream of slips and
-    starts where the family has one. The warm-up of a fitted compression walks it."""
+    """The bare env of ``config.env`` without any transform: ``num_envs`` grids of the world of
+    ``config.seed``; ``stream > 0`` gives them the random stream ``stream_seed(config.seed,
+    stream)`` of slips and starts where the family has one. The warm-up of a fitted compression
+    walks it."""
     return config.env.make_base_env(
         num_envs=num_envs, seed=config.seed, device=config.device, stream=stream
     )
@@ -85,8 +85,8 @@ def make_env(
     seed_process: bool = False,
     compression: StateCompression | None = None,
 ) -> EnvBase:
-    """The env stack of one actor: ``num_envs`` grids sharing the layout drawn from
-    ``config.seed``, with their own random stream ``stream`` (slips, starts) when ``stream > 0``.
+    """The env stack of one actor: ``num_envs`` grids in the world of ``config.seed``, with
+    their own random stream ``stream`` (slips, starts) when ``stream > 0``.
     ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
     collector worker's policy then samples the same actions in every run. ``compression``:
     the one to put in the stack (built from ``config`` when ``None``; one instance belongs to
@@ -106,7 +106,7 @@ def make_env(
     if seed_process:
         # a collector worker's own torch stream (the learner process is seeded once, in
         # HRLTrainer.from_config); kept so that a worker's actions are the same in every run
-        torch.manual_seed(config.seed + STREAM_SEED_STRIDE * (stream + 1))
+        torch.manual_seed(stream_seed(config.seed, stream + 1))
     base_env = make_base_env(config, num_envs=num_envs, stream=stream)
     options = config.agent.uses_options
     transforms = []

@@ -23,6 +23,13 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
     Transitions never straddle a reset (``"next"`` is the step's outcome, before any reset), so
     the batch can be fed as it comes.
 
+    **One world.** Options are moves between the regions of one layout, so a batch whose steps
+    carry a ``world`` key (the env's digest of its layout, as
+    :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv` observes it) must hold one value, the
+    same as every batch before: a ``ValueError`` in one line refuses grids, sub-envs or
+    collector workers built on different worlds (``world=`` differs) under one registry. A
+    batch without the key is not checked.
+
     Args:
         registry (OptionRegistry): the options; grown in place.
 
@@ -42,15 +49,19 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
     @dataclass
     class _AcceptedKeys:
         """Keys read by :class:`OptionDiscovery` (change with ``set_keys``): ``region`` (root
-        and ``"next"``), ``stage`` (root) and ``event`` (``"next"``)."""
+        and ``"next"``), ``stage`` (root), ``event`` (``"next"``) and, where present,
+        ``world`` (root)."""
 
         region: NestedKey = keys.REGION
         stage: NestedKey = keys.STAGE
         event: NestedKey = keys.EVENT
+        world: NestedKey = keys.WORLD
 
     def __init__(self, registry: OptionRegistry) -> None:
         super().__init__()
         self.registry = registry
+        #: The world digest of the first batch that had one (``None`` before it).
+        self.world: int | None = None
         self._keys_changed()
 
     def _keys_changed(self) -> None:
@@ -58,7 +69,26 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
         self.in_keys = [k.region, k.stage, ("next", k.region), ("next", k.event)]
         self.out_keys = []
 
+    def check_world(self, tensordict: TensorDictBase) -> None:
+        """``ValueError`` unless every step of ``tensordict`` that carries a world digest is in
+        the world of the first such batch (see **One world**)."""
+        world = tensordict.get(self.tensor_keys.world, None)
+        if world is None:
+            return
+        world = world.reshape(-1)
+        if self.world is None and world.numel():
+            self.world = int(world[0])
+        if bool((world != self.world).any()):  # one read-back when all is well
+            others = sorted(set(world.tolist()) - {self.world})
+            raise ValueError(
+                f"{self.tensor_keys.world}: this batch holds steps of world(s) {others} besides "
+                f"world {self.world}, under one option registry; build every sub-env and "
+                "collector worker with the same world= (set_seed and the collectors' "
+                "per-worker seeds move only the stream)"
+            )
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.check_world(tensordict)
         k, nxt = self.tensor_keys, tensordict.get("next")
         self.registry.observe(
             region=tensordict.get(k.region).reshape(-1),

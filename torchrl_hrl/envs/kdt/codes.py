@@ -1,4 +1,4 @@
-"""Named values of the Key-Door-Treasure integer tensors (``action``, ``event``, ``stage``).
+"""Named values of the Key-Door-Treasure integer tensors (``action``, ``event``, ``stage``, cells).
 
 The tensors stay plain int64; these ``IntEnum`` s give their values one name each, so code reads
 ``event == TaskEvent.DOOR`` instead of ``event == 2``. Members are ints, so they compare against
@@ -36,3 +36,15 @@ class Stage(IntEnum):
     NEED_KEY = 0
     NEED_DOOR = 1
     DOOR_OPEN = 2
+
+
+class Cell(IntEnum):
+    """What a cell of a layout holds (:meth:`~torchrl_hrl.envs.kdt.dynamics.
+    KeyDoorTreasureDynamics.layout_codes`): the world without the agent and the episode."""
+
+    FLOOR = 0
+    WALL = 1
+    DOOR = 2  # the locked door
+    KEY = 3
+    GOAL = 4  # the treasure
+    START = 5  # a floor cell an episode may start in

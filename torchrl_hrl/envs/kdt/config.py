@@ -13,14 +13,16 @@ from torchrl.envs import EnvBase
 from torchrl_hrl import keys
 from torchrl_hrl.compression import ConnectedRegionCompression, RegionCompression
 from torchrl_hrl.compression.base import StateCompression
-from torchrl_hrl.envs.family import GridEnvConfig, TaskShape, check, register_env_family
+from torchrl_hrl.envs.family import (
+    GridEnvConfig,
+    TaskShape,
+    check,
+    register_env_family,
+    stream_seed,
+)
 from torchrl_hrl.envs.kdt.codes import Stage
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig
 from torchrl_hrl.envs.kdt.env import KeyDoorTreasureEnv
-
-# Seeds of the env streams of collector workers 1, 2, ... (worker 0 uses the run's seed as is,
-# so a single-process run is unchanged); the layout is always drawn from the run's seed.
-STREAM_SEED_STRIDE = 1_000_003
 
 
 @dataclass
@@ -75,6 +77,8 @@ class KDTEnvConfig(GridEnvConfig):
     def make_base_env(
         self, *, num_envs: int, seed: int, device: torch.device | str, stream: int = 0
     ) -> KeyDoorTreasureEnv:
+        """World ``seed`` (its layout; ``per_episode``: none), stream ``seed``; stream ``k > 0``
+        is then set as TorchRL sets a worker's (``set_seed(stream_seed(seed, k))``)."""
         base_env = KeyDoorTreasureEnv(
             size=self.size,
             batch_size=(num_envs,),
@@ -82,16 +86,16 @@ class KDTEnvConfig(GridEnvConfig):
             max_steps=self.max_steps,
             interaction=self.interaction,
             layout=self.layout,
-            share_layout=True,
             fixed_start=self.fixed_start,
             bump_penalty=self.bump_penalty,
             device=device,
+            world=seed if self.layout == "per_run" else None,
             seed=seed,
             task=self.task,
             keep_door=self.keep_door,
         )
-        if stream > 0:  # same layout, another stream of slips and starts
-            base_env.dynamics.generator.manual_seed(seed + STREAM_SEED_STRIDE * stream)
+        if stream > 0:
+            base_env.set_seed(stream_seed(seed, stream))
         return base_env
 
     def drawn_compression(self, *, seed: int) -> StateCompression:

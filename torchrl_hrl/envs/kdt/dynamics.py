@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from torchrl_hrl.envs.kdt.codes import Action, TaskEvent
+from torchrl_hrl.envs.kdt.codes import Action, Cell, TaskEvent
 from torchrl_hrl.envs.kdt.shortest_path import start_cost_map
 
 #: Cell offsets of the moves, indexed by :class:`~torchrl_hrl.envs.kdt.codes.Action`.
@@ -60,6 +60,24 @@ def task_seed(seed: int, task: int) -> int:
     return int(sequence.generate_state(1, np.uint64)[0])
 
 
+#: Draws a world takes from the stream when it is built (the four a drawn layout once took from
+#: the one generator: wall column, door row, key, start), so that ``world=s, seed=s`` replays it.
+WORLD_DRAWS = 4
+
+
+def layout_digest(codes: torch.Tensor) -> torch.Tensor:
+    """Long ``[n]``, in ``[0, 2**62)``: a digest of each layout of ``codes`` (long
+    ``[n, height, width]``, :class:`~torchrl_hrl.envs.kdt.codes.Cell` values): the sum of
+    the codes weighted by fixed pseudo-random weights of the grid's shape. Equal layouts have
+    equal digests on every machine; two different ones collide with odds about ``2**-40``."""
+    n, height, width = codes.shape
+    shape_seed = height * 1_000_003 + width
+    weights = torch.randint(
+        1, 2**40, (height * width,), generator=torch.Generator().manual_seed(shape_seed)
+    )
+    return (codes.reshape(n, -1).cpu() * weights).sum(-1) % 2**62
+
+
 @dataclass(frozen=True)
 class KeyDoorTreasureConfig:
     """Static parameters of the gridworld; validated on construction.
@@ -71,8 +89,10 @@ class KeyDoorTreasureConfig:
         interaction: ``"contact"`` (key picked up by walking onto it, door opened by walking
             into it with the key) or ``"explicit"`` (key and door block; pickup/toggle actions).
         layout: ``"per_run"`` (layouts drawn when seeded) or ``"per_episode"`` (new at each reset).
-        share_layout: all grids of the batch share one layout (the thesis's protocol); with
-            ``layout="per_episode"`` the grids reset together share the newly drawn layout.
+        share_layout: all grids of the batch share one layout, the world's (the thesis's
+            protocol, and the default); ``False`` gives every grid a layout of its own, drawn
+            from the world's generator for all grids at once. With ``layout="per_episode"`` the
+            grids reset together share the newly drawn layout.
         fixed_start: the start cell is drawn with the layout instead of at every reset.
         bump_penalty: reward subtracted when a move is blocked (0 disables it).
         task: ``None`` (one layout per seed, the goal in the bottom-right interior cell) or
@@ -87,7 +107,7 @@ class KeyDoorTreasureConfig:
     max_steps: int = 300
     interaction: str = "contact"
     layout: str = "per_run"
-    share_layout: bool = False
+    share_layout: bool = True
     fixed_start: bool = False
     bump_penalty: float = 0.0
     task: int | None = None
@@ -141,21 +161,30 @@ class KeyDoorTreasureDynamics:
     the steps of the current episode. :attr:`finished` tells which grids ended their episode
     (goal reached or ``max_steps`` steps) and were not reset since; :meth:`check_step` refuses
     to step them, and bad actions.
-    Every random draw comes from one ``torch.Generator`` in a fixed order, so the same seed and
-    number of grids give the same layouts and trajectories (draws are batched: grid 0 of four
-    grids does not get the layout of a lone grid with the same seed).
 
-    With ``config.task = K`` the layout is task ``K`` of a world: for the generator's seed ``s``
-    (``generator.initial_seed()`` when the layouts are drawn, i.e. the seed given to
-    :meth:`seed`), the world, ``wall_col``, is the first draw of a CPU ``torch.Generator``
-    seeded with ``s`` (the wall columns that ``task=None`` draws for ``s`` on CPU for as many
-    grids); ``door_row`` (in ``[1, size - 2]``, any interior row of the wall column), then the
-    key cell (left room), then the goal cell (right room, ``x > wall_col``) are drawn in that
-    order from a CPU generator seeded with :func:`task_seed` ``(s, K)``; with ``keep_door`` the
-    door row is task 0's. Both generators are private to the draw, so tasks are the same on
-    every device. The start cell (per episode, or with the layout when ``fixed_start``) and the
-    slips still come from ``generator``, which makes the same draws as with ``task=None`` (the
-    wall, door and key ones dropped): tasks of one seed see the same stream of starts and slips.
+    **World and stream.** Two sources of randomness, apart:
+
+    - the *world*, an int: the layout (walls, door, key, goal, and the start cell with
+      ``fixed_start``) under ``layout="per_run"``, drawn once, at construction, from CPU
+      generators seeded with it, so it is the same on every device; :attr:`world_id` is a
+      digest of each grid's layout (:func:`layout_digest`);
+    - the *stream*, :attr:`generator` (on the device): slips, the start cell of every episode,
+      and under ``layout="per_episode"`` the layouts themselves. :meth:`seed_stream` reseeds it
+      and nothing else; :meth:`restart` starts over as newly built dynamics.
+
+    Building the world advances the stream by :data:`WORLD_DRAWS` draws, those that one generator
+    drawing both once spent on the layout, so ``world=s, seed=s`` makes the draws of that
+    one-seed env. Draws are batched (with ``share_layout=False`` grid 0 of four grids does not
+    get the layout of a lone grid), and every draw comes in a fixed order, so the same world,
+    seed and number of grids give the same layouts and trajectories.
+
+    With ``config.task = K`` the layout is task ``K`` of the world ``w``: ``wall_col`` is the
+    first draw of a CPU ``torch.Generator`` seeded with ``w`` (the wall columns ``task=None``
+    draws for ``w``); ``door_row`` (in ``[1, size - 2]``, any interior row of the wall column),
+    the key cell (left room), the goal cell (right room, ``x > wall_col``) and, with
+    ``fixed_start``, the start cell are drawn in that order from a CPU generator seeded with
+    :func:`task_seed` ``(w, K)``; with ``keep_door`` the door row is task 0's. Tasks of one world
+    see the same stream of starts and slips for the same seed.
     """
 
     def __init__(
@@ -163,14 +192,20 @@ class KeyDoorTreasureDynamics:
         config: KeyDoorTreasureConfig,
         num_grids: int,
         device: torch.device | str | None = None,
+        *,
+        world: int = 0,
+        seed: int | None = None,
     ) -> None:
         if num_grids < 1:
             raise ValueError(f"num_grids must be >= 1, got {num_grids}")
+        if isinstance(world, bool) or not isinstance(world, int):
+            raise ValueError(f"world must be an integer, got {world!r}")
         self.config = config
         self.num_grids = num_grids
         self.device = torch.device(device) if device is not None else torch.device("cpu")
+        #: The world's seed (see the class docstring); fixed for the dynamics' life.
+        self.world = world
         self.generator = torch.Generator(device=self.device)
-        self.generator.seed()
         n, dev = num_grids, self.device
 
         def zeros(dtype: torch.dtype = torch.long) -> torch.Tensor:
@@ -184,6 +219,9 @@ class KeyDoorTreasureDynamics:
         self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
         self.step_count = zeros()
         self.event = zeros()
+        #: Long ``[n]``: each grid's :func:`layout_digest` under ``per_run``, 0 under
+        #: ``per_episode`` (no layout is the run's); the env's ``world`` observation.
+        self.world_id = zeros()
         #: Bool ``[n]``: the grid's episode ended (terminated or truncated) and it was not reset
         #: since; set by :meth:`step`, cleared by :meth:`reset`, recomputed by
         #: :meth:`load_state_dict` (from :meth:`finished_in_state`, so checkpoints need no entry).
@@ -191,16 +229,36 @@ class KeyDoorTreasureDynamics:
         self.start_cost = torch.zeros(n, config.size, config.size, dtype=torch.long, device=dev)
         self._dx = torch.tensor(MOVE_DX + (0, 0), device=dev)
         self._dy = torch.tensor(MOVE_DY + (0, 0), device=dev)
-        self.draw_layouts(torch.ones(n, dtype=torch.bool, device=dev))
-        self.reset(torch.ones(n, dtype=torch.bool, device=dev))
+        self.restart(seed)
 
     # ----------------------------------------------------------------------------- randomness
-    def seed(self, seed: int) -> None:
-        """Reseed the generator and redraw every layout (and start) from it."""
-        self.generator.manual_seed(int(seed))
+    def seed_stream(self, seed: int | None) -> None:
+        """Reseed the stream (slips, starts; layouts under ``per_episode``) with ``seed``, or
+        from the OS when ``None``, from its next draw on; the world and the running episodes
+        are left as they are (TorchRL's ``set_seed``: the next reset draws its start from the
+        new stream)."""
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(int(seed))
+
+    def restart(self, seed: int | None) -> None:
+        """Start over as dynamics of this world newly built with stream ``seed``: the stream
+        seeded, the layouts drawn (the world's, which then advances the stream by
+        :data:`WORLD_DRAWS` draws; under ``per_episode`` the stream's), every grid reset
+        (gymnasium's ``reset(seed=...)``)."""
+        self.seed_stream(seed)
         everything = torch.ones(self.num_grids, dtype=torch.bool, device=self.device)
         self.draw_layouts(everything)
+        if self.config.layout == "per_run":
+            for _ in range(WORLD_DRAWS):
+                torch.rand(self._layout_count, generator=self.generator, device=self.device)
         self.reset(everything)
+
+    @property
+    def _layout_count(self) -> int:
+        """How many layouts one draw makes: one shared by every grid, or one per grid."""
+        return 1 if self.config.share_layout else self.num_grids
 
     def _uniform_index(
         self, count: torch.Tensor, generator: torch.Generator | None = None
@@ -222,21 +280,22 @@ class KeyDoorTreasureDynamics:
         return 1 + index % width, 1 + index // width
 
     def draw_layouts(self, mask: torch.Tensor) -> None:
-        """Draw wall column, door row, key cell, goal (and fixed start) for the grids in ``mask``.
-
-        With ``config.task`` set, the task's layout of the seed's world (see the class).
-        """
+        """Draw wall column, door row, key cell, goal (and fixed start) for the grids in ``mask``:
+        from the world under ``per_run`` (with ``config.task``, the task's layout of the world;
+        see the class), from the stream under ``per_episode``."""
         if self.config.task is not None:
             self._draw_task_layouts(mask)
             return
         size = self.config.size
-        count = 1 if self.config.share_layout else self.num_grids
-        ones = torch.ones(count, dtype=torch.long, device=self.device)
-        wall_col = 2 + self._uniform_index(ones * (size - 4))
-        door_row = 1 + self._uniform_index(ones * (size - 3))
+        per_run = self.config.layout == "per_run"
+        world = torch.Generator().manual_seed(self.world) if per_run else None
+        device = "cpu" if per_run else self.device
+        ones = torch.ones(self._layout_count, dtype=torch.long, device=device)
+        wall_col = 2 + self._uniform_index(ones * (size - 4), world)
+        door_row = 1 + self._uniform_index(ones * (size - 3), world)
         room = (wall_col - 1) * (size - 2)
-        key_index = self._uniform_index(room)
-        start_index = self._start_index(room, key_index)
+        key_index = self._uniform_index(room, world)
+        start_index = self._start_index(room, key_index, world)
         key_x, key_y = self._left_room_cell(wall_col, key_index)
         start_x, start_y = self._left_room_cell(wall_col, start_index)
         self._write_layout(
@@ -252,33 +311,27 @@ class KeyDoorTreasureDynamics:
         )
 
     def _draw_task_layouts(self, mask: torch.Tensor) -> None:
-        """Task ``config.task`` of the world of the generator's seed (see the class docstring)."""
+        """Task ``config.task`` of the world (see the class docstring)."""
         cfg = self.config
-        size, seed = cfg.size, self.generator.initial_seed()
-        count = 1 if cfg.share_layout else self.num_grids
-        ones = torch.ones(count, dtype=torch.long)  # the layout draws run on CPU
-        world = torch.Generator().manual_seed(seed)
+        size = cfg.size
+        ones = torch.ones(self._layout_count, dtype=torch.long)  # the layout draws run on CPU
+        world = torch.Generator().manual_seed(self.world)
         wall_col = 2 + self._uniform_index(ones * (size - 4), world)
-        # the env's stream makes (and drops) task=None's wall, door and key draws, so its start
-        # draws and slips follow the same stream as task=None's, and none reuses the world's draw
-        for _ in range(3):
-            torch.rand(count, generator=self.generator, device=self.device)
 
         def task_generator(task: int) -> torch.Generator:
-            return torch.Generator().manual_seed(task_seed(seed, task))
+            return torch.Generator().manual_seed(task_seed(self.world, task))
 
         tasks = task_generator(cfg.task)
         door_row = 1 + self._uniform_index(ones * (size - 2), tasks)
         if cfg.keep_door:  # task 0's door: the first draw of its stream
             door_row = 1 + self._uniform_index(ones * (size - 2), task_generator(0))
-        key_index = self._uniform_index((wall_col - 1) * (size - 2), tasks)
+        room = (wall_col - 1) * (size - 2)
+        key_index = self._uniform_index(room, tasks)
         right_width = size - 2 - wall_col
         goal_index = self._uniform_index(right_width * (size - 2), tasks)
+        start_index = self._start_index(room, key_index, tasks)
         key_x, key_y = self._left_room_cell(wall_col, key_index)
         goal_x, goal_y = wall_col + 1 + goal_index % right_width, 1 + goal_index // right_width
-        # the start comes from the env's own stream, as with task=None
-        wall_col, key_index = wall_col.to(self.device), key_index.to(self.device)
-        start_index = self._start_index((wall_col - 1) * (size - 2), key_index)
         start_x, start_y = self._left_room_cell(wall_col, start_index)
         self._write_layout(
             mask,
@@ -298,10 +351,11 @@ class KeyDoorTreasureDynamics:
             current = getattr(self, name)
             value = value.to(self.device).expand(self.num_grids)
             current.copy_(torch.where(mask, value, current))
-        self.refresh_start_cost(mask)
+        self.refresh_layout(mask)
 
-    def refresh_start_cost(self, mask: torch.Tensor) -> None:
-        """Recompute the start-cost table of the grids in ``mask`` from their layout tensors.
+    def refresh_layout(self, mask: torch.Tensor) -> None:
+        """Recompute what the grids in ``mask`` derive from their layout tensors: the start-cost
+        table and :attr:`world_id`.
 
         Called whenever layouts are drawn; call it after writing layout tensors by hand.
         """
@@ -316,10 +370,36 @@ class KeyDoorTreasureDynamics:
             goal_x=self.goal_x[redrawn],
             goal_y=self.goal_y[redrawn],
         )
+        if self.config.layout == "per_run":
+            self.world_id[redrawn] = layout_digest(self.layout_codes()[redrawn]).to(self.device)
 
-    def _start_index(self, room: torch.Tensor, key_index: torch.Tensor) -> torch.Tensor:
-        """A uniform left-room cell other than the key's."""
-        index = self._uniform_index(room - 1)
+    def layout_codes(self) -> torch.Tensor:
+        """Long ``[n, size, size]`` (``[grid, y, x]``): what each cell of the layout holds, as
+        :class:`~torchrl_hrl.envs.kdt.codes.Cell` values (the agent and the episode's progress
+        left out; the cells an episode may start in marked ``START``)."""
+        n, size = self.num_grids, self.config.size
+        codes = self.wall_grid().long() * Cell.WALL
+        coords = torch.arange(size, device=self.device)
+        ys, xs = coords.view(1, -1, 1), coords.view(1, 1, -1)
+
+        def at(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+            return (xs == x.view(-1, 1, 1)) & (ys == y.view(-1, 1, 1))
+
+        if self.config.fixed_start:
+            starts = at(self.start_x, self.start_y)
+        else:
+            starts = (xs >= 1) & (xs < self.wall_col.view(-1, 1, 1)) & (ys >= 1) & (ys <= size - 2)
+        codes = codes.masked_fill(starts.expand(n, -1, -1), Cell.START)
+        codes = codes.masked_fill(at(self.wall_col, self.door_row), Cell.DOOR)
+        codes = codes.masked_fill(at(self.key_x, self.key_y), Cell.KEY)
+        return codes.masked_fill(at(self.goal_x, self.goal_y), Cell.GOAL)
+
+    def _start_index(
+        self, room: torch.Tensor, key_index: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """A uniform left-room cell other than the key's (from ``generator``, else the
+        stream)."""
+        index = self._uniform_index(room - 1, generator)
         return index + (index >= key_index).long()
 
     # ----------------------------------------------------------------------------- episode
@@ -510,6 +590,8 @@ class KeyDoorTreasureDynamics:
             current.copy_(state[name])
         self.generator.set_state(state["generator"])
         self.finished = self.finished_in_state()
+        if self.config.layout == "per_run":
+            self.world_id.copy_(layout_digest(self.layout_codes()).to(self.device))
 
     @property
     def stage(self) -> torch.Tensor:

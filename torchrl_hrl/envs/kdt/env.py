@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_hrl import keys
 from torchrl_hrl.envs.kdt.codes import Stage, TaskEvent
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
 from torchrl_hrl.envs.kdt.rendering import render_ascii, render_rgb
@@ -66,7 +67,25 @@ class KeyDoorTreasureEnv(EnvBase):
                                           step: 0 none, 1 key, 2 door, 3 goal
     ``optimal_steps``  int64  ``[B]``     fewest actions that solve the episode from its start (a
                                           per-layout breadth-first search table, slip ignored)
+    ``world``          int64  ``[B]``     digest of the grid's layout (``layout="per_run"``; 0
+                                          under ``per_episode``): equal for grids of one world
     =================  =====  ==========  =======================================================
+
+    **World and stream**
+
+    The layout comes from the ``world`` (an int, 0 by default): walls, door, key, goal, and the
+    start cell with ``fixed_start``, drawn once at construction, the same on every device and
+    for every grid (``share_layout=False``: a layout per grid, all drawn from the world). The
+    *stream* is everything else random: slips, the start cell of every episode, and under
+    ``layout="per_episode"`` the layouts. ``seed`` seeds the stream; TorchRL's
+    :meth:`set_seed` reseeds it and only it (from the next draw on: the next reset's start,
+    the next slip), so ``ParallelEnv``, ``SerialEnv`` and multi-process collectors, which seed
+    sub-envs and workers ``s, s + 1, ...``, give them their own streams in one world. Give
+    each worker of your own loop its own ``seed`` and the same ``world``. The ``world``
+    observation lets the learner check that every grid it learns from is in one world
+    (:class:`~torchrl_hrl.options.OptionDiscovery` refuses a batch of two). Building the world
+    advances the stream by a few draws (the ones a single generator once spent on the layout),
+    so ``world=s, seed=s`` replays the episodes the env gave before world and stream were apart.
 
     **Rewards**
 
@@ -87,32 +106,33 @@ class KeyDoorTreasureEnv(EnvBase):
 
     A *world* and a sequence of *tasks* in it, for transfer experiments (16x16 maps whose tasks
     keep the walls and move key, door and treasure, as in Steccanella et al. 2020). ``task=None``
-    (the default) draws one layout per seed with the goal at ``(size - 2, size - 2)``;
-    ``task=K`` (an int ``>= 0``) draws task ``K`` of the world of the seed:
+    (the default) draws the world's one layout with the goal at ``(size - 2, size - 2)``;
+    ``task=K`` (an int ``>= 0``) draws task ``K`` of the world:
 
     ============  ===========================================  =====================================
-    part          task ``K`` of seed ``s``                     drawn from
+    part          task ``K`` of world ``w``                    drawn from
     ============  ===========================================  =====================================
     wall column   the same for every ``K`` (the world)         a CPU ``torch.Generator`` seeded with
-                                                               ``s``: its first draw, the column
-                                                               ``task=None`` draws for ``s`` on CPU
+                                                               ``w``: its first draw, the column
+                                                               ``task=None`` draws for ``w``
     door row      any interior row ``[1, size - 2]``; task     a CPU ``torch.Generator`` seeded with
-                  0's for every ``K`` with ``keep_door``       ``task_seed(s, K)``, in this order:
-                                                               door row, key cell, goal cell
+                  0's for every ``K`` with ``keep_door``       ``task_seed(w, K)``, in this order:
+                                                               door row, key cell, goal cell, and
+                                                               the start cell of ``fixed_start``
     key cell      left room ``x < wall_col``                   (same)
     goal cell     right room ``x > wall_col``                  (same)
-    start cell    left room, not the key; per episode unless   the env's generator, as with
-                  ``fixed_start``                              ``task=None``
+    start cell    left room, not the key; per episode unless   the stream, as with ``task=None``
+                  ``fixed_start``
     ============  ===========================================  =====================================
 
-    :func:`~torchrl_hrl.envs.kdt.dynamics.task_seed` ``(s, K)`` is the first ``uint64`` of
-    ``numpy.random.SeedSequence(s, spawn_key=(K,))``, so task ``K`` of a seed is the same on
-    every machine, device and run, and tasks ``0, 1, 2, ...`` of one seed share the wall column
+    :func:`~torchrl_hrl.envs.kdt.dynamics.task_seed` ``(w, K)`` is the first ``uint64`` of
+    ``numpy.random.SeedSequence(w, spawn_key=(K,))``, so task ``K`` of a world is the same on
+    every machine, device and run, and tasks ``0, 1, 2, ...`` of one world share the wall column
     (with ``keep_door=True`` the whole wall, door included: only key and goal move). Tasks need
-    ``layout="per_run"``; with ``share_layout=False`` every grid of the batch has its own world.
+    ``layout="per_run"``; with ``share_layout=False`` every grid of the batch has its own layout.
     The goal is held per grid in ``dynamics.goal_x, goal_y`` (saved in ``state_dict``) and read
     by the rules, ``optimal_steps`` and :meth:`render`. Transfer: build one env per task with
-    the same ``seed`` and ``task=0, 1, 2, ...``.
+    the same ``world`` and ``task=0, 1, 2, ...``.
 
     **Registered Configurations**
 
@@ -132,7 +152,7 @@ class KeyDoorTreasureEnv(EnvBase):
     is picked up and the door opened on contact (walking onto the key; walking into the locked
     door with the key opens it and the agent stays put) unless ``interaction="explicit"``.
     Rewards are +1 per sub-goal, not a single time-discounted reward at the goal. Actions slip
-    with probability 0.2. The layout is drawn once per seed (``layout="per_run"``) unless
+    with probability 0.2. The layout is the world's (``layout="per_run"``) unless
     ``layout="per_episode"``.
 
     Args:
@@ -143,8 +163,12 @@ class KeyDoorTreasureEnv(EnvBase):
         task: ``None`` or the task index ``K >= 0`` (see **Tasks**); a negative or non-integer
             task, or a task with ``layout="per_episode"``, raises ``ValueError``.
         keep_door: with a ``task``, keep task 0's door row (only key and goal move).
+        world: the seed of the layout (see **World and stream**); ``None``: world 0 under
+            ``layout="per_run"`` (``per_episode`` draws its layouts from the stream and takes
+            none).
         device: torch device of all tensors.
-        seed: seed of the env's generator (layouts, starts, slips); random when ``None``.
+        seed: seed of the stream (slips, starts; ``per_episode`` layouts), a worker's own;
+            random when ``None``.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -169,10 +193,16 @@ class KeyDoorTreasureEnv(EnvBase):
         >>> nxt["elapsed_steps"], nxt["reward"].shape
         (tensor(1), torch.Size([1]))
 
+        Two workers' envs: one world, each its own stream of slips and starts:
+
+        >>> workers = [KeyDoorTreasureEnv(size=8, batch_size=(4,), world=3, seed=s) for s in (0, 1)]
+        >>> bool((workers[0].reset()["world"] == workers[1].reset()["world"]).all())
+        True
+
         Tasks 0 and 1 of one world: same wall column, key and goal moved:
 
-        >>> first = KeyDoorTreasureEnv(size=16, seed=0, task=0).dynamics
-        >>> second = KeyDoorTreasureEnv(size=16, seed=0, task=1).dynamics
+        >>> first = KeyDoorTreasureEnv(size=16, world=0, task=0).dynamics
+        >>> second = KeyDoorTreasureEnv(size=16, world=0, task=1).dynamics
         >>> bool(first.wall_col == second.wall_col)
         True
         >>> bool((first.goal_x > first.wall_col).all())
@@ -190,11 +220,12 @@ class KeyDoorTreasureEnv(EnvBase):
         max_steps: int = 300,
         interaction: str = "contact",
         layout: str = "per_run",
-        share_layout: bool = False,
+        share_layout: bool = True,
         fixed_start: bool = False,
         bump_penalty: float = 0.0,
         task: int | None = None,
         keep_door: bool = False,
+        world: int | None = None,
         device: torch.device | str | None = None,
         seed: int | None = None,
     ) -> None:
@@ -213,13 +244,18 @@ class KeyDoorTreasureEnv(EnvBase):
             task=task,
             keep_door=keep_door,
         )
+        if world is not None and layout != "per_run":
+            raise ValueError(
+                f"world={world!r} names a layout='per_run' world; layout={layout!r} draws every "
+                "episode's layout from the stream (seed), so world must be None"
+            )
         super().__init__(device=device, batch_size=batch_size)
         # an unbatched env steps one grid and drops its batch dimension at the boundary
         num_grids = batch_size.numel()
-        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids, device=self.device)
+        self.dynamics = KeyDoorTreasureDynamics(
+            self.config, num_grids, device=self.device, world=world or 0, seed=seed
+        )
         self._make_specs()
-        if seed is not None:
-            self.set_seed(seed)
 
     def _make_specs(self) -> None:
         shape, dev, size = self.batch_size, self.device, self.config.size
@@ -234,6 +270,7 @@ class KeyDoorTreasureEnv(EnvBase):
             ),
             event=Categorical(len(TaskEvent), shape=shape, dtype=torch.long, device=dev),
             optimal_steps=Bounded(0, size**3, shape=shape, dtype=torch.long, device=dev),
+            world=Unbounded(shape=shape, dtype=torch.long, device=dev),
             shape=shape,
             device=dev,
         )
@@ -255,6 +292,7 @@ class KeyDoorTreasureEnv(EnvBase):
             "elapsed_steps": dyn.step_count.clone(),
             "event": dyn.event.clone(),
             "optimal_steps": dyn.optimal_steps(),
+            keys.WORLD: dyn.world_id.clone(),
         }
 
     def _to_env(self, entries: dict[str, torch.Tensor]) -> TensorDictBase:
@@ -296,11 +334,13 @@ class KeyDoorTreasureEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            self.dynamics.generator.seed()
-            self.dynamics.seed(int(self.dynamics.generator.initial_seed()))
-        else:
-            self.dynamics.seed(seed)
+        """TorchRL's ``set_seed``: the stream only (see **World and stream**)."""
+        self.dynamics.seed_stream(seed)
+
+    @property
+    def world(self) -> int:
+        """The world's seed (``layout="per_run"``; see **World and stream**)."""
+        return self.dynamics.world
 
     def passable_cells(self) -> torch.Tensor:
         """Bool ``[grids, size, size]``, ``[grid, y, x]``: the cells that are not walls (the door

@@ -28,16 +28,20 @@ class KeyDoorTreasureGymEnv(gym.Env):
     """One Key-Door-Treasure grid as a ``gymnasium.Env``.
 
     The rules are those of :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv` (both step a
-    :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureDynamics`), so for the same seed the two
-    produce the same layouts and trajectories. ``reset(seed=s)`` reseeds and redraws the layout;
-    without a seed the layout is kept (``layout="per_run"``). Observation: a ``Dict`` of
+    :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureDynamics`), so for the same world and
+    stream the two produce the same layouts and trajectories. The layout is the ``world``'s
+    (``gym.make(id, world=3)``; world 0 by default), as the TorchRL env's; ``reset(seed=s)``
+    starts the stream (slips and starts) over from ``s`` as a new env would
+    (:meth:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureDynamics.restart`) and keeps the
+    world, so gymnasium's vector envs, which seed their envs ``s, s + 1, ...``, keep one.
+    Observation: a ``Dict`` of
     ``position`` (x, y), ``has_key``, ``door_open`` and ``stage`` (a
     :class:`~torchrl_hrl.envs.kdt.codes.Stage` value); actions are
     :class:`~torchrl_hrl.envs.kdt.codes.Action` values and ``info["event"]`` a
     :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value. Keyword arguments are those of
     :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
-    included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", task=2)`` is task 2 of the
-    world of the seed given to ``reset(seed=...)``.
+    included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", world=5, task=2)`` is task 2 of
+    world 5.
 
     **Actions**: a Python int, a numpy integer or a 0-d integer array (or tensor) in
     ``[0, action_space.n)`` (4, or 6 with ``interaction="explicit"``). ``step`` raises
@@ -51,15 +55,22 @@ class KeyDoorTreasureGymEnv(gym.Env):
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
-    def __init__(self, render_mode: str | None = None, **config: Any) -> None:
+    def __init__(
+        self, render_mode: str | None = None, world: int | None = None, **config: Any
+    ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
         self.config = KeyDoorTreasureConfig(**config)
+        if world is not None and self.config.layout != "per_run":
+            raise ValueError(
+                f"world={world!r} names a layout='per_run' world; layout={self.config.layout!r} "
+                "draws every episode's layout from the stream (reset's seed)"
+            )
         self.render_mode = render_mode
-        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids=1)
+        self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids=1, world=world or 0)
         size = self.config.size
         self.action_space = spaces.Discrete(self.config.num_actions)
         self.observation_space = spaces.Dict(
@@ -82,7 +93,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
-            self.dynamics.seed(seed)
+            self.dynamics.restart(seed)
         self.dynamics.reset(self._everything)
         return self._obs(), {"optimal_steps": int(self.dynamics.optimal_steps()[0])}
 

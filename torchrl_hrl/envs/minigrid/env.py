@@ -3,6 +3,16 @@
 The hierarchical method compresses the agent's symbolic state (cell, carried object, doors), not
 pixels, so the wrapper here reads that state off the unwrapped MiniGrid env instead of MiniGrid's
 egocentric 7x7 image. :func:`make_minigrid_env` batches such grids into one TorchRL env.
+
+**One seed convention.** Every ``seed`` of this module (:func:`make_minigrid_gym`,
+:func:`make_minigrid_env`, :func:`layout_cells`, :func:`most_task_reward`, :func:`task_goal`,
+:class:`LayoutSeeding`) is a *world* seed: under ``layout="per_run"`` the layout (walls, doors,
+keys, goal, start and facing) that MiniGrid generates from :func:`layout_seed` ``(seed)``, so
+``layout_cells(id, seed=s)`` describes the grid of ``make_minigrid_gym(id, seed=s)`` and of
+every grid of ``make_minigrid_env(id, seed=s)``. Under ``per_run`` MiniGrid's grid is the
+stream's only draw, so a seed given later to ``reset`` (gymnasium's, or TorchRL's ``set_seed``,
+which gives sub-envs ``s, s + 1, ...``) changes nothing: the world stays. Under
+``per_episode`` the seed starts the stream of layouts.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ __all__ = [
     "MiniGridActionSubset",
     "MiniGridStateObservation",
     "door_state",
+    "layout_seed",
     "layout_seeds",
     "make_minigrid_env",
     "make_minigrid_gym",
@@ -75,21 +86,32 @@ class Layout(str, Enum):
 
 
 def layout_seeds(seed: int, num_envs: int) -> list[int]:
-    """One layout seed per grid, drawn from ``seed``; grid i's does not depend on ``num_envs``.
+    """``num_envs`` seeds drawn from ``seed``; the i-th does not depend on ``num_envs``.
 
-    ``seed + i`` would give run 1's grid 0 the layout of run 0's grid 1.
+    The world seeds of the grids of :func:`make_minigrid_env` without ``share_layout``
+    (``seed + i`` would give run 1's grid 0 the layout of run 0's grid 1).
     """
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(num_envs)]
 
 
+def layout_seed(seed: int) -> int:
+    """The seed MiniGrid generates the layout of world ``seed`` from: ``layout_seeds(seed, 1)[0]``
+    (the only place a world seed becomes one of MiniGrid's)."""
+    return layout_seeds(seed, 1)[0]
+
+
 class LayoutSeeding(gym.Wrapper):
-    """Seeds MiniGrid's layout generator: again at every reset (``per_run``) or at the first.
+    """Seeds MiniGrid's layout generator with world ``seed``'s :func:`layout_seed`: again at
+    every reset (``per_run``) or at the first (``per_episode``).
 
     MiniGrid draws the grid, the agent's start and its direction from ``np_random`` in
     ``reset``, so resetting with the same seed regenerates the same episode start; resetting
-    without one draws a new layout. A seed passed to :meth:`reset` replaces the layout seed.
-    Under ``per_run`` every reset restarts ``np_random``, which only matters for envs that also
-    draw from it while stepping (DynamicObstacles); DoorKey, FourRooms and MultiRoom do not.
+    without one draws a new layout. Under ``per_run`` every reset restarts ``np_random``
+    (which only matters for envs that also draw from it while stepping, DynamicObstacles;
+    DoorKey, FourRooms and MultiRoom do not), and a seed passed to :meth:`reset` is ignored:
+    it would move the world, which TorchRL's ``set_seed`` and gymnasium's vector envs would then
+    split into one per sub-env. Under ``per_episode`` it starts the stream of layouts anew, as
+    a new wrapper with that seed would.
     """
 
     def __init__(self, env: gym.Env, *, layout: Layout | str, seed: int) -> None:
@@ -99,14 +121,14 @@ class LayoutSeeding(gym.Wrapper):
                 f"layout must be one of {[member.value for member in Layout]}, got {layout!r}"
             )
         self.layout = Layout(layout)
-        self.layout_seed = int(seed)
+        self.layout_seed = layout_seed(seed)
         self._seeded = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        if seed is not None:
-            self.layout_seed, self._seeded = int(seed), False
+        if seed is not None and self.layout is Layout.PER_EPISODE:
+            self.layout_seed, self._seeded = layout_seed(seed), False
         if self.layout is Layout.PER_RUN or not self._seeded:
             self._seeded = True
             return self.env.reset(seed=self.layout_seed, options=options)
@@ -262,14 +284,12 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         return observation
 
 
-def _reset_layout(
-    env_id: str, layout_seed: int, env_kwargs: dict[str, Any] | None = None
-) -> MiniGridEnv:
-    """The unwrapped MiniGrid env of ``env_id`` reset to the layout of ``layout_seed``."""
+def _reset_layout(env_id: str, seed: int, env_kwargs: dict[str, Any] | None = None) -> MiniGridEnv:
+    """The unwrapped MiniGrid env of ``env_id`` reset to the layout of world ``seed``."""
     env = LayoutSeeding(
         gym.make(env_id, disable_env_checker=True, **(env_kwargs or {})),
         layout=Layout.PER_RUN,
-        seed=layout_seed,
+        seed=seed,
     )
     env.reset()
     return env.unwrapped
@@ -278,12 +298,13 @@ def _reset_layout(
 def layout_cells(
     env_id: str, *, seed: int, env_kwargs: dict[str, Any] | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Bool ``[height, width]`` masks ``(passable, doors)`` of the layout of ``seed`` under
-    ``per_run`` (the grid :func:`make_minigrid_env` with ``share_layout`` gives every grid):
+    """Bool ``[height, width]`` masks ``(passable, doors)`` of the layout of world ``seed`` under
+    ``per_run`` (the grid of :func:`make_minigrid_gym` and of every grid of
+    :func:`make_minigrid_env` with that seed):
     the cells that are not walls (doors, keys and goals included: the agent stands there in
     some stage), and the door cells. Every task of the seed's world has these (a task moves
     only the goal, never a wall)."""
-    grid = _reset_layout(env_id, layout_seeds(seed, 1)[0], env_kwargs).grid
+    grid = _reset_layout(env_id, seed, env_kwargs).grid
     objects = [grid.get(x, y) for y in range(grid.height) for x in range(grid.width)]
     walls = torch.tensor([isinstance(obj, Wall) for obj in objects])
     doors = torch.tensor([isinstance(obj, Door) for obj in objects])
@@ -301,21 +322,22 @@ def most_task_reward(env_id: str, *, seed: int, env_kwargs: dict[str, Any] | Non
         >>> most_task_reward("MiniGrid-DoorKey-8x8-v0", seed=0)
         3
     """
-    grid = _reset_layout(env_id, layout_seeds(seed, 1)[0], env_kwargs).grid
+    grid = _reset_layout(env_id, seed, env_kwargs).grid
     doors = [cell for cell in grid.grid if isinstance(cell, Door)]
     return len(doors) + sum(door.is_locked for door in doors) + 1
 
 
 def task_goal(
-    env_id: str, *, layout_seed: int, task: int, env_kwargs: dict[str, Any] | None = None
+    env_id: str, *, seed: int, task: int, env_kwargs: dict[str, Any] | None = None
 ) -> tuple[int, int]:
-    """The goal cell ``(x, y)`` of task ``task`` of the world of ``layout_seed``.
+    """The goal cell ``(x, y)`` of task ``task`` of world ``seed``.
 
     A task of a MiniGrid world keeps what the layout seed draws first, the walls and their
     openings, and moves the goal among the world's free cells: those of the seed's layout that
     hold nothing or its goal, less the agent's start. Numbered ``i = 0, 1, ...`` in reading
     order (top row first), they are ranked by
-    :func:`~torchrl_hrl.envs.kdt.dynamics.task_seed` ``(layout_seed, i)``, and task ``K``'s goal is
+    :func:`~torchrl_hrl.envs.kdt.dynamics.task_seed` ``(layout_seed(seed), i)``, and task ``K``'s
+    goal is
     the ``K``-th of that ranking (modulo their count): the same on every machine, and distinct
     for the first tasks of a world (as many as it has free cells). The start cell and facing
     stay the world's: a task in the method's sense is what the reward asks for (here, where
@@ -324,11 +346,11 @@ def task_goal(
     ``ValueError`` naming ``task`` and the id.
 
         >>> from torchrl_hrl.envs.minigrid.env import task_goal
-        >>> task_goal("MiniGrid-FourRooms-v0", layout_seed=0, task=0) != task_goal(
-        ...     "MiniGrid-FourRooms-v0", layout_seed=0, task=1)
+        >>> task_goal("MiniGrid-FourRooms-v0", seed=0, task=0) != task_goal(
+        ...     "MiniGrid-FourRooms-v0", seed=0, task=1)
         True
     """
-    world = _reset_layout(env_id, layout_seed, env_kwargs)
+    world = _reset_layout(env_id, seed, env_kwargs)
     if not isinstance(world, TASK_ENVS):
         names = ", ".join(cls.__name__ for cls in TASK_ENVS)
         raise ValueError(
@@ -342,14 +364,14 @@ def task_goal(
         for x in range(grid.width)
         if (grid.get(x, y) is None or isinstance(grid.get(x, y), Goal)) and (x, y) != start
     ]
-    return free[_goal_ranking(layout_seed, len(free))[task % len(free)]]
+    return free[_goal_ranking(layout_seed(seed), len(free))[task % len(free)]]
 
 
 @functools.cache
-def _goal_ranking(layout_seed: int, count: int) -> tuple[int, ...]:
-    """Indices ``0 .. count - 1`` ranked by ``task_seed(layout_seed, i)`` (see :func:`task_goal`;
-    cached: every grid of a shared layout asks for the same one)."""
-    return tuple(sorted(range(count), key=lambda i: task_seed(layout_seed, i)))
+def _goal_ranking(minigrid_seed: int, count: int) -> tuple[int, ...]:
+    """Indices ``0 .. count - 1`` ranked by ``task_seed(minigrid_seed, i)`` (see
+    :func:`task_goal`; cached: every grid of a shared layout asks for the same one)."""
+    return tuple(sorted(range(count), key=lambda i: task_seed(minigrid_seed, i)))
 
 
 def _obs_without_image(env: MiniGridEnv) -> dict[str, Any]:
@@ -399,7 +421,8 @@ def make_minigrid_gym(
     task: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
-    """One MiniGrid grid with state observations and the given layout protocol.
+    """One MiniGrid grid with state observations and the given layout protocol, in world
+    ``seed`` (see the module docstring: the grid :func:`layout_cells` describes).
 
     ``actions`` keeps only those MiniGrid actions (:class:`MiniGridActionSubset`; ``None``: all
     seven). ``task=K`` puts the goal at task ``K``'s cell of the world of ``seed``
@@ -412,9 +435,7 @@ def make_minigrid_gym(
     if task is not None:
         if layout != Layout.PER_RUN:
             raise ValueError(f"task={task} needs layout='per_run' (a task is one layout)")
-        env_kwargs["goal_pos"] = task_goal(
-            env_id, layout_seed=seed, task=task, env_kwargs=env_kwargs
-        )
+        env_kwargs["goal_pos"] = task_goal(env_id, seed=seed, task=task, env_kwargs=env_kwargs)
     env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     env = LayoutSeeding(env, layout=layout, seed=seed)
     env = MiniGridStateObservation(
@@ -446,13 +467,13 @@ def make_minigrid_env(
     ``action``, ``direction`` etc. are ``[num_envs]``, ``position`` ``[num_envs, 2]`` and
     ``door_state`` ``[num_envs, max_doors]``; actions are MiniGrid's ``Actions`` values.
     With ``share_layout`` (the thesis's protocol, as the Key-Door-Treasure env's
-    ``share_layout``) every grid gets the layout seed ``layout_seeds(seed, 1)[0]``: one
-    abstract graph of regions for the manager to learn. Without it grid i's layout seed is
-    ``layout_seeds(seed, num_envs)[i]``. Under ``"per_run"`` every reset regenerates the same
-    grid, under ``"per_episode"`` MiniGrid draws a new one each episode (shared grids then
-    share the stream of layouts). ``task=K`` gives every grid task ``K`` of its world
-    (:func:`task_goal`: the walls of its layout seed, the goal moved). Seed here:
-    ``env.set_seed(s)`` would give grid i the layout seed ``s + i``.
+    ``share_layout``) every grid is in world ``seed``, the grid of
+    ``make_minigrid_gym(env_id, seed=seed)``: one abstract graph of regions for the manager to
+    learn. Without it grid i is in world ``layout_seeds(seed, num_envs)[i]``. Under
+    ``"per_run"`` every reset regenerates the same grid (``env.set_seed`` keeps it), under
+    ``"per_episode"`` MiniGrid draws a new one each episode (shared grids then share the
+    stream of layouts). ``task=K`` gives every grid task ``K`` of its world (:func:`task_goal`:
+    the walls of the world, the goal moved).
 
         >>> from torchrl_hrl.envs.minigrid.env import make_minigrid_env
         >>> env = make_minigrid_env("MiniGrid-DoorKey-8x8-v0", num_envs=16, seed=0)
@@ -470,7 +491,7 @@ def make_minigrid_env(
     instead of the final one into ``("next", ...)`` of a finished step, which the disabled
     auto-reset here avoids. Skipping MiniGrid's image (``drop_image``) is a 3x gain on its own.
     """
-    seeds = layout_seeds(seed, 1) * num_envs if share_layout else layout_seeds(seed, num_envs)
+    seeds = [seed] * num_envs if share_layout else layout_seeds(seed, num_envs)
     makers = [
         partial(
             make_minigrid_gym,
