@@ -3,6 +3,8 @@
     python recipes/transfer.py env=kdt16 tasks=3 seed=0
     python recipes/transfer.py env=kdt16 tasks=2 task_stride=0  # task 0 again: the ceiling
     python recipes/transfer.py env=minigrid env.id=MiniGrid-FourRooms-v0 tasks=3 seed=0
+    python recipes/transfer.py env=kdt tasks=3 \\
+        transfer.maps=[maps/wide.txt,maps/wide_b.txt,maps/wide_c.txt]
     python recipes/transfer.py env=gym tasks=2 \\
         transfer.env_ids=[torchrl_hrl/KeyDoorTreasure-8x8-v0,torchrl_hrl/KeyDoorTreasure-v0]
 
@@ -35,8 +37,9 @@ SHOWN = ("env_steps_to_solve", "episodes_to_solve", "env_steps_to_reward90")
 
 def tasks_of(config: TransferRunConfig) -> list:
     """The train config of every task (each validated; a bad one raises naming its key)."""
+    switches = config.transfer
     return task_configs(
-        config.train_config(), config.tasks, config.task_stride, config.transfer.env_ids
+        config.train_config(), config.tasks, config.task_stride, switches.env_ids, switches.maps
     )
 
 

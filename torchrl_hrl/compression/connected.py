@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -14,25 +15,28 @@ def block_parts(passable: torch.Tensor, region_size: int) -> torch.Tensor:
     """Index of each cell's connected part inside its block, per grid.
 
     Args:
-        passable: bool ``[n, size, size]`` (``[grid, y, x]``).
+        passable: bool ``[n, H, W]`` (``[grid, y, x]``); ``region_size`` divides ``H`` and ``W``.
         region_size: block side.
 
     Returns:
-        long ``[n, size, size]``: 0 for the part holding the block's first passable cell in
+        long ``[n, H, W]``: 0 for the part holding the block's first passable cell in
         row-major order, 1 for the next part, ...; 0 at impassable cells. Connectivity is
         4-neighbour moves that stay inside the block; all grids are labelled together by
         propagating the smallest cell index through each part.
     """
-    n, size, _ = passable.shape
+    n, height, width = passable.shape
     device = passable.device
-    unlabelled = size * size
-    index = torch.arange(size * size, device=device).view(1, size, size).expand(n, -1, -1)
+    unlabelled = height * width
+    index = torch.arange(unlabelled, device=device).view(1, height, width).expand(n, -1, -1)
     label = torch.where(passable, index, unlabelled)
-    block = (torch.arange(size, device=device) // region_size).view(1, -1)
-    block = torch.arange(size, device=device) // region_size
-    same_block = block[1:] == block[:-1]  # neighbours i and i + 1 along a row or column
-    same_y, same_x = same_block.view(1, -1, 1), same_block.view(1, 1, -1)
-    for _ in range(size * size):
+
+    def same_block(side: int) -> torch.Tensor:
+        """Whether neighbours i and i + 1 along a side are in one block."""
+        block = torch.arange(side, device=device) // region_size
+        return block[1:] == block[:-1]
+
+    same_y, same_x = same_block(height).view(1, -1, 1), same_block(width).view(1, 1, -1)
+    for _ in range(unlabelled):
         new = label.clone()
         # the smallest label of the neighbours below, above, right and left, inside the block
         new[:, :-1] = torch.minimum(new[:, :-1], torch.where(same_y, label[:, 1:], unlabelled))
@@ -48,26 +52,26 @@ def block_parts(passable: torch.Tensor, region_size: int) -> torch.Tensor:
             break
         label = new
     # group cells by block: [n, blocks, cells of a block]
-    per_row = size // region_size
+    per_row, per_column, cells = width // region_size, height // region_size, region_size**2
     blocks = (
-        label.view(n, per_row, region_size, per_row, region_size)
+        label.view(n, per_column, region_size, per_row, region_size)
         .permute(0, 1, 3, 2, 4)
-        .reshape(n, per_row * per_row, region_size * region_size)
+        .reshape(n, per_column * per_row, cells)
     )
     cell_index = (
         index[:1]
-        .view(1, per_row, region_size, per_row, region_size)
+        .view(1, per_column, region_size, per_row, region_size)
         .permute(0, 1, 3, 2, 4)
-        .reshape(1, per_row * per_row, region_size * region_size)
+        .reshape(1, per_column * per_row, cells)
     )
     is_root = blocks == cell_index  # the smallest cell of each part carries its own index
     roots = torch.where(is_root, cell_index, unlabelled)
     part = (roots.unsqueeze(-2) < blocks.unsqueeze(-1)).sum(-1)  # roots before the cell's own
     part = part.masked_fill(blocks == unlabelled, 0)
     return (
-        part.view(n, per_row, per_row, region_size, region_size)
+        part.view(n, per_column, per_row, region_size, region_size)
         .permute(0, 1, 3, 2, 4)
-        .reshape(n, size, size)
+        .reshape(n, height, width)
     )
 
 
@@ -90,12 +94,12 @@ class ConnectedRegionCompression(RegionCompression):
     positions whose leading dimension is the env's grid index.
 
     Args:
-        size: grid side, walls included.
-        region_size: block side; must divide ``size``.
+        size: grid side, walls included, or ``(width, height)`` for a rectangular grid.
+        region_size: block side; must divide the side (both sides of a rectangle).
         max_parts: parts a block may fall into (2 for one inner wall; a layout needing more
             raises ``ValueError``).
         passable: a function of no arguments returning the passable cells, bool
-            ``[grids, size, size]`` indexed ``[grid, y, x]`` (doors passable); ``None``: the
+            ``[grids, height, width]`` indexed ``[grid, y, x]`` (doors passable); ``None``: the
             base env's ``passable_cells()``.
 
     Examples:
@@ -119,9 +123,33 @@ class ConnectedRegionCompression(RegionCompression):
         super().__init__(size=size, region_size=region_size)
         self.max_parts = max_parts
         self.passable = passable
-        self._table: torch.Tensor | None = None  # region id per grid and cell, [n, size, size]
+        self._table: torch.Tensor | None = None  # region id per grid and cell, [n, H, W]
         self._layout: torch.Tensor | None = None  # the passable cells the table was built from
         self._shared = False
+
+    @staticmethod
+    def _check_full_blocks(size: Any, region_size: Any) -> None:
+        """A square side, or both sides of a rectangle, that blocks of ``region_size`` tile."""
+        if isinstance(size, int):
+            RegionCompression._check_full_blocks(size, region_size)
+            return
+        sides = tuple(size) if isinstance(size, (tuple, list)) else ()
+        if len(sides) != 2 or not all(isinstance(v, int) and v >= 1 for v in sides):
+            raise ValueError(
+                f"size must be a positive integer or a pair (width, height) of them, got {size!r}"
+            )
+        width, height = sides
+        if (
+            not isinstance(region_size, int)
+            or region_size < 1
+            or width % region_size
+            or (height % region_size)
+        ):
+            both = [d for d in range(1, min(sides) + 1) if width % d == 0 and height % d == 0]
+            raise ValueError(
+                f"region_size must divide both sides of the {width} x {height} grid to tile it "
+                f"into connected blocks; allowed values {both}, got {region_size!r}"
+            )
 
     @property
     def num_regions(self) -> int:
@@ -150,10 +178,9 @@ class ConnectedRegionCompression(RegionCompression):
                 f"a block of this layout has {int(part.max()) + 1} parts; raise max_parts "
                 f"(got {self.max_parts})"
             )
-        coords = torch.arange(self.size, device=passable.device)
-        blocks = (coords.view(-1, 1) // self.region_size) * self.regions_per_row + (
-            coords.view(1, -1) // self.region_size
-        )
+        ys = torch.arange(self.height, device=passable.device).view(-1, 1)
+        xs = torch.arange(self.width, device=passable.device).view(1, -1)
+        blocks = (ys // self.region_size) * self.regions_per_row + xs // self.region_size
         self._table = blocks.unsqueeze(0) * self.max_parts + part
         self._layout = passable.clone()
         self._shared = bool((self._table == self._table[:1]).all())

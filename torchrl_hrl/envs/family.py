@@ -39,7 +39,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
@@ -207,10 +207,12 @@ class EnvConfig:
         """The setting to shrink when a run does not fit the machine (preflight's message)."""
         return f"env.name={self.name}"
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
-        """The env of each of the ``tasks`` tasks of a transfer run (``task_stride`` and
-        ``env_ids``: :class:`~torchrl_hrl.experiment.config.TransferRunConfig`'s); a
-        ``ValueError`` naming the key when the family cannot name its tasks."""
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[EnvConfig]:
+        """The env of each of the ``tasks`` tasks of a transfer run (``task_stride``,
+        ``env_ids`` and ``maps``: :class:`~torchrl_hrl.experiment.config.TransferRunConfig`'s);
+        a ``ValueError`` naming the key when the family cannot name its tasks."""
         raise ValueError(
             f"env.name={self.name} has no tasks, so no transfer run (families with tasks: "
             f"{', '.join(name for name, cls in sorted(env_families().items()) if cls.has_tasks)})"
@@ -377,9 +379,18 @@ class GridEnvConfig(EnvConfig):
         family's bare env): the cells that are not walls, and the door cells."""
         raise NotImplementedError(f"{type(self).__name__}.layout_masks")
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[EnvConfig]:
         """Tasks ``env.task + i * task_stride`` (``env.task`` null: from 0) of the seed's
         world."""
+        check(
+            not maps,
+            "transfer.maps",
+            f"names the map files of a transfer run of env.name=kdt; env.name={self.name} takes "
+            "none, so it must stay []",
+            list(maps),
+        )
         check(
             not env_ids,
             "transfer.env_ids",

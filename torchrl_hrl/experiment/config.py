@@ -353,6 +353,11 @@ class TransferConfig:
     # the observation env.compression reads); the grid families' tasks are env.task + i *
     # task_stride, and this stays []
     env_ids: list[str] = field(default_factory=list)
+    # the map files of the tasks of a transfer run with env=kdt, one per task (env.map stays
+    # null): they must have the same walls (a door may move along them) and the same number of
+    # regions; key, door, starts and treasure may move. []: the drawn tasks env.task + i *
+    # task_stride
+    maps: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.keep_registry:
@@ -367,14 +372,18 @@ class TransferConfig:
 
 
 def check_transfer(
-    config: TrainConfig, tasks: int, task_stride: int = 1, env_ids: list[str] | None = None
+    config: TrainConfig,
+    tasks: int,
+    task_stride: int = 1,
+    env_ids: list[str] | None = None,
+    maps: list[str] | None = None,
 ) -> list[EnvConfig]:
     """The env of each of the ``tasks`` tasks of a transfer run of ``config`` (the env family
     names them: :meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`); ``ValueError`` (one
     line, naming the key) when the family cannot name its tasks or the agent kind does not
     transfer."""
     _check(tasks >= 2, "tasks", "must be >= 2 (a transfer run is a sequence of tasks)", tasks)
-    envs = config.env.task_envs(tasks, task_stride, list(env_ids or []))
+    envs = config.env.task_envs(tasks, task_stride, list(env_ids or []), list(maps or []))
     config.agent.check_transfer()
     return envs
 
@@ -383,7 +392,8 @@ def check_transfer(
 class TransferRunConfig(TrainConfig):
     """The transfer recipe's config (``recipes/transfer.py``): a :class:`TrainConfig` for every
     task (on the grid families ``env.task`` is the first task and the i-th is ``env.task + i *
-    task_stride``; on env=gym the i-th is ``transfer.env_ids[i]``), the number of tasks and the
+    task_stride``; on env=gym the i-th is ``transfer.env_ids[i]``, on env=kdt with maps the
+    map ``transfer.maps[i]``), the number of tasks and the
     :class:`TransferConfig` switches."""
 
     tasks: int = 3  # tasks of the world, trained one after the other from env.task on
@@ -395,7 +405,9 @@ class TransferRunConfig(TrainConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         _check(self.task_stride >= 0, "task_stride", "must be >= 0", self.task_stride)
-        check_transfer(self, self.tasks, self.task_stride, self.transfer.env_ids)
+        check_transfer(
+            self, self.tasks, self.task_stride, self.transfer.env_ids, self.transfer.maps
+        )
 
     def train_config(self) -> TrainConfig:
         """The :class:`TrainConfig` part (every field but ``tasks``, ``task_stride`` and

@@ -5,7 +5,8 @@ seed share the world (the wall column; with ``env.keep_door`` the door too) and 
 and treasure (:class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv`, "Tasks"); on MiniGrid's FourRooms
 they share the walls, their openings and the start, and move the goal
 (:func:`~torchrl_hrl.envs.minigrid.env.task_goal`); on gymnasium the tasks are the ids of
-``transfer.env_ids``, which share the observation the compression reads. Any env family that can
+``transfer.env_ids``, which share the observation the compression reads; on Key-Door-Treasure
+maps the files of ``transfer.maps``, which share the walls. Any env family that can
 name its tasks transfers (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`). From one task
 to the next the option registry, the workers' networks, their optimiser and the SIL buffer are
 kept, the manager's Q-table and epsilon schedule start afresh, and each task gets the whole
@@ -120,16 +121,22 @@ def transfer_capacity(config: TrainConfig, tasks: int) -> int:
 
 
 def task_configs(
-    config: TrainConfig, tasks: int, task_stride: int = 1, env_ids: list[str] | None = None
+    config: TrainConfig,
+    tasks: int,
+    task_stride: int = 1,
+    env_ids: list[str] | None = None,
+    maps: list[str] | None = None,
 ) -> list[TrainConfig]:
     """The config of each task: ``config`` with the env of the task as its family names it
     (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`: on the grid families ``env.task`` =
     the first task, 0 when null, plus ``i * task_stride``; on gymnasium the i-th of
-    ``env_ids``), and the capacity of :func:`transfer_capacity`, written out so that every
-    run's checkpoint rebuilds its networks. ``ValueError`` (naming the key) for a config that
+    ``env_ids``; on Key-Door-Treasure maps the i-th of ``maps``), and the capacity of
+    :func:`transfer_capacity` for the first task's env, written out so that every run's
+    checkpoint rebuilds its networks. ``ValueError`` (naming the key) for a config that
     cannot transfer."""
-    envs = check_transfer(config, tasks, task_stride, env_ids)
-    manager = dataclasses.replace(config.manager, capacity=transfer_capacity(config, tasks))
+    envs = check_transfer(config, tasks, task_stride, env_ids, maps)
+    first = dataclasses.replace(config, env=envs[0])
+    manager = dataclasses.replace(config.manager, capacity=transfer_capacity(first, tasks))
     return [
         dataclasses.replace(
             config,
@@ -349,7 +356,8 @@ def run_transfer(
     on_start: StartHook | None = None,
 ) -> dict:
     """Trains ``tasks`` tasks of ``config``'s world in sequence (``env.task + i *
-    task_stride``; on gymnasium the ids ``switches.env_ids``), each from the learner of the one
+    task_stride``; on gymnasium the ids ``switches.env_ids``, on Key-Door-Treasure maps the
+    files ``switches.maps``), each from the learner of the one
     before as ``switches`` say (default: :class:`TransferConfig`'s), and each again from
     scratch; writes ``transfer.json`` into ``run_dir`` and returns what it holds.
 
@@ -373,7 +381,7 @@ def run_transfer(
     switches = switches or TransferConfig()
     resume = config.resume is not None
     run_dir = Path(config.resume) if resume else Path(run_dir)
-    configs = task_configs(config, tasks, task_stride, switches.env_ids)
+    configs = task_configs(config, tasks, task_stride, switches.env_ids, switches.maps)
     most_reward = most_task_reward(configs[0])  # tasks of one world share their task events
     started_with = manifest(config, tasks, task_stride, switches)
     lock = open_transfer_directory(run_dir, started_with, overwrite=config.overwrite, resume=resume)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import importlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 
@@ -136,8 +136,17 @@ class GymEnvConfig(EnvConfig):
     def describe_size(self) -> str:
         return f"env.compression={self.compression}"
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[EnvConfig]:
         """One task per id of ``transfer.env_ids`` (``task_stride`` is not read)."""
+        check(
+            not maps,
+            "transfer.maps",
+            "names the map files of a transfer run of env.name=kdt; env.name=gym's tasks are "
+            "transfer.env_ids, so it must stay []",
+            list(maps),
+        )
         check(
             len(env_ids) == tasks,
             "transfer.env_ids",

@@ -1,8 +1,10 @@
 """The rules of Key-Door-Treasure as tensor code: one implementation for the batched and gym envs.
 
 A :class:`KeyDoorTreasureDynamics` holds the state of ``num_grids`` grids as flat tensors and
-advances all of them with elementwise tensor operations; walls are computed from the layout
-(outer ring plus one inner column with a door), so no grid image is stored or indexed.
+advances all of them with elementwise tensor operations. The layout is drawn (an outer ring and
+one inner wall column with a door, from the world's seed) or typed in as a map
+(:mod:`~torchrl_hrl.envs.kdt.maps`); either way it is held as tensors per grid: the walls, the
+door, key and goal cells, and the cells an episode may start in.
 :meth:`KeyDoorTreasureDynamics.step` is the raw transition function; the env front ends call
 :meth:`KeyDoorTreasureDynamics.check_step` first, which refuses actions that are not integers in
 ``[0, num_actions)`` and grids whose episode finished and was not reset.
@@ -16,7 +18,14 @@ import numpy as np
 import torch
 
 from torchrl_hrl.envs.kdt.codes import Action, Cell, TaskEvent
-from torchrl_hrl.envs.kdt.shortest_path import start_cost_map
+from torchrl_hrl.envs.kdt.maps import GridMap
+from torchrl_hrl.envs.kdt.shortest_path import (
+    UNREACHABLE,
+    distances_from,
+    grid_distances,
+    neighbour_cells,
+    start_cost_map,
+)
 
 #: Cell offsets of the moves, indexed by :class:`~torchrl_hrl.envs.kdt.codes.Action`.
 MOVE_DX = (0, 1, 0, -1)
@@ -78,12 +87,56 @@ def layout_digest(codes: torch.Tensor) -> torch.Tensor:
     return (codes.reshape(n, -1).cpu() * weights).sum(-1) % 2**62
 
 
+def check_map_play(grid_map: GridMap, *, explicit: bool) -> None:
+    """``ValueError`` naming ``grid_map``'s source unless it can be played: from every start
+    the key, then the door, then the treasure are reached in turn, and the treasure is not
+    reached from a start with the door locked."""
+    codes = grid_map.codes().unsqueeze(0)
+    walls = codes == Cell.WALL
+    (door_x, door_y), (key_x, key_y), (goal_x, goal_y) = (
+        torch.tensor([[v] for v in grid_map.cells(cell)[0]])
+        for cell in (Cell.DOOR, Cell.KEY, Cell.GOAL)
+    )
+    starts = codes == Cell.START
+    locked = walls | (codes == Cell.DOOR)
+    to_goal_locked = grid_distances(~locked, goal_x, goal_y)
+    from_key = grid_distances(~locked, key_x, key_y)
+
+    def first_start(bad: torch.Tensor) -> str:
+        y, x = (int(v) for v in bad[0].nonzero()[0])
+        return f"row {y}, col {x}"
+
+    unlocked_goal = starts & (to_goal_locked < UNREACHABLE)
+    if unlocked_goal.any():
+        grid_map.refuse(
+            f"the treasure is reached from the start at {first_start(unlocked_goal)} without the "
+            "door; the door must stand between the starts and the treasure"
+        )
+    if (starts & (from_key >= UNREACHABLE)).any():
+        grid_map.refuse(
+            f"the key cannot be reached from the start at "
+            f"{first_start(starts & (from_key >= UNREACHABLE))} with the door locked"
+        )
+    approach = neighbour_cells(~locked & (from_key < UNREACHABLE), door_x, door_y)
+    if not approach.any():
+        grid_map.refuse("the door has no floor next to it on the key's side")
+    if distances_from(~walls, approach)[0, goal_y, goal_x] >= UNREACHABLE:
+        grid_map.refuse("the treasure cannot be reached through the door")
+    cost = start_cost_map(walls, door_x, door_y, key_x, key_y, explicit, goal_x, goal_y)
+    if (starts & (cost >= UNREACHABLE)).any():
+        grid_map.refuse(
+            f"the start at {first_start(starts & (cost >= UNREACHABLE))} cannot solve the task "
+            f"with interaction={'explicit' if explicit else 'contact'!r} (the key blocks its cell)"
+        )
+
+
 @dataclass(frozen=True)
 class KeyDoorTreasureConfig:
     """Static parameters of the gridworld; validated on construction.
 
     Args:
         size: side of the square grid, outer wall included (MiniGrid convention); at least 5.
+            Not read with a ``map``, whose width and height are the grid's.
         slip: probability that the executed action is drawn uniformly from the action set.
         max_steps: episode length after which the episode is truncated.
         interaction: ``"contact"`` (key picked up by walking onto it, door opened by walking
@@ -100,6 +153,11 @@ class KeyDoorTreasureConfig:
             needs ``layout="per_run"``.
         keep_door: every task keeps task 0's door row, so only key and goal move (and the walls
             stay identical); needs a ``task``.
+        map: a :class:`~torchrl_hrl.envs.kdt.maps.GridMap`, the one layout of every grid in
+            place of a drawn one (any rectangle; ``layout="per_run"``, no ``task``, no
+            ``fixed_start``: its ``S`` cells are the starts). Refused, in one line naming the
+            map, unless every start reaches the key, the key's side reaches the door, the door
+            leads to the treasure and the treasure cannot be reached without it.
     """
 
     size: int = 8
@@ -112,6 +170,7 @@ class KeyDoorTreasureConfig:
     bump_penalty: float = 0.0
     task: int | None = None
     keep_door: bool = False
+    map: GridMap | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.size, int) or self.size < 5:
@@ -138,6 +197,35 @@ class KeyDoorTreasureConfig:
             raise ValueError(f"keep_door must be a bool, got {self.keep_door!r}")
         if self.keep_door and task is None:
             raise ValueError("keep_door=True needs a task (task=None draws one layout per seed)")
+        if self.map is not None:
+            self._check_map()
+
+    def _check_map(self) -> None:
+        """The settings a map takes, and a map one can play (see ``map``)."""
+        grid_map = self.map
+        if not isinstance(grid_map, GridMap):
+            raise ValueError(f"map must be a GridMap, got {type(grid_map).__name__}")
+        for name, value, allowed in (
+            ("task", self.task, None),
+            ("layout", self.layout, "per_run"),
+            ("fixed_start", self.fixed_start, False),
+        ):
+            if value != allowed:
+                raise ValueError(
+                    f"{grid_map.source}: a map is one layout with its own 'S' starts; it takes "
+                    f"{name}={allowed!r}, got {value!r} (a sequence of maps is a task sequence)"
+                )
+        check_map_play(grid_map, explicit=self.interaction == "explicit")
+
+    @property
+    def width(self) -> int:
+        """Columns of the grid, outer wall included: the map's, else ``size``."""
+        return self.size if self.map is None else self.map.width
+
+    @property
+    def height(self) -> int:
+        """Rows of the grid, outer wall included: the map's, else ``size``."""
+        return self.size if self.map is None else self.map.height
 
     @property
     def num_actions(self) -> int:
@@ -211,9 +299,10 @@ class KeyDoorTreasureDynamics:
         def zeros(dtype: torch.dtype = torch.long) -> torch.Tensor:
             return torch.zeros(n, dtype=dtype, device=dev)
 
+        height, width = config.height, config.width
         self.wall_col, self.door_row = zeros(), zeros()
         self.key_x, self.key_y = zeros(), zeros()
-        self.goal_x, self.goal_y = zeros() + config.size - 2, zeros() + config.size - 2
+        self.goal_x, self.goal_y = zeros() + width - 2, zeros() + height - 2
         self.start_x, self.start_y = zeros(), zeros()
         self.x, self.y = zeros(), zeros()
         self.has_key, self.door_open = zeros(torch.bool), zeros(torch.bool)
@@ -226,7 +315,14 @@ class KeyDoorTreasureDynamics:
         #: since; set by :meth:`step`, cleared by :meth:`reset`, recomputed by
         #: :meth:`load_state_dict` (from :meth:`finished_in_state`, so checkpoints need no entry).
         self.finished = zeros(torch.bool)
-        self.start_cost = torch.zeros(n, config.size, config.size, dtype=torch.long, device=dev)
+        self.start_cost = torch.zeros(n, height, width, dtype=torch.long, device=dev)
+        #: Bool ``[n, H, W]`` (``[grid, y, x]``): the walls (the door cell is not one).
+        self.walls = torch.zeros(n, height, width, dtype=torch.bool, device=dev)
+        #: Long ``[n, H * W]``: each grid's start cells (``y * W + x``), row-major, then padding;
+        #: ``start_count`` of them are cells. Derived from the layout, like ``walls``.
+        self.start_cells = torch.zeros(n, height * width, dtype=torch.long, device=dev)
+        self.start_count = zeros()
+        self._rows = torch.arange(n, device=dev)
         self._dx = torch.tensor(MOVE_DX + (0, 0), device=dev)
         self._dy = torch.tensor(MOVE_DY + (0, 0), device=dev)
         self.restart(seed)
@@ -283,6 +379,9 @@ class KeyDoorTreasureDynamics:
         """Draw wall column, door row, key cell, goal (and fixed start) for the grids in ``mask``:
         from the world under ``per_run`` (with ``config.task``, the task's layout of the world;
         see the class), from the stream under ``per_episode``."""
+        if self.config.map is not None:
+            self._write_map(mask)
+            return
         if self.config.task is not None:
             self._draw_task_layouts(mask)
             return
@@ -345,6 +444,26 @@ class KeyDoorTreasureDynamics:
             start_y=start_y,
         )
 
+    def _write_map(self, mask: torch.Tensor) -> None:
+        """The map's layout in the grids of ``mask``: its door in ``wall_col, door_row``, its key
+        and treasure, its first start in ``start_x, start_y`` (a start is drawn per episode)."""
+        grid_map = self.config.map
+        cells = (Cell.DOOR, Cell.KEY, Cell.GOAL, Cell.START)
+        (door_x, door_y), (key_x, key_y), (goal_x, goal_y), (start_x, start_y) = (
+            torch.tensor([[v] for v in grid_map.cells(cell)[0]]) for cell in cells
+        )
+        self._write_layout(
+            mask,
+            wall_col=door_x,
+            door_row=door_y,
+            key_x=key_x,
+            key_y=key_y,
+            goal_x=goal_x,
+            goal_y=goal_y,
+            start_x=start_x,
+            start_y=start_y,
+        )
+
     def _write_layout(self, mask: torch.Tensor, **layout: torch.Tensor) -> None:
         """Copy the drawn layout tensors (``[count]``) into the grids in ``mask``."""
         for name, value in layout.items():
@@ -354,12 +473,12 @@ class KeyDoorTreasureDynamics:
         self.refresh_layout(mask)
 
     def refresh_layout(self, mask: torch.Tensor) -> None:
-        """Recompute what the grids in ``mask`` derive from their layout tensors: the start-cost
-        table and :attr:`world_id`.
+        """Recompute what the grids in ``mask`` derive from their layout tensors: the walls, the
+        start cells, :attr:`world_id` and the start-cost table.
 
         Called whenever layouts are drawn; call it after writing layout tensors by hand.
         """
-        redrawn = mask.nonzero().squeeze(-1)
+        redrawn = self._derive_layout(mask)
         self.start_cost[redrawn] = start_cost_map(
             self.wall_grid()[redrawn],
             self.wall_col[redrawn],
@@ -370,22 +489,53 @@ class KeyDoorTreasureDynamics:
             goal_x=self.goal_x[redrawn],
             goal_y=self.goal_y[redrawn],
         )
-        if self.config.layout == "per_run":
-            self.world_id[redrawn] = layout_digest(self.layout_codes()[redrawn]).to(self.device)
+
+    def _derive_layout(self, mask: torch.Tensor) -> torch.Tensor:
+        """The walls, start cells and world ids of the grids in ``mask`` from their layout
+        tensors (and the map); returns their indices."""
+        redrawn = mask.nonzero().squeeze(-1)
+        cfg = self.config
+        ys, xs = self._coords()
+        if cfg.map is not None:
+            walls = (cfg.map.codes() == Cell.WALL).to(self.device).expand(self.num_grids, -1, -1)
+        else:  # the outer ring, and the inner wall column anywhere but the door row
+            last = cfg.size - 1
+            outer = (xs == 0) | (ys == 0) | (xs == last) | (ys == last)
+            inner = (xs == self.wall_col.view(-1, 1, 1)) & (ys != self.door_row.view(-1, 1, 1))
+            walls = outer | inner
+        self.walls[redrawn] = walls[redrawn]
+        codes = self.layout_codes()
+        starts = (codes == Cell.START).flatten(1)
+        index = torch.arange(starts.shape[1], device=self.device)
+        ranked = torch.where(starts, index, starts.shape[1]).sort(dim=-1).values
+        self.start_cells[redrawn] = ranked[redrawn]
+        self.start_count[redrawn] = starts.sum(-1)[redrawn]
+        if cfg.layout == "per_run":
+            self.world_id[redrawn] = layout_digest(codes[redrawn]).to(self.device)
+        return redrawn
+
+    def _coords(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``ys`` ``[1, H, 1]`` and ``xs`` ``[1, 1, W]``: the grid's row and column numbers."""
+        ys = torch.arange(self.config.height, device=self.device).view(1, -1, 1)
+        xs = torch.arange(self.config.width, device=self.device).view(1, 1, -1)
+        return ys, xs
 
     def layout_codes(self) -> torch.Tensor:
-        """Long ``[n, size, size]`` (``[grid, y, x]``): what each cell of the layout holds, as
+        """Long ``[n, H, W]`` (``[grid, y, x]``): what each cell of the layout holds, as
         :class:`~torchrl_hrl.envs.kdt.codes.Cell` values (the agent and the episode's progress
-        left out; the cells an episode may start in marked ``START``)."""
-        n, size = self.num_grids, self.config.size
-        codes = self.wall_grid().long() * Cell.WALL
-        coords = torch.arange(size, device=self.device)
-        ys, xs = coords.view(1, -1, 1), coords.view(1, 1, -1)
+        left out; the cells an episode may start in marked ``START``): a map's codes, as
+        :mod:`~torchrl_hrl.envs.kdt.maps` writes them."""
+        cfg = self.config
+        if cfg.map is not None:
+            return cfg.map.codes().to(self.device).expand(self.num_grids, -1, -1).clone()
+        n, size = self.num_grids, cfg.size
+        codes = self.walls.long() * Cell.WALL
+        ys, xs = self._coords()
 
         def at(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
             return (xs == x.view(-1, 1, 1)) & (ys == y.view(-1, 1, 1))
 
-        if self.config.fixed_start:
+        if cfg.fixed_start:
             starts = at(self.start_x, self.start_y)
         else:
             starts = (xs >= 1) & (xs < self.wall_col.view(-1, 1, 1)) & (ys >= 1) & (ys <= size - 2)
@@ -409,10 +559,9 @@ class KeyDoorTreasureDynamics:
             self.draw_layouts(mask)
         if self.config.fixed_start:
             x, y = self.start_x, self.start_y
-        else:
-            room = (self.wall_col - 1) * (self.config.size - 2)
-            key_index = (self.key_y - 1) * (self.wall_col - 1) + (self.key_x - 1)
-            x, y = self._left_room_cell(self.wall_col, self._start_index(room, key_index))
+        else:  # one of the start cells, uniformly (a drawn layout's: the left room less the key)
+            cell = self.start_cells[self._rows, self._uniform_index(self.start_count)]
+            x, y = cell % self.config.width, cell // self.config.width
             self.start_x.copy_(torch.where(mask, x, self.start_x))
             self.start_y.copy_(torch.where(mask, y, self.start_y))
         self.x.copy_(torch.where(mask, x, self.x))
@@ -424,10 +573,8 @@ class KeyDoorTreasureDynamics:
         self.finished.masked_fill_(mask, False)
 
     def is_wall(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Outer ring, or the inner wall column anywhere but the door row."""
-        last = self.config.size - 1
-        outer = (x <= 0) | (y <= 0) | (x >= last) | (y >= last)
-        return outer | ((x == self.wall_col) & (y != self.door_row))
+        """Bool ``[n]``: grid ``i``'s cell ``(x[i], y[i])`` is a wall (inside the grid)."""
+        return self.walls.flatten(1)[self._rows, y * self.config.width + x]
 
     def finished_in_state(self) -> torch.Tensor:
         """Bool ``[n]``: the grids whose state shows an ended, not reset, episode.
@@ -589,9 +736,8 @@ class KeyDoorTreasureDynamics:
                 )
             current.copy_(state[name])
         self.generator.set_state(state["generator"])
+        self._derive_layout(torch.ones(self.num_grids, dtype=torch.bool, device=self.device))
         self.finished = self.finished_in_state()
-        if self.config.layout == "per_run":
-            self.world_id.copy_(layout_digest(self.layout_codes()).to(self.device))
 
     @property
     def stage(self) -> torch.Tensor:
@@ -603,10 +749,5 @@ class KeyDoorTreasureDynamics:
         return torch.stack((self.x, self.y), dim=-1)
 
     def wall_grid(self) -> torch.Tensor:
-        """Bool ``[n, size, size]`` image of the walls (indexed ``[grid, y, x]``; door excluded)."""
-        coords = torch.arange(self.config.size, device=self.device)
-        ys, xs = coords.view(1, -1, 1), coords.view(1, 1, -1)
-        last = self.config.size - 1
-        outer = (xs == 0) | (ys == 0) | (xs == last) | (ys == last)
-        inner = (xs == self.wall_col.view(-1, 1, 1)) & (ys != self.door_row.view(-1, 1, 1))
-        return outer | inner
+        """Bool ``[n, H, W]`` image of the walls (indexed ``[grid, y, x]``; door excluded)."""
+        return self.walls.clone()

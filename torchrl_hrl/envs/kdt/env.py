@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -13,6 +14,7 @@ from torchrl.envs import EnvBase
 from torchrl_hrl import keys
 from torchrl_hrl.envs.kdt.codes import Stage, TaskEvent
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureConfig, KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt.maps import GridMap
 from torchrl_hrl.envs.kdt.rendering import render_ascii, render_rgb
 
 
@@ -134,6 +136,20 @@ class KeyDoorTreasureEnv(EnvBase):
     by the rules, ``optimal_steps`` and :meth:`render`. Transfer: build one env per task with
     the same ``world`` and ``task=0, 1, 2, ...``.
 
+    **Maps**
+
+    ``map=`` gives every grid a layout typed in ASCII (:mod:`~torchrl_hrl.envs.kdt.maps`), any
+    rectangle, one character per cell: ``#`` wall (the border is walls), ``.`` floor, ``S`` a
+    cell an episode may start on (one or more; each episode starts on one, uniformly, from the
+    stream), ``K`` the key, ``D`` the locked door, ``G`` the treasure (one of each). The rules,
+    the slip, the rewards and the ``optimal_steps`` yardstick are the drawn layouts' (the door
+    is opened from any floor cell next to it on the key's side). A map that breaks the legend
+    or cannot be played (a start that cannot reach the key, a treasure reached without the
+    door, ...) is refused with a one-line ``ValueError`` naming the map and the problem, with
+    its row and column. A drawn layout written as a map
+    (:func:`~torchrl_hrl.envs.kdt.rendering.layout_map`: its left room's floor ``S``) plays
+    the same episodes for the same ``seed``: the stream makes the same draws.
+
     **Registered Configurations**
 
     Gymnasium, single grid (see :mod:`torchrl_hrl.envs.kdt.gym`):
@@ -165,7 +181,10 @@ class KeyDoorTreasureEnv(EnvBase):
         keep_door: with a ``task``, keep task 0's door row (only key and goal move).
         world: the seed of the layout (see **World and stream**); ``None``: world 0 under
             ``layout="per_run"`` (``per_episode`` draws its layouts from the stream and takes
-            none).
+            none, and a map is its own world).
+        map: a layout typed in ASCII in place of a drawn one (see **Maps**): a
+            :class:`~torchrl_hrl.envs.kdt.maps.GridMap` or the path of its file; ``size`` is
+            then the map's.
         device: torch device of all tensors.
         seed: seed of the stream (slips, starts; ``per_episode`` layouts), a worker's own;
             random when ``None``.
@@ -226,12 +245,15 @@ class KeyDoorTreasureEnv(EnvBase):
         task: int | None = None,
         keep_door: bool = False,
         world: int | None = None,
+        map: GridMap | str | Path | None = None,
         device: torch.device | str | None = None,
         seed: int | None = None,
     ) -> None:
         batch_size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
         if len(batch_size) > 1 or (batch_size and batch_size[0] < 1):
             raise ValueError(f"batch_size must be () or (B,) with B >= 1, got {tuple(batch_size)}")
+        if isinstance(map, (str, Path)):
+            map = GridMap.load(map)
         self.config = KeyDoorTreasureConfig(
             size=size,
             slip=slip,
@@ -243,7 +265,13 @@ class KeyDoorTreasureEnv(EnvBase):
             bump_penalty=bump_penalty,
             task=task,
             keep_door=keep_door,
+            map=map,
         )
+        if world is not None and map is not None:
+            raise ValueError(
+                f"world={world!r}: {map.source} is the world (a map is one layout), so world "
+                "must be None"
+            )
         if world is not None and layout != "per_run":
             raise ValueError(
                 f"world={world!r} names a layout='per_run' world; layout={layout!r} draws every "
@@ -258,10 +286,12 @@ class KeyDoorTreasureEnv(EnvBase):
         self._make_specs()
 
     def _make_specs(self) -> None:
-        shape, dev, size = self.batch_size, self.device, self.config.size
+        shape, dev = self.batch_size, self.device
+        width, height = self.config.width, self.config.height
         flag = Categorical(2, shape=shape, dtype=torch.bool, device=dev)
+        corner = torch.tensor([width - 1, height - 1], device=dev).expand(*shape, 2)
         self.observation_spec = Composite(
-            position=Bounded(0, size - 1, shape=(*shape, 2), dtype=torch.long, device=dev),
+            position=Bounded(0, corner, shape=(*shape, 2), dtype=torch.long, device=dev),
             has_key=flag,
             door_open=flag.clone(),
             stage=Categorical(len(Stage), shape=shape, dtype=torch.long, device=dev),
@@ -269,7 +299,9 @@ class KeyDoorTreasureEnv(EnvBase):
                 0, self.config.max_steps, shape=shape, dtype=torch.long, device=dev
             ),
             event=Categorical(len(TaskEvent), shape=shape, dtype=torch.long, device=dev),
-            optimal_steps=Bounded(0, size**3, shape=shape, dtype=torch.long, device=dev),
+            optimal_steps=Bounded(
+                0, max(width, height) ** 3, shape=shape, dtype=torch.long, device=dev
+            ),
             world=Unbounded(shape=shape, dtype=torch.long, device=dev),
             shape=shape,
             device=dev,

@@ -71,10 +71,10 @@ class KeyDoorTreasureGymEnv(gym.Env):
             )
         self.render_mode = render_mode
         self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids=1, world=world or 0)
-        size = self.config.size
+        corner = np.array([self.config.width - 1, self.config.height - 1], dtype=np.int64)
         self.action_space = spaces.Discrete(self.config.num_actions)
         self.observation_space = spaces.Dict(
-            position=spaces.Box(0, size - 1, shape=(2,), dtype=np.int64),
+            position=spaces.Box(np.zeros(2, dtype=np.int64), corner, dtype=np.int64),
             has_key=spaces.Discrete(2),
             door_open=spaces.Discrete(2),
             stage=spaces.Discrete(len(Stage)),

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from torchrl_hrl.envs.kdt.dynamics import KeyDoorTreasureDynamics
+from torchrl_hrl.envs.kdt.maps import SYMBOLS as MAP_SYMBOLS
+from torchrl_hrl.envs.kdt.maps import GridMap
 
 #: ASCII symbols: wall, locked door, open door, key, goal, agent, floor.
 SYMBOLS = {
@@ -33,8 +35,8 @@ def cell_kinds(dynamics: KeyDoorTreasureDynamics, index: int = 0) -> list[list[s
     if not 0 <= index < dyn.num_grids:
         raise ValueError(f"index must be in [0, {dyn.num_grids}), got {index}")
     walls = dyn.wall_grid()[index].cpu().numpy()
-    size = dyn.config.size
-    kinds = [["wall" if walls[y, x] else "floor" for x in range(size)] for y in range(size)]
+    height, width = walls.shape
+    kinds = [["wall" if walls[y, x] else "floor" for x in range(width)] for y in range(height)]
     kinds[int(dyn.goal_y[index])][int(dyn.goal_x[index])] = "goal"
     door_y, door_x = int(dyn.door_row[index]), int(dyn.wall_col[index])
     kinds[door_y][door_x] = "open_door" if bool(dyn.door_open[index]) else "door"
@@ -50,8 +52,18 @@ def render_ascii(dynamics: KeyDoorTreasureDynamics, index: int = 0) -> str:
 
 
 def render_rgb(dynamics: KeyDoorTreasureDynamics, index: int = 0, tile: int = 16) -> np.ndarray:
-    """``uint8`` array ``[size * tile, size * tile, 3]`` of grid ``index``."""
+    """``uint8`` array ``[height * tile, width * tile, 3]`` of grid ``index``."""
     kinds = np.array(cell_kinds(dynamics, index))
     palette = {k: np.array(c, dtype=np.uint8) for k, c in COLOURS.items()}
     image = np.stack([np.stack([palette[k] for k in row]) for row in kinds])
     return image.repeat(tile, axis=0).repeat(tile, axis=1)
+
+
+def layout_map(dynamics: KeyDoorTreasureDynamics, index: int = 0) -> GridMap:
+    """Grid ``index``'s layout as a map (:mod:`~torchrl_hrl.envs.kdt.maps`): its walls, door,
+    key, treasure and start cells, without the agent; a map file of it plays the same
+    episodes."""
+    if not 0 <= index < dynamics.num_grids:
+        raise ValueError(f"index must be in [0, {dynamics.num_grids}), got {index}")
+    codes = dynamics.layout_codes()[index].tolist()
+    return GridMap(tuple("".join(MAP_SYMBOLS[code] for code in row) for row in codes))

@@ -5,7 +5,7 @@ the methods that build (it costs a quarter second to import)."""
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -160,7 +160,9 @@ class MiniGridEnvConfig(GridEnvConfig):
 
         return layout_cells(self.id, seed=seed, env_kwargs=self.env_kwargs())
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[GridEnvConfig]:
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[GridEnvConfig]:
         check(
             self.id in MINIGRID_TASK_IDS,
             "env.id",
@@ -168,7 +170,7 @@ class MiniGridEnvConfig(GridEnvConfig):
             f"{', '.join(MINIGRID_TASK_IDS)})",
             self.id,
         )
-        return super().task_envs(tasks, task_stride, env_ids)
+        return super().task_envs(tasks, task_stride, env_ids, maps)
 
     @classmethod
     def run_label(cls, choice: str, env: Mapping) -> str:
