@@ -39,7 +39,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar
 
@@ -61,6 +61,18 @@ BUILTIN_FAMILY_MODULES = (
     "torchrl_hrl.envs.minigrid.config",
     "torchrl_hrl.envs.gym.config",
 )
+
+
+#: The distance between the stream seeds of two collector workers (:func:`stream_seed`).
+STREAM_SEED_STRIDE = 1_000_003
+
+
+def stream_seed(seed: int, stream: int) -> int:
+    """The seed of random stream ``stream`` of a run seeded ``seed``: ``seed`` itself for stream
+    0 (a one-process run), ``seed + STREAM_SEED_STRIDE * stream`` otherwise, so that the
+    workers of one run and the runs of nearby seeds draw apart. The world (the layout) is
+    always the run's seed's: a stream moves slips, starts and sampling only."""
+    return seed + STREAM_SEED_STRIDE * stream
 
 
 def check(condition: bool, key: str, message: str, value: object) -> None:
@@ -148,9 +160,9 @@ class EnvConfig:
     def make_base_env(
         self, *, num_envs: int, seed: int, device: torch.device | str, stream: int = 0
     ) -> EnvBase:
-        """The bare env: ``num_envs`` grids of the layout drawn from ``seed``, on ``device``;
-        ``stream > 0`` gives them another random stream of their own where the family has one
-        (the layout stays the seed's)."""
+        """The bare env: ``num_envs`` grids of the world of ``seed`` (its layout), on
+        ``device``; ``stream > 0`` gives them the random stream :func:`stream_seed` ``(seed,
+        stream)`` of their own where the family has one (the world stays the seed's)."""
         raise NotImplementedError(f"{type(self).__name__}.make_base_env")
 
     def make_compression(self, *, seed: int) -> StateCompression:
@@ -195,10 +207,12 @@ class EnvConfig:
         """The setting to shrink when a run does not fit the machine (preflight's message)."""
         return f"env.name={self.name}"
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
-        """The env of each of the ``tasks`` tasks of a transfer run (``task_stride`` and
-        ``env_ids``: :class:`~torchrl_hrl.experiment.config.TransferRunConfig`'s); a
-        ``ValueError`` naming the key when the family cannot name its tasks."""
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[EnvConfig]:
+        """The env of each of the ``tasks`` tasks of a transfer run (``task_stride``,
+        ``env_ids`` and ``maps``: :class:`~torchrl_hrl.experiment.config.TransferRunConfig`'s);
+        a ``ValueError`` naming the key when the family cannot name its tasks."""
         raise ValueError(
             f"env.name={self.name} has no tasks, so no transfer run (families with tasks: "
             f"{', '.join(name for name, cls in sorted(env_families().items()) if cls.has_tasks)})"
@@ -365,9 +379,18 @@ class GridEnvConfig(EnvConfig):
         family's bare env): the cells that are not walls, and the door cells."""
         raise NotImplementedError(f"{type(self).__name__}.layout_masks")
 
-    def task_envs(self, tasks: int, task_stride: int, env_ids: list[str]) -> list[EnvConfig]:
+    def task_envs(
+        self, tasks: int, task_stride: int, env_ids: list[str], maps: Sequence[str] = ()
+    ) -> list[EnvConfig]:
         """Tasks ``env.task + i * task_stride`` (``env.task`` null: from 0) of the seed's
         world."""
+        check(
+            not maps,
+            "transfer.maps",
+            f"names the map files of a transfer run of env.name=kdt; env.name={self.name} takes "
+            "none, so it must stay []",
+            list(maps),
+        )
         check(
             not env_ids,
             "transfer.env_ids",
