@@ -75,7 +75,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             Defaults to ``False``.
         credit_exploration (bool): :meth:`completed_options` also credits what an exploration
             option achieved to the discovered option named by that outcome (see there).
-            Defaults to ``False`` (the thesis's update); the recipe's default turns it on.
+            Defaults to ``True``, the recipe's ``manager.credit_exploration``; ``False`` is the
+            thesis's update.
 
     Examples:
         >>> import torch
@@ -123,7 +124,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         epsilon_decay: float = 0.95,
         epsilon_min: float = 0.005,
         reference_update: bool = False,
-        credit_exploration: bool = False,
+        credit_exploration: bool = True,
     ) -> None:
         super().__init__()
         for name, value in (
