@@ -6,12 +6,11 @@ What ``recipes/train.py`` builds from its config (``torchrl_hrl.experiment.build
 its trainer and learner (``torchrl_hrl.learner.HRLUpdater``), spelled out as CleanRL's ``ppo.py``
 spells out PPO: the env stack, the hierarchy (registry, manager, workers, policy), the three
 worker losses, Adam and the SIL buffer, the relabeller, a stock torchrl ``Collector``, and the
-update in plain sight. Every value is the recipe's default (``torchrl_hrl/experiment/config.py``;
-sources in docs/FIDELITY.md), passed explicitly: several constructors default to the thesis's or
-TorchRL's values instead (worker gamma 0.99, entropy 0.01, critic weight 1,
-``credit_exploration=False``). With the same seed it gives the recipe's episodes, step for step
-(``recipes/train.py seed=S``: all 1000 episodes of seeds 0, 1 and 2 were compared; the test
-compares the recipe's golden run).
+update in plain sight. Every constructor is left at its defaults, which are the recipe's
+(``torchrl_hrl/experiment/config.py``; sources in docs/FIDELITY.md;
+``tests/test_constructor_defaults.py`` keeps the two equal); the comments say what they are.
+With the same seed it gives the recipe's episodes, step for step (``recipes/train.py seed=S``:
+all 1000 episodes of seeds 0, 1 and 2 were compared; the test compares the recipe's golden run).
 """
 
 from __future__ import annotations
@@ -30,7 +29,6 @@ from torchrl_hrl import (
     OptionDiscovery,
     OptionKind,
     OptionRegistry,
-    OptionRewards,
     OptionSegmentRelabeler,
     OptionTermination,
     OptionWorkers,
@@ -47,9 +45,7 @@ from torchrl_hrl import (
 
 SIZE, REGION_SIZE, NUM_ENVS = 8, 4, 16  # the thesis's 8x8 grid in 4x4 blocks; 16 grids at once
 STEPS_PER_BATCH = 4  # env steps of every grid between two rounds of updates
-OPTION_MAX_STEPS = 6  # an option ends after 6 steps ("steps per iteration" in the thesis)
-MANAGER_GAMMA = WORKER_GAMMA = 0.9  # the worker's 0.9, not 0.99: docs/FIDELITY.md
-LR, ADAM_EPS, MAX_GRAD_NORM = 7e-4, 1e-8, 0.5
+MAX_GRAD_NORM = 0.5  # gradient clipping of every update (not in the thesis)
 SIL_UPDATES, CRITIC_UPDATES = 4, 1  # per round, from the SIL buffer
 
 
@@ -63,29 +59,21 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
     # the compression maps a cell to (region, local cell); "connected" cuts each block into
     # the parts the walls leave connected, so a region never spans both rooms
     compression = ConnectedRegionCompression(size=SIZE, region_size=REGION_SIZE)
-    # options are discovered, never enumerated: room for the most this env's rules can reveal
-    # (per region 1 exploration + 4 navigation options, and 3 task events from 3 regions each)
-    registry = OptionRegistry(
-        num_regions=compression.num_regions,
-        capacity=5 * compression.num_regions + 3 * 3,
-        num_stages=3,  # need key, need door, door open
-        num_events=3,  # key, door, goal
-    )
-    manager = TabularManager(  # epsilon-greedy SMDP Q-learning over (stage, region)
-        registry,
-        alpha=0.1,
-        gamma=MANAGER_GAMMA,
-        epsilon_init=0.995,
-        epsilon_decay=0.95,
-        epsilon_min=0.005,
-        credit_exploration=True,  # an exploration option's outcome also credits the option
-    )  # it stands for (the recipe's default; the constructor's is the thesis's False)
-    # one policy MLP and one value MLP per option ("separate"), over the one-hot local cell;
-    # "full" stores every option id's layers from the start (the recipe adds them as options
-    # appear and refits Adam's state: faster on big grids, the same numbers)
+    # options are discovered, never enumerated: by default room for the most this env's rules
+    # can reveal (per region 1 exploration + 4 navigation options, 3 task events from 3 regions
+    # each); 3 stages (need key, need door, door open) and 3 events (key, door, goal)
+    registry = OptionRegistry(num_regions=compression.num_regions)
+    # epsilon-greedy SMDP Q-learning over (stage, region): alpha 0.1, gamma 0.9, epsilon 0.995
+    # decaying by 0.95 per finished episode (manager.set_episodes below) to 0.005; an
+    # exploration option's outcome also credits the discovered option it stands for
+    manager = TabularManager(registry)
+    # one policy MLP and one value MLP per option ("separate", 64 wide), over the one-hot local
+    # cell; "on_demand" stores the options' layers as they appear (this loop runs one process;
+    # the default, "auto", stores every option id's from the start, as a policy shared with
+    # other processes needs: the same numbers, slower on big grids)
     workers = OptionWorkers(
         registry,
-        WorkerConfig(architecture="separate", hidden=64, option_storage="full"),
+        WorkerConfig(option_storage="on_demand"),
         num_cells=compression.cells_per_region,
         num_actions=4,  # north, east, south, west; key and door are taken on contact
     )
@@ -93,31 +81,20 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
     # Q-table update or a new option acts from the next step on
     policy = HierarchicalPolicy(manager, workers.actor)
     discovery = OptionDiscovery(registry)  # registers the options a batch reveals
-    rewards = OptionRewards(success=0.8, wrong_region=-0.1, task_success=1.0)
-    worker_reward = WorkerReward(registry, rewards=rewards)  # the worker MDP's reward
+    # the worker MDP's reward: +0.8 for the target region, -0.1 for another, +1 for the event
+    worker_reward = WorkerReward(registry)
 
     # ---- the three worker losses, Adam, the SIL buffer and the relabeller that fills it
-    a2c = make_worker_a2c_loss(  # on-policy, GAE cut at option ends
-        workers.actor,
-        workers.value,
-        gamma=WORKER_GAMMA,
-        gae_lambda=0.95,
-        entropy_coeff=0.001,  # not 0.01, which keeps the sampled workers visibly random
-        critic_coeff=0.5,
-    )
-    sil = SILLoss(  # imitate the option segments that did better than the critic expected
-        workers.actor, workers.value, policy_coeff=1.0, value_coeff=0.01, functional=False
-    )
-    critic = RelabeledValueLoss(workers.value, gamma=WORKER_GAMMA)  # TD(0) on relabelled data
-    optimizer = torch.optim.Adam(workers.parameters(), lr=LR, eps=ADAM_EPS, fused=True)
-    buffer = make_sil_buffer(capacity=10_000, batch_size=512, alpha=0.6, beta=0.1)
-    relabeler = OptionSegmentRelabeler(  # a segment that reached z'' also succeeded for z->z''
-        registry,
-        option_max_steps=OPTION_MAX_STEPS,
-        gamma=WORKER_GAMMA,
-        rewards=rewards,
-        worker_keys=workers.actor.in_keys,
-    )
+    # on-policy, GAE (lambda 0.95) cut at option ends; worker gamma 0.9 (not the thesis's 0.99),
+    # entropy 0.001 (not 0.01, which keeps the sampled workers visibly random), critic 0.5
+    a2c = make_worker_a2c_loss(workers.actor, workers.value)
+    # imitate the option segments that did better than the critic expected (value weight 0.01)
+    sil = SILLoss(workers.actor, workers.value)
+    critic = RelabeledValueLoss(workers.value)  # TD(0), gamma 0.9, on relabelled data
+    optimizer = workers.make_optimizer()  # Adam, lr 7e-4, eps 1e-8
+    buffer = make_sil_buffer()  # 10,000 transitions, batches of 512, priorities alpha 0.6
+    # a segment that reached z'' also succeeded for z -> z''; it stores what the workers read
+    relabeler = OptionSegmentRelabeler(registry, worker_keys=workers.actor.in_keys)
 
     # ---- the env stack: stateless transforms only; everything that learns is above
     env = TransformedEnv(
@@ -129,7 +106,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
             compression,
             InitTracker(),  # is_init: the manager picks an option at an episode's start
             option_state_primer(batch_size=(NUM_ENVS,)),  # the option state the env carries
-            OptionTermination(option_max_steps=OPTION_MAX_STEPS, gamma=MANAGER_GAMMA),
+            OptionTermination(),  # options end after 6 steps; their return at gamma 0.9
         ),
     )
     # one step of every grid per iteration, so that discovery runs after each step (as in the

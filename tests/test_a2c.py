@@ -45,8 +45,9 @@ def test_keys_and_estimator_follow_the_worker_mdp():
     assert loss.tensor_keys.reward == "worker_reward"
     assert loss.tensor_keys.done == "option_end"
     assert loss.tensor_keys.terminated == "option_terminated"
-    assert loss.entropy_coeff.item() == pytest.approx(0.01)
-    assert loss.value_estimator.gamma.item() == pytest.approx(0.99)
+    assert loss.entropy_coeff.item() == pytest.approx(0.001)  # the recipe's defaults
+    assert loss.critic_coeff.item() == pytest.approx(0.5)
+    assert loss.value_estimator.gamma.item() == pytest.approx(0.9)
     assert loss.value_estimator.lmbda.item() == pytest.approx(0.9)
 
 

@@ -226,7 +226,8 @@ def test_completed_options_reads_ended_transitions_of_a_batch():
         },
         batch_size=shape,
     )
-    done = TabularManager(OptionRegistry(num_regions=4, capacity=16)).completed_options(batch)
+    manager = TabularManager(OptionRegistry(num_regions=4, capacity=16), credit_exploration=False)
+    done = manager.completed_options(batch)
     assert done.batch_size == (3,)
     assert done["option"].tolist() == [11, 13, 15]
     assert done["duration"].tolist() == [2, 4, 6]
@@ -270,7 +271,7 @@ def test_exploration_outcomes_are_credited_to_the_options_naming_them():
         next_region=[2, 1, 3, 0, 2],
         event=[0, 1, 0, 0, 0],
     )
-    plain = TabularManager(registry).completed_options(batch)
+    plain = TabularManager(registry, credit_exploration=False).completed_options(batch)
     credited = TabularManager(registry, credit_exploration=True).completed_options(batch)
     assert plain["option"].tolist() == [EXPLORE_0, EXPLORE_0, EXPLORE_0, EXPLORE_0, NAV_0_1]
     assert credited["option"].tolist() == plain["option"].tolist() + [NAV_0_2, TASK_0_KEY]

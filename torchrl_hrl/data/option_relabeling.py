@@ -73,7 +73,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
     Keyword Args:
         option_max_steps (int): the options' step limit (``OptionTermination.option_max_steps``); an
             unfinished segment is at most this long. Defaults to ``6``.
-        gamma (float): the worker discount. Defaults to ``0.99``.
+        gamma (float): the worker discount. Defaults to ``0.9``, the recipe's ``loss.gamma``.
         rewards (OptionRewards): the end bonuses, as given to ``OptionTermination``.
         worker_keys (sequence of NestedKey): the keys the workers read (``workers.actor.in_keys``),
             also stored at the root and in ``"next"``, so that replayed transitions feed
@@ -139,7 +139,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
         registry: OptionRegistry,
         *,
         option_max_steps: int = 6,
-        gamma: float = 0.99,
+        gamma: float = 0.9,
         rewards: OptionRewards = DEFAULT_OPTION_REWARDS,
         worker_keys: Sequence[NestedKey] = (),
     ) -> None:

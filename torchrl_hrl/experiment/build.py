@@ -239,10 +239,8 @@ def make_losses(config: TrainConfig, agent: Agent) -> Losses:
 
 
 def make_optimizer(config: TrainConfig, agent: Agent) -> torch.optim.Optimizer:
-    # fused: one kernel for all parameter tensors (on CPU ~6x faster than the default loop)
-    return torch.optim.Adam(
-        agent.workers.parameters(), lr=config.loss.lr, eps=config.loss.adam_eps, fused=True
-    )
+    """The workers' Adam (:meth:`~torchrl_hrl.options.OptionWorkers.make_optimizer`)."""
+    return agent.workers.make_optimizer(lr=config.loss.lr, eps=config.loss.adam_eps)
 
 
 def make_replay(

@@ -23,6 +23,7 @@ from torchrl_hrl.envs.family import check_finite as _check_finite
 from torchrl_hrl.envs.kdt.config import KDTEnvConfig
 from torchrl_hrl.experiment.agents import AgentConfig, agent_config_from_dict
 from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
+from torchrl_hrl.options.registry import capacity_bound
 from torchrl_hrl.options.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
@@ -38,9 +39,9 @@ class ManagerConfig:
     """The tabular manager, the option registry and the options' termination and rewards."""
 
     # options the registry can hold (fixed: shapes never change); None sizes it to the most this
-    # env's rules can reveal: per region one exploration and four navigation options, plus task
-    # options for each task event (three on Key-Door-Treasure), each seen from at most three
-    # regions
+    # env's rules can reveal (options.registry.capacity_bound, OptionRegistry's default): per
+    # region one exploration and four navigation options, plus task options for each task event
+    # (three on Key-Door-Treasure), each seen from at most three regions
     capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
@@ -74,7 +75,9 @@ class ManagerConfig:
 
     def option_capacity(self, num_regions: int, num_events: int = 3) -> int:
         """``capacity``, or the bound that ``capacity=None`` stands for."""
-        return self.capacity if self.capacity is not None else 5 * num_regions + 3 * num_events
+        if self.capacity is not None:
+            return self.capacity
+        return capacity_bound(num_regions, num_events)
 
 
 @dataclass

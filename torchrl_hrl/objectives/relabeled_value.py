@@ -34,7 +34,8 @@ class RelabeledValueLoss(LossModule):
         critic_network (TensorDictModule): the state-value network writing ``state_value``.
 
     Keyword Args:
-        gamma (float): discount of the worker MDP. Defaults to ``0.99``.
+        gamma (float): discount of the worker MDP. Defaults to ``0.9``, the recipe's
+            ``loss.gamma``.
         critic_lambda (float, optional): use TD(lambda) with this lambda instead of TD(0).
         delay_value (bool): bootstrap from a target copy of the critic, updated by a TorchRL
             target-net updater (``SoftUpdate``/``HardUpdate``). Defaults to ``False``.
@@ -107,7 +108,7 @@ class RelabeledValueLoss(LossModule):
         self,
         critic_network: TensorDictModule,
         *,
-        gamma: float = 0.99,
+        gamma: float = 0.9,
         critic_lambda: float | None = None,
         delay_value: bool = False,
         loss_function: str = "l2",

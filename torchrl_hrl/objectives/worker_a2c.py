@@ -13,10 +13,10 @@ def make_worker_a2c_loss(
     actor_network: ProbabilisticTensorDictSequential,
     critic_network: TensorDictModule,
     *,
-    gamma: float = 0.99,
+    gamma: float = 0.9,
     gae_lambda: float = 0.95,
-    entropy_coeff: float = 0.01,
-    critic_coeff: float = 1.0,
+    entropy_coeff: float = 0.001,
+    critic_coeff: float = 0.5,
     loss_critic_type: str = "l2",
 ) -> A2CLoss:
     """Builds an ``A2CLoss`` with GAE over option segments of a collector batch.
@@ -35,11 +35,15 @@ def make_worker_a2c_loss(
         actor_network: the worker policy (reads ``option``), writing ``action_log_prob``.
         critic_network: the worker critic (reads ``option``), writing ``state_value``.
 
+    The defaults are the recipe's (``loss.gamma``, ``loss.gae_lambda``, ``loss.entropy_coeff``,
+    ``loss.critic_coeff`` of :class:`~torchrl_hrl.experiment.config.LossConfig`, which says why
+    they differ from the thesis's 0.99 and TorchRL's usual 0.01 and 1.0).
+
     Keyword Args:
-        gamma (float): worker discount. Defaults to ``0.99``.
+        gamma (float): worker discount. Defaults to ``0.9``.
         gae_lambda (float): GAE lambda. Defaults to ``0.95``.
-        entropy_coeff (float): entropy bonus weight. Defaults to ``0.01``.
-        critic_coeff (float): critic loss weight. Defaults to ``1.0``.
+        entropy_coeff (float): entropy bonus weight. Defaults to ``0.001``.
+        critic_coeff (float): critic loss weight. Defaults to ``0.5``.
         loss_critic_type (str): ``"l2"`` (default), ``"l1"`` or ``"smooth_l1"``.
 
     Examples:

@@ -38,6 +38,14 @@ TASK = OptionKind.TASK
 UNUSED = OptionKind.UNUSED
 
 
+def capacity_bound(num_regions: int, num_events: int = 3) -> int:
+    """The most options a grid's rules can reveal: per region one exploration option and four
+    navigation options (one per neighbouring region), plus each task event seen from at most
+    three regions. :class:`OptionRegistry`'s default capacity, and the recipe's
+    (``manager.capacity=null``)."""
+    return 5 * num_regions + 3 * num_events
+
+
 class RegistryOwnershipError(RuntimeError):
     """An option was registered outside the process that owns the registry."""
 
@@ -68,8 +76,9 @@ class OptionRegistry(nn.Module):
 
     Args:
         num_regions (int): number of regions of the compression.
-        capacity (int): maximum number of options, at least ``num_regions``; exceeding it raises
-            ``RuntimeError``.
+        capacity (int, optional): maximum number of options, at least ``num_regions``; exceeding
+            it raises ``RuntimeError``. Defaults to :func:`capacity_bound` of the regions and
+            events.
 
     Keyword Args:
         num_stages (int): task stages of the manager's state. Defaults to ``3``.
@@ -101,11 +110,18 @@ class OptionRegistry(nn.Module):
     count: Tensor
 
     def __init__(
-        self, *, num_regions: int, capacity: int, num_stages: int = 3, num_events: int = 3
+        self,
+        *,
+        num_regions: int,
+        capacity: int | None = None,
+        num_stages: int = 3,
+        num_events: int = 3,
     ) -> None:
         super().__init__()
         if num_regions < 1:
             raise ValueError(f"num_regions must be >= 1, got {num_regions}.")
+        if capacity is None:
+            capacity = capacity_bound(num_regions, num_events)
         if capacity < num_regions:
             raise ValueError(
                 f"capacity must be >= num_regions={num_regions} (one exploration option per "

@@ -538,6 +538,12 @@ class OptionWorkers(SetKeysMixin, nn.Module):
         holding a copy of the parameters (a target network) must be rebuilt after a growth."""
         return self.policy_network.head.held
 
+    def make_optimizer(self, *, lr: float = 7e-4, eps: float = 1e-8) -> torch.optim.Adam:
+        """Adam over both networks' parameters, with the recipe's ``loss.lr`` and
+        ``loss.adam_eps`` as defaults; fused (one kernel for every parameter tensor: on CPU
+        about 6x faster than Adam's loop)."""
+        return torch.optim.Adam(self.parameters(), lr=lr, eps=eps, fused=True)
+
     def fit_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
         """``optimizer``'s state fitted to the layers both networks hold (after
         :meth:`hold_options` added some, or after a load)."""
