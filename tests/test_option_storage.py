@@ -121,8 +121,10 @@ def test_on_demand_workers_hold_blocks_of_the_registered_options(monkeypatch):
     registry = OptionRegistry(num_regions=4, capacity=30)
     registry.register_navigation(torch.tensor([0, 0, 1]), torch.tensor([1, 2, 0]))
     torch.manual_seed(0)
-    workers = OptionWorkers(registry, WorkerConfig(), num_cells=16, num_actions=4)
-    full = OptionWorkers(registry, WorkerConfig(option_storage="full"), num_cells=16, num_actions=4)
+    on_demand = WorkerConfig(option_storage="on_demand")
+    workers = OptionWorkers(registry, on_demand, num_cells=16, num_actions=4)
+    # auto is whole, as any policy that may be shared with other processes needs
+    full = OptionWorkers(registry, WorkerConfig(), num_cells=16, num_actions=4)
     assert workers.policy_network.head.held == 4 and full.policy_network.head.held == 26
     # the registry makes its workers hold what it registers, whoever registers
     registry.register_navigation(torch.tensor([1, 2]), torch.tensor([2, 3]))  # 5 trained

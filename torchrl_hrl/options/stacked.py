@@ -112,14 +112,24 @@ class StackedLinear(nn.Module):
 
     def hold(self, layers: int) -> bool:
         """Store exactly ``layers`` layers: new ones start from their initial values, dropped
-        ones are lost. The parameters stay the same ``nn.Parameter`` objects (their data are
-        replaced), so optimisers and modules holding them follow, but an optimiser's state must
-        be fitted (:meth:`fit_rows`). Returns whether the count changed."""
+        ones are lost. The parameters stay the same ``nn.Parameter`` objects, each swapped onto a
+        new tensor (``torch.utils.swap_tensors``, gradient cleared), so optimisers and modules
+        holding them follow, but an optimiser's state must be fitted (:meth:`fit_rows`). A
+        graph built before stays on the old tensors: a later graph's backward works, and a
+        backward through the earlier one raises rather than write a gradient of the old shape.
+        Returns whether the count changed."""
         if not 0 <= layers <= self.count:
             raise ValueError(f"layers must lie in [0, count={self.count}], got {layers}.")
         held = self.held
         if layers == held:
             return False
+        if layers > held and self.shared:
+            raise RuntimeError(
+                f"{type(self).__name__} cannot grow from {held} to {layers} layers: its weights "
+                "are shared with another process (a multi-process collector maps them at their "
+                "size), whose copy would keep the old ones; build the workers of a policy shared "
+                "with other processes with WorkerConfig(option_storage='full') or 'auto'."
+            )
         if layers < held:
             weight, bias = self.weight.data[:layers].clone(), self.bias.data[:layers].clone()
         else:
@@ -132,9 +142,26 @@ class StackedLinear(nn.Module):
             weight = torch.cat([self.weight.data, drawn_weight])
             bias = torch.cat([self.bias.data, drawn_bias])
         for parameter, data in ((self.weight, weight), (self.bias, bias)):
-            parameter.data = data
-            parameter.grad = None
+            # A new tensor behind the same Parameter object, which optimisers and the losses
+            # keep. Replacing ``.data`` instead would keep autograd's accumulator of the old
+            # shape while any graph built before holds it, and the next backward would fail
+            # on the shape; a graph built before the growth keeps the old tensor.
+            torch.utils.swap_tensors(parameter, nn.Parameter(data, parameter.requires_grad))
         return True
+
+    @property
+    def shared(self) -> bool:
+        """Whether the weights are shared with another process: in CPU shared memory (torchrl's
+        shared-memory weight sync maps them there), or pickled with its parameters on the meta
+        device (the stateless copy a multi-process collector sends its workers, whose weights
+        travel apart at their shapes of that moment)."""
+        in_shared_memory = self.weight.device.type == "cpu" and self.weight.is_shared()
+        return in_shared_memory or self.__dict__.get("_sent_stateless", False)
+
+    def __getstate__(self) -> dict:
+        if self.weight.is_meta:
+            self._sent_stateless = True
+        return super().__getstate__()
 
     def in_layout(self, saved: Tensor) -> Tensor:
         """A saved tensor of rows (a parameter, an optimiser moment) in this layout: one of

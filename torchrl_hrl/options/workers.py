@@ -78,12 +78,14 @@ class WorkerConfig:
         option_storage (str): which options' layers are stored. ``"on_demand"`` holds the
             registered options' (in blocks of ``OPTION_BLOCK``) and adds more as options are
             discovered (:meth:`OptionWorkers.hold_options`), so an update's cost follows the
-            options found, not the registry's capacity; ``"full"`` stores every option id's
-            layers from the start, for code that needs fixed shapes (the multi-process
-            collectors' shared memory weights). ``"auto"``: ``"on_demand"`` here, ``"full"``
-            with a multi-process collector in the recipes. Either way an option's layers start
-            from the same values and a run's numbers are the same. Exploration options have no
-            layers.
+            options found, not the registry's capacity: for a policy that stays in its process
+            (a one-process ``Collector``); once its weights are shared with another process (a
+            multi-process collector maps them into shared memory of a fixed size), growing
+            raises. ``"full"`` stores every option id's layers from the start: fixed shapes,
+            safe under any collector. ``"auto"`` is ``"full"``, whoever builds the collector;
+            the recipes make it ``"on_demand"`` with their one-process collector
+            (``collector.kind=single``). Either way an option's layers start from the same
+            values and a run's numbers are the same. Exploration options have no layers.
     """
 
     architecture: str = "separate"
@@ -206,6 +208,7 @@ class OptionNetwork(nn.Module):
             activate_output=False,
         )
         registry.on_register(self.hold_options)
+        self.register_load_state_dict_post_hook(_hold_after_load)
 
     def _one_hot_inputs(self, num_cells: int) -> int:
         """Sets up the table of the one-hot input values; returns the input's width."""
@@ -228,7 +231,7 @@ class OptionNetwork(nn.Module):
 
     def _layers_for(self, num_options: int) -> int:
         """Layers each per-option stack stores for ``num_options`` registered options."""
-        if self.config.option_storage == "full":
+        if self.config.option_storage != "on_demand":
             return self.option_layers
         trained = max(num_options - self.first_option, 1)
         return min(self.option_layers, math.ceil(trained / OPTION_BLOCK) * OPTION_BLOCK)
@@ -390,6 +393,13 @@ class OptionNetwork(nn.Module):
             num_trunks * self.trunk.parameters_per_network
             + num_options * self.head.parameters_per_network
         )
+
+
+def _hold_after_load(network: OptionNetwork, incompatible_keys) -> None:
+    """A load holds the saved layers (:meth:`StackedLinear._load_from_state_dict`): storage that
+    is not on demand gets the rest back, from the loaded initial draw, so it stays whole."""
+    if not network.head.layers[0].weight.is_meta:  # a stateless copy holds no values
+        network.hold_options(network.registry.num_options)
 
 
 class _TensorOutputs:
