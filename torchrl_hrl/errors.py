@@ -1,12 +1,16 @@
-"""The error that stops a run when a learnt or paid number is not finite.
+"""The errors of bad inputs: a learnt or paid number that is not finite, a key that is missing.
 
-It lives apart from the trainers so that the modules, data and objectives that make those
-numbers can raise it without importing the trainers that import them.
+They live apart from the trainers so that the modules, data and objectives can raise them
+without importing the trainers that import them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 
 
 class NonFiniteUpdateError(FloatingPointError):
@@ -24,3 +28,22 @@ def check_finite(where: str, *quantities: tuple[str, torch.Tensor]) -> None:
     name, value = quantities[int((~finite).nonzero()[0])]
     bad = value.detach().flatten()[~torch.isfinite(value.detach().flatten())][0]
     raise NonFiniteUpdateError(f"{where}: {name} is {float(bad)}")
+
+
+class MissingKeysError(KeyError):
+    """A module got a tensordict without keys it reads; the message, one line, names them."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def require_keys(
+    tensordict: TensorDictBase, keys: Sequence[NestedKey], owner: str, hint: str
+) -> list[torch.Tensor]:
+    """The tensors at ``keys``, or :class:`MissingKeysError` ``"<owner> needs <missing> in its
+    input tensordict. <hint>"`` naming every one that is absent (``hint``: what writes them)."""
+    values = [tensordict.get(key, None) for key in keys]
+    missing = [key for key, value in zip(keys, values) if value is None]
+    if missing:
+        raise MissingKeysError(f"{owner} needs {missing} in its input tensordict. {hint}")
+    return values

@@ -54,6 +54,15 @@ STATE_VALUE = "state_value"  # the worker critic's output
 LOGITS = "logits"  # the worker actor's logits
 ACTION_LOG_PROB = "action_log_prob"
 
+# --- where they come from: the message of a learner-side module missing a key ----------------
+WHERE_KEYS_COME_FROM = (
+    "Feed it collector batches of the env stack TransformedEnv(env, Compose(<compression>, "
+    "InitTracker(), option_state_primer(env.batch_size), OptionTermination())) run by a "
+    "HierarchicalPolicy (region and local_cell: the compression; stage, event: the env; the "
+    "option state: the manager; option_end: OptionTermination); docs/ARCHITECTURE.md lists "
+    "the keys."
+)
+
 
 class SetKeysMixin:
     """``set_keys(**overrides)`` and ``tensor_keys`` for a module with an ``_AcceptedKeys``

@@ -29,7 +29,7 @@ from torch import Tensor
 
 from torchrl_hrl import keys
 from torchrl_hrl.data.segments import segment_returns, steps_to_segment_end
-from torchrl_hrl.errors import check_finite
+from torchrl_hrl.errors import check_finite, require_keys
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, TASK, OptionKind, OptionRegistry
 from torchrl_hrl.options.rewards import (
@@ -61,7 +61,9 @@ class OptionSegmentRelabeler(SetKeysMixin):
 
     The bonuses come from :func:`~torchrl_hrl.options.option_outcome`, the very function
     :class:`~torchrl_hrl.options.WorkerReward` rewards the acted option with. Every written
-    transition carries the keys of :attr:`stored_keys` with ``option`` and ``("next", "option")``
+    transition carries the keys of :attr:`stored_keys` (a batch without one of them raises
+    :class:`~torchrl_hrl.errors.MissingKeysError` naming them) with ``option`` and
+    ``("next", "option")``
     set to the id it is written for, ``sil_return`` ``[N, 1]``: the discounted worker return
     from that step to the end of the segment (computed vectorised, once, when the segment is
     written), and ``relabeled`` ``[N]`` (bool): whether it is a hindsight copy rather than the
@@ -199,6 +201,7 @@ class OptionSegmentRelabeler(SetKeysMixin):
             raise ValueError(
                 f"batch must have batch dims [B, T] (env rows, time), got {tuple(batch.shape)}."
             )
+        require_keys(batch, self.stored_keys, "OptionSegmentRelabeler", keys.WHERE_KEYS_COME_FROM)
         k = self.tensor_keys
         row = batch.get(k.env_row, None)
         rows = None if row is None else row[:, 0]

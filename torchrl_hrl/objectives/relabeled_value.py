@@ -12,6 +12,7 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, dispatch_value_estimator, distance_loss
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import require_keys
 
 _REDUCTIONS = ("none", "mean", "sum")
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
@@ -28,7 +29,8 @@ class RelabeledValueLoss(LossModule):
     episode where the option ends: ``("next", "option_end")`` is the done flag and
     ``("next", "option_terminated")`` the no-bootstrap flag. The critic is evaluated on
     ``"next"`` with ``("next", "option")``, which a relabelled transition carries with the
-    rewritten option id.
+    rewritten option id. A sample without one of the keys it reads raises
+    :class:`~torchrl_hrl.errors.MissingKeysError` naming them.
 
     Args:
         critic_network (TensorDictModule): the state-value network writing ``state_value``.
@@ -176,6 +178,14 @@ class RelabeledValueLoss(LossModule):
 
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        require_keys(
+            tensordict,
+            sorted(self.in_keys, key=str),
+            "RelabeledValueLoss",
+            "Sample it from the SIL buffer that OptionSegmentRelabeler fills (the worker "
+            "reward: WorkerReward; option_end, option_terminated: OptionTermination; the "
+            "rest: what the critic reads, at the root and in 'next').",
+        )
         data = tensordict.clone(False)
         with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
             state_value = self._state_value(data)

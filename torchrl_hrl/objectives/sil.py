@@ -18,7 +18,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
 from torchrl_hrl import keys
-from torchrl_hrl.errors import check_finite
+from torchrl_hrl.errors import check_finite, require_keys
 
 _REDUCTIONS = ("none", "mean", "sum")
 
@@ -40,7 +40,8 @@ class SILLoss(LossModule):
     detached new priorities ``A+`` (shape of the batch) for
     ``buffer.update_priority(sample["index"], out["priority"])``, the fraction of samples
     with a positive advantage and the mean clipped advantage. A nan or inf return or priority
-    raises :class:`~torchrl_hrl.errors.NonFiniteUpdateError` naming it.
+    raises :class:`~torchrl_hrl.errors.NonFiniteUpdateError` naming it; a sample without one
+    of the keys it reads :class:`~torchrl_hrl.errors.MissingKeysError` naming them.
 
     The actor and critic are ordinary TorchRL modules: an option-indexed network simply
     lists ``"option"`` among its ``in_keys``.
@@ -186,6 +187,11 @@ class SILLoss(LossModule):
             losses.append("loss_entropy")
         return [*losses, "priority", "positive_advantage_fraction", "clipped_advantage_mean"]
 
+    @property
+    def _inputs(self) -> list[NestedKey]:
+        """What the actor and the critic read."""
+        return list(dict.fromkeys([*self.actor_network.in_keys, *self.critic_network.in_keys]))
+
     def _params(self, name: str):
         """Puts the loss's copy of a network's parameters in place (functional mode)."""
         if not self.functional:
@@ -210,14 +216,18 @@ class SILLoss(LossModule):
 
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        sil_return = tensordict.get(self.tensor_keys.sil_return, None)
-        if sil_return is None:
-            raise KeyError(f"SILLoss needs the stored return at {self.tensor_keys.sil_return!r}.")
+        sil_return, action = require_keys(
+            tensordict,
+            list(
+                dict.fromkeys([self.tensor_keys.sil_return, self.tensor_keys.action, *self._inputs])
+            ),
+            "SILLoss",
+            "Sample it from the SIL buffer that OptionSegmentRelabeler fills (sil_return: the "
+            "relabeller; the rest: what the actor and the critic read).",
+        )[:2]
         # One shallow selection of what the networks read: they write their outputs into it,
         # not into the caller's data.
-        inputs = tensordict.select(
-            *self.actor_network.in_keys, *self.critic_network.in_keys, strict=False
-        )
+        inputs = tensordict.select(*self._inputs)
         state_value = self._state_value(inputs)
         if sil_return.shape != state_value.shape:
             raise ValueError(
@@ -227,7 +237,7 @@ class SILLoss(LossModule):
         clipped_advantage = (sil_return - state_value).clamp_min(0.0).squeeze(-1)
         # a non-finite priority would be kept by the buffer and skew every later sample
         check_finite("sil update", ("return", sil_return), ("priority", clipped_advantage))
-        log_prob, dist = self._policy(inputs, tensordict.get(self.tensor_keys.action))
+        log_prob, dist = self._policy(inputs, action)
         weights = None
         if self.use_prioritized_weights:
             weights = tensordict.get(self.tensor_keys.priority_weight, None)

@@ -9,6 +9,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from torchrl_hrl import keys
+from torchrl_hrl.errors import require_keys
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.options.registry import OptionRegistry
 
@@ -21,7 +22,8 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
     once per collected batch of any shape; the acting side sees the new options after the next
     weight sync (at once with a single-process ``Collector``, which runs the very policy object).
     Transitions never straddle a reset (``"next"`` is the step's outcome, before any reset), so
-    the batch can be fed as it comes.
+    the batch can be fed as it comes. A batch without one of its keys raises
+    :class:`~torchrl_hrl.errors.MissingKeysError` naming the missing ones.
 
     Args:
         registry (OptionRegistry): the options; grown in place.
@@ -59,11 +61,13 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
         self.out_keys = []
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        k, nxt = self.tensor_keys, tensordict.get("next")
+        region, stage, next_region, event = require_keys(
+            tensordict, self.in_keys, "OptionDiscovery", keys.WHERE_KEYS_COME_FROM
+        )
         self.registry.observe(
-            region=tensordict.get(k.region).reshape(-1),
-            next_region=nxt.get(k.region).reshape(-1),
-            stage=tensordict.get(k.stage).reshape(-1),
-            event=nxt.get(k.event).reshape(-1),
+            region=region.reshape(-1),
+            next_region=next_region.reshape(-1),
+            stage=stage.reshape(-1),
+            event=event.reshape(-1),
         )
         return tensordict

@@ -16,7 +16,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_hrl import keys
-from torchrl_hrl.errors import check_finite
+from torchrl_hrl.errors import check_finite, require_keys
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.options.registry import NAVIGATION, TASK, OptionRegistry
 
@@ -83,7 +83,8 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
     reached again, MiniGrid's own reward less than 1 at the goal), so it is not subtracted. It
     runs on the learner because it reads the registry; the env side only ends options
     (:class:`~torchrl_hrl.options.OptionTermination`). A nan or inf reward raises
-    :class:`~torchrl_hrl.errors.NonFiniteUpdateError` before anything learns from it.
+    :class:`~torchrl_hrl.errors.NonFiniteUpdateError` before anything learns from it; a batch
+    without one of its keys :class:`~torchrl_hrl.errors.MissingKeysError` naming them.
 
     Args:
         registry (OptionRegistry): the options.
@@ -137,20 +138,22 @@ class WorkerReward(SetKeysMixin, TensorDictModuleBase):
         self.out_keys = [("next", k.worker_reward)]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        k, nxt = self.tensor_keys, tensordict.get("next")
-        option, event = tensordict.get(k.option), nxt.get(k.event)
-        reward = nxt.get(k.reward).squeeze(-1)
+        k = self.tensor_keys
+        option, start_region, next_region, event, reward, ended = require_keys(
+            tensordict, self.in_keys, "WorkerReward", keys.WHERE_KEYS_COME_FROM
+        )
+        reward = reward.squeeze(-1)
         bonus = option_outcome(
             kind=self.registry.kind[option],
             target=self.registry.target[option],
-            start_region=tensordict.get(k.option_start_region),
-            next_region=nxt.get(k.region),
+            start_region=start_region,
+            next_region=next_region,
             event=event,
-            ended=nxt.get(k.option_end).squeeze(-1),
+            ended=ended.squeeze(-1),
             rewards=self.rewards,
         )
         penalty = reward.clamp(max=0.0)
         worker_reward = bonus + penalty
         check_finite("worker reward", ("env reward", reward), ("worker reward", worker_reward))
-        nxt.set(k.worker_reward, worker_reward.unsqueeze(-1))
+        tensordict.set(("next", k.worker_reward), worker_reward.unsqueeze(-1))
         return tensordict
