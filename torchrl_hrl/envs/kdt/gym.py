@@ -131,11 +131,14 @@ class KeyDoorTreasureGymEnv(gym.Env):
 
 
 def register_envs() -> None:
-    """Register the ids in ``ENV_IDS`` with gymnasium (idempotent)."""
+    """Register the ids in ``ENV_IDS`` with gymnasium (idempotent), with ``max_episode_steps``
+    the env's own ``max_steps`` (``gym.make(id, max_steps=n)`` needs ``max_episode_steps=n``
+    too, or gymnasium's time limit cuts the episode at the registered one)."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(
                 id=env_id,
                 entry_point="torchrl_hrl.envs.kdt.gym:KeyDoorTreasureGymEnv",
                 kwargs=kwargs,
+                max_episode_steps=KeyDoorTreasureConfig(**kwargs).max_steps,
             )

@@ -113,7 +113,7 @@ class LayoutSeeding(gym.Wrapper):
         return self.env.reset(options=options)
 
 
-class MiniGridStateObservation(gym.ObservationWrapper):
+class MiniGridStateObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """MiniGrid's agent state as integer observations, in place of the egocentric image.
 
     ## Observation Space
@@ -160,7 +160,8 @@ class MiniGridStateObservation(gym.ObservationWrapper):
 
     MiniGrid renders its 7x7 view in every ``step`` and ``reset`` (``gen_obs``, about half of
     a DoorKey step), which this wrapper would discard. With ``drop_image=True`` (the default)
-    the unwrapped env's ``gen_obs`` is replaced on that instance by one that skips the image;
+    the unwrapped env's ``gen_obs`` is replaced on that instance by one that skips the image,
+    and its ``observation_space`` loses ``image`` to match (so gymnasium's env checkers pass);
     rendering is unaffected, but MiniGrid helpers that read the image (``agent_sees``) fail.
 
     Args:
@@ -180,7 +181,11 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         drop_image: bool = True,
         yardstick: bool = True,
     ) -> None:
-        super().__init__(env)
+        # recorded, so that the env's spec rebuilds it (gymnasium's check_env does)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, max_doors=max_doors, drop_image=drop_image, yardstick=yardstick
+        )
+        gym.ObservationWrapper.__init__(self, env)
         base = env.unwrapped
         if not isinstance(base, MiniGridEnv):
             raise TypeError(f"expected a MiniGrid env, got {type(base).__name__}")
@@ -212,6 +217,11 @@ class MiniGridStateObservation(gym.ObservationWrapper):
         self._optimal_steps = 0
         if drop_image:
             base.gen_obs = partial(_obs_without_image, base)
+            # and says so: gymnasium's checkers (gym.make's passive one, check_env) compare the
+            # env's observations with its space
+            base.observation_space = spaces.Dict(
+                {key: space for key, space in base.observation_space.items() if key != "image"}
+            )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
