@@ -149,9 +149,7 @@ def main(episodes: int = 1000, seed: int = 0) -> list[dict]:
         if trained.any():
             out = a2c(batch[trained])
             optimizer_step(out["loss_objective"] + out["loss_critic"] + out["loss_entropy"])
-        transitions = relabeler(batch)  # 5. option segments, relabelled, into the SIL buffer
-        if transitions.batch_size.numel():
-            buffer.extend(transitions)
+        buffer.extend(relabeler(batch))  # 5. option segments, relabelled, into the SIL buffer
         if len(buffer) == 0:
             continue
         for _ in range(SIL_UPDATES):  # 6. SIL, refreshing the samples' priorities

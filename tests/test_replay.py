@@ -171,3 +171,12 @@ def test_dumps_and_loads(tmp_path):
         restored.sampler.state_dict()["weights"], buffer.sampler.state_dict()["weights"]
     )
     assert restored.sampler.default_priority == 2.0
+
+
+def test_an_empty_first_batch_extends_the_lazy_storage_by_nothing():
+    """The relabeller's output of a batch in which no segment ended, before any other."""
+    buffer = make_sil_buffer(capacity=10, batch_size=2)
+    assert buffer.extend(TensorDict({"sil_return": torch.zeros(0, 1)}, [0])).numel() == 0
+    assert len(buffer) == 0
+    buffer.extend(TensorDict({"sil_return": torch.ones(3, 1)}, [3]))
+    assert len(buffer) == 3 and buffer.sample()["sil_return"].shape == (2, 1)

@@ -2,6 +2,11 @@
 
 from torchrl_hrl.data.option_relabeling import OptionSegmentRelabeler
 from torchrl_hrl.data.prioritized_sampler import TorchPrioritizedSampler
-from torchrl_hrl.data.sil_buffer import make_sil_buffer
+from torchrl_hrl.data.sil_buffer import SILReplayBuffer, make_sil_buffer
 
-__all__ = ["OptionSegmentRelabeler", "TorchPrioritizedSampler", "make_sil_buffer"]
+__all__ = [
+    "OptionSegmentRelabeler",
+    "SILReplayBuffer",
+    "TorchPrioritizedSampler",
+    "make_sil_buffer",
+]

@@ -50,6 +50,19 @@ def make_prioritized_sampler(
     return TorchPrioritizedSampler(capacity, alpha=alpha, beta=beta, device=device)
 
 
+class SILReplayBuffer(TensorDictReplayBuffer):
+    """torchrl's ``TensorDictReplayBuffer`` whose :meth:`extend` also takes an empty batch: a
+    lazy storage is sized by its first items and raises ``IndexError`` on an empty first batch,
+    which is what :class:`~torchrl_hrl.data.OptionSegmentRelabeler` returns for a batch in
+    which no option segment ended."""
+
+    def extend(self, tensordicts, *args, **kwargs) -> torch.Tensor:
+        """``TensorDictReplayBuffer.extend``; an empty batch adds nothing (no indices)."""
+        if tensordicts.batch_size.numel() == 0:
+            return torch.empty(0, dtype=torch.long, device=tensordicts.device)
+        return super().extend(tensordicts, *args, **kwargs)
+
+
 def make_sil_buffer(
     capacity: int = 10_000,
     batch_size: int = 512,
@@ -59,7 +72,9 @@ def make_sil_buffer(
     backend: str = "auto",
     device: torch.device | str = "cpu",
 ) -> TensorDictReplayBuffer:
-    """A prioritised buffer of flat (1-D) transitions, with the SIL paper's defaults.
+    """A prioritised buffer of flat (1-D) transitions, with the SIL paper's defaults: a
+    :class:`SILReplayBuffer`, so ``buffer.extend(relabeler(batch))`` needs no check for an
+    empty batch.
 
     Priorities are ``max(R - V, 0)`` as :class:`~torchrl_hrl.objectives.SILLoss` reports them:
     after a loss call, ``buffer.update_priority(sample["index"], out["priority"])``. New
@@ -91,7 +106,7 @@ def make_sil_buffer(
         raise ValueError(f"capacity must be >= 1, got {capacity}.")
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}.")
-    return TensorDictReplayBuffer(
+    return SILReplayBuffer(
         storage=LazyTensorStorage(capacity, device=device),
         sampler=make_prioritized_sampler(
             capacity, alpha=alpha, beta=beta, backend=backend, device=device
