@@ -45,6 +45,10 @@ class ManagerConfig:
     capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
+    # epsilon = max(epsilon_min, epsilon_init * epsilon_decay ** episodes), where episodes is
+    # TabularManager.episodes, the finished episodes so far: a buffer (so workers get it with
+    # the weights) that the trainer sets with manager.set_episodes before every manager update;
+    # a hand-built loop must set it too, or epsilon stays at epsilon_init
     epsilon_init: float = 0.995  # epsilon at episode 0
     epsilon_decay: float = 0.95  # per-episode factor of epsilon
     epsilon_min: float = 0.005  # floor of epsilon

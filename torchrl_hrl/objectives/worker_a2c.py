@@ -26,6 +26,12 @@ def make_worker_a2c_loss(
     stops bootstrapping. The critic is evaluated on ``"next"`` with ``("next", "option")``,
     the option that was running, so a value never leaks across options.
 
+    Run ``loss.value_estimator(batch)`` (under ``torch.no_grad()``) on the whole ``[B, T]``
+    collector batch first, then the loss on the steps of trained options only,
+    ``batch[registry.kind[batch["option"]] != OptionKind.EXPLORATION]``: exploration options act
+    at random, their outputs are zeros and they have no layers to train (``HRLUpdater`` does
+    both).
+
     ``A2CLoss`` is functional: it keeps its own ``TensorDictParams`` view of the networks'
     parameters, which shares storage with them. Optimise ``loss.parameters()``; options
     stored as fixed-capacity batched tensors then train in place, and options absent from a

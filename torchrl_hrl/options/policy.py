@@ -39,9 +39,12 @@ class HierarchicalPolicy(TensorDictSequential):
     live in sub-processes. The policy runs unchanged in a
     :class:`~torchrl.collectors.Collector`, which calls this very object (in-place updates of
     the registry, the Q-table and the workers apply at once), and in multi-process collectors,
-    where the registry and the Q-table are buffers that travel with the weights
-    (``collector.update_policy_weights_()``). Options are discovered on the learner, from the
-    collected batches (:class:`~torchrl_hrl.options.OptionDiscovery`).
+    where the registry, the Q-table and the manager's episode counter are buffers that travel
+    with the weights: torchrl's default shared-memory sync lets the workers read them in place;
+    with ``SharedMemWeightSyncScheme(atomic=True)`` call ``collector.update_policy_weights_()``
+    after each round of updates. Build the workers of such a policy with whole storage
+    (``WorkerConfig()``, ``option_storage="auto"``). Options are discovered on the learner,
+    from the collected batches (:class:`~torchrl_hrl.options.OptionDiscovery`).
 
     Args:
         manager (TabularManager): chooses ``option`` where the previous one ended.
@@ -61,9 +64,10 @@ class HierarchicalPolicy(TensorDictSequential):
         ...     num_cells=compression.cells_per_region, num_actions=4)
         >>> policy = HierarchicalPolicy(TabularManager(registry), workers.actor)
         >>> discovery = OptionDiscovery(registry)
-        >>> env = TransformedEnv(KeyDoorTreasureEnv(size=8, batch_size=(64,), seed=0), Compose(
-        ...     compression, InitTracker(), policy.primer(batch_size=(64,)),
-        ...     OptionTermination()))
+        >>> env = TransformedEnv(  # one manager: every grid on one layout
+        ...     KeyDoorTreasureEnv(size=8, batch_size=(64,), share_layout=True, seed=0),
+        ...     Compose(compression, InitTracker(), policy.primer(batch_size=(64,)),
+        ...             OptionTermination()))
         >>> collector = Collector(env, policy, frames_per_batch=64 * 20, total_frames=64 * 40)
         >>> for batch in collector:
         ...     batch = discovery(batch)
