@@ -24,6 +24,7 @@ from torchrl_hrl.envs.kdt.config import KDTEnvConfig
 from torchrl_hrl.experiment.agents import AgentConfig, agent_config_from_dict
 from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
 from torchrl_hrl.options.manager import EpsilonSchedule, Exploration
+from torchrl_hrl.options.registry import capacity_bound
 from torchrl_hrl.options.workers import WorkerConfig
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
@@ -39,9 +40,9 @@ class ManagerConfig:
     """The tabular manager, the option registry and the options' termination and rewards."""
 
     # options the registry can hold (fixed: shapes never change); None sizes it to the most this
-    # env's rules can reveal: per region one exploration and four navigation options, plus task
-    # options for each task event (three on Key-Door-Treasure), each seen from at most three
-    # regions
+    # env's rules can reveal (options.registry.capacity_bound, OptionRegistry's default): per
+    # region one exploration and four navigation options, plus task options for each task event
+    # (three on Key-Door-Treasure), each seen from at most three regions
     capacity: int | None = None
     alpha: float = 0.1  # SMDP Q-learning rate
     gamma: float = 0.9  # manager discount
@@ -50,7 +51,11 @@ class ManagerConfig:
     # per manager state from its own decision count and the state's least-tried option
     exploration: str = "epsilon"
     # what epsilon decays over under exploration="epsilon": "episodes" finished (the thesis),
-    # "env_steps" or "decisions" (options completed); epsilon_decay is the factor per unit
+    # "env_steps" or "decisions" (options completed); epsilon_decay is the factor per unit. The
+    # clocks are buffers of TabularManager (so workers get them with the weights): the trainer
+    # sets manager.episodes with manager.set_episodes and adds manager.env_steps with
+    # manager.count_env_steps before every manager update, which counts the decisions; a
+    # hand-built loop must do the same, or epsilon stays at epsilon_init
     epsilon_schedule: str = "episodes"
     epsilon_init: float = 0.995  # epsilon at clock 0 (and of a state never decided in)
     epsilon_decay: float = 0.95  # factor of epsilon per unit of epsilon_schedule
@@ -90,7 +95,9 @@ class ManagerConfig:
 
     def option_capacity(self, num_regions: int, num_events: int = 3) -> int:
         """``capacity``, or the bound that ``capacity=None`` stands for."""
-        return self.capacity if self.capacity is not None else 5 * num_regions + 3 * num_events
+        if self.capacity is not None:
+            return self.capacity
+        return capacity_bound(num_regions, num_events)
 
 
 @dataclass

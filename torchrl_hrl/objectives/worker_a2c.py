@@ -13,10 +13,10 @@ def make_worker_a2c_loss(
     actor_network: ProbabilisticTensorDictSequential,
     critic_network: TensorDictModule,
     *,
-    gamma: float = 0.99,
+    gamma: float = 0.9,
     gae_lambda: float = 0.95,
-    entropy_coeff: float = 0.01,
-    critic_coeff: float = 1.0,
+    entropy_coeff: float = 0.001,
+    critic_coeff: float = 0.5,
     loss_critic_type: str = "l2",
 ) -> A2CLoss:
     """Builds an ``A2CLoss`` with GAE over option segments of a collector batch.
@@ -25,6 +25,12 @@ def make_worker_a2c_loss(
     ``("next", "option_end")`` cuts the GAE trace and ``("next", "option_terminated")``
     stops bootstrapping. The critic is evaluated on ``"next"`` with ``("next", "option")``,
     the option that was running, so a value never leaks across options.
+
+    Run ``loss.value_estimator(batch)`` (under ``torch.no_grad()``) on the whole ``[B, T]``
+    collector batch first, then the loss on the steps of trained options only,
+    ``batch[registry.kind[batch["option"]] != OptionKind.EXPLORATION]``: exploration options act
+    at random, their outputs are zeros and they have no layers to train (``HRLUpdater`` does
+    both).
 
     ``A2CLoss`` is functional: it keeps its own ``TensorDictParams`` view of the networks'
     parameters, which shares storage with them. Optimise ``loss.parameters()``; options
@@ -35,11 +41,15 @@ def make_worker_a2c_loss(
         actor_network: the worker policy (reads ``option``), writing ``action_log_prob``.
         critic_network: the worker critic (reads ``option``), writing ``state_value``.
 
+    The defaults are the recipe's (``loss.gamma``, ``loss.gae_lambda``, ``loss.entropy_coeff``,
+    ``loss.critic_coeff`` of :class:`~torchrl_hrl.experiment.config.LossConfig`, which says why
+    they differ from the thesis's 0.99 and TorchRL's usual 0.01 and 1.0).
+
     Keyword Args:
-        gamma (float): worker discount. Defaults to ``0.99``.
+        gamma (float): worker discount. Defaults to ``0.9``.
         gae_lambda (float): GAE lambda. Defaults to ``0.95``.
-        entropy_coeff (float): entropy bonus weight. Defaults to ``0.01``.
-        critic_coeff (float): critic loss weight. Defaults to ``1.0``.
+        entropy_coeff (float): entropy bonus weight. Defaults to ``0.001``.
+        critic_coeff (float): critic loss weight. Defaults to ``0.5``.
         loss_critic_type (str): ``"l2"`` (default), ``"l1"`` or ``"smooth_l1"``.
 
     Examples:

@@ -15,7 +15,7 @@ from torch import Tensor
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_hrl import keys
-from torchrl_hrl.errors import check_finite
+from torchrl_hrl.errors import check_finite, require_keys
 from torchrl_hrl.keys import SetKeysMixin
 from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, OptionRegistry
 
@@ -117,7 +117,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             Defaults to ``False``.
         credit_exploration (bool): :meth:`completed_options` also credits what an exploration
             option achieved to the discovered option named by that outcome (see there).
-            Defaults to ``False`` (the thesis's update); the recipe's default turns it on.
+            Defaults to ``True``, the recipe's ``manager.credit_exploration``; ``False`` is the
+            thesis's update.
         exploration (Exploration or str): ``"epsilon"`` or ``"count"`` (above).
             Defaults to ``"epsilon"``.
         epsilon_schedule (EpsilonSchedule or str): the clock of ``"epsilon"`` exploration.
@@ -173,7 +174,7 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         epsilon_decay: float = 0.95,
         epsilon_min: float = 0.005,
         reference_update: bool = False,
-        credit_exploration: bool = False,
+        credit_exploration: bool = True,
         exploration: Exploration | str = Exploration.EPSILON,
         epsilon_schedule: EpsilonSchedule | str = EpsilonSchedule.EPISODES,
         count_lambda: float = 0.02,
@@ -374,7 +375,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
 
         Reads the transitions where ``("next", option_end)`` is set; the terminal flag is the
         env's ``("next", terminated)`` (no bootstrap after the goal; truncation bootstraps).
-        Typical use: ``manager.update(**manager.completed_options(batch))``.
+        Typical use: ``manager.update(**manager.completed_options(batch))``. A batch without
+        one of these keys raises :class:`~torchrl_hrl.errors.MissingKeysError` naming it.
 
         With ``credit_exploration`` an exploration option that caused a task event, or left its
         region, also counts as a run of the discovered option that names that outcome (the task
@@ -384,25 +386,36 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         exploration option's value; the manager then keeps choosing the random walk, and the
         task option, rarely run, never gets the experience that would train its worker.
         """
-        k, nxt = self.tensor_keys, batch.get("next")
-        ended = nxt.get(k.option_end).squeeze(-1)
+        k = self.tensor_keys
+        names = [k.option_end, k.option_start_stage, k.option_start_region, k.option]
+        names += [k.option_return, k.option_steps, k.stage, k.region, k.terminated, k.event]
+        if not self.credit_exploration:
+            names.pop()  # the event is read only to credit exploration
+        values = require_keys(
+            batch,
+            [("next", *_as_tuple(name)) for name in names],
+            "TabularManager.completed_options",
+            keys.WHERE_KEYS_COME_FROM,
+        )
+        ended = values[0].squeeze(-1)
+        start_stage, start_region, option, option_return, steps, stage, region = values[1:8]
         completed = TensorDict(
             {
-                "stage": nxt.get(k.option_start_stage)[ended],
-                "region": nxt.get(k.option_start_region)[ended],
-                "option": nxt.get(k.option)[ended],
-                "option_return": nxt.get(k.option_return)[ended],
-                "duration": nxt.get(k.option_steps)[ended],
-                "next_stage": nxt.get(k.stage)[ended],
-                "next_region": nxt.get(k.region)[ended],
-                "terminal": nxt.get(k.terminated).squeeze(-1)[ended],
+                "stage": start_stage[ended],
+                "region": start_region[ended],
+                "option": option[ended],
+                "option_return": option_return[ended],
+                "duration": steps[ended],
+                "next_stage": stage[ended],
+                "next_region": region[ended],
+                "terminal": values[8].squeeze(-1)[ended],
                 "decided": ended[ended],  # every row a decision (exploration credit's are not)
             },
             batch_size=[int(ended.sum())],
         )
         if not self.credit_exploration:
             return completed
-        return self._with_exploration_credit(completed, nxt.get(k.event)[ended])
+        return self._with_exploration_credit(completed, values[9][ended])
 
     def _with_exploration_credit(self, completed: TensorDict, event: Tensor) -> TensorDict:
         registry = self.registry
@@ -417,6 +430,10 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         copies.set("option", credited[valid])
         copies.set("decided", torch.zeros_like(copies["decided"]))
         return torch.cat([completed, copies])
+
+
+def _as_tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)
 
 
 def _member(enum: type[StrEnum], value: str, name: str) -> StrEnum:

@@ -78,12 +78,14 @@ class WorkerConfig:
         option_storage (str): which options' layers are stored. ``"on_demand"`` holds the
             registered options' (in blocks of ``OPTION_BLOCK``) and adds more as options are
             discovered (:meth:`OptionWorkers.hold_options`), so an update's cost follows the
-            options found, not the registry's capacity; ``"full"`` stores every option id's
-            layers from the start, for code that needs fixed shapes (the multi-process
-            collectors' shared memory weights). ``"auto"``: ``"on_demand"`` here, ``"full"``
-            with a multi-process collector in the recipes. Either way an option's layers start
-            from the same values and a run's numbers are the same. Exploration options have no
-            layers.
+            options found, not the registry's capacity: for a policy that stays in its process
+            (a one-process ``Collector``); once its weights are shared with another process (a
+            multi-process collector maps them into shared memory of a fixed size), growing
+            raises. ``"full"`` stores every option id's layers from the start: fixed shapes,
+            safe under any collector. ``"auto"`` is ``"full"``, whoever builds the collector;
+            the recipes make it ``"on_demand"`` with their one-process collector
+            (``collector.kind=single``). Either way an option's layers start from the same
+            values and a run's numbers are the same. Exploration options have no layers.
     """
 
     architecture: str = "separate"
@@ -206,6 +208,7 @@ class OptionNetwork(nn.Module):
             activate_output=False,
         )
         registry.on_register(self.hold_options)
+        self.register_load_state_dict_post_hook(_hold_after_load)
 
     def _one_hot_inputs(self, num_cells: int) -> int:
         """Sets up the table of the one-hot input values; returns the input's width."""
@@ -228,7 +231,7 @@ class OptionNetwork(nn.Module):
 
     def _layers_for(self, num_options: int) -> int:
         """Layers each per-option stack stores for ``num_options`` registered options."""
-        if self.config.option_storage == "full":
+        if self.config.option_storage != "on_demand":
             return self.option_layers
         trained = max(num_options - self.first_option, 1)
         return min(self.option_layers, math.ceil(trained / OPTION_BLOCK) * OPTION_BLOCK)
@@ -392,6 +395,13 @@ class OptionNetwork(nn.Module):
         )
 
 
+def _hold_after_load(network: OptionNetwork, incompatible_keys) -> None:
+    """A load holds the saved layers (:meth:`StackedLinear._load_from_state_dict`): storage that
+    is not on demand gets the rest back, from the loaded initial draw, so it stays whole."""
+    if not network.head.layers[0].weight.is_meta:  # a stateless copy holds no values
+        network.hold_options(network.registry.num_options)
+
+
 class _TensorOutputs:
     """Mixin for a ``TensorDictModule`` whose network returns plain tensors: writes them as
     they are. ``TensorDictModule`` passes every output through ``TensorDict.from_any``, which
@@ -537,6 +547,12 @@ class OptionWorkers(SetKeysMixin, nn.Module):
         :class:`~torchrl_hrl.experiment.HRLUpdater` does it after every discovery). A module
         holding a copy of the parameters (a target network) must be rebuilt after a growth."""
         return self.policy_network.head.held
+
+    def make_optimizer(self, *, lr: float = 7e-4, eps: float = 1e-8) -> torch.optim.Adam:
+        """Adam over both networks' parameters, with the recipe's ``loss.lr`` and
+        ``loss.adam_eps`` as defaults; fused (one kernel for every parameter tensor: on CPU
+        about 6x faster than Adam's loop)."""
+        return torch.optim.Adam(self.parameters(), lr=lr, eps=eps, fused=True)
 
     def fit_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
         """``optimizer``'s state fitted to the layers both networks hold (after
