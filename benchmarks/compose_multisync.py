@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
+import re
 import subprocess
 import sys
 import tempfile
@@ -26,17 +26,28 @@ from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def by_hand(seed: int, episodes: int, workers: int) -> list[dict]:
-    spec = importlib.util.spec_from_file_location(
-        "compose_by_hand", ROOT / "examples" / "compose_by_hand.py"
+def by_hand(seed: int, episodes: int, workers: int) -> tuple[float, float]:
+    """The example's final-100 solve rate and steps ratio (run as a script: its collector's
+    workers unpickle its env factory from ``__main__``)."""
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "compose_by_hand.py"),
+            f"--seed={seed}",
+            f"--episodes={episodes}",
+            f"--workers={workers}",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["compose_by_hand"] = module  # the collector's workers unpickle its env factory
-    spec.loader.exec_module(module)
-    return module.main(episodes=episodes, seed=seed, workers=workers)
+    last = result.stdout.strip().splitlines()[-1]  # "... 97% solved, ... steps ratio 1.234"
+    match = re.search(r"(\d+)% solved, .* steps ratio ([\d.]+)", last)
+    return int(match.group(1)) / 100, float(match.group(2))
 
 
-def recipe(seed: int, episodes: int, workers: int) -> list[dict]:
+def recipe(seed: int, episodes: int, workers: int) -> tuple[float, float]:
+    """The recipe's final-100 solve rate and steps ratio, from its episodes.csv."""
     with tempfile.TemporaryDirectory() as run_dir:
         subprocess.run(
             [
@@ -55,11 +66,7 @@ def recipe(seed: int, episodes: int, workers: int) -> list[dict]:
             capture_output=True,
         )
         with open(Path(run_dir) / "episodes.csv") as file:
-            return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(file)]
-
-
-def final100(rows: list[dict]) -> tuple[float, float]:
-    last = rows[-100:]
+            last = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(file)][-100:]
     solve = float(np.mean([row["solved"] for row in last]))
     ratio = float(np.mean([row["steps"] / max(row["optimal_steps"], 1) for row in last]))
     return solve, ratio
@@ -72,7 +79,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     for name, run in (("by hand", by_hand), ("recipe", recipe)):
-        figures = [final100(run(seed, args.episodes, args.workers)) for seed in args.seeds]
+        figures = [run(seed, args.episodes, args.workers) for seed in args.seeds]
         for seed, (solve, ratio) in zip(args.seeds, figures):
             print(f"{name}: seed {seed}: final-100 solve rate {solve:.2f}, steps ratio {ratio:.3f}")
         for index, figure in enumerate(("solve rate", "steps ratio")):
