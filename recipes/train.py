@@ -16,6 +16,11 @@ torchrl_hrl/experiment/agents/); exit codes: torchrl_hrl/experiment/cli/recipe.p
 
 from __future__ import annotations
 
+import signal
+
+if __name__ == "__main__":  # Ctrl-C or SIGTERM while torch imports waits for the run's handlers
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+
 import json
 import sys
 

@@ -14,6 +14,11 @@ torchrl_hrl/experiment/transfer.py and docs/USAGE.md; exit codes: experiment/cli
 
 from __future__ import annotations
 
+import signal
+
+if __name__ == "__main__":  # Ctrl-C or SIGTERM while torch imports waits for the run's handlers
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+
 import json
 import sys
 from pathlib import Path

@@ -27,6 +27,7 @@ from torchrl_hrl.envs import EnvRowIndex
 from torchrl_hrl.envs.family import TaskShape
 from torchrl_hrl.envs.kdt.config import STREAM_SEED_STRIDE
 from torchrl_hrl.experiment.config import TrainConfig
+from torchrl_hrl.experiment.hooks import ignore_stop_signals, stop_signals_held
 from torchrl_hrl.learner import Agent, Losses
 from torchrl_hrl.objectives import RelabeledValueLoss, SILLoss, make_worker_a2c_loss
 from torchrl_hrl.options import (
@@ -283,7 +284,9 @@ def make_collector(
     weights (registry and Q-table included), replaced by ``collector.update_policy_weights_()``.
     ``env``: the one-process collector's env stack when it is built already (the run's, whose
     spec sized the learner), else ``compression``: what that stack compresses with (the agent's,
-    so the run builds one); the workers of the multi-process kinds build their own."""
+    so the run builds one); the workers of the multi-process kinds build their own, and leave
+    SIGINT and SIGTERM to the learner (:func:`~torchrl_hrl.experiment.hooks.ignore_stop_signals`),
+    which stops at the next batch with a checkpoint."""
     collector_cfg, num_envs = config.collector, config.env.num_envs
     # a flat agent's batch is one collected part (it has no options to discover between parts)
     steps = config.agent.collected_steps(config)
@@ -307,6 +310,9 @@ def make_collector(
         # workers act on their own copy of the weights, replaced only by
         # update_policy_weights_(): never a mix of two versions of the registry
         "weight_sync_schemes": {"policy": SharedMemWeightSyncScheme(atomic=True)},
+        # SIGINT and SIGTERM are the learner's: it checkpoints at the next batch and shuts the
+        # workers down (a Ctrl-C reaches every process of the group)
+        "init_fn": ignore_stop_signals,
     }
     workers = collector_cfg.workers
     per_worker = num_envs // workers
@@ -314,8 +320,9 @@ def make_collector(
         partial(make_env, config, num_envs=per_worker, stream=index, seed_process=True)
         for index in range(workers)
     ]
-    if collector_cfg.kind == "multisync":
-        return MultiSyncCollector(
-            factories, policy, frames_per_batch=num_envs * steps, cat_results=0, **common
-        )
-    return MultiAsyncCollector(factories, policy, frames_per_batch=per_worker * steps, **common)
+    with stop_signals_held():  # the workers start with the signals blocked
+        if collector_cfg.kind == "multisync":
+            return MultiSyncCollector(
+                factories, policy, frames_per_batch=num_envs * steps, cat_results=0, **common
+            )
+        return MultiAsyncCollector(factories, policy, frames_per_batch=per_worker * steps, **common)

@@ -17,7 +17,10 @@ named checkpoint component (``trainer.register_module(name, hook)``). The stages
 :class:`EpisodeCSV` writes ``episodes.csv``, :class:`ScalarLogger` the learner's figures to
 any torchrl logger, :class:`ProgressBar` shows the episodes, :class:`Checkpointer` is the
 checkpoint schedule and :class:`SignalStop` turns SIGINT / SIGTERM into a stop at the next
-batch boundary.
+batch boundary. A multi-process collector's workers leave those signals to the learner
+(:func:`ignore_stop_signals`, started under :func:`stop_signals_held`): a Ctrl-C reaches the
+whole process group, and a worker that ended on it would fail the collector before the
+learner could checkpoint.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ import csv
 import math
 import signal
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -45,10 +50,33 @@ __all__ = [
     "ProgressBar",
     "ScalarLogger",
     "SignalStop",
+    "ignore_stop_signals",
+    "stop_signals_held",
 ]
 
 #: Signals that stop a run at the next batch boundary, with a checkpoint.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def ignore_stop_signals() -> None:
+    """A collector worker's ``init_fn``: it ignores :data:`STOP_SIGNALS` (and drops one held
+    back while it started), which are the learner's to act on."""
+    for number in STOP_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+@contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """:data:`STOP_SIGNALS` held back (blocked, not lost) in this thread while it starts
+    collector workers: a worker starts with them blocked, so one that comes while it imports
+    torch cannot end it, until :func:`ignore_stop_signals` ignores them; one that reaches this
+    process meanwhile is delivered at the end."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class Hook(Protocol):

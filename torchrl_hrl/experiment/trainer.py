@@ -181,6 +181,17 @@ def _check_env_rows(collector: BaseCollector) -> None:
             )
 
 
+def _shut_down(collector: BaseCollector) -> None:
+    """Shut ``collector`` down with its weight sync schemes. torchrl 0.15.0's
+    ``MultiCollector.shutdown()`` leaves the schemes open; a scheme whose queues never carried
+    weights (a run stopped before its first sync) is then closed by its ``__del__`` during the
+    interpreter's exit, which starts a queue thread there and hangs the exit for good. No
+    public API lists a collector's schemes: ``_weight_sync_schemes`` is read here, only here."""
+    collector.shutdown()
+    for scheme in (getattr(collector, "_weight_sync_schemes", None) or {}).values():
+        scheme.shutdown()
+
+
 def _rows_by_time(part: TensorDictBase) -> TensorDictBase:
     """A collected part as ``[rows, T]``: a stock ``MultiSyncCollector`` stacks its workers'
     ``[B, T]`` parts into ``[W, B, T]``; an unbatched env's part is ``[T]``."""
@@ -503,24 +514,27 @@ class Trainer:
         start = time.perf_counter() - self.wall_before
         parts = iter(self.collector)
         try:
-            self._run("setup")
-            while not self.budget_spent:
-                if self.stop_signal is not None:
+            try:
+                self._run("setup")
+                while not self.budget_spent:
+                    if self.stop_signal is not None:
+                        self.wall_before = time.perf_counter() - start
+                        checkpoint = self.save()
+                        raise TrainingInterrupted(self.stop_signal, self.episodes.count, checkpoint)
+                    batch = self.collect_batch(parts)
+                    self._process(batch, time.perf_counter() - start)
                     self.wall_before = time.perf_counter() - start
-                    raise TrainingInterrupted(self.stop_signal, self.episodes.count, self.save())
-                batch = self.collect_batch(parts)
-                self._process(batch, time.perf_counter() - start)
-                self.wall_before = time.perf_counter() - start
-                if not self.budget_spent:
-                    self._run("post_batch")
-        finally:
-            self._run("shutdown")
-        self.wall_before = time.perf_counter() - start
-        self.save()
-        summary = self.summary()
-        if self.run_dir is not None:
-            (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
-        self.collector.shutdown()
+                    if not self.budget_spent:
+                        self._run("post_batch")
+            finally:
+                self._run("shutdown")
+            self.wall_before = time.perf_counter() - start
+            self.save()
+            summary = self.summary()
+            if self.run_dir is not None:
+                (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
+        finally:  # however the run ended: a multi-process collector's workers are shut down
+            _shut_down(self.collector)
         return summary
 
     @property

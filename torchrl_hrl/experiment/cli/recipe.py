@@ -43,7 +43,7 @@ from torchrl_hrl.experiment.cli.command_line import (
 )
 from torchrl_hrl.experiment.cli.sweep_jobs import JobFailed, job_label
 from torchrl_hrl.experiment.cli.sweep_stop import (
-    SweepJob,
+    JobSignals,
     job_stop_directory,
     record_stopped_job,
     run_sweep,
@@ -128,12 +128,13 @@ def start(main: Callable[[], object], argv: list[str], **check: object) -> None:
 
 
 @contextmanager
-def job(cfg: DictConfig) -> Iterator[SweepJob]:
-    """One run, or one job of a sweep (whose trainer the sweep's stop watches); a file system
+def job(cfg: DictConfig) -> Iterator[JobSignals]:
+    """One run, or one job of a sweep: a signal while it is checked and built stops its trainer
+    at the first batch (:class:`JobSignals`; the sweep's stop watches it too); a file system
     that refuses a write stops it in one line with exit code 3."""
-    with SweepJob() as sweep_job:
+    with JobSignals() as signals:
         try:
-            yield sweep_job
+            yield signals
         except OSError as error:
             stop_on_file_system_error(error, cfg)
 
@@ -193,7 +194,7 @@ def stops_in_one_line() -> Iterator[None]:
         stop(f"training error: {error}", 1)
 
 
-def announce(run_dir: Path, labels: list, job: SweepJob):
+def announce(run_dir: Path, labels: list, job: JobSignals):
     """The ``on_start`` hook of a transfer run: one line per run as it starts (with its task's
     label), and the run's trainer handed to the sweep's stop."""
 

@@ -10,10 +10,11 @@ registers its pid in ``<sweep dir>/.sweep_stop/<host>-<pid of the sweep>/`` (the
 own: two sweeps sharing a sweep directory never share stop state); :class:`SweepStop` catches
 the first signal in the sweep's process, writes the stop marker there and sends the signal
 on to each registered job, whose trainer checkpoints and stops as a single run does (SIGTERM
-from ``kill`` reaches the sweep's process only, and goes the same way). :class:`SweepJob` keeps a
-signal that arrives before the trainer catches signals for the trainer, and refuses a job
-that starts once the marker is written. A second signal is left to the previous handlers:
-joblib kills its workers, as before. :func:`run_sweep` turns the sweep's exit into 128 + N.
+from ``kill`` reaches the sweep's process only, and goes the same way). :class:`JobSignals`
+keeps a signal that arrives before the trainer catches signals for the trainer (in a single
+run too), and refuses a job that starts once the marker is written. A second signal is left to
+the previous handlers: joblib kills its workers, as before. :func:`run_sweep` turns the
+sweep's exit into 128 + N.
 """
 
 from __future__ import annotations
@@ -46,6 +47,12 @@ SIGNAL_FILE = "signal"
 SWEEP_PID = "TORCHRL_HRL_SWEEP_PID"
 #: The launchers whose jobs run on this machine as the sweep's process or its children.
 LOCAL_LAUNCHERS = frozenset({"basic", "joblib"})
+
+
+def release_held_signals() -> None:
+    """Deliver the :data:`STOP_SIGNALS` a recipe held back (blocked) from its first line, while
+    it imported torch, to the handlers now in place: a Ctrl-C then is never a traceback."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
 
 
 def stop_directory(sweep_dir: Path, sweep_pid: int | str) -> Path:
@@ -149,6 +156,7 @@ class SweepStop(Callback):
         launcher = str(config.hydra.runtime.choices["hydra/launcher"])
         in_main_thread = threading.current_thread() is threading.main_thread()
         if launcher not in LOCAL_LAUNCHERS or not in_main_thread:
+            release_held_signals()  # that launcher's own handling, as without this callback
             return
         sweep_dir = Path(str(config.hydra.sweep.dir))
         _remove_stale_stop_directories(sweep_dir)  # left by sweeps that were killed
@@ -160,6 +168,7 @@ class SweepStop(Callback):
         self.previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
         for number in STOP_SIGNALS:
             signal.signal(number, self._stop)
+        release_held_signals()  # one that came while the sweep started stops it now
 
     def _stop(self, number: int, frame: Any) -> None:
         directory = SweepStop.active
@@ -183,28 +192,38 @@ class SweepStop(Callback):
             os.environ.pop(SWEEP_PID, None)
 
 
-class SweepJob:
-    """A job's side of :class:`SweepStop`, a context manager around the job; does nothing
-    outside a sweep that :class:`SweepStop` watches. :meth:`watch` hands it each trainer."""
+class JobSignals:
+    """A job's signals, a context manager around the job (a run, or a job of a sweep): a
+    SIGINT or SIGTERM that comes before the trainer catches signals (while the run is checked
+    and built) is kept and handed to the trainer (:meth:`watch`), which stops at its first
+    batch boundary with a checkpoint, as it does later. A second signal is left to the previous
+    handler, as the trainer's :class:`~torchrl_hrl.experiment.hooks.SignalStop` does. In a
+    sweep that :class:`SweepStop` watches it is also the job's side of that stop (see the
+    module's text)."""
 
     def __init__(self) -> None:
+        self.installed = False  # the job's handlers are in place (main thread only)
         self.directory: Path | None = None  # the sweep's stop directory
         self.in_worker = False  # the job runs in a joblib worker, not in the sweep's process
         self.signal: int | None = None  # a signal that came before a trainer caught it
         self.trainer: Trainer | None = None  # the trainer that trains now
         self.previous: dict[int, Any] = {}  # each signal's handler before the job
 
-    def __enter__(self) -> SweepJob:
-        directory = job_stop_directory()
-        if directory is None or threading.current_thread() is not threading.main_thread():
+    def __enter__(self) -> JobSignals:
+        if threading.current_thread() is not threading.main_thread():
             return self
+        directory = job_stop_directory()
         self.directory = directory
-        self.in_worker = os.getpid() != int(os.environ[SWEEP_PID])
+        self.in_worker = directory is not None and os.getpid() != int(os.environ[SWEEP_PID])
         if self.in_worker and os.getpgrp() != os.getpid():
             os.setpgid(0, 0)  # the terminal's Ctrl-C now reaches the sweep's process only
         self.previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
         for number in STOP_SIGNALS:
             signal.signal(number, self._signalled)
+        self.installed = True
+        release_held_signals()  # a signal held back while the recipe started comes now
+        if directory is None:
+            return self
         if self.in_worker:
             (directory / f"{os.getpid()}.pid").touch()
         number = stop_signal(directory)
@@ -224,7 +243,8 @@ class SweepJob:
     def _signalled(self, number: int, frame: Any) -> None:
         stopping = self.trainer is not None and self.trainer.stop_signal is not None
         if self.signal is not None or stopping:  # the second signal: as if we were not here
-            mark_stopped(self.directory, number)
+            if self.directory is not None:
+                mark_stopped(self.directory, number)
             signal.signal(number, self.previous[number])
             signal.raise_signal(number)
             return
@@ -244,9 +264,10 @@ class SweepJob:
         for number, handler in self.previous.items():
             # a worker between jobs ignores them: only a running job is sent the sweep's signal
             signal.signal(number, signal.SIG_IGN if self.in_worker else handler)
+        self.installed = False
 
     def __exit__(self, *exc_info: object) -> None:
-        if self.directory is not None:
+        if self.installed:
             self._leave()
 
 
