@@ -38,10 +38,10 @@ class KeyDoorTreasureGymEnv(gym.Env):
     ``stage`` (a :class:`~torchrl_hrl.envs.kdt.codes.Stage` value), the last three bounded
     scalar ``Box``es; actions are :class:`~torchrl_hrl.envs.kdt.codes.Action` values;
     ``info["event"]`` is a :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value and
-    ``info["optimal_steps"]`` the episode's fewest actions (at reset and every step). Keyword
-    arguments are those of :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`,
-    ``task`` and ``keep_door`` included:
-    ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", world=5, task=2)`` is task 2 of world 5.
+    ``info["optimal_steps"]`` the episode's fewest actions (at reset and every step). Keyword arguments are those of
+    :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
+    included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", world=5, task=2)`` is task 2 of
+    world 5.
 
     **Actions**: a Python int, a numpy integer or a 0-d integer array (or tensor) in
     ``[0, action_space.n)`` (4, or 6 with ``interaction="explicit"``). ``step`` raises
