@@ -14,7 +14,6 @@ import warnings
 from functools import partial
 
 import gymnasium as gym
-import numpy as np
 import pytest
 from torchrl.envs import GymEnv, ParallelEnv
 
@@ -39,28 +38,6 @@ def test_a_fresh_process_makes_an_id_without_importing_the_package():
 def test_every_id_has_its_time_limit(env_id):
     env = gym.make(env_id)
     assert env.spec.max_episode_steps == env.unwrapped.config.max_steps == 300
-
-
-def test_a_vector_envs_filler_observation_is_in_the_space_and_steps_carry_the_optimum():
-    """torchrl's vector-env reader fills the rows that did not finish with zeros, and reads one
-    info layout for resets and steps (what ``GymEnv(id, num_envs=N)`` needs)."""
-    env = gym.make(EIGHT)
-    filler = {name: np.zeros(space.shape, dtype=space.dtype) for name, space in
-              env.observation_space.spaces.items()}  # fmt: skip
-    assert filler in env.observation_space
-    _, reset_info = env.reset(seed=0)
-    *_, step_info = env.step(0)
-    assert step_info["optimal_steps"] == reset_info["optimal_steps"] > 0
-
-
-@pytest.mark.slow  # a vector env of two worker processes: ~10 s
-def test_torchrls_gym_env_with_num_envs_runs_our_ids():
-    env = GymEnv(f"torchrl_hrl:{EIGHT}", num_envs=2)
-    try:
-        rollout = env.rollout(5)
-    finally:
-        env.close()
-    assert rollout.shape == (2, 5)
 
 
 @pytest.mark.slow  # two spawned workers: ~10-25 s; the fresh process above is the short check

@@ -34,11 +34,11 @@ class KeyDoorTreasureGymEnv(gym.Env):
     starts the stream (slips and starts) over from ``s`` as a new env would
     (:meth:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureDynamics.restart`) and keeps the
     world, so gymnasium's vector envs, which seed their envs ``s, s + 1, ...``, keep one.
-    Observation: a ``Dict`` of int64 ``position`` (x, y), ``has_key``, ``door_open`` and
-    ``stage`` (a :class:`~torchrl_hrl.envs.kdt.codes.Stage` value), the last three bounded
-    scalar ``Box``es; actions are :class:`~torchrl_hrl.envs.kdt.codes.Action` values;
-    ``info["event"]`` is a :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value and
-    ``info["optimal_steps"]`` the episode's fewest actions (at reset and every step). Keyword arguments are those of
+    Observation: a ``Dict`` of
+    ``position`` (x, y), ``has_key``, ``door_open`` and ``stage`` (a
+    :class:`~torchrl_hrl.envs.kdt.codes.Stage` value); actions are
+    :class:`~torchrl_hrl.envs.kdt.codes.Action` values and ``info["event"]`` a
+    :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value. Keyword arguments are those of
     :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
     included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", world=5, task=2)`` is task 2 of
     world 5.
@@ -73,24 +73,21 @@ class KeyDoorTreasureGymEnv(gym.Env):
         self.dynamics = KeyDoorTreasureDynamics(self.config, num_grids=1, world=world or 0)
         corner = np.array([self.config.width - 1, self.config.height - 1], dtype=np.int64)
         self.action_space = spaces.Discrete(self.config.num_actions)
-        # flags and stage as bounded integers, not Discrete: torchrl's vector-env reader fills
-        # the rows that did not finish with zeros, which no one-hot Discrete encoding admits
         self.observation_space = spaces.Dict(
             position=spaces.Box(np.zeros(2, dtype=np.int64), corner, dtype=np.int64),
-            has_key=_bounded(1),
-            door_open=_bounded(1),
-            stage=_bounded(len(Stage) - 1),
+            has_key=spaces.Discrete(2),
+            door_open=spaces.Discrete(2),
+            stage=spaces.Discrete(len(Stage)),
         )
-        self._optimal_steps = 0
         self._everything = torch.ones(1, dtype=torch.bool)
 
     def _obs(self) -> dict[str, Any]:
         dyn = self.dynamics
         return {
             "position": dyn.position[0].numpy().astype(np.int64),
-            "has_key": np.array(int(dyn.has_key[0]), dtype=np.int64),
-            "door_open": np.array(int(dyn.door_open[0]), dtype=np.int64),
-            "stage": np.array(int(dyn.stage[0]), dtype=np.int64),
+            "has_key": int(dyn.has_key[0]),
+            "door_open": int(dyn.door_open[0]),
+            "stage": int(dyn.stage[0]),
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -98,8 +95,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
         if seed is not None:
             self.dynamics.restart(seed)
         self.dynamics.reset(self._everything)
-        self._optimal_steps = int(self.dynamics.optimal_steps()[0])
-        return self._obs(), {"optimal_steps": self._optimal_steps}
+        return self._obs(), {"optimal_steps": int(self.dynamics.optimal_steps()[0])}
 
     def _action_index(self, action: Any) -> int:
         """``action`` as an int, or the ``TypeError`` / ``ValueError`` that names it."""
@@ -134,8 +130,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
                 "reset since; call reset() before step()"
             )
         reward, terminated, truncated = self.dynamics.step(action)
-        # the episode's optimal steps in every step's info too: vector envs read one info layout
-        info = {"event": int(self.dynamics.event[0]), "optimal_steps": self._optimal_steps}
+        info = {"event": int(self.dynamics.event[0])}
         return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def render(self):
@@ -158,8 +153,3 @@ def register_envs() -> None:
                 kwargs=kwargs,
                 max_episode_steps=KeyDoorTreasureConfig(**kwargs).max_steps,
             )
-
-
-def _bounded(high: int) -> spaces.Box:
-    """A scalar int64 space of ``0 .. high``."""
-    return spaces.Box(np.int64(0), np.int64(high), shape=(), dtype=np.int64)
