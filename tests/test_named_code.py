@@ -38,6 +38,7 @@ def probe(tmp_path: Path, monkeypatch) -> Path:
 def run_naming(run_dir: Path, compression: str) -> Path:
     """A run directory whose (validly signed) checkpoint names ``compression`` as a gym run's."""
     config = asdict(tiny_runs.tiny_config())
+    del config["env"]["map"]  # a Key-Door-Treasure field, which the gym family has not
     config["env"] |= {"name": "gym", "id": "CartPole-v1", "compression": compression}
     run_dir.mkdir()
     save_checkpoint(

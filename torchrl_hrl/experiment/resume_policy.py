@@ -37,6 +37,10 @@ RESUME_RULES: dict[str, ResumeRule] = {
     "manager.epsilon_init": ResumeRule.CONTINUABLE,
     "manager.epsilon_decay": ResumeRule.CONTINUABLE,
     "manager.epsilon_min": ResumeRule.CONTINUABLE,
+    # how the manager explores: its counts and clocks are kept in either case
+    "manager.exploration": ResumeRule.CONTINUABLE,
+    "manager.epsilon_schedule": ResumeRule.CONTINUABLE,
+    "manager.count_lambda": ResumeRule.CONTINUABLE,
     # the options' definition: what the workers were trained to do
     "manager.option_max_steps": ResumeRule.IDENTITY,
     "manager.success_reward": ResumeRule.IDENTITY,
