@@ -92,3 +92,18 @@ def test_a_run_killed_at_a_random_moment_resumes_identically(tmp_path: Path):
 @pytest.mark.slow
 def test_runs_killed_at_five_random_moments_resume_identically(tmp_path: Path):
     check_kills(tmp_path, count=5)
+
+
+def test_a_finished_run_extended_ends_as_the_longer_run(tmp_path: Path):
+    """A finished run resumed with more episodes: the episodes that ended in its last batch
+    past its budget are counted first, so it ends as the longer run does from the start."""
+    run_dir, longer = tmp_path / "run", tmp_path / "longer"
+    # 20-step episodes: the grids' episodes often end at one step, past the budget too
+    args = [arg for arg in ARGS if not arg.startswith("episodes=")] + ["env.max_steps=20"]
+    assert run(*args, "episodes=7", f"hydra.run.dir={run_dir}", cwd=tmp_path).returncode == 0
+    assert len(episode_rows(run_dir)) == 7
+    grown = run(*args, "episodes=13", f"resume={run_dir}", cwd=tmp_path)
+    assert grown.returncode == 0, grown.stderr[-2000:]
+    assert run(*args, "episodes=13", f"hydra.run.dir={longer}", cwd=tmp_path).returncode == 0
+    assert episode_rows(run_dir) == episode_rows(longer)
+    assert outcome(run_dir) == outcome(longer)

@@ -30,16 +30,25 @@ class EpisodeLog:
     ratio is then the steps themselves). ``env_steps`` is the run's env steps when the episode
     ended: every frame collected up to and including its last step (all ``B`` grids step
     together, so a step ``t`` of a batch counts ``(t + 1) * B`` of its frames). The log stops
-    growing at ``limit`` episodes: the rest of a batch is ignored, so a run records exactly
-    ``limit`` episodes whatever the batch size.
+    growing at ``limit`` episodes, so a run records exactly ``limit`` episodes whatever the
+    batch size; the episodes that ended after them in the same batch are kept aside
+    (``past_limit``, saved with the log), and a log loaded with a higher limit (a finished run
+    extended) counts them first, as a run with that limit from the start would have.
     """
 
     limit: int | None  # None: no episode budget (the run's env-step budget ends it)
     rows: list[dict] = field(default_factory=list)
+    past_limit: list[dict] = field(default_factory=list)
 
     @property
     def count(self) -> int:
         return len(self.rows)
+
+    @property
+    def ended(self) -> int:
+        """Every episode that has ended, past the limit too (what the manager's epsilon
+        follows, so that it does not depend on the limit)."""
+        return len(self.rows) + len(self.past_limit)
 
     @property
     def full(self) -> bool:
@@ -55,8 +64,6 @@ class EpisodeLog:
         done = nxt.get(keys.DONE).squeeze(-1)
         # time-major order: episodes that ended earlier in the batch are counted first
         t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
-        wanted = len(t_index) if self.limit is None else max(self.limit - self.count, 0)
-        t_index, b_index = t_index[:wanted], b_index[:wanted]
         terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
         # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
         task_reward = nxt.get(keys.STAGE)[b_index, t_index].long() + terminated.long()
@@ -71,14 +78,21 @@ class EpisodeLog:
             "env_steps": env_steps + (t_index + 1) * done.shape[0],
         }
         columns = {k: v.tolist() for k, v in columns.items()}
-        new_rows = [
+        ended = [
             {
-                "episode": self.count + i + 1,
+                "episode": self.ended + i + 1,
                 **{k: columns[k][i] for k in columns},
                 "wall_s": round(wall_s, 4),
             }
             for i in range(len(columns["steps"]))
         ]
+        self.past_limit.extend(ended)
+        return self._count_past_limit()
+
+    def _count_past_limit(self) -> list[dict]:
+        """Move the episodes kept aside into the log, up to the limit; return them."""
+        wanted = len(self.past_limit) if self.limit is None else max(self.limit - self.count, 0)
+        new_rows, self.past_limit = self.past_limit[:wanted], self.past_limit[wanted:]
         self.rows.extend(new_rows)
         return new_rows
 
@@ -86,8 +100,11 @@ class EpisodeLog:
         return torch.tensor([row[name] for row in self.rows], dtype=torch.float64)
 
     def state_dict(self) -> dict:
-        return {"rows": list(self.rows)}
+        return {"rows": list(self.rows), "past_limit": list(self.past_limit)}
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore the rows; the limit stays this run's (a resumed run may ask for more)."""
+        """Restore the rows; the limit stays this run's (a resumed run may ask for more, and
+        then counts the episodes kept aside first)."""
         self.rows = list(state["rows"])
+        self.past_limit = list(state.get("past_limit", []))  # older checkpoints kept none
+        self._count_past_limit()

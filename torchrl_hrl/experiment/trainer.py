@@ -570,7 +570,7 @@ class Trainer:
         self.batches += 1
         self._run("pre_steps_log", new_rows)
         try:
-            figures = self.updater.learn(batch, episodes=self.episodes.count)
+            figures = self.updater.learn(batch, episodes=self.episodes.ended)
         except NonFiniteUpdateError as error:
             if self.checkpoint_path is None:
                 kept = "this trainer writes no checkpoint"
