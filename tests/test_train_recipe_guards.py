@@ -80,6 +80,10 @@ REFUSALS = [
     ("env.size=4000", "needs about"),
     ("episodes=0", "episodes must be >= 1"),
     ("env.slip=0.1,0.3", "needs -m"),
+    ("resume=/tmp/é", "Hydra reads this value only quoted; pass \"resume='/tmp/é'\""),
+    ("hydra.run.dir=/tmp/run!", "pass \"hydra.run.dir='/tmp/run!'\""),
+    ("worker.hidden=100000", "past preflight.first_episode_s=120"),
+    ("preflight.first_episode_s=0", "preflight.first_episode_s must be > 0 or null"),
 ]
 
 

@@ -1,8 +1,8 @@
 """Structured configuration of a training run; every field documented, every value checked.
 
 This module holds the run-level groups (:class:`TrainConfig` and its manager, loss, replay,
-collector, budget and logger groups; the transfer recipe's :class:`TransferRunConfig` and
-:class:`TransferConfig`). The ``env`` group is an env family's class
+collector, budget, logger and preflight groups; the transfer recipe's :class:`TransferRunConfig`
+and :class:`TransferConfig`). The ``env`` group is an env family's class
 (:mod:`torchrl_hrl.envs.family`: ``KDTEnvConfig``, ``MiniGridEnvConfig``, ``GymEnvConfig``, each
 in its family's ``config.py``) and the ``agent`` group an agent kind's
 (:mod:`torchrl_hrl.experiment.agents`); each documents and checks its own fields.
@@ -230,6 +230,28 @@ class LoggerConfig:
 
 
 @dataclass
+class PreflightConfig:
+    """How much the check of a run against this machine lets through
+    (torchrl_hrl/experiment/preflight.py). It changes nothing a run computes, so it is in no
+    run directory's digest."""
+
+    # refuse a run whose first episode is estimated to end later than this many seconds after
+    # it starts (its tables and workers built, then the batches until env.max_steps); raise it
+    # for a run known to start slowly on this machine; null: no time estimate
+    first_episode_s: float | None = 120.0
+
+    def __post_init__(self) -> None:
+        _check_finite(self, "preflight")
+        if self.first_episode_s is not None:
+            _check(
+                self.first_episode_s > 0,
+                "preflight.first_episode_s",
+                "must be > 0 or null",
+                self.first_episode_s,
+            )
+
+
+@dataclass
 class TrainConfig:
     """A whole run."""
 
@@ -246,6 +268,7 @@ class TrainConfig:
     # the agent= option picks it
     agent: AgentConfig = field(default_factory=HRLAgentConfig)
     budget: BudgetConfig = field(default_factory=BudgetConfig)
+    preflight: PreflightConfig = field(default_factory=PreflightConfig)
     seed: int = 0  # seeds torch and the env (the layout is drawn from it)
     # the run stops after exactly this many finished episodes (or at budget.env_steps); null:
     # no episode budget, budget.env_steps ends the run
@@ -315,6 +338,7 @@ class TrainConfig:
             "logger": LoggerConfig,
             "agent": agent_config_from_dict,
             "budget": BudgetConfig,
+            "preflight": PreflightConfig,
         }
         data = {  # keys renamed since a config was saved: the old name loads as the new
             group: {RENAMED_KEYS.get(group, {}).get(k, k): v for k, v in values.items()}

@@ -66,10 +66,11 @@ RESUME_RULES: dict[str, ResumeRule] = {
     "checkpoint_every": ResumeRule.CONTINUABLE,
     "resume": ResumeRule.CONTINUABLE,  # the command, not the run
     "overwrite": ResumeRule.CONTINUABLE,
+    "preflight": ResumeRule.CONTINUABLE,  # the check before the run, not the run
     "device": ResumeRule.REFUSED,  # random streams differ between devices
 }
 #: Fields that say how the command runs, not what the run computes: never recorded as changes.
-COMMAND_FIELDS = ("resume", "overwrite", "logger.progress")
+COMMAND_FIELDS = ("resume", "overwrite", "logger.progress", "preflight.first_episode_s")
 
 
 class ResumeRefusedError(ValueError):

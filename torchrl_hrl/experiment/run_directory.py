@@ -37,7 +37,7 @@ MANIFEST_NAME = ".run_files.json"
 #: What every run from before the manifest left once it had checkpointed: its manifest.
 LEGACY_RUN = (CHECKPOINT_NAME, CONFIG_YAML, "episodes.csv")
 #: Config keys that do not change what a run computes, left out of its digest.
-UNDIGESTED_KEYS = ("resume", "overwrite", "logger.progress")
+UNDIGESTED_KEYS = ("resume", "overwrite", "logger.progress", "preflight")
 
 
 class RunDirectoryError(RuntimeError):

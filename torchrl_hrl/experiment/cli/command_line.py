@@ -165,6 +165,33 @@ def _jobs(overrides: list[str], multirun: bool, root: type = TrainConfig) -> lis
     return [list(job) for job in itertools.islice(itertools.product(*choices), MAX_CHECKED_JOBS)]
 
 
+def _unparsable(overrides: list[str], error: OverrideParseException) -> str:
+    """The override Hydra's grammar cannot read, as one line. A path or a non-ASCII value it
+    reads only quoted (``/tmp/é``, a path with ``#``, ``!``, ``~`` or a parenthesis) is given
+    in its quoted form."""
+    parser = OverridesParser.create()
+    for override in overrides:
+        try:
+            parser.parse_overrides([override])
+        except OverrideParseException:
+            key, equals, value = override.partition("=")
+            quoted = f"{key}='{value}'"
+            # a path or a name, not a number Hydra could not read (seed=2^64 stays unquoted)
+            if not equals or "'" in value or (value.isascii() and "/" not in value):
+                break
+            try:
+                parser.parse_overrides([quoted])
+            except OverrideParseException:
+                break
+            return (
+                f"config error: cannot parse the override {override}: Hydra reads this value "
+                f'only quoted; pass "{quoted}" (the single quotes must reach Hydra, so quote '
+                "them for the shell)"
+            )
+    line = str(error).strip().splitlines()[0]
+    return f"config error: cannot parse the override ({line}); overrides are key=value"
+
+
 def check_command_line(
     argv: list[str], *, config_name: str = "train", root: type = TrainConfig
 ) -> str | None:
@@ -182,8 +209,7 @@ def check_command_line(
     try:
         jobs = _jobs(overrides, multirun, root)
     except OverrideParseException as error:
-        line = str(error).strip().splitlines()[0]
-        return f"config error: cannot parse the override ({line}); overrides are key=value"
+        return _unparsable(overrides, error)
     except ValueError as error:
         return f"config error: {error}"
     directories: dict[str, int] = {}  # a job's run directory (its digest, or resume) -> job
@@ -201,8 +227,8 @@ def check_command_line(
                     return (
                         f"config error: jobs #{first} ({' '.join(jobs[first])}) and #{number} "
                         f"({' '.join(job)}) would write the same run directory: two jobs of a "
-                        "sweep must differ in a value that is not resume, overwrite or "
-                        "logger.progress"
+                        "sweep must differ in a value that is not resume, overwrite, "
+                        "logger.progress or preflight.*"
                     )
                 directories[directory] = number
     except (HydraException, OmegaConfBaseException) as error:
