@@ -501,7 +501,8 @@ class Trainer:
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict:
-        """Run until the budget is spent; returns the summary.
+        """Run until the budget is spent; returns the summary. However it ends, the collector
+        (a multi-process one's workers) is shut down.
 
         Raises:
             TrainingInterrupted: a stop was requested (SIGINT or SIGTERM); the checkpoint at
