@@ -512,7 +512,8 @@ class Trainer:
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict:
-        """Run until the budget is spent; returns the summary.
+        """Run until the budget is spent; returns the summary. However it ends, the collector
+        (a multi-process one's workers) is shut down.
 
         Raises:
             TrainingInterrupted: a stop was requested (SIGINT or SIGTERM); the checkpoint at
@@ -581,7 +582,7 @@ class Trainer:
         self.batches += 1
         self._run("pre_steps_log", new_rows)
         try:
-            figures = self.updater.learn(batch, episodes=self.episodes.count)
+            figures = self.updater.learn(batch, episodes=self.episodes.ended)
         except NonFiniteUpdateError as error:
             if self.checkpoint_path is None:
                 kept = "this trainer writes no checkpoint"
