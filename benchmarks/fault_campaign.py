@@ -93,7 +93,7 @@ def train_fault(kind: str, fault: str, work: Path, reference: list[dict], rng) -
     args = [f"collector.kind={kind}", *TINY, f"episodes={EPISODES}"]
     process = start(TRAIN, [*args, f"hydra.run.dir={run_dir}"])
     moment = {
-        "sigint-importing": lambda: True,
+        "sigint-importing": lambda: time.sleep(1.0) is None,  # past the interpreter's start
         "sigint-building": lambda: (run_dir / ".run_files.json").exists(),
     }.get(fault, lambda: len(episodes(run_dir)) >= 4)
     if fault == "kill9":

@@ -99,10 +99,11 @@ def episodes_logged(run_dir: Path) -> int:
     return len(path.read_text().splitlines()) - 1 if path.exists() else 0
 
 
-#: When the signal comes: while torch imports, while the run is built (its collector's workers
-#: starting), or after its first episodes.
+#: When the signal comes: while torch imports (a second after the start, once the interpreter
+#: runs the recipe's first line: a signal before it ends the process as it would any), while the
+#: run is built (its collector's workers starting), or after its first episodes.
 MOMENTS = {
-    "importing": lambda run_dir: True,
+    "importing": lambda run_dir: time.sleep(1.0) is None,
     "building": lambda run_dir: (run_dir / ".run_files.json").exists(),
     "running": lambda run_dir: episodes_logged(run_dir) >= 4,
 }
