@@ -96,8 +96,10 @@ def train_fault(kind: str, fault: str, work: Path, reference: list[dict], rng) -
         "sigint-importing": lambda: time.sleep(1.0) is None,  # past the interpreter's start
         "sigint-building": lambda: (run_dir / ".run_files.json").exists(),
     }.get(fault, lambda: len(episodes(run_dir)) >= 4)
-    if fault == "kill9":
-        time.sleep(rng.uniform(1.0, 12.0))
+    if fault == "kill9":  # once a random number of episodes have ended, a random moment later
+        target = rng.randint(1, EPISODES - 4)
+        wait_until(lambda: len(episodes(run_dir)) >= target)
+        time.sleep(rng.uniform(0.0, 0.5))
     else:
         wait_until(moment)
     number = {"sigterm-main": signal.SIGTERM, "kill9": signal.SIGKILL}.get(fault, signal.SIGINT)
@@ -128,7 +130,9 @@ def transfer_fault(fault: str, work: Path, rng) -> tuple[bool, str]:
     args = ["tasks=2", *TINY, "episodes=12"]
     process = start(TRANSFER, [*args, f"hydra.run.dir={run_dir}"])
     if fault == "kill9":
-        time.sleep(rng.uniform(2.0, 15.0))
+        target = rng.randint(1, 10)
+        wait_until(lambda: len(episodes(run_dir / "task0")) >= target)
+        time.sleep(rng.uniform(0.0, 0.5))
         process.send_signal(signal.SIGKILL)
     else:
         wait_until(lambda: len(episodes(run_dir / "task0")) >= 4)
