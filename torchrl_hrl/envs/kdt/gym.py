@@ -80,6 +80,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
             stage=spaces.Discrete(len(Stage)),
         )
         self._everything = torch.ones(1, dtype=torch.bool)
+        self._optimal_steps = 0  # the current episode's, set by reset
 
     def _obs(self) -> dict[str, Any]:
         dyn = self.dynamics
@@ -95,7 +96,8 @@ class KeyDoorTreasureGymEnv(gym.Env):
         if seed is not None:
             self.dynamics.restart(seed)
         self.dynamics.reset(self._everything)
-        return self._obs(), {"optimal_steps": int(self.dynamics.optimal_steps()[0])}
+        self._optimal_steps = int(self.dynamics.optimal_steps()[0])
+        return self._obs(), {"optimal_steps": self._optimal_steps}
 
     def _action_index(self, action: Any) -> int:
         """``action`` as an int, or the ``TypeError`` / ``ValueError`` that names it."""
@@ -130,7 +132,7 @@ class KeyDoorTreasureGymEnv(gym.Env):
                 "reset since; call reset() before step()"
             )
         reward, terminated, truncated = self.dynamics.step(action)
-        info = {"event": int(self.dynamics.event[0])}
+        info = {"event": int(self.dynamics.event[0]), "optimal_steps": self._optimal_steps}
         return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def render(self):
