@@ -34,14 +34,24 @@ class KeyDoorTreasureGymEnv(gym.Env):
     starts the stream (slips and starts) over from ``s`` as a new env would
     (:meth:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureDynamics.restart`) and keeps the
     world, so gymnasium's vector envs, which seed their envs ``s, s + 1, ...``, keep one.
-    Observation: a ``Dict`` of
-    ``position`` (x, y), ``has_key``, ``door_open`` and ``stage`` (a
-    :class:`~torchrl_hrl.envs.kdt.codes.Stage` value); actions are
-    :class:`~torchrl_hrl.envs.kdt.codes.Action` values and ``info["event"]`` a
-    :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value. Keyword arguments are those of
+    Actions are :class:`~torchrl_hrl.envs.kdt.codes.Action` values. Keyword arguments are those of
     :class:`~torchrl_hrl.envs.kdt.dynamics.KeyDoorTreasureConfig`, ``task`` and ``keep_door``
     included: ``gym.make("torchrl_hrl/KeyDoorTreasure-16x16-v0", world=5, task=2)`` is task 2 of
     world 5.
+
+    **Observation**: a ``Dict``.
+
+    | Key         | Space                      | Value                                          |
+    |-------------|----------------------------|------------------------------------------------|
+    | `position`  | `Box(0, (W-1, H-1), (2,))` | the agent's cell as (x, y)                     |
+    | `has_key`   | `Discrete(2)`              | whether the agent holds the key                |
+    | `door_open` | `Discrete(2)`              | whether the door is open                       |
+    | `stage`     | `Discrete(3)`              | a :class:`~torchrl_hrl.envs.kdt.codes.Stage`   |
+
+    **Info**: ``optimal_steps``, the fewest actions that solve the episode from its start, in
+    the info of ``reset`` and of every ``step`` (torchrl's reader of a vector env's info, under
+    ``GymEnv(id, num_envs=N)``, needs every key at every step); ``event``, a
+    :class:`~torchrl_hrl.envs.kdt.codes.TaskEvent` value, in the info of every ``step``.
 
     **Actions**: a Python int, a numpy integer or a 0-d integer array (or tensor) in
     ``[0, action_space.n)`` (4, or 6 with ``interaction="explicit"``). ``step`` raises
