@@ -71,6 +71,7 @@ def fresh_starts() -> dict[tuple[int, int], int]:
 
 
 def short_episodes() -> partial:
+    """A maker of the 8x8 id in a fresh worker, with ``SHORT``-step episodes."""
     return partial(gym.make, f"torchrl_hrl:{EIGHT}", max_steps=SHORT, max_episode_steps=SHORT)
 
 
@@ -142,7 +143,7 @@ VECTOR_FORMS = [
         True,
         True,
         id="GymEnv-num_envs",
-        marks=pytest.mark.slow,  # spawned workers: ~10-20 s, same-step-in-process is the short check
+        marks=pytest.mark.slow,  # spawned workers, ~15 s: same-step-in-process is the short one
     ),
     pytest.param(
         disabled_autoreset_spawned_workers,
