@@ -68,21 +68,26 @@ def test_outputs_of_a_run(tmp_path: Path):
     assert (tmp_path / "checkpoint.pt").is_file()
 
 
-def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
-    uninterrupted = HRLTrainer.from_config(tiny_config(), tmp_path / "whole").train()
-
-    killed = HRLTrainer.from_config(tiny_config(), tmp_path / "killed")
-    process = killed._process
+def die_after(trainer: HRLTrainer, episodes: int, monkeypatch) -> None:
+    """Make ``trainer`` die after the batch in which ``episodes`` have ended, as a kill would:
+    no checkpoint of its own, its collector shut down."""
+    process = trainer._process
 
     def process_then_die(batch, wall_s):
         rows = process(batch, wall_s)
-        if killed.episodes.count >= 9:  # past the checkpoint at 6 episodes, before the end
+        if trainer.episodes.count >= episodes:
             raise KeyboardInterrupt("killed")
         return rows
 
-    monkeypatch.setattr(killed, "_process", process_then_die)
+    monkeypatch.setattr(trainer, "_process", process_then_die)
     with pytest.raises(KeyboardInterrupt):
-        killed.train()
+        trainer.train()
+
+
+def test_resumed_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
+    uninterrupted = HRLTrainer.from_config(tiny_config(), tmp_path / "whole").train()
+    # past the checkpoint at 6 episodes, before the end
+    die_after(HRLTrainer.from_config(tiny_config(), tmp_path / "killed"), 9, monkeypatch)
     assert 6 <= len(episode_rows(tmp_path / "killed")) < 16
 
     resumed = HRLTrainer.from_config(
@@ -208,3 +213,22 @@ def test_multisync_runs_are_reproducible(tmp_path: Path):
     HRLTrainer.from_config(config, tmp_path / "a").train()
     HRLTrainer.from_config(config, tmp_path / "b").train()
     assert episode_rows(tmp_path / "a") == episode_rows(tmp_path / "b")
+
+
+def test_a_resumed_multisync_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
+    """The workers' running episodes (their collectors' running tensordicts, their envs' grids
+    and random streams, their torch streams) are in the checkpoint: the resumed run continues
+    them, as one process does."""
+
+    def config(**overrides) -> TrainConfig:
+        run = tiny_config(episodes=12, checkpoint_every=4, **overrides)
+        run.env.max_steps = 20  # short episodes: a short run
+        run.collector.kind = "multisync"
+        return run
+
+    uninterrupted = HRLTrainer.from_config(config(), tmp_path / "whole").train()
+    die_after(HRLTrainer.from_config(config(), tmp_path / "killed"), 7, monkeypatch)
+    assert 4 <= len(episode_rows(tmp_path / "killed")) < 12
+    resumed = HRLTrainer.from_config(config(resume=str(tmp_path / "killed")), tmp_path / "killed")
+    assert without_wall_time(resumed.train()) == without_wall_time(uninterrupted)
+    assert episode_rows(tmp_path / "killed") == episode_rows(tmp_path / "whole")

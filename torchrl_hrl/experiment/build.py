@@ -25,6 +25,7 @@ from torchrl_hrl.compression.base import StateCompression
 from torchrl_hrl.data import OptionSegmentRelabeler, make_sil_buffer
 from torchrl_hrl.envs import EnvRowIndex
 from torchrl_hrl.envs.family import TaskShape, stream_seed
+from torchrl_hrl.experiment.acting_state import WorkerCollector
 from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.experiment.hooks import ignore_stop_signals, stop_signals_held
 from torchrl_hrl.learner import Agent, Losses
@@ -324,6 +325,12 @@ def make_collector(
     with stop_signals_held():  # the workers start with the signals blocked
         if collector_cfg.kind == "multisync":
             return MultiSyncCollector(
-                factories, policy, frames_per_batch=num_envs * steps, cat_results=0, **common
+                factories,
+                policy,
+                frames_per_batch=num_envs * steps,
+                cat_results=0,
+                # its workers' state_dict() holds their running episodes (an exact resume)
+                collector_class=WorkerCollector,
+                **common,
             )
         return MultiAsyncCollector(factories, policy, frames_per_batch=per_worker * steps, **common)

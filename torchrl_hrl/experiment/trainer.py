@@ -12,10 +12,11 @@ from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiCollector
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.collectors import BaseCollector, MultiAsyncCollector, MultiCollector
+from torchrl.envs import EnvBase
 
 from torchrl_hrl import keys
+from torchrl_hrl.experiment.acting_state import MultiSyncCollectorState, SingleCollectorState
 from torchrl_hrl.experiment.build import (
     make_collector,
     make_compression,
@@ -83,56 +84,6 @@ class Stateful(Protocol):
     def state_dict(self) -> Any: ...
 
     def load_state_dict(self, state: Any) -> None: ...
-
-
-class RunningEnv(Protocol):
-    """An env that can save and restore its running episodes (e.g.
-    :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv`)."""
-
-    def running_state(self) -> dict: ...
-
-    def load_running_state(self, state: dict) -> None: ...
-
-
-def _base_env(env: EnvBase) -> EnvBase:
-    while isinstance(env, TransformedEnv):
-        env = env.base_env
-    return env
-
-
-class SingleCollectorState:
-    """The acting side's exact state in a one-process ``Collector``: its running tensordict and
-    the running state of its env (grids and random stream), so a resumed run continues its
-    episodes. :meth:`of` builds it for a collector whose env can save its episodes."""
-
-    def __init__(self, collector: Collector, env: RunningEnv) -> None:
-        self.collector = collector
-        self.env = env
-
-    @classmethod
-    def of(cls, collector: BaseCollector) -> SingleCollectorState | None:
-        """The state of ``collector`` when it is a one-process ``Collector`` whose base env
-        (under its transforms) saves its running episodes; ``None`` otherwise (a resumed run
-        then starts fresh episodes)."""
-        if not isinstance(collector, Collector):
-            return None
-        env = _base_env(collector.env)
-        if not (hasattr(env, "running_state") and hasattr(env, "load_running_state")):
-            return None
-        return cls(collector, env)
-
-    # torchrl 0.15.0's Collector keeps the tensordict the next step starts from (the running
-    # episodes' observations and the policy's carried option state) in ``_carrier``, and no
-    # public API reads or writes it: ``Collector.state_dict()`` saves the transforms', the
-    # policy's and the frame counters' state and starts a fresh trajectory on load ("runtime
-    # environment state is not generally serializable"). An exact resume needs it, so it is
-    # read and updated in place here, and only here.
-    def state_dict(self) -> dict:
-        return {"carrier": self.collector._carrier.clone(), "dynamics": self.env.running_state()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.collector._carrier.update(state["carrier"])
-        self.env.load_running_state(state["dynamics"])
 
 
 class Updater(Stateful, Protocol):
@@ -282,10 +233,10 @@ class Trainer:
     the run then stops at the batch boundary and raises :class:`TrainingInterrupted`) and as
     the :class:`Checkpointer` schedules; :meth:`load` continues a run. A non-finite loss or
     gradient stops the run before its optimiser step (:class:`NonFiniteUpdateError`, naming
-    the update and the batch) with the last checkpoint untouched. With ``acting_state``
-    (one-process collection) a resumed run ends exactly as the uninterrupted one would;
-    without it the resumed run starts fresh episodes and drops the unfinished option segments
-    of the old ones.
+    the update and the batch) with the last checkpoint untouched. With ``acting_state`` (one
+    process, or ``MultiSyncCollector`` workers, over an env that saves its episodes) a resumed
+    run ends exactly as the uninterrupted one would; without it the resumed run starts fresh
+    episodes and drops the unfinished option segments of the old ones.
 
     Args:
         collector: yields ``[B, T]`` (or ``[W, B, T]``) batches from the policy of
@@ -312,7 +263,9 @@ class Trainer:
         stop_on_signals: SIGINT and SIGTERM stop the run at the next batch boundary
             (:class:`SignalStop`).
         hooks: more hooks, registered after those above.
-        acting_state: the collector's exact state, e.g. :class:`SingleCollectorState`.
+        acting_state: the collector's exact state, e.g. :class:`SingleCollectorState` or
+            :class:`~torchrl_hrl.experiment.acting_state.MultiSyncCollectorState`; its
+            ``state_dict()`` may return ``None`` (nothing to continue: fresh episodes).
         record: extra entries of ``summary.json`` and of the checkpoint (the recipe puts the
             config and the resume changes there).
         most_task_reward: the most task reward of an episode (the env's task events), which
@@ -477,9 +430,10 @@ class Trainer:
         learner = config.agent.build(config, compression, spec)
         collector = make_collector(config, learner.policy, compression=compression, env=env)
         updater = learner.updater
-        # one process over an env that saves its running episodes (Key-Door-Treasure's): a
-        # resumed run continues them; MiniGrid and gymnasium runs resume with fresh episodes
-        acting_state = SingleCollectorState.of(collector)
+        # one process, or multisync workers, over an env that saves its running episodes
+        # (Key-Door-Treasure's): a resumed run continues them; MiniGrid and gymnasium runs, and
+        # multiasync ones, resume with fresh episodes
+        acting_state = SingleCollectorState.of(collector) or MultiSyncCollectorState.of(collector)
         trainer = cls(
             collector,
             updater,
