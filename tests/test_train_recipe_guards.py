@@ -85,6 +85,11 @@ REFUSALS = [
     ("hydra.run.dir=/tmp/run!", "pass \"hydra.run.dir='/tmp/run!'\""),
     ("worker.hidden=100000", "past preflight.first_episode_s=120"),
     ("preflight.first_episode_s=0", "preflight.first_episode_s must be > 0 or null"),
+    (
+        "collector.workers=3",
+        "collector.workers=3: collector.workers is read only by collector.kind=multisync or "
+        "multiasync; this run has collector.kind=single",
+    ),
 ]
 
 
@@ -112,7 +117,21 @@ def test_every_job_of_a_sweep_is_checked_before_any_runs():
     assert line is not None and "env.slip must be in [0, 1], got 1.5" in line
 
 
-@pytest.mark.parametrize("override", ["loss.lr=inf", "+loss.lrr=0.5", "env.size=4000"])
+def test_collector_workers_is_taken_only_where_a_kind_reads_it():
+    """With one process (the default kind) it would be ignored, under a run directory of its
+    own; a resume repeats its run's command line, which the resume policy checks."""
+    assert check_command_line([*TINY, "collector.workers=2"]) is not None  # even the default
+    sweep = ["-m", *TINY, "collector.kind=single,multisync", "collector.workers=3"]
+    line = check_command_line(sweep)
+    assert line is not None and "collector.workers is read only by" in line
+    for kind in ("multisync", "multiasync"):
+        assert check_command_line([*TINY, f"collector.kind={kind}", "collector.workers=3"]) is None
+    assert check_command_line([*TINY, "collector.workers=3", "resume=/tmp/a-run"]) is None
+
+
+@pytest.mark.parametrize(
+    "override", ["loss.lr=inf", "+loss.lrr=0.5", "env.size=4000", "collector.workers=3"]
+)
 def test_a_refused_command_writes_nothing_and_exits_2(tmp_path: Path, override: str):
     result = train(*TINY, override, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-2000:]

@@ -554,6 +554,7 @@ def test_the_recipe_command_line():
     assert transfer_command_line("env=kdt16", "tasks=3", "seed=2", "worker=multihead") is None
     assert transfer_command_line("env.task=0", "env.keep_door=true", "tasks=4") is None
     assert transfer_command_line("transfer.keep_manager=true") is None
+    assert "collector.workers is read only by" in transfer_command_line("collector.workers=4")
     assert "env.id has no tasks" in transfer_command_line("env=minigrid")
     assert transfer_command_line("env=minigrid", "env.id=MiniGrid-FourRooms-v0") is None
     assert "transfer.keep_networks needs transfer.keep_registry=true" in transfer_command_line(

@@ -110,9 +110,9 @@ class MultiSyncCollectorState:
     def of(cls, collector: BaseCollector) -> MultiSyncCollectorState | None:
         """The state of ``collector`` when it is a ``MultiSyncCollector`` whose workers are
         :class:`WorkerCollector`\\ s; ``None`` otherwise."""
-        if isinstance(collector, MultiSyncCollector) and collector.collector_class is WorkerCollector:
-            return cls(collector)
-        return None
+        if not isinstance(collector, MultiSyncCollector):
+            return None
+        return cls(collector) if collector.collector_class is WorkerCollector else None
 
     def state_dict(self) -> dict | None:
         state = self.collector.state_dict()

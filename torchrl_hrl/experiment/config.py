@@ -192,6 +192,14 @@ class CollectorConfig:
             return self.steps_per_discovery
         return 1 if self.kind == "single" else self.steps_per_batch
 
+    def unread_fields(self) -> dict[str, str]:
+        """The fields that :attr:`kind` does not read, each with the kinds that do: the recipes
+        refuse a command line that sets one (its default stays in the config, whose digest
+        names the run directory, so a value set there would only rename the run)."""
+        if self.kind == "single":
+            return {"workers": "collector.kind=multisync or multiasync"}
+        return {}
+
     def __post_init__(self) -> None:
         _check(
             self.steps_per_batch >= 1,

@@ -192,6 +192,24 @@ def _unparsable(overrides: list[str], error: OverrideParseException) -> str:
     return f"config error: cannot parse the override ({line}); overrides are key=value"
 
 
+def _unread_override(job: list[str], config: TrainConfig) -> str | None:
+    """An override of ``job`` that its ``config`` does not read (``collector.workers`` with
+    ``collector.kind=single``), as one line: Hydra takes it and the run ignores it. Not
+    checked on a resume, which repeats its run's command line (the resume policy compares it
+    with the saved config and refuses a change of these keys)."""
+    if config.resume is not None:
+        return None
+    unread = config.collector.unread_fields()
+    for override in OverridesParser.create().parse_overrides(job):
+        group, _, name = override.key_or_group.lstrip("+~").partition(".")
+        if group == "collector" and name in unread:
+            return (
+                f"{override.input_line}: collector.{name} is read only by {unread[name]}; this "
+                f"run has collector.kind={config.collector.kind}, so leave it out"
+            )
+    return None
+
+
 def check_command_line(
     argv: list[str], *, config_name: str = "train", root: type = TrainConfig
 ) -> str | None:
@@ -218,6 +236,9 @@ def check_command_line(
             for number, job in enumerate(jobs):
                 composed = compose(config_name=config_name, overrides=job)
                 config = validated_config(composed, root)
+                unread = _unread_override(job, config)
+                if unread is not None:
+                    return f"config error: {unread}"
                 check_machine_once(config)
                 directory = getattr(config, "resume", None) or config_digest(
                     OmegaConf.to_container(composed, resolve=True)
