@@ -5,8 +5,9 @@ SIGINT to the group (a terminal's Ctrl-C) and SIGTERM to the learner while it ru
 it imports torch and while it is built, and kill -9 at a random moment; then the same for a
 transfer run and a joblib sweep's SIGINT. A fault is survived when the run stopped with its one
 line and exit code (kill -9: none) and the resumed run ended at its budget with the episodes
-before the fault kept (one process, and kill -9: exactly as the uninterrupted run). Bad inputs
-go through the recipe's command-line check: one line, a traceback, or accepted.
+before the fault kept (the reproducible kinds, one process and multisync, and kill -9: exactly
+as the uninterrupted run of the kind). Bad inputs go through the recipe's command-line check:
+one line, a traceback, or accepted.
 
     python benchmarks/fault_campaign.py [--kinds single,multisync,multiasync] [--seed 0]
 
@@ -34,6 +35,8 @@ TRAIN, TRANSFER = (str(ROOT / "recipes" / f"{name}.py") for name in ("train", "t
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 TINY = ["env.num_envs=4", "replay.batch_size=32", "logger.progress=false", "checkpoint_every=4"]
 EPISODES = 24
+#: the kinds whose runs are reproducible: a resumed run must end as the uninterrupted one
+EXACT_KINDS = ("single", "multisync")
 BAD_INPUTS = [
     "seed=-1", "seed=2^64", "seed=abc", "seed=null", "~seed", "episodes=0", "episodes=-3",
     "loss.lr=inf", "loss.lr=nan", "loss.lr=1e30", "loss.lr=0", "manager.success_reward=1e308",
@@ -87,8 +90,11 @@ def wait_until(condition, timeout: float = 300) -> None:
         time.sleep(0.05)
 
 
-def train_fault(kind: str, fault: str, work: Path, reference: list[dict], rng) -> tuple[bool, str]:
-    """One fault on a run of ``kind``; whether it was survived, and what happened."""
+def train_fault(
+    kind: str, fault: str, work: Path, reference: list[dict] | None, rng
+) -> tuple[bool, str]:
+    """One fault on a run of ``kind``; whether it was survived, and what happened.
+    ``reference``: the uninterrupted run's episodes, for a kind in :data:`EXACT_KINDS`."""
     run_dir = work / f"{kind}-{fault}"
     args = [f"collector.kind={kind}", *TINY, f"episodes={EPISODES}"]
     process = start(TRAIN, [*args, f"hydra.run.dir={run_dir}"])
@@ -120,7 +126,7 @@ def train_fault(kind: str, fault: str, work: Path, reference: list[dict], rng) -
     if resumed.returncode != 0:
         return False, f"resume: exit {resumed.returncode}: {lines(resumed.stderr)[-1:]}"
     kept = after[: len(before)] == before or fault == "kill9"  # kill -9: past its checkpoint
-    exact = after == reference if kind == "single" else len(after) == EPISODES
+    exact = after == reference if reference is not None else len(after) == EPISODES
     stopped = said[0] if said else f"killed after {len(before)} episodes"
     return kept and exact, f"{stopped[:90]} -> resumed to {len(after)} episodes, exact={exact}"
 
@@ -206,12 +212,15 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        reference_dir = work / "reference"
-        done = finish(TRAIN, [*TINY, f"episodes={EPISODES}", f"hydra.run.dir={reference_dir}"])
-        assert done.returncode == 0, done.stderr[-2000:]
-        reference = episodes(reference_dir)
         faults = ["sigint-group", "sigterm-main", "sigint-importing", "sigint-building", "kill9"]
         for kind in args.kinds.split(","):
+            reference = None
+            if kind in EXACT_KINDS:
+                reference_dir = work / f"{kind}-reference"
+                run_args = [f"collector.kind={kind}", *TINY, f"episodes={EPISODES}"]
+                done = finish(TRAIN, [*run_args, f"hydra.run.dir={reference_dir}"])
+                assert done.returncode == 0, done.stderr[-2000:]
+                reference = episodes(reference_dir)
             for fault in faults:
                 results.append((f"{kind} {fault}", *train_fault(kind, fault, work, reference, rng)))
                 print(f"{results[-1][0]}: {'ok' if results[-1][1] else 'LOST'} {results[-1][2]}")

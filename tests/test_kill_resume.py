@@ -2,7 +2,8 @@
 
 The kill moments are drawn afresh every time (the failure message prints them, so a failing
 draw can be replayed with ``KILL_AT=<s>,<s>,...``). The default suite kills one run; the slow
-one kills five: ``pytest --runslow -m slow tests/test_kill_resume.py``.
+one kills five, and a multisync run three times: ``pytest --runslow -m slow
+tests/test_kill_resume.py``.
 """
 
 from __future__ import annotations
@@ -46,10 +47,17 @@ def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     )
 
 
-def kill_then_resume(run_dir: Path, kill_at: float, cwd: Path) -> None:
+#: the same run with two multisync collector workers (two grids each)
+MULTISYNC = [arg for arg in ARGS if not arg.startswith("env.num_envs=")] + [
+    "env.num_envs=4",
+    "collector.kind=multisync",
+]
+
+
+def kill_then_resume(run_dir: Path, kill_at: float, cwd: Path, args: list[str]) -> None:
     """Start the run, SIGKILL it after ``kill_at`` seconds, then continue it to the end."""
     process = subprocess.Popen(
-        [sys.executable, TRAIN, *ARGS, f"hydra.run.dir={run_dir}"],
+        [sys.executable, TRAIN, *args, f"hydra.run.dir={run_dir}"],
         cwd=cwd,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -58,9 +66,9 @@ def kill_then_resume(run_dir: Path, kill_at: float, cwd: Path) -> None:
     process.send_signal(signal.SIGKILL)
     process.wait()
     if (run_dir / "checkpoint.pt").is_file():
-        finish = run(*ARGS, f"resume={run_dir}", cwd=cwd)
+        finish = run(*args, f"resume={run_dir}", cwd=cwd)
     else:  # killed before its first checkpoint: nothing to continue, start it again
-        finish = run(*ARGS, f"hydra.run.dir={run_dir}", "overwrite=true", cwd=cwd)
+        finish = run(*args, f"hydra.run.dir={run_dir}", "overwrite=true", cwd=cwd)
     assert finish.returncode == 0, f"killed at {kill_at:.2f} s: {finish.stderr[-2000:]}"
 
 
@@ -70,15 +78,15 @@ def kill_moments(count: int, duration: float) -> list[float]:
     return [random.uniform(0.2, duration) for _ in range(count)]
 
 
-def check_kills(tmp_path: Path, count: int) -> None:
+def check_kills(tmp_path: Path, count: int, args: list[str] = ARGS) -> None:
     start = time.monotonic()
-    reference = run(*ARGS, f"hydra.run.dir={tmp_path / 'reference'}", cwd=tmp_path)
+    reference = run(*args, f"hydra.run.dir={tmp_path / 'reference'}", cwd=tmp_path)
     duration = time.monotonic() - start
     assert reference.returncode == 0, reference.stderr[-2000:]
     moments = kill_moments(count, duration)
     for i, kill_at in enumerate(moments):
         run_dir = tmp_path / f"killed{i}"
-        kill_then_resume(run_dir, kill_at, tmp_path)
+        kill_then_resume(run_dir, kill_at, tmp_path, args)
         replay = f"KILL_AT={','.join(f'{m:.2f}' for m in moments)}"
         assert episode_rows(run_dir) == episode_rows(tmp_path / "reference"), replay
         assert outcome(run_dir) == outcome(tmp_path / "reference"), replay
@@ -92,6 +100,13 @@ def test_a_run_killed_at_a_random_moment_resumes_identically(tmp_path: Path):
 @pytest.mark.slow
 def test_runs_killed_at_five_random_moments_resume_identically(tmp_path: Path):
     check_kills(tmp_path, count=5)
+
+
+@pytest.mark.slow
+def test_multisync_runs_killed_at_three_random_moments_resume_identically(tmp_path: Path):
+    """The learner is killed; its workers end by themselves (their pipes close), and the
+    resumed run's new workers continue the saved episodes."""
+    check_kills(tmp_path, count=3, args=MULTISYNC)
 
 
 def test_a_finished_run_extended_ends_as_the_longer_run(tmp_path: Path):

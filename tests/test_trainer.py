@@ -205,20 +205,12 @@ def test_steps_per_discovery_must_divide_the_batch():
     assert CollectorConfig(kind="multisync").discovery_steps == 4
 
 
-def test_multisync_runs_are_reproducible(tmp_path: Path):
-    """Each collector worker seeds torch from the run's seed and its stream, so a
-    multi-process run gives the same episodes every time."""
-    config = tiny_config(checkpoint_every=0)
-    config.collector.kind = "multisync"
-    HRLTrainer.from_config(config, tmp_path / "a").train()
-    HRLTrainer.from_config(config, tmp_path / "b").train()
-    assert episode_rows(tmp_path / "a") == episode_rows(tmp_path / "b")
-
-
 def test_a_resumed_multisync_run_ends_as_the_uninterrupted_one(tmp_path: Path, monkeypatch):
-    """The workers' running episodes (their collectors' running tensordicts, their envs' grids
-    and random streams, their torch streams) are in the checkpoint: the resumed run continues
-    them, as one process does."""
+    """Each collector worker seeds torch from the run's seed and its stream, so a multisync
+    run gives the same episodes every time (the killed run's, up to its checkpoint, are the
+    uninterrupted run's); the workers' running episodes (their collectors' running
+    tensordicts, their envs' grids and random streams, their torch streams) are in the
+    checkpoint, so the resumed run continues them, as one process does."""
 
     def config(**overrides) -> TrainConfig:
         run = tiny_config(episodes=12, checkpoint_every=4, **overrides)
