@@ -26,9 +26,8 @@ from torchrl_hrl.experiment.run_directory import LOCK_NAME
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "recipes" / "train.py")
-ARGS = [
+ARGS = [  # the multi-process kinds with their two default workers
     "env.num_envs=4",
-    "collector.workers=2",
     "replay.batch_size=32",
     "logger.progress=false",
     "checkpoint_every=0",
