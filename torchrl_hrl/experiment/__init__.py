@@ -5,6 +5,11 @@ from torchrl_hrl.envs.family import EnvConfig
 from torchrl_hrl.envs.gym.config import GymEnvConfig
 from torchrl_hrl.envs.kdt.config import KDTEnvConfig
 from torchrl_hrl.envs.minigrid.config import MiniGridEnvConfig
+from torchrl_hrl.experiment.acting_state import (
+    MultiSyncCollectorState,
+    SingleCollectorState,
+    WorkerCollector,
+)
 from torchrl_hrl.experiment.agents import AgentConfig
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig, FlatSILConfig
 from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
@@ -33,12 +38,7 @@ from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import RunDirectoryError, open_run_directory
 from torchrl_hrl.experiment.summary import episodes_to_solve, summarise
-from torchrl_hrl.experiment.trainer import (
-    HRLTrainer,
-    SingleCollectorState,
-    Trainer,
-    TrainingInterrupted,
-)
+from torchrl_hrl.experiment.trainer import HRLTrainer, Trainer, TrainingInterrupted
 from torchrl_hrl.learner import Agent, HRLUpdater, Losses, NonFiniteUpdateError
 
 __all__ = [
@@ -61,6 +61,7 @@ __all__ = [
     "Losses",
     "ManagerConfig",
     "MiniGridEnvConfig",
+    "MultiSyncCollectorState",
     "NonFiniteUpdateError",
     "ReplayConfig",
     "ResumeRefusedError",
@@ -69,6 +70,7 @@ __all__ = [
     "TrainConfig",
     "Trainer",
     "TrainingInterrupted",
+    "WorkerCollector",
     "check_machine",
     "episodes_to_solve",
     "evaluate",

@@ -52,7 +52,6 @@ __all__ = [
     "STOP_SIGNALS",
     "SUMMARY_JSON",
     "HRLTrainer",
-    "SingleCollectorState",
     "Trainer",
     "TrainingInterrupted",
     "Updater",
