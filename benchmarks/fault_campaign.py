@@ -126,9 +126,10 @@ def train_fault(
     if resumed.returncode != 0:
         return False, f"resume: exit {resumed.returncode}: {lines(resumed.stderr)[-1:]}"
     kept = after[: len(before)] == before or fault == "kill9"  # kill -9: past its checkpoint
-    exact = after == reference if reference is not None else len(after) == EPISODES
-    stopped = said[0] if said else f"killed after {len(before)} episodes"
-    return kept and exact, f"{stopped[:90]} -> resumed to {len(after)} episodes, exact={exact}"
+    ended = after == reference if reference is not None else len(after) == EPISODES
+    stopped = f"killed after {len(before)} episodes" if fault == "kill9" else said[0]
+    outcome = f"as uninterrupted={ended}" if reference is not None else f"at its budget={ended}"
+    return kept and ended, f"{stopped[:90]} -> resumed to {len(after)} episodes, {outcome}"
 
 
 def transfer_fault(fault: str, work: Path, rng) -> tuple[bool, str]:
