@@ -262,7 +262,8 @@ class Trainer:
         stop_on_signals: SIGINT and SIGTERM stop the run at the next batch boundary
             (:class:`SignalStop`).
         hooks: more hooks, registered after those above.
-        acting_state: the collector's exact state, e.g. :class:`SingleCollectorState` or
+        acting_state: the collector's exact state, e.g.
+            :class:`~torchrl_hrl.experiment.acting_state.SingleCollectorState` or
             :class:`~torchrl_hrl.experiment.acting_state.MultiSyncCollectorState`; its
             ``state_dict()`` may return ``None`` (nothing to continue: fresh episodes).
         record: extra entries of ``summary.json`` and of the checkpoint (the recipe puts the
