@@ -45,7 +45,7 @@ from torchrl_hrl.experiment.transfer import (
     transfer_capacity,
 )
 from torchrl_hrl.options import OptionRegistry, TabularManager
-from torchrl_hrl.options.registry import EXPLORATION
+from torchrl_hrl.options.registry import EXPLORATION, NAVIGATION, TASK
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -100,6 +100,20 @@ def test_dormant_options_are_unavailable_until_observed_and_keep_their_ids():
     reference.register_navigation(tensor(3), tensor(2))
     assert torch.equal(registry.available, reference.available)
     assert not registry._has_dormant and not registry.dormant.any()
+
+
+def test_kept_navigation_options_stay_available_and_task_options_sleep():
+    registry, reference = registry_with_options(), registry_with_options()
+    assert registry.make_dormant((TASK,)).tolist() == [6, 7]
+    assert registry.dormant.nonzero().squeeze(-1).tolist() == [6, 7]
+    # navigation 0->1 and 1->2 are offered exactly where they were, in every stage
+    assert torch.equal(registry.available[..., :6], reference.available[..., :6])
+    assert not registry.available[..., 6:].any()
+    # a task option wakes as with the default kinds: in its recorded stage only
+    registry.observe(region=tensor(1), next_region=tensor(1), stage=tensor(2), event=tensor(1))
+    assert registry.available[:, 1, 6].tolist() == [True, False, False]
+    # the exploration options are never made dormant, even when named
+    assert registry_with_options().make_dormant((EXPLORATION,)).numel() == 0
 
 
 def test_exploration_options_never_go_dormant():
@@ -173,8 +187,9 @@ def test_the_manager_never_picks_a_dormant_option():
 
 # ------------------------------------------------------------------------------- switches
 def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
-    for key in ("keep_networks", "keep_optimizer", "keep_buffer"):
-        others = {k: False for k in ("keep_networks", "keep_optimizer", "keep_buffer") if k != key}
+    needs_registry = ("keep_networks", "keep_optimizer", "keep_buffer", "keep_navigation")
+    for key in needs_registry:
+        others = {k: False for k in needs_registry if k != key} | {key: True}
         with pytest.raises(ValueError, match=rf"^transfer\.{key} needs transfer\.keep_registry"):
             TransferConfig(keep_registry=False, **others)
     nothing = dict(keep_networks=False, keep_optimizer=False, keep_buffer=False)
@@ -256,6 +271,36 @@ def test_keep_manager_without_registry_loads_no_registry(tmp_path: Path):
     assert all(torch.equal(a, b) for a, b in zip(fresh_weights, agent.workers.parameters()))
     # the offset drives epsilon and survives a checkpoint
     assert after.updater.state_dict()["episode_offset"] == 17
+
+
+def test_carry_over_with_keep_navigation_offers_the_old_moves_at_once(tmp_path: Path):
+    configs = task_configs(tiny_config(), 2)
+    before = HRLTrainer.from_config(configs[0], tmp_path / "a")
+    registry = before.updater.agent.registry
+    registry.register_navigation(tensor(0, 1), tensor(1, 0))
+    registry.register_task(tensor(1), tensor(0), tensor(1))
+    for keep_navigation, dormant_kinds in ((False, {NAVIGATION, TASK}), (True, {TASK})):
+        after = HRLTrainer.from_config(configs[1], tmp_path / f"b{keep_navigation}")
+        carry_over(before.updater, 8, after.updater, TransferConfig(keep_navigation=keep_navigation))
+        kept = after.updater.agent.registry
+        dormant = kept.dormant.nonzero().squeeze(-1)
+        assert {int(kind) for kind in kept.kind[dormant]} == {int(k) for k in dormant_kinds}
+        navigation = kept.navigation_id(tensor(0, 1), tensor(1, 0))
+        offered = kept.available[:, tensor(0, 1), navigation]
+        assert bool(offered.all()) is keep_navigation  # in every stage of its start region
+
+
+def test_a_manifest_from_before_keep_navigation_resumes_as_it_ran(tmp_path: Path):
+    """A transfer directory started before the switch existed made every option dormant: its
+    manifest, which lacks the switch, resumes under keep_navigation=false and no other."""
+    started = {"tasks": 2, "switches": dataclasses.asdict(TransferConfig()), "config": {"seed": 0}}
+    older = copy.deepcopy(started)
+    del older["switches"]["keep_navigation"]
+    (tmp_path / MANIFEST_JSON).write_text(json.dumps(older))
+    open_transfer_directory(tmp_path, started, overwrite=False, resume=True).release()
+    started["switches"]["keep_navigation"] = True
+    with pytest.raises(RunDirectoryError, match=r": switches\.keep_navigation differs"):
+        open_transfer_directory(tmp_path, started, overwrite=False, resume=True)
 
 
 # ------------------------------------------------------------------------------- a tiny run

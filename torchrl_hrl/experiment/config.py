@@ -404,6 +404,10 @@ class TransferConfig:
     # the manager's Q-table and its epsilon schedule (continued from the episodes of the tasks
     # before); false: a zero Q-table and epsilon from epsilon_init
     keep_manager: bool = False
+    # the kept navigation options stay available from the new task's first step (only the task
+    # options go dormant): a new task keeps the walls, so a move between two regions is the
+    # same move (needs keep_registry)
+    keep_navigation: bool = False
     # the gymnasium ids of the tasks of a transfer run with env=gym, one per task (they must share
     # the observation env.compression reads); the grid families' tasks are env.task + i *
     # task_stride, and this stays []
@@ -416,7 +420,7 @@ class TransferConfig:
 
     def __post_init__(self) -> None:
         if not self.keep_registry:
-            for name in ("keep_networks", "keep_optimizer", "keep_buffer"):
+            for name in ("keep_networks", "keep_optimizer", "keep_buffer", "keep_navigation"):
                 _check(
                     not getattr(self, name),
                     f"transfer.{name}",

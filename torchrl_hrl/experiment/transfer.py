@@ -13,7 +13,7 @@ kept, the manager's Q-table and epsilon schedule start afresh, and each task get
 budget of the config (``episodes``, ``budget.env_steps``). A kept registry's navigation and task
 options are dormant in the new task (:meth:`~torchrl_hrl.options.OptionRegistry.make_dormant`)
 until it observes them again: an option of the old task whose transition the new one never
-shows is never offered. :class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
+shows is never offered (with ``transfer.keep_navigation`` only the task options are). :class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
 
 Beside the transfer sequence the same tasks are trained from scratch (a fresh learner per task),
 the baseline a transfer is judged against. The first task has nothing to take over: its one run
@@ -69,6 +69,7 @@ from torchrl_hrl.experiment.summary import (
 )
 from torchrl_hrl.experiment.trainer import HRLTrainer
 from torchrl_hrl.learner import HRLUpdater
+from torchrl_hrl.options.registry import NAVIGATION, TASK
 
 TRANSFER_JSON = "transfer.json"
 #: What a transfer run was started with, which its resume must match.
@@ -160,7 +161,8 @@ def carry_over(
     state, agent = previous.state_dict(), updater.agent
     if switches.keep_registry:
         agent.registry.load_state_dict(state["registry"])
-        agent.registry.make_dormant()
+        kinds = (TASK,) if switches.keep_navigation else (NAVIGATION, TASK)
+        agent.registry.make_dormant(kinds)
     # the workers and the manager hold the registry as a submodule: their states carry a copy
     # of the old one, which must neither undo make_dormant nor bring back a registry not kept
     if switches.keep_networks:
@@ -233,6 +235,11 @@ def manifest(config: TrainConfig, tasks: int, task_stride: int, switches: Transf
         "switches": dataclasses.asdict(switches),
         "config": dataclasses.asdict(config),
     }
+
+
+#: The behaviour of switches added after transfer directories were first written, for a
+#: manifest written before them (``keep_navigation``: every kept option went dormant).
+SWITCHES_BEFORE_THEY_EXISTED = {"keep_navigation": False}
 
 
 def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
@@ -312,6 +319,9 @@ def _check_resumable(run_dir: Path, started_with: dict) -> None:
         raise RunDirectoryError(f"{run_dir}: no {MANIFEST_JSON} to resume from") from None
     except json.JSONDecodeError:
         raise RunDirectoryError(f"{run_dir}/{MANIFEST_JSON}: not valid JSON") from None
+    if isinstance(saved.get("switches"), dict):
+        # switches added since the run started: what the code did before they existed
+        saved["switches"] = SWITCHES_BEFORE_THEY_EXISTED | saved["switches"]
     changed = _first_difference(saved, started_with)
     if changed is not None:
         raise RunDirectoryError(

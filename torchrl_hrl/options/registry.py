@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import enum
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import torch
 from torch import Tensor, nn
@@ -187,14 +187,18 @@ class OptionRegistry(nn.Module):
         unavailable = ~self.available.flatten(0, 1).any(0)
         return self.active & (self.kind != EXPLORATION) & unavailable
 
-    def make_dormant(self) -> Tensor:
-        """Makes every navigation and task option unavailable until it is observed again.
+    def make_dormant(self, kinds: Iterable[OptionKind] = (NAVIGATION, TASK)) -> Tensor:
+        """Makes every registered option of ``kinds`` (navigation and task options by default)
+        unavailable until it is observed again.
 
         For a new task of the same world: ids, kinds, targets, task stages and the id tables
         stay, so observing an option's transition again (:meth:`observe`, or registering it)
         makes the same id available where its registration did (a navigation option in every
         stage of its start region, a task option in its recorded ``task_stage``). Exploration
-        options stay available. Returns the ids made dormant.
+        options stay available whatever ``kinds`` says. ``kinds=(TASK,)`` keeps the navigation
+        options available: the walls a new task keeps leave their moves as they were, while a
+        task option names a sub-goal cell that the new task may have moved. Returns the ids
+        made dormant.
 
         Examples:
             >>> import torch
@@ -211,7 +215,9 @@ class OptionRegistry(nn.Module):
             True
         """
         self._check_owner()
-        trained = self.active & (self.kind != EXPLORATION)
+        kinds = {OptionKind(kind) for kind in kinds} - {EXPLORATION}
+        named = torch.tensor(sorted(kinds), dtype=self.kind.dtype, device=self.kind.device)
+        trained = self.active & torch.isin(self.kind, named)
         self.available[..., trained] = False
         self._has_dormant = bool(trained.any())
         return trained.nonzero().squeeze(-1)
