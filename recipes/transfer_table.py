@@ -5,21 +5,23 @@
 
 Each argument is a transfer directory (holding transfer.json, written by recipes/transfer.py) or
 a directory of them. Runs are grouped by grid (a Key-Door-Treasure size, or a MiniGrid id),
-worker architecture, manager exploration (``manager.exploration``) and grids stepped together
-(``env.num_envs``, whose first round of episodes floors every figure); for each task after the
-first and each figure (by default env steps until the trailing 100 episodes are first all
-solved, and until their mean task reward first reaches 90% of the most an episode can collect: 3
-on Key-Door-Treasure, 1 on FourRooms; ``--figures`` picks others of transfer.json's, e.g. the
-episodes of those two) it prints the median over worlds (seeds) of the transfer and of the
-scratch runs, with 95% bootstrap intervals over the worlds that got there ("k/n"), and the per-
-world speed-up scratch / transfer (median, and the worst world), a world where one of the two
-never got there left out of the speed-up.
+worker architecture, manager exploration (``manager.exploration``), grids stepped together
+(``env.num_envs``, whose first round of episodes floors every figure) and the ``transfer.keep_*``
+switches that differ from today's defaults (an ablation's, or those of a run made before a
+default changed). For each task after the first and each figure (by default env steps until the
+trailing 100 episodes are first all solved, and until their mean task reward first reaches 90%
+of the most an episode can collect: 3 on Key-Door-Treasure, 1 on FourRooms; ``--figures`` picks
+others of transfer.json's, e.g. the episodes of those two) it prints the median over worlds
+(seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over the worlds
+that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and the worst
+world), a world where one of the two never got there left out of the speed-up.
 Prints a Markdown table; writes nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections import defaultdict
@@ -29,6 +31,8 @@ import numpy as np
 
 from torchrl_hrl.envs.family import env_config_from_dict
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
+from torchrl_hrl.experiment.config import TransferConfig
+from torchrl_hrl.experiment.transfer import SWITCHES_BEFORE_THEY_EXISTED
 from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 
 TRANSFER_JSON = "transfer.json"  # torchrl_hrl.experiment.transfer.TRANSFER_JSON
@@ -62,9 +66,10 @@ def load(paths: list[Path]) -> list[dict]:
             env, worker = config["env"], config["worker"]["architecture"]
             # a transfer.json from before manager.exploration explored by epsilon
             exploration = config["manager"].get("exploration", "epsilon")
+            switches = switches_named(data.get("switches", {}))
             results.append(
                 {
-                    "group": (grid(env), worker, exploration, env["num_envs"]),
+                    "group": (grid(env), worker, exploration, env["num_envs"], switches),
                     "tasks": data["tasks"],
                 }
             )
@@ -81,6 +86,20 @@ def grid(env: dict) -> tuple[int, str]:
         return env_config_from_dict(env).table_key()
     except ValueError as error:
         raise KeyError(str(error)) from None
+
+
+def switches_named(saved: dict) -> str:
+    """The on/off switches (``transfer.keep_*``) a run had that differ from today's defaults,
+    as overrides (``keep_navigation=false``), or ``default``; a switch added after the run was
+    made counts as what the code did before it."""
+    defaults = dataclasses.asdict(TransferConfig())
+    switches = SWITCHES_BEFORE_THEY_EXISTED | saved
+    changed = [
+        f"{name}={json.dumps(switches[name])}"
+        for name, default in defaults.items()
+        if isinstance(default, bool) and name in switches and switches[name] != default
+    ]
+    return " ".join(changed) or "default"
 
 
 def cell(values: list) -> str:
@@ -105,18 +124,19 @@ def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:
     for result in results:
         groups[result["group"]].append(result["tasks"])
     lines = [
-        "| grid | architecture | exploration | grids | task | figure | transfer: median [95% CI] "
-        "| scratch | speed-up scratch / transfer: median (worst) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| grid | architecture | exploration | grids | switches | task | figure "
+        "| transfer: median [95% CI] | scratch | speed-up scratch / transfer: median (worst) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for ((_, name), worker, exploration, num_envs), worlds in sorted(groups.items()):
+    for ((_, name), worker, exploration, num_envs, switches), worlds in sorted(groups.items()):
         for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
             for figure in figures:
                 runs = [tasks[task] for tasks in worlds if task in tasks]
                 transfer = [run["transfer"][figure] for run in runs]
                 scratch = [run["scratch"][figure] for run in runs]
                 lines.append(
-                    f"| {name} | {worker} | {exploration} | {num_envs} | {task} | {figure} | "
+                    f"| {name} | {worker} | {exploration} | {num_envs} | {switches} | {task} "
+                    f"| {figure} | "
                     f"{cell(transfer)} | "
                     f"{cell(scratch)} | {speed_up(transfer, scratch)} |"
                 )

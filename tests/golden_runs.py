@@ -38,7 +38,12 @@ RUNS: dict[str, tuple[str, list[str]]] = {
     "kdt8-flat_ppo": ("train.py", ["env=kdt8", "agent=flat_ppo", "episodes=40"]),
     "kdt8-flat_sil": ("train.py", ["env=kdt8", "agent=flat_sil", "episodes=40"]),
     "kdt8-graph": ("train.py", ["env=kdt8", "env.compression=graph", "episodes=40"]),
+    # recorded before transfer.keep_navigation existed: every kept option dormant
     "kdt8-transfer": (
+        "transfer.py",
+        ["env=kdt8", "tasks=2", "episodes=24", "env.num_envs=8", "transfer.keep_navigation=false"],
+    ),
+    "kdt8-transfer-navigation": (
         "transfer.py",
         ["env=kdt8", "tasks=2", "episodes=24", "env.num_envs=8"],
     ),

@@ -192,7 +192,7 @@ def test_switches_that_cannot_be_honoured_are_refused_naming_the_key():
         others = {k: False for k in needs_registry if k != key} | {key: True}
         with pytest.raises(ValueError, match=rf"^transfer\.{key} needs transfer\.keep_registry"):
             TransferConfig(keep_registry=False, **others)
-    nothing = dict(keep_networks=False, keep_optimizer=False, keep_buffer=False)
+    nothing = dict.fromkeys(needs_registry, False)
     TransferConfig(keep_registry=False, keep_manager=True, **nothing)  # accepted
     config = TrainConfig()
     for kwargs, message in (
@@ -260,6 +260,7 @@ def test_keep_manager_without_registry_loads_no_registry(tmp_path: Path):
         keep_networks=False,
         keep_optimizer=False,
         keep_buffer=False,
+        keep_navigation=False,
         keep_manager=True,
     )
     carry_over(before.updater, 12, after.updater, switches)
@@ -293,14 +294,15 @@ def test_carry_over_with_keep_navigation_offers_the_old_moves_at_once(tmp_path: 
 def test_a_manifest_from_before_keep_navigation_resumes_as_it_ran(tmp_path: Path):
     """A transfer directory started before the switch existed made every option dormant: its
     manifest, which lacks the switch, resumes under keep_navigation=false and no other."""
-    started = {"tasks": 2, "switches": dataclasses.asdict(TransferConfig()), "config": {"seed": 0}}
+    switches = dataclasses.asdict(TransferConfig(keep_navigation=False))
+    started = {"tasks": 2, "switches": switches, "config": {"seed": 0}}
     older = copy.deepcopy(started)
     del older["switches"]["keep_navigation"]
     (tmp_path / MANIFEST_JSON).write_text(json.dumps(older))
     open_transfer_directory(tmp_path, started, overwrite=False, resume=True).release()
-    started["switches"]["keep_navigation"] = True
+    today = started | {"switches": dataclasses.asdict(TransferConfig())}  # the default: true
     with pytest.raises(RunDirectoryError, match=r": switches\.keep_navigation differs"):
-        open_transfer_directory(tmp_path, started, overwrite=False, resume=True)
+        open_transfer_directory(tmp_path, today, overwrite=False, resume=True)
 
 
 # ------------------------------------------------------------------------------- a tiny run
@@ -321,6 +323,10 @@ def tiny_transfer(tmp_path_factory) -> tuple[Path, dict, dict]:
             "q_table": agent.manager.q_table.clone(),
             "epsilon": agent.manager.epsilon,
             "dormant": agent.registry.dormant.nonzero().squeeze(-1).tolist(),
+            "navigation_offered": int(
+                (agent.registry.available.flatten(0, 1).any(0) & (agent.registry.kind == NAVIGATION))
+                .sum()
+            ),
             "num_options": agent.registry.num_options,
             "buffer": len(trainer.updater.buffer),
             "optimizer": copy.deepcopy(trainer.updater.optimizer.state_dict()["state"]),
@@ -357,8 +363,11 @@ def test_a_tiny_transfer_run(tiny_transfer: tuple[Path, dict, dict]):
     kept = make_sil_buffer(capacity=10_000, batch_size=32, alpha=0.6, beta=0.1)
     kept.load_state_dict(first["buffer"])
     assert start["buffer"] == len(kept) > 0
-    trained = (first["registry"]["kind"] != EXPLORATION) & first["registry"]["active"]
-    assert start["dormant"] == trained.nonzero().squeeze(-1).tolist() and start["dormant"]
+    # the kept task options sleep; the navigation options are offered (keep_navigation)
+    task_options = (first["registry"]["kind"] == TASK) & first["registry"]["active"]
+    assert start["dormant"] == task_options.nonzero().squeeze(-1).tolist() and start["dormant"]
+    navigation = (first["registry"]["kind"] == NAVIGATION) & first["registry"]["active"]
+    assert navigation.any() and start["navigation_offered"] == int(navigation.sum())
     assert start["num_options"] == int(first["registry"]["count"])
     # ... and a fresh manager
     assert (start["q_table"] == 0).all() and first["manager"]["q_table"].abs().sum() > 0

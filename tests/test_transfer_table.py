@@ -20,6 +20,7 @@ def write_world(
     scratch: int | None,
     env: dict = KDT8,
     manager: dict | None = None,
+    switches: dict | None = None,
 ) -> None:
     figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
 
@@ -34,6 +35,8 @@ def write_world(
             "manager": {} if manager is None else manager,  # {}: from before manager.exploration
             "seed": seed,
         },
+        # {}: a run from before every switch existed; None: today's defaults
+        "switches": {"keep_navigation": True} if switches is None else switches,
         "tasks": {
             "0": {"transfer": run(100), "scratch": run(100)},
             "1": {"transfer": run(transfer), "scratch": run(scratch)},
@@ -61,18 +64,18 @@ def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path
     assert result.returncode == 0, result.stderr
     (row,) = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[:6] == ["8x8", "separate", "epsilon", "16", "1", "env_steps_to_solve"]
-    assert cells[6].startswith("1,500 [") and cells[6].endswith("(2/3)")
-    assert cells[7].startswith("3,000 [") and cells[7].endswith("(3/3)")
+    assert cells[:7] == ["8x8", "separate", "epsilon", "16", "default", "1", "env_steps_to_solve"]
+    assert cells[7].startswith("1,500 [") and cells[7].endswith("(2/3)")
+    assert cells[8].startswith("3,000 [") and cells[8].endswith("(3/3)")
     # speed-ups 3.0 and 1.0; the world transfer never solved is left out
-    assert cells[8] == "2.00 (worst 1.00, 2 worlds)"
+    assert cells[9] == "2.00 (worst 1.00, 2 worlds)"
     episodes = run_table(tmp_path, "--figures", "episodes_to_solve")
     assert episodes.returncode == 0, episodes.stderr
     rows = [line for line in episodes.stdout.splitlines() if line.startswith("| 8x8")]
     (row,) = rows
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[5] == "episodes_to_solve" and cells[6].startswith("15 [")
-    assert cells[8] == "2.00 (worst 1.00, 2 worlds)"
+    assert cells[6] == "episodes_to_solve" and cells[7].startswith("15 [")
+    assert cells[9] == "2.00 (worst 1.00, 2 worlds)"
 
 
 def test_explorations_and_batch_sizes_are_groups_of_their_own(tmp_path: Path):
@@ -83,10 +86,28 @@ def test_explorations_and_batch_sizes_are_groups_of_their_own(tmp_path: Path):
     assert result.returncode == 0, result.stderr
     rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
     groups = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
-    assert [(g[2], g[3], g[8]) for g in groups] == [
+    assert [(g[2], g[3], g[9]) for g in groups] == [
         ("count", "16", "6.00 (worst 6.00, 1 worlds)"),
         ("epsilon", "4", "1.00 (worst 1.00, 1 worlds)"),
         ("epsilon", "16", "3.00 (worst 3.00, 1 worlds)"),
+    ]
+
+
+def test_switches_off_their_defaults_are_groups_of_their_own(tmp_path: Path):
+    write_world(tmp_path / "default", 0, transfer=1000, scratch=3000)
+    write_world(tmp_path / "before", 0, transfer=3000, scratch=3000, switches={})
+    ablation = {"keep_navigation": True, "keep_buffer": False, "env_ids": ["a", "b"]}
+    write_world(tmp_path / "ablation", 0, transfer=1500, scratch=3000, switches=ablation)
+    result = run_table(tmp_path)
+    assert result.returncode == 0, result.stderr
+    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
+    groups = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    # a run from before keep_navigation existed made every option dormant: it is named so;
+    # the task lists (env_ids, maps) name tasks, not switches
+    assert [(g[4], g[9]) for g in groups] == [
+        ("default", "3.00 (worst 3.00, 1 worlds)"),
+        ("keep_buffer=false", "2.00 (worst 2.00, 1 worlds)"),
+        ("keep_navigation=false", "1.00 (worst 1.00, 1 worlds)"),
     ]
 
 

@@ -395,8 +395,9 @@ class TransferConfig:
     but the manager. Options, networks, optimiser state and SIL transitions are all indexed by
     option id, so only ``keep_registry`` (the ids) makes them mean the same options."""
 
-    # the option registry: ids, kinds and targets, every navigation and task option dormant
-    # (never offered) until the new task observes it again (OptionRegistry.make_dormant)
+    # the option registry: ids, kinds and targets, every task option (and without
+    # keep_navigation every navigation option) dormant, never offered, until the new task
+    # observes it again (OptionRegistry.make_dormant)
     keep_registry: bool = True
     keep_networks: bool = True  # the workers' weights (every option's policy and value)
     keep_optimizer: bool = True  # the workers' Adam state
@@ -406,8 +407,9 @@ class TransferConfig:
     keep_manager: bool = False
     # the kept navigation options stay available from the new task's first step (only the task
     # options go dormant): a new task keeps the walls, so a move between two regions is the
-    # same move (needs keep_registry)
-    keep_navigation: bool = False
+    # same move; false (every kept option dormant) was the default before it was measured
+    # (docs/RESULTS.md, "Navigation kept awake"). Needs keep_registry
+    keep_navigation: bool = True
     # the gymnasium ids of the tasks of a transfer run with env=gym, one per task (they must share
     # the observation env.compression reads); the grid families' tasks are env.task + i *
     # task_stride, and this stays []

@@ -1,0 +1,171 @@
+"""Where one training run's wall time goes, phase by phase.
+
+    python benchmarks/where_time_goes.py                       # 8x8 and 16x16, separate, 1000 episodes
+    python benchmarks/where_time_goes.py --sizes 8 --episodes 200 --architecture multihead
+
+A run of ``Trainer.from_config`` (one process, one torch thread, no logger) whose phases are
+timed by wrapping the methods that do them: acting (the collector's steps: env, transforms and
+policy), option discovery after each collected part, the episode log, the manager (worker
+reward, SMDP update), the A2C update, relabelling into the SIL buffer, and the SIL and critic
+updates (their buffer sampling counted apart). Each phase's time excludes the phases inside it,
+so the rows add up to the trainer's wall time but for "the rest" (the loop, hooks, weight-sync
+bookkeeping). Prints the machine line and a Markdown table per run: seconds, share of the wall
+time, microseconds per env step and calls. The wrappers cost about a microsecond a call.
+
+This is the cost model of a run dimension (many seeds in one process): what a batched
+learner could share across runs is what each row costs per call, not per row of data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import tempfile
+import time
+from collections import defaultdict
+
+import torch
+from machine_info import describe_machine
+
+from torchrl_hrl.experiment import HRLTrainer, KDTEnvConfig, TrainConfig
+
+#: (phase, object attribute path, method): the methods timed, by the phase they belong to.
+PHASES = (
+    ("acting", "collector", "__next__"),
+    ("discovery", "updater", "discover"),
+    ("episode log", "episodes", "record"),
+    ("worker reward", "updater.agent", "worker_reward"),
+    ("manager update", "updater.agent.manager", "update"),
+    ("A2C update", "updater", "_a2c_update"),
+    ("relabelling", "updater", "relabeler"),
+    ("SIL buffer extend", "updater.buffer", "extend"),
+    ("SIL/critic sampling", "updater.buffer", "sample"),
+    ("SIL update", "updater", "sil_update"),
+    ("critic update", "updater.losses", "critic"),
+    ("optimiser steps", "updater", "_step_optimizer"),
+)
+#: The parts of :data:`PHASES` that are called as functions rather than through a method.
+CALLED_PARTS = ("worker_reward", "relabeler", "critic")
+
+
+class PhaseClock:
+    """Time spent per phase, exclusive of the phases called inside it."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self._stack: list[list] = []  # [phase, start, time of the phases inside]
+
+    def wrap(self, phase: str, function):
+        @functools.wraps(function)
+        def timed(*args, **kwargs):
+            frame = [phase, time.perf_counter(), 0.0]
+            self._stack.append(frame)
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self._stack.pop()
+                spent = time.perf_counter() - frame[1]
+                self.seconds[phase] += spent - frame[2]
+                self.calls[phase] += 1
+                if self._stack:
+                    self._stack[-1][2] += spent
+
+        return timed
+
+
+class _TimedIterator:
+    """The collector's iterator with each ``next`` timed as acting."""
+
+    def __init__(self, iterator, clock: PhaseClock) -> None:
+        self._next = clock.wrap("acting", iterator.__next__)
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return self._next()
+
+
+class _TimedCall:
+    """A callable part (a module, the relabeller) whose calls are timed; everything else about
+    it is the part's own."""
+
+    def __init__(self, part, timed) -> None:
+        self._part, self._timed = part, timed
+
+    def __call__(self, *args, **kwargs):
+        return self._timed(*args, **kwargs)
+
+    def __getattr__(self, name: str):
+        return getattr(self._part, name)
+
+
+def instrument(trainer: HRLTrainer, clock: PhaseClock) -> None:
+    """Wraps the methods of :data:`PHASES` on ``trainer``'s parts, in place."""
+    for phase, path, method in PHASES:
+        if method == "__next__":  # the trainer's loop calls next() on the collector's iterator
+            collect = trainer.collect_batch
+            trainer.collect_batch = lambda parts: collect(_TimedIterator(parts, clock))
+            continue
+        owner = functools.reduce(getattr, path.split("."), trainer)
+        part = getattr(owner, method)
+        if method in CALLED_PARTS:
+            setattr(owner, method, _TimedCall(part, clock.wrap(phase, part)))
+        else:
+            setattr(owner, method, clock.wrap(phase, part))
+
+
+def run_once(size: int, architecture: str, episodes: int, seed: int) -> tuple[dict, PhaseClock]:
+    config = TrainConfig(episodes=episodes, seed=seed, checkpoint_every=0)
+    config.env = KDTEnvConfig(size=size, num_envs=16 if size == 8 else 32)
+    config.worker.architecture = architecture
+    config.logger.progress = False
+    config.logger.backend = "none"
+    clock = PhaseClock()
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = HRLTrainer.from_config(config, run_dir)
+        instrument(trainer, clock)
+        summary = trainer.train()
+    return summary, clock
+
+
+def table(summary: dict, clock: PhaseClock) -> str:
+    wall, steps = summary["wall_s"], summary["env_steps"]
+    lines = ["| phase | s | share | us per env step | calls |", "|---|---|---|---|---|"]
+    accounted = 0.0
+    for phase, *_ in PHASES:
+        seconds = clock.seconds[phase]
+        accounted += seconds
+        lines.append(
+            f"| {phase} | {seconds:.2f} | {seconds / wall:.0%} | {1e6 * seconds / steps:.0f} "
+            f"| {clock.calls[phase]:,} |"
+        )
+    rest = wall - accounted
+    lines.append(f"| the rest | {rest:.2f} | {rest / wall:.0%} | {1e6 * rest / steps:.0f} | |")
+    lines.append(f"| **run** | {wall:.2f} | 100% | {1e6 * wall / steps:.0f} | |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[8, 16])
+    parser.add_argument("--architecture", choices=("separate", "multihead"), default="separate")
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(describe_machine())
+    for size in args.sizes:
+        summary, clock = run_once(size, args.architecture, args.episodes, args.seed)
+        print(
+            f"\n{size}x{size}, {args.architecture}, seed {args.seed}, {args.episodes} episodes: "
+            f"{summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s\n"
+        )
+        print(table(summary, clock))
+
+
+if __name__ == "__main__":
+    main()
