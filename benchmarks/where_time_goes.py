@@ -1,6 +1,6 @@
 """Where one training run's wall time goes, phase by phase.
 
-    python benchmarks/where_time_goes.py                       # 8x8 and 16x16, separate, 1000 episodes
+    python benchmarks/where_time_goes.py      # 8x8 and 16x16, separate workers, 1000 episodes
     python benchmarks/where_time_goes.py --sizes 8 --episodes 200 --architecture multihead
 
 A run of ``Trainer.from_config`` (one process, one torch thread, no logger) whose phases are
@@ -101,12 +101,16 @@ class _TimedCall:
         return getattr(self._part, name)
 
 
+def _timed_parts(collect_batch, clock: PhaseClock):
+    """``Trainer.collect_batch`` reading the collector's parts through a timed iterator."""
+    return lambda parts: collect_batch(_TimedIterator(parts, clock))
+
+
 def instrument(trainer: HRLTrainer, clock: PhaseClock) -> None:
     """Wraps the methods of :data:`PHASES` on ``trainer``'s parts, in place."""
     for phase, path, method in PHASES:
         if method == "__next__":  # the trainer's loop calls next() on the collector's iterator
-            collect = trainer.collect_batch
-            trainer.collect_batch = lambda parts: collect(_TimedIterator(parts, clock))
+            trainer.collect_batch = _timed_parts(trainer.collect_batch, clock)
             continue
         owner = functools.reduce(getattr, path.split("."), trainer)
         part = getattr(owner, method)

@@ -31,9 +31,9 @@ import numpy as np
 
 from torchrl_hrl.envs.family import env_config_from_dict
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
+from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 from torchrl_hrl.experiment.config import TransferConfig
 from torchrl_hrl.experiment.transfer import SWITCHES_BEFORE_THEY_EXISTED
-from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 
 TRANSFER_JSON = "transfer.json"  # torchrl_hrl.experiment.transfer.TRANSFER_JSON
 FIGURES = ("env_steps_to_solve", "env_steps_to_reward90")

@@ -282,7 +282,8 @@ def test_carry_over_with_keep_navigation_offers_the_old_moves_at_once(tmp_path: 
     registry.register_task(tensor(1), tensor(0), tensor(1))
     for keep_navigation, dormant_kinds in ((False, {NAVIGATION, TASK}), (True, {TASK})):
         after = HRLTrainer.from_config(configs[1], tmp_path / f"b{keep_navigation}")
-        carry_over(before.updater, 8, after.updater, TransferConfig(keep_navigation=keep_navigation))
+        switches = TransferConfig(keep_navigation=keep_navigation)
+        carry_over(before.updater, 8, after.updater, switches)
         kept = after.updater.agent.registry
         dormant = kept.dormant.nonzero().squeeze(-1)
         assert {int(kind) for kind in kept.kind[dormant]} == {int(k) for k in dormant_kinds}
@@ -306,6 +307,11 @@ def test_a_manifest_from_before_keep_navigation_resumes_as_it_ran(tmp_path: Path
 
 
 # ------------------------------------------------------------------------------- a tiny run
+def offered_anywhere(registry: OptionRegistry) -> torch.Tensor:
+    """Per option id: available in some (stage, region)."""
+    return registry.available.flatten(0, 1).any(0)
+
+
 def workers_weights(state: dict) -> dict:
     return {k: v.clone() for k, v in state.items() if ".registry." not in k}
 
@@ -324,8 +330,7 @@ def tiny_transfer(tmp_path_factory) -> tuple[Path, dict, dict]:
             "epsilon": agent.manager.epsilon,
             "dormant": agent.registry.dormant.nonzero().squeeze(-1).tolist(),
             "navigation_offered": int(
-                (agent.registry.available.flatten(0, 1).any(0) & (agent.registry.kind == NAVIGATION))
-                .sum()
+                (offered_anywhere(agent.registry) & (agent.registry.kind == NAVIGATION)).sum()
             ),
             "num_options": agent.registry.num_options,
             "buffer": len(trainer.updater.buffer),

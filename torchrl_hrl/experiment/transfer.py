@@ -10,10 +10,11 @@ maps the files of ``transfer.maps``, which share the walls. Any env family that 
 name its tasks transfers (:meth:`~torchrl_hrl.envs.family.EnvConfig.task_envs`). From one task
 to the next the option registry, the workers' networks, their optimiser and the SIL buffer are
 kept, the manager's Q-table and epsilon schedule start afresh, and each task gets the whole
-budget of the config (``episodes``, ``budget.env_steps``). A kept registry's navigation and task
-options are dormant in the new task (:meth:`~torchrl_hrl.options.OptionRegistry.make_dormant`)
-until it observes them again: an option of the old task whose transition the new one never
-shows is never offered (with ``transfer.keep_navigation`` only the task options are). :class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
+budget of the config (``episodes``, ``budget.env_steps``). A kept registry's task options (and,
+with ``transfer.keep_navigation=false``, its navigation options) are dormant in the new task
+(:meth:`~torchrl_hrl.options.OptionRegistry.make_dormant`) until it observes them again: such an
+option of the old task whose transition the new one never shows is never offered.
+:class:`~torchrl_hrl.experiment.config.TransferConfig` switches each part.
 
 Beside the transfer sequence the same tasks are trained from scratch (a fresh learner per task),
 the baseline a transfer is judged against. The first task has nothing to take over: its one run
