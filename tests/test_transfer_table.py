@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from recipe_modules import load_recipe
+
 RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 
@@ -47,6 +49,7 @@ def write_world(
 
 
 def run_table(*arguments: Path | str) -> subprocess.CompletedProcess:
+    """The recipe as a user runs it: its exit code, its table on stdout, its one-line errors."""
     return subprocess.run(
         [sys.executable, str(RECIPES / "transfer_table.py"), *map(str, arguments)],
         capture_output=True,
@@ -54,6 +57,15 @@ def run_table(*arguments: Path | str) -> subprocess.CompletedProcess:
         timeout=60,
         check=False,
     )
+
+
+def table_rows(path: Path, figure: str = "env_steps_to_solve") -> list[list[str]]:
+    """The cells of the table's rows of ``figure`` for the runs under ``path``, made in this
+    process (the command line is :func:`run_table`'s)."""
+    recipe = load_recipe("transfer_table")
+    text = recipe.table(recipe.load([path]), recipe.FIGURES)
+    rows = [line for line in text.splitlines() if f"| {figure} |" in line]
+    return [[c.strip() for c in row.strip("|").split("|")] for row in rows]
 
 
 def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path: Path):
@@ -82,10 +94,7 @@ def test_explorations_and_batch_sizes_are_groups_of_their_own(tmp_path: Path):
     write_world(tmp_path / "eps", 0, transfer=1000, scratch=3000)
     write_world(tmp_path / "count", 0, transfer=500, scratch=3000, manager={"exploration": "count"})
     write_world(tmp_path / "four", 0, transfer=900, scratch=900, env={**KDT8, "num_envs": 4})
-    result = run_table(tmp_path)
-    assert result.returncode == 0, result.stderr
-    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
-    groups = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    groups = table_rows(tmp_path)
     assert [(g[2], g[3], g[9]) for g in groups] == [
         ("count", "16", "6.00 (worst 6.00, 1 worlds)"),
         ("epsilon", "4", "1.00 (worst 1.00, 1 worlds)"),
@@ -98,10 +107,7 @@ def test_switches_off_their_defaults_are_groups_of_their_own(tmp_path: Path):
     write_world(tmp_path / "before", 0, transfer=3000, scratch=3000, switches={})
     ablation = {"keep_navigation": True, "keep_buffer": False, "env_ids": ["a", "b"]}
     write_world(tmp_path / "ablation", 0, transfer=1500, scratch=3000, switches=ablation)
-    result = run_table(tmp_path)
-    assert result.returncode == 0, result.stderr
-    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
-    groups = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    groups = table_rows(tmp_path)
     # a run from before keep_navigation existed made every option dormant: it is named so;
     # the task lists (env_ids, maps) name tasks, not switches
     assert [(g[4], g[9]) for g in groups] == [
@@ -115,12 +121,9 @@ def test_a_minigrid_world_is_its_own_group_named_by_its_id(tmp_path: Path):
     write_world(tmp_path / "kdt", 0, transfer=1000, scratch=3000)
     four_rooms = {"name": "minigrid", "size": 8, "id": "MiniGrid-FourRooms-v0", "num_envs": 8}
     write_world(tmp_path / "four_rooms", 0, transfer=500, scratch=500, env=four_rooms)
-    result = run_table(tmp_path)
-    assert result.returncode == 0, result.stderr
-    rows = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
-    grids = [[c.strip() for c in row.strip("|").split("|")][0] for row in rows]
-    assert grids == ["8x8", "MiniGrid-FourRooms-v0"]
-    assert rows[1].endswith("| 1.00 (worst 1.00, 1 worlds) |")
+    rows = table_rows(tmp_path)
+    assert [row[0] for row in rows] == ["8x8", "MiniGrid-FourRooms-v0"]
+    assert rows[1][-1] == "1.00 (worst 1.00, 1 worlds)"
 
 
 def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(tmp_path: Path):
