@@ -10,7 +10,7 @@ reward, SMDP update), the A2C update, relabelling into the SIL buffer, and the S
 updates (their buffer sampling counted apart). Each phase's time excludes the phases inside it,
 so the rows add up to the trainer's wall time but for "the rest" (the loop, hooks, weight-sync
 bookkeeping). Prints the machine line and a Markdown table per run: seconds, share of the wall
-time, microseconds per env step and calls. The wrappers cost about a microsecond a call.
+time, microseconds per env step and calls.
 
 This is the cost model of a run dimension (many seeds in one process): what a batched
 learner could share across runs is what each row costs per call, not per row of data.
@@ -54,22 +54,21 @@ class PhaseClock:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
-        self._stack: list[list] = []  # [phase, start, time of the phases inside]
+        self._inner: list[float] = []  # per running phase: time of the phases called inside
 
     def wrap(self, phase: str, function):
         @functools.wraps(function)
         def timed(*args, **kwargs):
-            frame = [phase, time.perf_counter(), 0.0]
-            self._stack.append(frame)
+            start = time.perf_counter()
+            self._inner.append(0.0)
             try:
                 return function(*args, **kwargs)
             finally:
-                self._stack.pop()
-                spent = time.perf_counter() - frame[1]
-                self.seconds[phase] += spent - frame[2]
+                spent = time.perf_counter() - start
+                self.seconds[phase] += spent - self._inner.pop()
                 self.calls[phase] += 1
-                if self._stack:
-                    self._stack[-1][2] += spent
+                if self._inner:
+                    self._inner[-1] += spent
 
         return timed
 

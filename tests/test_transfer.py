@@ -114,6 +114,13 @@ def test_kept_navigation_options_stay_available_and_task_options_sleep():
     assert registry.available[:, 1, 6].tolist() == [True, False, False]
     # the exploration options are never made dormant, even when named
     assert registry_with_options().make_dormant((EXPLORATION,)).numel() == 0
+    # a second call that names no sleeping kind leaves the first call's sleepers known, so
+    # observing one still wakes it
+    assert registry.make_dormant((NAVIGATION,)).tolist() == [4, 5] and registry._has_dormant
+    registry.make_dormant(())
+    assert registry._has_dormant
+    registry.observe(region=tensor(0), next_region=tensor(1), stage=tensor(0), event=tensor(0))
+    assert registry.available[:, 0, 4].all()
 
 
 def test_exploration_options_never_go_dormant():

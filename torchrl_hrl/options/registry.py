@@ -219,7 +219,8 @@ class OptionRegistry(nn.Module):
         named = torch.tensor(sorted(kinds), dtype=self.kind.dtype, device=self.kind.device)
         trained = self.active & torch.isin(self.kind, named)
         self.available[..., trained] = False
-        self._has_dormant = bool(trained.any())
+        # recounted, not set from this call: options an earlier call put to sleep may still be
+        self._has_dormant = bool(self.dormant.any())
         return trained.nonzero().squeeze(-1)
 
     def _wake(self, kind: OptionKind, ids: Tensor) -> None:
