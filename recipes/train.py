@@ -5,13 +5,16 @@
     python recipes/train.py -m env=kdt8,kdt16 worker=separate,multihead seed=0,1,2,3,4
     python recipes/train.py resume=runs/kdt8-separate-seed0-1a2b3c4d   # continue a run
     python recipes/train.py agent=flat_ppo env=kdt16 episodes=null budget.env_steps=200000
+    python recipes/train.py seeds=[0,1,2,3,4]                 # a seed group: five runs, one process
 
 A run's directory is ``runs/<env>-<worker>-seed<seed>-<digest of the whole config>``: it gets
 episodes.csv, summary.json, config.yaml, logs/ and checkpoint.pt. One that holds a run is
 refused unless ``resume=<dir>`` continues it or ``overwrite=true`` replaces it; Ctrl-C or
-SIGTERM stop at the next batch with a checkpoint. Every config field is documented where it is
-defined (torchrl_hrl/experiment/config.py, torchrl_hrl/envs/<family>/config.py,
-torchrl_hrl/experiment/agents/); exit codes: torchrl_hrl/experiment/cli/recipe.py.
+SIGTERM stop at the next batch with a checkpoint. A seed group's directory holds one such run
+directory per seed and group.json (torchrl_hrl/experiment/seed_group.py). Every config field is
+documented where it is defined (torchrl_hrl/experiment/config.py,
+torchrl_hrl/envs/<family>/config.py, torchrl_hrl/experiment/agents/); exit codes:
+torchrl_hrl/experiment/cli/recipe.py.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ if __name__ == "__main__":  # Ctrl-C or SIGTERM while torch imports waits for th
 
 import json
 import sys
+from pathlib import Path
 
 import hydra
 import torch
@@ -32,6 +36,8 @@ from torchrl_hrl.experiment import Trainer
 from torchrl_hrl.experiment.cli import recipe
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
 from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.config import TrainRunConfig
+from torchrl_hrl.experiment.seed_group import run_group
 
 register_configs()
 
@@ -39,8 +45,12 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
 def main(cfg: DictConfig) -> dict:
     with recipe.job(cfg) as job:  # one run, or one job of a sweep
-        config = recipe.accepted_config(cfg)  # validated once; a bad value is one line, exit 2
+        # validated once; a bad value is one line, exit 2
+        config = recipe.accepted_config(cfg, TrainRunConfig)
         torch.set_num_threads(1)  # these networks are tiny: one thread is fastest
+        if config.seeds is not None:
+            return train_group(config, job)
+        config = config.train_config()
         with recipe.run_directory(config) as run_dir, recipe.stops_in_one_line():
             # every part built once from the config, seeded in one place (Trainer.from_config)
             trainer = Trainer.from_config(config, run_dir)
@@ -52,5 +62,28 @@ def main(cfg: DictConfig) -> dict:
     return summary
 
 
+def train_group(config: TrainRunConfig, job) -> dict:
+    """A seed group: one run per seed of ``config.seeds``, one after the other."""
+    group_dir = Path(config.resume) if config.resume is not None else recipe.hydra_directory()
+    if config.resume is not None:
+        recipe.remove_if_empty(recipe.hydra_directory())
+    with recipe.nested_stops_in_one_line(group_dir, "seed group"):
+        result = run_group(
+            config.train_config(),
+            config.seeds,
+            group_dir,
+            on_start=recipe.announce_seed(group_dir, job),
+        )
+    seeds = len(config.seeds)
+    for name, figure in result["figures"].items():  # median [95% bootstrap interval]
+        if figure["seeds"]:
+            interval = f"[{figure['low']:.4g}, {figure['high']:.4g}]"
+            print(f"{name}: {figure['median']:.4g} {interval}, {figure['seeds']} of {seeds} seeds")
+        else:
+            print(f"{name}: reached by none of {seeds} seeds")
+    print(f"run directory: {group_dir}")
+    return result
+
+
 if __name__ == "__main__":
-    recipe.start(main, sys.argv[1:])
+    recipe.start(main, sys.argv[1:], root=TrainRunConfig)

@@ -59,7 +59,7 @@ def main(cfg: DictConfig) -> dict:
         if config.resume is not None:
             recipe.remove_if_empty(recipe.hydra_directory())
         torch.set_num_threads(1)  # these networks are tiny: one thread is fastest
-        with recipe.transfer_stops_in_one_line(run_dir):
+        with recipe.nested_stops_in_one_line(run_dir, "transfer run"):
             result = run_transfer(
                 config.train_config(),
                 config.tasks,

@@ -17,8 +17,14 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from torchrl_hrl.experiment import TrainConfig
-from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
-from torchrl_hrl.experiment.cli.config_store import register_configs, run_digest, run_env
+from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR, validated_config
+from torchrl_hrl.experiment.cli.config_store import (
+    register_configs,
+    run_digest,
+    run_env,
+    run_seed,
+)
+from torchrl_hrl.experiment.config import TrainRunConfig
 from torchrl_hrl.experiment.run_directory import (
     CONFIG_YAML,
     LOCK_NAME,
@@ -247,6 +253,27 @@ def test_the_recipe_digest_is_the_digest_of_the_built_config():
     from omegaconf import OmegaConf
 
     assert run_digest(_root_=cfg) == config_digest(asdict(OmegaConf.to_object(cfg)))
+
+
+def test_a_single_run_keeps_the_digest_it_had_before_seed_groups_and_a_group_has_its_own():
+    """``seeds: null`` is left out of the digest, so a run's directory name is the one it had
+    before the key existed; a seed group's seeds are in it."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        single = compose(config_name="train", overrides=["seed=2"])
+        groups = [compose(config_name="train", overrides=[f"seeds={s}"]) for s in ("[2]", "[2,3]")]
+    run = validated_config(single, TrainRunConfig).train_config()
+    assert "seeds" not in asdict(run)
+    assert run_digest(_root_=single) == config_digest(asdict(run))
+    digests = {run_digest(_root_=cfg) for cfg in (single, *groups)}
+    assert len(digests) == 3
+
+
+@pytest.mark.parametrize(
+    ("seed", "seeds", "name"),
+    [(4, None, "seed4"), (0, [2], "seeds2"), (0, [0, 1, 2], "seeds0-2"), (0, [5, 1], "seeds5_1")],
+)
+def test_a_group_directory_is_named_by_its_seeds(seed, seeds, name):
+    assert run_seed(seed, seeds) == name
 
 
 @pytest.mark.parametrize(("overrides", "name"), [([], "kdt8"), (["env.size=9"], "kdt9")])

@@ -474,3 +474,28 @@ class TransferRunConfig(TrainConfig):
         """The :class:`TrainConfig` part (every field but ``tasks``, ``task_stride`` and
         ``transfer``)."""
         return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})
+
+
+@dataclass
+class TrainRunConfig(TrainConfig):
+    """The train recipe's config (``recipes/train.py``): a :class:`TrainConfig`, and the seeds of
+    a seed group (:mod:`~torchrl_hrl.experiment.seed_group`)."""
+
+    # train one run per seed in this one process, each in <run dir>/seed<k>/ with its own
+    # episodes.csv, summary.json and checkpoint (seed is then unread); null: one run of seed
+    seeds: list[int] | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.seeds is None:
+            return
+        _check(len(self.seeds) >= 1, "seeds", "must name at least one seed, or be null", self.seeds)
+        _check(
+            len(set(self.seeds)) == len(self.seeds), "seeds", "must not repeat a seed", self.seeds
+        )
+        for seed in self.seeds:
+            _check(0 <= seed < SEED_LIMIT, "seeds", f"must be in [0, {SEED_LIMIT - 1}]", seed)
+
+    def train_config(self) -> TrainConfig:
+        """The :class:`TrainConfig` part (every field but ``seeds``)."""
+        return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})

@@ -38,15 +38,18 @@ MANIFEST_NAME = ".run_files.json"
 LEGACY_RUN = (CHECKPOINT_NAME, CONFIG_YAML, "episodes.csv")
 #: Config keys that do not change what a run computes, left out of its digest.
 UNDIGESTED_KEYS = ("resume", "overwrite", "logger.progress", "preflight")
+#: Keys added to the train recipe's config after runs were named, left out of the digest while
+#: null, so that a run's directory name and digest are those it had before they existed.
+UNDIGESTED_WHEN_NULL = ("seeds",)
 
 
 class RunDirectoryError(RuntimeError):
     """A run directory is locked by another writer, or holds a run this command would replace."""
 
 
-def config_digest(config: dict[str, Any]) -> str:
-    """Eight hex digits of the SHA-256 of a config (as nested dicts), without
-    :data:`UNDIGESTED_KEYS`: runs that differ in any other value get different digests."""
+def digested(config: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a config (as nested dicts) without :data:`UNDIGESTED_KEYS`, and without the
+    keys of :data:`UNDIGESTED_WHEN_NULL` that are null: what tells two runs apart."""
     pruned = json.loads(json.dumps(config, default=str))
     for dotted in UNDIGESTED_KEYS:
         *parents, leaf = dotted.split(".")
@@ -54,7 +57,16 @@ def config_digest(config: dict[str, Any]) -> str:
         for parent in parents:
             node = node.get(parent, {})
         node.pop(leaf, None)
-    text = json.dumps(pruned, sort_keys=True, separators=(",", ":"))
+    for key in UNDIGESTED_WHEN_NULL:
+        if key in pruned and pruned[key] is None:
+            del pruned[key]
+    return pruned
+
+
+def config_digest(config: dict[str, Any]) -> str:
+    """Eight hex digits of the SHA-256 of a config (as nested dicts) as :func:`digested` keeps
+    it: runs that differ in any other value get different digests."""
+    text = json.dumps(digested(config), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 

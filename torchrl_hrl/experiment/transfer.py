@@ -42,25 +42,26 @@ Every run of a transfer directory uses one option capacity, sized for all its ta
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import torch
 
 from torchrl_hrl.experiment.build import make_compression, most_task_reward, task_shape
-from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME
 from torchrl_hrl.experiment.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.experiment.episodes import EpisodeLog
+from torchrl_hrl.experiment.nested_runs import (
+    first_difference,
+    nested_trainer,
+    remove_nested_run,
+    write_json,
+)
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
     RunLock,
     refuse_links,
-    remove_run_files,
 )
 from torchrl_hrl.experiment.summary import (
     REWARD_FRACTION,
@@ -243,17 +244,6 @@ def manifest(config: TrainConfig, tasks: int, task_stride: int, switches: Transf
 SWITCHES_BEFORE_THEY_EXISTED = {"keep_navigation": False}
 
 
-def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
-    """The dotted key of the first entry where ``saved`` and ``current`` differ, or None."""
-    if isinstance(saved, dict) and isinstance(current, dict):
-        for key in sorted(saved.keys() | current.keys()):
-            found = _first_difference(saved.get(key), current.get(key), f"{path}{key}.")
-            if found is not None:
-                return found
-        return None
-    return None if saved == current else path.rstrip(".").removeprefix("config.")
-
-
 def open_transfer_directory(
     run_dir: Path, started_with: dict, *, overwrite: bool, resume: bool
 ) -> RunLock:
@@ -290,19 +280,13 @@ def open_transfer_directory(
                     f"{run_dir}: holds {state}; overwrite=true replaces it, or choose another "
                     "hydra.run.dir"
                 )
-                raise RunDirectoryError(
-                    f"{run_dir}: holds {state} transfer run; overwrite=true replaces it, or "
-                    "choose another hydra.run.dir"
-                )
             for name in (TRANSFER_JSON, MANIFEST_JSON):
                 (run_dir / name).unlink(missing_ok=True)
             for task_dir in task_dirs:  # each run's own files, then the folders left empty
                 for sub_dir in (run_dir / task_dir / "transfer", run_dir / task_dir / "scratch"):
-                    _remove_run(sub_dir)
-                _remove_run(run_dir / task_dir)
-        tmp = run_dir / f".{MANIFEST_JSON}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(started_with, indent=2) + "\n")
-        os.replace(tmp, run_dir / MANIFEST_JSON)
+                    remove_nested_run(sub_dir)
+                remove_nested_run(run_dir / task_dir)
+        write_json(run_dir / MANIFEST_JSON, started_with)
     except BaseException:
         lock.release()
         raise
@@ -323,32 +307,12 @@ def _check_resumable(run_dir: Path, started_with: dict) -> None:
     if isinstance(saved.get("switches"), dict):
         # switches added since the run started: what the code did before they existed
         saved["switches"] = SWITCHES_BEFORE_THEY_EXISTED | saved["switches"]
-    changed = _first_difference(saved, started_with)
+    changed = first_difference(saved, started_with)
     if changed is not None:
         raise RunDirectoryError(
             f"{run_dir}: {changed} differs from the stopped transfer run's ({MANIFEST_JSON}); a "
             "transfer run resumes unchanged"
         )
-
-
-def _trainer(config: TrainConfig, run_dir: Path, *, resume: bool) -> tuple[HRLTrainer, bool]:
-    """The trainer of one run of a transfer directory and whether it continues a checkpoint:
-    on resume, a run that wrote one continues from it; a run stopped before its first is
-    started again from nothing."""
-    if resume and (run_dir / CHECKPOINT_NAME).is_file():
-        continued = dataclasses.replace(config, resume=str(run_dir))
-        return HRLTrainer.from_config(continued, run_dir), True
-    _remove_run(run_dir)
-    return HRLTrainer.from_config(config, run_dir), False
-
-
-def _remove_run(run_dir: Path) -> None:
-    """The files one run of a transfer directory wrote, and ``run_dir`` if that empties it:
-    a file of the user's there stays."""
-    if run_dir.is_dir():
-        remove_run_files(run_dir)
-        with contextlib.suppress(OSError):
-            run_dir.rmdir()
 
 
 # ------------------------------------------------------------------------------- the run
@@ -397,7 +361,7 @@ def run_transfer(
         for index, task_config in enumerate(configs):
             task_dir = f"task{index}"
             if index == 0:
-                trainer, _ = _trainer(task_config, run_dir / task_dir, resume=resume)
+                trainer, _ = nested_trainer(task_config, run_dir / task_dir, resume=resume)
                 if on_start is not None:
                     on_start(index, "first", trainer)
                 figures = run_figures(trainer.episodes, trainer.train(), task_dir, most_reward)
@@ -407,7 +371,7 @@ def run_transfer(
             entry = {}
             for variant in ("transfer", "scratch"):
                 sub_dir = f"{task_dir}/{variant}"
-                trainer, continued = _trainer(task_config, run_dir / sub_dir, resume=resume)
+                trainer, continued = nested_trainer(task_config, run_dir / sub_dir, resume=resume)
                 if variant == "transfer" and not continued:
                     carry_over(previous, previous_episodes, trainer.updater, switches)
                     if trainer.syncs_weights:
@@ -430,9 +394,7 @@ def run_transfer(
             "figures": TASK_FIGURES,
             "config": dataclasses.asdict(config),
         }
-        tmp = run_dir / f".{TRANSFER_JSON}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, run_dir / TRANSFER_JSON)
+        write_json(run_dir / TRANSFER_JSON, result)
     finally:
         lock.release()
     return result

@@ -12,10 +12,9 @@ from torchrl_hrl.experiment import (
     LossConfig,
     ManagerConfig,
     ReplayConfig,
-    TrainConfig,
 )
 from torchrl_hrl.experiment.agents import AgentConfig, agent_options
-from torchrl_hrl.experiment.config import TransferRunConfig
+from torchrl_hrl.experiment.config import TrainRunConfig, TransferRunConfig
 from torchrl_hrl.experiment.run_directory import config_digest
 from torchrl_hrl.options import WorkerConfig
 
@@ -83,6 +82,16 @@ def run_agent(agent: str, worker: str) -> str:
     return agent_options()[str(agent)].run_label(str(agent), str(worker))
 
 
+def run_seed(seed: int, seeds) -> str:
+    """``${run_seed:${seed},${seeds}}``: ``seed<seed>`` for one run; for a seed group
+    (``seeds``) ``seeds<first>-<last>`` when they run consecutively, else ``seeds<a>_<b>_...``."""
+    if seeds is None:
+        return f"seed{seed}"
+    seeds = [int(value) for value in seeds]
+    consecutive = len(seeds) > 1 and seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+    return f"seeds{seeds[0]}-{seeds[-1]}" if consecutive else "seeds" + "_".join(map(str, seeds))
+
+
 def register_resolvers() -> None:
     """The resolvers of the run directory's name. Called on import too: a job that a launcher
     starts in a fresh process (submitit, Ray) resolves ``hydra.sweep.subdir`` after unpickling
@@ -90,12 +99,13 @@ def register_resolvers() -> None:
     OmegaConf.register_new_resolver("run_digest", run_digest, replace=True)
     OmegaConf.register_new_resolver("run_env", run_env, replace=True)
     OmegaConf.register_new_resolver("run_agent", run_agent, replace=True)
+    OmegaConf.register_new_resolver("run_seed", run_seed, replace=True)
 
 
 def register_configs() -> None:
     register_resolvers()
     store = ConfigStore.instance()
-    store.store(name="train_schema", node=schema(TrainConfig))
+    store.store(name="train_schema", node=schema(TrainRunConfig))  # recipes/train.py
     store.store(name="transfer_schema", node=schema(TransferRunConfig))  # recipes/transfer.py
     for group, options in groups().items():
         for name, node in options.items():

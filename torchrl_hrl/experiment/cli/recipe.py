@@ -206,21 +206,36 @@ def announce(run_dir: Path, labels: list, job: JobSignals):
     return on_start
 
 
+def announce_seed(group_dir: Path, job: JobSignals):
+    """The ``on_start`` hook of a seed group: one line per run as it starts, the run's trainer
+    handed to the sweep's stop, and the run's ``config.yaml`` written."""
+
+    def on_start(seed: int, config: TrainConfig, trainer) -> None:
+        job.watch(trainer)
+        write_config(trainer.run_dir, config)
+        print(f"seed {seed}: {trainer.run_dir.relative_to(group_dir)}", flush=True)
+
+    return on_start
+
+
 @contextmanager
-def transfer_stops_in_one_line(run_dir: Path) -> Iterator[None]:
-    """A transfer run's ends other than done as their one line and exit code: its directory
+def nested_stops_in_one_line(run_dir: Path, what: str) -> Iterator[None]:
+    """The ends other than done of an experiment of nested runs (``what``: "transfer run",
+    "seed group") as their one line and exit code: its directory, or a run's checkpoint,
     refused (2), a non-finite number (1), a signal (128 + N, naming the run it stopped in)."""
     try:
         yield
     except RunDirectoryError as error:
         remove_if_empty(run_dir)
         refuse(f"run directory error: {error}")
+    except CheckpointError as error:
+        refuse(f"checkpoint error: {error}")
     except TrainingInterrupted as interrupted:
         name = signal.Signals(interrupted.signal_number).name
         stopped = interrupted.checkpoint.parent
         stop(
             f"{name}: stopped in {stopped.relative_to(run_dir)} after {interrupted.episodes} "
-            f"episodes; its checkpoint is written (resume={run_dir} continues the transfer run)",
+            f"episodes; its checkpoint is written (resume={run_dir} continues the {what})",
             128 + interrupted.signal_number,
         )
     except NonFiniteUpdateError as error:

@@ -19,6 +19,7 @@ defaults:
   - _self_
 
 seed: 0
+seeds: null  # a seed group: seeds=[0,1,2] trains one run per seed in this process
 episodes: 1000
 
 hydra:
@@ -31,10 +32,11 @@ hydra:
   job:
     chdir: false
   run:
-    # run_env: the env group (and a MiniGrid or gymnasium env's id); run_digest: eight hex digits
-    # of the whole config (torchrl_hrl/experiment/cli/config_store.py), so two runs that differ in any value never
+    # run_env: the env group (and a MiniGrid or gymnasium env's id); run_seed: seed<seed>, or a
+    # seed group's seeds<first>-<last>; run_digest: eight hex digits of the whole config
+    # (torchrl_hrl/experiment/cli/config_store.py), so two runs that differ in any value never
     # share a directory
-    dir: runs/${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}
+    dir: runs/${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-${run_seed:${seed},${seeds}}-${run_digest:}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-seed${seed}-${run_digest:}
+    subdir: ${run_env:${hydra:runtime.choices.env}}-${run_agent:${hydra:runtime.choices.agent},${hydra:runtime.choices.worker}}-${run_seed:${seed},${seeds}}-${run_digest:}
