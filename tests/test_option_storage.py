@@ -166,14 +166,18 @@ def episode_rows(run_dir: Path) -> list[dict]:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
 
 
-@pytest.mark.parametrize("architecture", ["separate", "multihead"])
-def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(tmp_path: Path, architecture):
+@pytest.mark.parametrize(("architecture", "episodes"), [("separate", 16), ("multihead", 20)])
+def test_a_run_growing_its_layers_is_the_run_of_the_whole_allocation(
+    tmp_path: Path, architecture: str, episodes: int
+):
     """16x16 with the library's block of 32 layers: the stacks grow past their first block
     during the run (fused Adam rounds a tensor's elements past its last whole CPU vector apart,
-    so smaller blocks are not the whole allocation's numbers on every CPU)."""
+    so smaller blocks are not the whole allocation's numbers on every CPU). The multihead run
+    needs a few more 300-step episodes than the separate one to grow."""
     runs = {}
     for storage in ("full", "on_demand"):
-        config = tiny_config(storage, env=KDTEnvConfig(size=16, num_envs=8, max_steps=600))
+        env = KDTEnvConfig(size=16, num_envs=8, max_steps=300)
+        config = tiny_config(storage, env=env, episodes=episodes)
         config.worker.architecture = architecture
         trainer = HRLTrainer.from_config(config, tmp_path / storage)
         trainer.train()

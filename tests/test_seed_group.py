@@ -131,7 +131,7 @@ def test_bad_seeds_are_refused_in_one_line(argument: str, message: str):
 
 
 ARGS = [
-    "episodes=40",
+    "episodes=24",
     "env.num_envs=3",
     "env.max_steps=20",
     "replay.batch_size=32",
@@ -170,3 +170,10 @@ def test_a_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups_episode
     group = json.loads((group_dir / GROUP_JSON).read_text())
     assert list(group["runs"]) == ["seed0", "seed1"]
     assert not (group_dir / ".lock").exists() and not (second / ".lock").exists()
+
+
+def test_one_trainer_refuses_a_group_config(tmp_path: Path):
+    config = TrainRunConfig(**vars(short_episodes()), seeds=[0, 1])
+    with pytest.raises(ValueError, match="^seeds: a seed group is trained by"):
+        Trainer.from_config(config, tmp_path / "run")
+    assert not (tmp_path / "run").exists()

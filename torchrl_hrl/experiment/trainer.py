@@ -30,7 +30,7 @@ from torchrl_hrl.experiment.checkpoint import (
     remove_stale_temp_files,
     save_checkpoint,
 )
-from torchrl_hrl.experiment.config import TrainConfig
+from torchrl_hrl.experiment.config import TrainConfig, TrainRunConfig
 from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.hooks import (
     STOP_SIGNALS,
@@ -393,6 +393,13 @@ class Trainer:
         agent kind. With ``config.resume`` the checkpoint there is read and its config compared
         first (a change :mod:`~torchrl_hrl.experiment.resume_policy` refuses raises before
         anything is built), then loaded, with the continuable changes applied and recorded."""
+        if getattr(config, "seeds", None) is not None:
+            raise ValueError(
+                "seeds: a seed group is trained by torchrl_hrl.experiment.seed_group.run_group, "
+                "one trainer per seed"
+            )
+        if isinstance(config, TrainRunConfig):  # the train recipe's: its run's part
+            config = config.train_config()
         saved, changes, warm, warmup_record = None, [], None, {}
         if config.resume is not None:
             saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)

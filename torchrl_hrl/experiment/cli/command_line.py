@@ -25,6 +25,7 @@ from torchrl_hrl.envs.family import EnvConfig, env_families, env_family
 from torchrl_hrl.experiment import TrainConfig
 from torchrl_hrl.experiment.agents import AgentConfig, agent_kind, agent_kinds
 from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.config import TrainRunConfig
 from torchrl_hrl.experiment.preflight import check_machine
 from torchrl_hrl.experiment.run_directory import config_digest
 
@@ -85,7 +86,7 @@ def _unknown_keys(node: dict, schema: type, prefix: str = "") -> list[str]:
     return unknown
 
 
-def _not_a_key(key: str, root: type = TrainConfig) -> str:
+def _not_a_key(key: str, root: type = TrainRunConfig) -> str:
     """The message for a dotted key the config does not have, with the keys its group has."""
     node: object = root()
     for part in key.split(".")[:-1]:
@@ -97,7 +98,7 @@ def _not_a_key(key: str, root: type = TrainConfig) -> str:
     return f"{key} is not a config key (allowed: {allowed})"
 
 
-def _check_key(key: str, root: type = TrainConfig) -> None:
+def _check_key(key: str, root: type = TrainRunConfig) -> None:
     """``ValueError`` unless ``key`` (dotted, a group or a field) is in the config (an env or
     agent field: in some family or kind; the composed config is checked against the chosen
     one)."""
@@ -108,10 +109,10 @@ def _check_key(key: str, root: type = TrainConfig) -> None:
         node = getattr(node, part, None)
 
 
-def validated_config(cfg: DictConfig, root: type = TrainConfig) -> TrainConfig:
-    """The composed config as a :class:`TrainConfig` (or the ``root`` schema, e.g. the
-    transfer recipe's); ``ValueError`` (one line, naming the key) for a bad value or a key the
-    config does not have."""
+def validated_config(cfg: DictConfig, root: type = TrainRunConfig) -> TrainConfig:
+    """The composed config as the train recipe's :class:`TrainRunConfig` (or the ``root``
+    schema, e.g. the transfer recipe's); ``ValueError`` (one line, naming the key) for a bad
+    value or a key the config does not have."""
     container = OmegaConf.to_container(cfg, resolve=True)
     container.pop("hydra", None)
     unknown = _unknown_keys(container, root)
@@ -140,7 +141,7 @@ def _first_line(error: BaseException) -> str:
     return " ".join(lines)
 
 
-def _jobs(overrides: list[str], multirun: bool, root: type = TrainConfig) -> list[list[str]]:
+def _jobs(overrides: list[str], multirun: bool, root: type = TrainRunConfig) -> list[list[str]]:
     """The override lists of every job: one, or the product of a sweep's values."""
     parsed = OverridesParser.create().parse_overrides(overrides)
     choices = []
@@ -211,7 +212,7 @@ def _unread_override(job: list[str], config: TrainConfig) -> str | None:
 
 
 def check_command_line(
-    argv: list[str], *, config_name: str = "train", root: type = TrainConfig
+    argv: list[str], *, config_name: str = "train", root: type = TrainRunConfig
 ) -> str | None:
     """The first mistake of the train recipe's arguments as one line, or ``None``; another
     recipe's with its ``config_name`` and ``root`` schema (``transfer``, ``TransferRunConfig``).

@@ -48,7 +48,7 @@ from torchrl_hrl.experiment.cli.sweep_stop import (
     record_stopped_job,
     run_sweep,
 )
-from torchrl_hrl.experiment.config import TrainConfig
+from torchrl_hrl.experiment.config import TrainConfig, TrainRunConfig
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import CONFIG_YAML, RunDirectoryError, open_run_directory
 from torchrl_hrl.experiment.trainer import TrainingInterrupted
@@ -144,7 +144,7 @@ def hydra_directory() -> Path:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
-def accepted_config(cfg: DictConfig, root: type = TrainConfig, check=check_machine_once):
+def accepted_config(cfg: DictConfig, root: type = TrainRunConfig, check=check_machine_once):
     """The composed config, validated (as ``root``) and checked against this machine (``check``);
     a bad value is refused in one line, and Hydra's directory for the job is removed."""
     try:
