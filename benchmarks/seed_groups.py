@@ -111,13 +111,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the recipe's runs: the machine line's probes on one thread
     print(describe_machine())
-    print(f"{args.env}, separate workers, {args.episodes} episodes per run\n")
-    print(
-        "| N | group s | runs s | separate processes s | group / separate "
-        "| us per env step per run |"
-    )
-    print("|---|---|---|---|---|---|")
     common = [f"env={args.env}", f"episodes={args.episodes}", "logger.progress=false"]
+    if args.seeds:
+        print(f"{args.env}, separate workers, {args.episodes} episodes per run\n")
+        print(
+            "| N | group s | runs s | separate processes s | group / separate "
+            "| us per env step per run |"
+        )
+        print("|---|---|---|---|---|---|")
     for count in args.seeds:
         seeds = list(range(count))
         with tempfile.TemporaryDirectory() as scratch:

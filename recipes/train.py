@@ -37,7 +37,7 @@ from torchrl_hrl.experiment.cli import recipe
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
 from torchrl_hrl.experiment.cli.config_store import register_configs
 from torchrl_hrl.experiment.config import TrainRunConfig
-from torchrl_hrl.experiment.seed_group import run_group
+from torchrl_hrl.experiment.seed_group import run_group, started_seeds
 
 register_configs()
 
@@ -48,7 +48,7 @@ def main(cfg: DictConfig) -> dict:
         # validated once; a bad value is one line, exit 2
         config = recipe.accepted_config(cfg, TrainRunConfig)
         torch.set_num_threads(1)  # these networks are tiny: one thread is fastest
-        if config.seeds is not None:
+        if config.seeds is not None or recipe.resumes_a_group(config):
             return train_group(config, job)
         config = config.train_config()
         with recipe.run_directory(config) as run_dir, recipe.stops_in_one_line():
@@ -63,18 +63,17 @@ def main(cfg: DictConfig) -> dict:
 
 
 def train_group(config: TrainRunConfig, job) -> dict:
-    """A seed group: one run per seed of ``config.seeds``, one after the other."""
+    """A seed group: one run per seed of ``config.seeds`` (on resume without ``seeds=``, the
+    group's own), one after the other."""
     group_dir = Path(config.resume) if config.resume is not None else recipe.hydra_directory()
     if config.resume is not None:
         recipe.remove_if_empty(recipe.hydra_directory())
     with recipe.nested_stops_in_one_line(group_dir, "seed group"):
+        seeds = config.seeds if config.seeds is not None else started_seeds(group_dir)
         result = run_group(
-            config.train_config(),
-            config.seeds,
-            group_dir,
-            on_start=recipe.announce_seed(group_dir, job),
+            config.train_config(), seeds, group_dir, on_start=recipe.announce_seed(group_dir, job)
         )
-    seeds = len(config.seeds)
+    seeds = len(seeds)
     for name, figure in result["figures"].items():  # median [95% bootstrap interval]
         if figure["seeds"]:
             interval = f"[{figure['low']:.4g}, {figure['high']:.4g}]"

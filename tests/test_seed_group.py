@@ -32,6 +32,7 @@ from torchrl_hrl.experiment.seed_group import (
     GROUP_JSON,
     MANIFEST_JSON,
     run_group,
+    started_seeds,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -157,9 +158,9 @@ def test_a_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups_episode
     assert (group_dir / "seed0" / "summary.json").is_file()  # the first run had finished
     assert not (second / "summary.json").exists()  # the second was killed under way
     assert not (group_dir / GROUP_JSON).exists()
-    finish = subprocess.run(
-        [*command, f"resume={group_dir}"], cwd=tmp_path, capture_output=True, text=True
-    )
+    # resume= alone: the group's seeds are its manifest's
+    resume = [sys.executable, TRAIN, *ARGS, "checkpoint_every=3", f"resume={group_dir}"]
+    finish = subprocess.run(resume, cwd=tmp_path, capture_output=True, text=True)
     assert finish.returncode == 0, finish.stderr[-2000:]
     # the killed run uninterrupted, in this process, from the config the group started with
     started = json.loads((group_dir / MANIFEST_JSON).read_text())
@@ -177,3 +178,15 @@ def test_one_trainer_refuses_a_group_config(tmp_path: Path):
     with pytest.raises(ValueError, match="^seeds: a seed group is trained by"):
         Trainer.from_config(config, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_group_whose_manifest_is_not_one_is_refused_on_resume(tmp_path: Path):
+    group_dir = tmp_path / "group"
+    group_dir.mkdir()
+    (group_dir / MANIFEST_JSON).write_text("{not json")
+    with pytest.raises(RunDirectoryError, match=f"{MANIFEST_JSON}: not valid JSON"):
+        run_group(short_episodes(resume=str(group_dir)), [0], group_dir)
+    (group_dir / MANIFEST_JSON).write_text('{"seeds": [], "config": {}}')
+    with pytest.raises(RunDirectoryError, match="not a seed group's manifest"):
+        started_seeds(group_dir)
+    assert sorted(path.name for path in group_dir.iterdir()) == [MANIFEST_JSON]

@@ -125,18 +125,33 @@ def open_group_directory(
     return lock
 
 
-def _check_resumable(group_dir: Path, started_with: dict) -> None:
-    """:class:`~torchrl_hrl.experiment.RunDirectoryError` unless ``group_dir``'s manifest
-    matches ``started_with`` in every key a run's digest reads."""
+def _started_with(group_dir: Path) -> dict:
+    """``group_dir``'s manifest; :class:`~torchrl_hrl.experiment.RunDirectoryError` (one line)
+    when there is none or it is not one."""
     try:
         saved = json.loads((group_dir / MANIFEST_JSON).read_text())
     except FileNotFoundError:
         raise RunDirectoryError(f"{group_dir}: no {MANIFEST_JSON} to resume from") from None
-    except json.JSONDecodeError:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         raise RunDirectoryError(f"{group_dir}/{MANIFEST_JSON}: not valid JSON") from None
-    if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
+    seeds = saved.get("seeds") if isinstance(saved, dict) else None
+    valid_seeds = isinstance(seeds, list) and all(type(seed) is int for seed in seeds)
+    if not valid_seeds or not seeds or not isinstance(saved.get("config"), dict):
         raise RunDirectoryError(f"{group_dir}/{MANIFEST_JSON}: not a seed group's manifest")
-    saved = {"seeds": saved.get("seeds"), "config": digested(saved["config"])}
+    return saved
+
+
+def started_seeds(group_dir: Path) -> list[int]:
+    """The seeds of the group in ``group_dir`` (its manifest's): what ``resume=<group dir>``
+    alone continues."""
+    return _started_with(Path(group_dir))["seeds"]
+
+
+def _check_resumable(group_dir: Path, started_with: dict) -> None:
+    """:class:`~torchrl_hrl.experiment.RunDirectoryError` unless ``group_dir``'s manifest
+    matches ``started_with`` in every key a run's digest reads."""
+    saved = _started_with(group_dir)
+    saved = {"seeds": saved["seeds"], "config": digested(saved["config"])}
     current = {"seeds": started_with["seeds"], "config": digested(started_with["config"])}
     changed = first_difference(saved, current)
     if changed is not None:

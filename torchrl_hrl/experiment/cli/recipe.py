@@ -51,6 +51,7 @@ from torchrl_hrl.experiment.cli.sweep_stop import (
 from torchrl_hrl.experiment.config import TrainConfig, TrainRunConfig
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import CONFIG_YAML, RunDirectoryError, open_run_directory
+from torchrl_hrl.experiment.seed_group import MANIFEST_JSON as GROUP_MANIFEST
 from torchrl_hrl.experiment.trainer import TrainingInterrupted
 from torchrl_hrl.learner import NonFiniteUpdateError
 
@@ -204,6 +205,12 @@ def announce(run_dir: Path, labels: list, job: JobSignals):
         print(f"task {position} (env task {labels[position]}, {variant}): {where}", flush=True)
 
     return on_start
+
+
+def resumes_a_group(config: TrainRunConfig) -> bool:
+    """Whether ``config.resume`` names a seed group's directory (it holds the group's
+    manifest), which ``resume=`` alone continues with the group's seeds."""
+    return config.resume is not None and (Path(config.resume) / GROUP_MANIFEST).is_file()
 
 
 def announce_seed(group_dir: Path, job: JobSignals):
