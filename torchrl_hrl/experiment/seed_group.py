@@ -37,13 +37,17 @@ import numpy as np
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME
 from torchrl_hrl.experiment.config import TrainConfig
-from torchrl_hrl.experiment.nested_runs import first_difference, remove_nested_run, write_json
+from torchrl_hrl.experiment.nested_runs import (
+    NestedLayout,
+    first_difference,
+    open_nested_directory,
+    write_json,
+)
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
     RunLock,
     digested,
     open_run_directory,
-    refuse_links,
 )
 from torchrl_hrl.experiment.trainer import Trainer
 
@@ -79,50 +83,29 @@ def manifest(config: TrainConfig, seeds: list[int]) -> dict:
     return {"seeds": list(seeds), "config": dataclasses.asdict(config)}
 
 
-def holds_group(group_dir: Path) -> bool:
-    """Whether ``group_dir`` holds anything a seed group writes."""
-    names = (GROUP_JSON, MANIFEST_JSON)
-    return any((group_dir / name).exists() for name in names) or any(group_dir.glob("seed[0-9]*"))
+#: Where a seed group files its runs: seed<k>/ per seed.
+LAYOUT = NestedLayout(
+    what="seed group", manifest=MANIFEST_JSON, result=GROUP_JSON, folders="seed[0-9]*"
+)
 
 
 def open_group_directory(
     group_dir: Path, started_with: dict, *, overwrite: bool, resume: bool
 ) -> RunLock:
-    """Locks ``group_dir`` for one group. A fresh group refuses a directory holding a group
-    unless ``overwrite``, which removes it (the runs' own files, nothing of the user's), and
-    writes ``started_with`` as :data:`MANIFEST_JSON`; a resumed one needs a manifest that
-    matches ``started_with``. Raises :class:`~torchrl_hrl.experiment.RunDirectoryError` (one
-    line); the caller releases the lock."""
-    group_dir = Path(group_dir)
-    if resume and not group_dir.is_dir():  # a mistyped path: refused, not created
-        raise RunDirectoryError(f"{group_dir}: no such seed group directory to resume")
-    lock = RunLock(group_dir).acquire()
-    try:
-        run_dirs = sorted(path.name for path in group_dir.glob("seed[0-9]*"))
-        refuse_links(group_dir, [GROUP_JSON, MANIFEST_JSON, *run_dirs])
-        if run_dirs and not (group_dir / MANIFEST_JSON).is_file():
-            raise RunDirectoryError(
-                f"{group_dir}: holds {', '.join(run_dirs)} but no {MANIFEST_JSON}, so they are "
-                "not a seed group's; move them away or choose another hydra.run.dir"
-            )
-        if resume:
-            _check_resumable(group_dir, started_with)
-            return lock
-        if holds_group(group_dir):
-            if not overwrite:
-                raise RunDirectoryError(
-                    f"{group_dir}: holds a seed group; resume={group_dir} continues it, "
-                    "overwrite=true replaces it, or choose another hydra.run.dir"
-                )
-            for name in (GROUP_JSON, MANIFEST_JSON):
-                (group_dir / name).unlink(missing_ok=True)
-            for run_dir in run_dirs:
-                remove_nested_run(group_dir / run_dir)
-        write_json(group_dir / MANIFEST_JSON, started_with)
-    except BaseException:
-        lock.release()
-        raise
-    return lock
+    """Locks ``group_dir`` for one group
+    (:func:`~torchrl_hrl.experiment.nested_runs.open_nested_directory`): a fresh group refuses
+    a directory holding a group unless ``overwrite``, which removes it (the runs' own files,
+    nothing of the user's), and writes ``started_with`` as :data:`MANIFEST_JSON`; a resumed one
+    needs a manifest that matches ``started_with``. The caller releases the lock."""
+    return open_nested_directory(
+        group_dir,
+        LAYOUT,
+        started_with,
+        overwrite=overwrite,
+        resume=resume,
+        check_resumable=_check_resumable,
+        occupied=lambda directory: f"a seed group; resume={directory} continues it",
+    )
 
 
 def _started_with(group_dir: Path) -> dict:

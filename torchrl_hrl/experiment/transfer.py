@@ -53,15 +53,15 @@ from torchrl_hrl.experiment.build import make_compression, most_task_reward, tas
 from torchrl_hrl.experiment.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.nested_runs import (
+    NestedLayout,
     first_difference,
     nested_trainer,
-    remove_nested_run,
+    open_nested_directory,
     write_json,
 )
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
     RunLock,
-    refuse_links,
 )
 from torchrl_hrl.experiment.summary import (
     REWARD_FRACTION,
@@ -223,11 +223,6 @@ def run_figures(log: EpisodeLog, summary: dict, run_dir: str, most_reward: int) 
 
 
 # ------------------------------------------------------------------------------- directory
-def holds_transfer(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds anything a transfer run writes."""
-    return (run_dir / TRANSFER_JSON).exists() or any(run_dir.glob("task[0-9]*"))
-
-
 def manifest(config: TrainConfig, tasks: int, task_stride: int, switches: TransferConfig) -> dict:
     """What a transfer run is started with (:data:`MANIFEST_JSON`); its resume must match."""
     config = dataclasses.replace(config, resume=None, overwrite=False)
@@ -244,53 +239,40 @@ def manifest(config: TrainConfig, tasks: int, task_stride: int, switches: Transf
 SWITCHES_BEFORE_THEY_EXISTED = {"keep_navigation": False}
 
 
+#: Where a transfer run files its runs: task<i>/, with transfer/ and scratch/ inside from the
+#: second task on.
+LAYOUT = NestedLayout(
+    what="transfer run",
+    manifest=MANIFEST_JSON,
+    result=TRANSFER_JSON,
+    folders="task[0-9]*",
+    sub_runs=("transfer", "scratch"),
+)
+
+
+def _occupied(run_dir: Path) -> str:
+    if (run_dir / TRANSFER_JSON).exists():
+        return "a finished transfer run"
+    return f"an unfinished transfer run; resume={run_dir} continues it"
+
+
 def open_transfer_directory(
     run_dir: Path, started_with: dict, *, overwrite: bool, resume: bool
 ) -> RunLock:
-    """Locks ``run_dir`` (:class:`~torchrl_hrl.experiment.run_directory.RunLock`) for one
-    transfer run.
-
-    A fresh run (``resume`` false) refuses a directory holding a transfer run unless
-    ``overwrite``, which removes it, and writes ``started_with`` as :data:`MANIFEST_JSON`. A
-    resumed one needs an unfinished run whose manifest equals ``started_with``. Raises
-    :class:`~torchrl_hrl.experiment.RunDirectoryError` (one line); the caller releases the lock.
-    """
-    run_dir = Path(run_dir)
-    if resume and not run_dir.is_dir():  # a mistyped path: refused, not created
-        raise RunDirectoryError(f"{run_dir}: no such transfer run directory to resume")
-    lock = RunLock(run_dir).acquire()
-    try:
-        task_dirs = sorted(path.name for path in run_dir.glob("task[0-9]*"))
-        refuse_links(run_dir, [TRANSFER_JSON, MANIFEST_JSON, *task_dirs])
-        if task_dirs and not (run_dir / MANIFEST_JSON).is_file():
-            raise RunDirectoryError(
-                f"{run_dir}: holds {', '.join(task_dirs)} but no {MANIFEST_JSON}, so they are not "
-                "a transfer run's; move them away or choose another hydra.run.dir"
-            )
-        if resume:
-            _check_resumable(run_dir, started_with)
-            return lock
-        if holds_transfer(run_dir):
-            if not overwrite:
-                if (run_dir / TRANSFER_JSON).exists():
-                    state = "a finished transfer run"
-                else:
-                    state = f"an unfinished transfer run; resume={run_dir} continues it"
-                raise RunDirectoryError(
-                    f"{run_dir}: holds {state}; overwrite=true replaces it, or choose another "
-                    "hydra.run.dir"
-                )
-            for name in (TRANSFER_JSON, MANIFEST_JSON):
-                (run_dir / name).unlink(missing_ok=True)
-            for task_dir in task_dirs:  # each run's own files, then the folders left empty
-                for sub_dir in (run_dir / task_dir / "transfer", run_dir / task_dir / "scratch"):
-                    remove_nested_run(sub_dir)
-                remove_nested_run(run_dir / task_dir)
-        write_json(run_dir / MANIFEST_JSON, started_with)
-    except BaseException:
-        lock.release()
-        raise
-    return lock
+    """Locks ``run_dir`` for one transfer run
+    (:func:`~torchrl_hrl.experiment.nested_runs.open_nested_directory`): a fresh run refuses a
+    directory holding a transfer run unless ``overwrite``, which removes it, and writes
+    ``started_with`` as :data:`MANIFEST_JSON`; a resumed one needs an unfinished run whose
+    manifest equals ``started_with``. The caller releases the lock."""
+    return open_nested_directory(
+        run_dir,
+        LAYOUT,
+        started_with,
+        overwrite=overwrite,
+        resume=resume,
+        check_resumable=_check_resumable,
+        occupied=_occupied,
+    )
 
 
 def _check_resumable(run_dir: Path, started_with: dict) -> None:
