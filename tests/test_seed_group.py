@@ -23,6 +23,7 @@ from torchrl_hrl.experiment import (
     RunDirectoryError,
     TrainConfig,
     Trainer,
+    TrainingInterrupted,
 )
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
 from torchrl_hrl.experiment.cli.command_line import check_command_line
@@ -190,3 +191,26 @@ def test_a_group_whose_manifest_is_not_one_is_refused_on_resume(tmp_path: Path):
     with pytest.raises(RunDirectoryError, match="not a seed group's manifest"):
         started_seeds(group_dir)
     assert sorted(path.name for path in group_dir.iterdir()) == [MANIFEST_JSON]
+
+
+def test_a_group_stopped_by_a_signal_keeps_its_runs_and_resumes_to_the_same_episodes(tmp_path):
+    """A stop requested in the second run (what SIGINT does): it checkpoints at its next batch,
+    the group raises with group.json unwritten and no lock left, and its resume ends as the
+    uninterrupted group."""
+
+    def stop_seed_1(seed: int, config: TrainConfig, trainer: Trainer) -> None:
+        if seed == 1:
+            trainer.request_stop(signal.SIGINT)
+
+    group_dir = tmp_path / "stopped"
+    with pytest.raises(TrainingInterrupted, match="^SIGINT: stopped after 0 episodes"):
+        run_group(short_episodes(), [0, 1], group_dir, on_start=stop_seed_1)
+    assert (group_dir / "seed0" / "summary.json").is_file()
+    assert (group_dir / "seed1" / "checkpoint.pt").is_file()
+    assert not (group_dir / GROUP_JSON).exists() and not (group_dir / ".lock").exists()
+    run_group(short_episodes(resume=str(group_dir)), [0, 1], group_dir)
+    run_group(short_episodes(), [0, 1], tmp_path / "whole")
+    for seed in (0, 1):
+        stopped, whole = group_dir / f"seed{seed}", tmp_path / "whole" / f"seed{seed}"
+        assert episode_rows(stopped) == episode_rows(whole)
+        assert outcome(stopped, config=False) == outcome(whole, config=False)
