@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recipe_modules import load_recipe
 from tiny_runs import tiny_config
 
 from torchrl_hrl.experiment import (
@@ -90,6 +91,11 @@ def test_group_json_has_each_seed_and_the_median_with_its_interval(runs: Path):
     assert figure["high"] == pytest.approx(max(rewards))
     assert not (runs / "two" / ".lock").exists()
     assert not (runs / "two" / "seed1" / ".lock").exists()
+
+
+def test_plot_finds_a_groups_runs_and_not_the_group_itself(runs: Path):
+    found = load_recipe("plot").find_runs([runs / "two"])
+    assert [path.name for path in found] == ["seed1", "seed3"]
 
 
 def test_a_flat_baseline_groups_too(tmp_path: Path):
