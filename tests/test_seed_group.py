@@ -130,12 +130,17 @@ def test_a_group_resumes_unchanged(runs: Path, seeds: list[int], changed: str):
 
 
 @pytest.mark.parametrize(
-    ("argument", "message"),
-    [("seeds=[0,0]", "must not repeat a seed"), ("seeds=[]", "must name at least one seed")],
+    ("arguments", "message"),
+    [
+        (["seeds=[0,0]"], "config error: seeds must not repeat a seed"),
+        (["seeds=[]"], "config error: seeds must name at least one seed"),
+        (["seeds=[1,2]", "seed=3"], "config error: seed=3: seed is not read by a seed group"),
+        (["-m", "seeds=[1,2]", "seed=0,1"], "config error: seed=0: seed is not read by a seed"),
+    ],
 )
-def test_bad_seeds_are_refused_in_one_line(argument: str, message: str):
-    refusal = check_command_line([argument], root=TrainRunConfig)
-    assert refusal is not None and refusal.startswith("config error: seeds") and message in refusal
+def test_bad_seeds_are_refused_in_one_line(arguments: list[str], message: str):
+    refusal = check_command_line(arguments)
+    assert refusal is not None and refusal.startswith(message), refusal
 
 
 ARGS = [

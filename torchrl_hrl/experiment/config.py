@@ -482,7 +482,8 @@ class TrainRunConfig(TrainConfig):
     a seed group (:mod:`~torchrl_hrl.experiment.seed_group`)."""
 
     # train one run per seed in this one process, each in <run dir>/seed<k>/ with its own
-    # episodes.csv, summary.json and checkpoint (seed is then unread); null: one run of seed
+    # episodes.csv, summary.json and checkpoint (seed is then unread: the command line refuses
+    # it beside seeds); null: one run of seed
     seeds: list[int] | None = None
 
     def __post_init__(self) -> None:

@@ -195,7 +195,8 @@ def _unparsable(overrides: list[str], error: OverrideParseException) -> str:
 
 def _unread_override(job: list[str], config: TrainConfig) -> str | None:
     """An override of ``job`` that its ``config`` does not read (``collector.workers`` with
-    ``collector.kind=single``), as one line: Hydra takes it and the run ignores it. Not
+    ``collector.kind=single``, ``seed`` with ``seeds``), as one line: Hydra takes it and the
+    run ignores it. Not
     checked on a resume, which repeats its run's command line (the resume policy compares it
     with the saved config and refuses a change of these keys)."""
     if config.resume is not None:
@@ -203,6 +204,11 @@ def _unread_override(job: list[str], config: TrainConfig) -> str | None:
     unread = config.collector.unread_fields()
     for override in OverridesParser.create().parse_overrides(job):
         group, _, name = override.key_or_group.lstrip("+~").partition(".")
+        if group == "seed" and getattr(config, "seeds", None) is not None:
+            return (
+                f"{override.input_line}: seed is not read by a seed group (its runs' seeds "
+                "are seeds=), so leave it out"
+            )
         if group == "collector" and name in unread:
             return (
                 f"{override.input_line}: collector.{name} is read only by {unread[name]}; this "
