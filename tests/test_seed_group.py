@@ -205,17 +205,22 @@ def test_a_group_whose_manifest_is_not_one_is_refused_on_resume(tmp_path: Path):
 
 
 def test_a_group_stopped_by_a_signal_keeps_its_runs_and_resumes_to_the_same_episodes(tmp_path):
-    """A stop requested in the second run (what SIGINT does): it checkpoints at its next batch,
-    the group raises with group.json unwritten and no lock left, and its resume ends as the
-    uninterrupted group."""
+    """A stop requested in the second run once 5 of its episodes ended (what SIGINT does): it
+    checkpoints at its next batch, the group raises with group.json unwritten and no lock left,
+    and its resume ends as the uninterrupted group."""
 
     def stop_seed_1(seed: int, config: TrainConfig, trainer: Trainer) -> None:
+        def stop_past_five() -> None:
+            if trainer.episodes.count >= 5:
+                trainer.request_stop(signal.SIGINT)
+
         if seed == 1:
-            trainer.request_stop(signal.SIGINT)
+            trainer.register_op("post_batch", stop_past_five)
 
     group_dir = tmp_path / "stopped"
-    with pytest.raises(TrainingInterrupted, match="^SIGINT: stopped after 0 episodes"):
+    with pytest.raises(TrainingInterrupted, match=r"^SIGINT: stopped after (\d+) episodes") as stop:
         run_group(short_episodes(), [0, 1], group_dir, on_start=stop_seed_1)
+    assert 5 <= stop.value.episodes < 16  # under way
     assert (group_dir / "seed0" / "summary.json").is_file()
     assert (group_dir / "seed1" / "checkpoint.pt").is_file()
     assert not (group_dir / GROUP_JSON).exists() and not (group_dir / ".lock").exists()

@@ -354,6 +354,11 @@ class TrainConfig:
             self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0", self.checkpoint_every
         )
 
+    def train_config(self) -> TrainConfig:
+        """The :class:`TrainConfig` part of a recipe's config (:class:`TrainRunConfig`,
+        :class:`TransferRunConfig`): every field but the recipe's own."""
+        return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})
+
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
         """Rebuild a config from ``dataclasses.asdict`` output (e.g. a checkpoint's copy): the
@@ -470,11 +475,6 @@ class TransferRunConfig(TrainConfig):
             self, self.tasks, self.task_stride, self.transfer.env_ids, self.transfer.maps
         )
 
-    def train_config(self) -> TrainConfig:
-        """The :class:`TrainConfig` part (every field but ``tasks``, ``task_stride`` and
-        ``transfer``)."""
-        return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})
-
 
 @dataclass
 class TrainRunConfig(TrainConfig):
@@ -496,7 +496,3 @@ class TrainRunConfig(TrainConfig):
         )
         for seed in self.seeds:
             _check(0 <= seed < SEED_LIMIT, "seeds", f"must be in [0, {SEED_LIMIT - 1}]", seed)
-
-    def train_config(self) -> TrainConfig:
-        """The :class:`TrainConfig` part (every field but ``seeds``)."""
-        return TrainConfig(**{item.name: getattr(self, item.name) for item in fields(TrainConfig)})

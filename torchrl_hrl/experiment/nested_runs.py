@@ -3,13 +3,11 @@ tasks of a transfer run (:mod:`~torchrl_hrl.experiment.transfer`) and the seeds 
 (:mod:`~torchrl_hrl.experiment.seed_group`). What both need: opening the experiment's directory
 (:func:`open_nested_directory`, by the experiment's :class:`NestedLayout`), removing a nested
 run's files, the first key in which a resumed experiment's settings differ from those it was
-started with, and an atomic JSON write; and, for the transfer run's tasks, the trainer of a
-nested run that continues its own checkpoint on resume."""
+started with, and an atomic JSON write."""
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import os
 from collections.abc import Callable
@@ -17,26 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME
-from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.experiment.run_directory import (
     RunDirectoryError,
     RunLock,
     refuse_links,
     remove_run_files,
 )
-from torchrl_hrl.experiment.trainer import Trainer
-
-
-def nested_trainer(config: TrainConfig, run_dir: Path, *, resume: bool) -> tuple[Trainer, bool]:
-    """The trainer of one nested run and whether it continues a checkpoint: on resume, a run
-    that wrote one continues from it (a finished one ends at once); a run stopped before its
-    first is started again from nothing, as is every run of a fresh experiment."""
-    if resume and (run_dir / CHECKPOINT_NAME).is_file():
-        continued = dataclasses.replace(config, resume=str(run_dir))
-        return Trainer.from_config(continued, run_dir), True
-    remove_nested_run(run_dir)
-    return Trainer.from_config(config, run_dir), False
 
 
 def remove_nested_run(run_dir: Path) -> None:

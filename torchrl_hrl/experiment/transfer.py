@@ -50,13 +50,14 @@ from pathlib import Path
 import torch
 
 from torchrl_hrl.experiment.build import make_compression, most_task_reward, task_shape
+from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME
 from torchrl_hrl.experiment.config import TrainConfig, TransferConfig, check_transfer
 from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.nested_runs import (
     NestedLayout,
     first_difference,
-    nested_trainer,
     open_nested_directory,
+    remove_nested_run,
     write_json,
 )
 from torchrl_hrl.experiment.run_directory import (
@@ -298,6 +299,17 @@ def _check_resumable(run_dir: Path, started_with: dict) -> None:
 
 
 # ------------------------------------------------------------------------------- the run
+def _trainer(config: TrainConfig, run_dir: Path, *, resume: bool) -> tuple[HRLTrainer, bool]:
+    """The trainer of one run of a transfer directory and whether it continues a checkpoint:
+    on resume, a run that wrote one continues from it (a finished one ends at once); a run
+    stopped before its first is started again from nothing."""
+    if resume and (run_dir / CHECKPOINT_NAME).is_file():
+        continued = dataclasses.replace(config, resume=str(run_dir))
+        return HRLTrainer.from_config(continued, run_dir), True
+    remove_nested_run(run_dir)
+    return HRLTrainer.from_config(config, run_dir), False
+
+
 def run_transfer(
     config: TrainConfig,
     tasks: int,
@@ -343,7 +355,7 @@ def run_transfer(
         for index, task_config in enumerate(configs):
             task_dir = f"task{index}"
             if index == 0:
-                trainer, _ = nested_trainer(task_config, run_dir / task_dir, resume=resume)
+                trainer, _ = _trainer(task_config, run_dir / task_dir, resume=resume)
                 if on_start is not None:
                     on_start(index, "first", trainer)
                 figures = run_figures(trainer.episodes, trainer.train(), task_dir, most_reward)
@@ -353,7 +365,7 @@ def run_transfer(
             entry = {}
             for variant in ("transfer", "scratch"):
                 sub_dir = f"{task_dir}/{variant}"
-                trainer, continued = nested_trainer(task_config, run_dir / sub_dir, resume=resume)
+                trainer, continued = _trainer(task_config, run_dir / sub_dir, resume=resume)
                 if variant == "transfer" and not continued:
                     carry_over(previous, previous_episodes, trainer.updater, switches)
                     if trainer.syncs_weights:
