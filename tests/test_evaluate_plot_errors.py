@@ -5,34 +5,20 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from recipe_modules import load_recipe
+from recipe_modules import Finished, load_recipe, run_in_a_process
 
 from torchrl_hrl.experiment.episodes import EPISODE_FIELDS
 from torchrl_hrl.experiment.summary import TARGET_RATIO
-
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-
-
-def run_recipe(script: str, *args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(RECIPES / script), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
 
 
 def tree(root: Path) -> set[Path]:
     return set(root.rglob("*"))
 
 
-def one_line_error(result: subprocess.CompletedProcess, *names: object) -> str:
+def one_line_error(result: Finished, *names: object) -> str:
     """The single stderr line of a refused command, which must name every one of ``names``."""
     assert result.returncode == 2, result.stderr[-2000:]
     lines = result.stderr.strip().splitlines()
@@ -42,16 +28,19 @@ def one_line_error(result: subprocess.CompletedProcess, *names: object) -> str:
     return lines[0]
 
 
-# ----------------------------------------------------------------------------- evaluate.py
-def test_evaluate_refuses_a_missing_run_dir(tmp_path: Path):
-    missing = tmp_path / "no-run"
-    line = one_line_error(run_recipe("evaluate.py", missing), missing)
+@pytest.mark.parametrize("script", ["evaluate.py", "plot.py"])
+def test_a_refusal_exits_2_from_a_fresh_interpreter(tmp_path: Path, script: str):
+    missing = tmp_path / "missing"
+    line = one_line_error(run_in_a_process(script, missing), missing)
     assert "no such directory" in line
     assert tree(tmp_path) == set()
 
 
+# ----------------------------------------------------------------------------- evaluate.py
 @pytest.mark.parametrize("content", [None, b"\x00 truncated"], ids=["missing", "corrupt"])
-def test_evaluate_refuses_a_missing_or_corrupt_checkpoint(tmp_path: Path, content: bytes | None):
+def test_evaluate_refuses_a_missing_or_corrupt_checkpoint(
+    run_recipe, tmp_path: Path, content: bytes | None
+):
     run = tmp_path / "run"
     run.mkdir()
     if content is not None:
@@ -64,7 +53,7 @@ def test_evaluate_refuses_a_missing_or_corrupt_checkpoint(tmp_path: Path, conten
 
 
 @pytest.mark.parametrize("episodes", ["0", "-3", "two"])
-def test_evaluate_refuses_fewer_than_one_episode(tmp_path: Path, episodes: str):
+def test_evaluate_refuses_fewer_than_one_episode(run_recipe, tmp_path: Path, episodes: str):
     (tmp_path / "checkpoint.pt").write_bytes(b"never read")
     before = tree(tmp_path)
     result = run_recipe("evaluate.py", tmp_path, "--episodes", episodes)
@@ -83,7 +72,7 @@ def test_evaluate_refuses_fewer_than_one_episode(tmp_path: Path, episodes: str):
     ],
 )
 def test_evaluate_refuses_an_output_it_cannot_write(
-    tmp_path: Path, option: str, name: str, reason: str
+    run_recipe, tmp_path: Path, option: str, name: str, reason: str
 ):
     (tmp_path / "checkpoint.pt").write_bytes(b"never read")
     before = tree(tmp_path)
@@ -214,7 +203,7 @@ BROKEN = {
 }
 
 
-def test_plot_skips_each_broken_run_of_a_sweep_and_plots_the_rest(tmp_path: Path):
+def test_plot_skips_each_broken_run_of_a_sweep_and_plots_the_rest(run_recipe, tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     write_run(sweep / "good")
     for name, (breaking, _) in BROKEN.items():
@@ -232,7 +221,7 @@ def test_plot_skips_each_broken_run_of_a_sweep_and_plots_the_rest(tmp_path: Path
     assert "| 8x8 | separate | 1 |" in results and "| good |" in results
 
 
-def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(tmp_path: Path):
+def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(run_recipe, tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     doorkey = {"name": "minigrid", "id": "MiniGrid-DoorKey-8x8-v0", "size": 8}
     write_run(sweep / "kdt")
@@ -251,7 +240,7 @@ def test_plot_groups_runs_by_task_minigrid_ids_and_action_subsets_apart(tmp_path
     ]
 
 
-def test_plot_does_not_take_a_runs_logger_files_for_runs(tmp_path: Path):
+def test_plot_does_not_take_a_runs_logger_files_for_runs(run_recipe, tmp_path: Path):
     run = write_run(tmp_path / "sweep" / "run")
     (run / "logs" / "scalars").mkdir(parents=True)
     (run / "logs" / "scalars" / "episodes.csv").write_text("step,episodes\n1,1\n")
@@ -259,7 +248,7 @@ def test_plot_does_not_take_a_runs_logger_files_for_runs(tmp_path: Path):
     assert result.returncode == 0 and result.stderr == "", result.stderr
 
 
-def test_plot_of_only_broken_runs_stops_without_writing(tmp_path: Path):
+def test_plot_of_only_broken_runs_stops_without_writing(run_recipe, tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     BROKEN["header-only"][0](write_run(sweep / "killed"))
     before = tree(tmp_path)
@@ -271,7 +260,7 @@ def test_plot_of_only_broken_runs_stops_without_writing(tmp_path: Path):
     assert tree(tmp_path) == before
 
 
-def test_plot_refuses_a_missing_path_and_creates_nothing(tmp_path: Path):
+def test_plot_refuses_a_missing_path_and_creates_nothing(run_recipe, tmp_path: Path):
     write_run(tmp_path / "good")
     missing = tmp_path / "no-sweep"
     result = run_recipe("plot.py", tmp_path / "good", missing, "--out", tmp_path / "plots")
@@ -282,7 +271,7 @@ def test_plot_refuses_a_missing_path_and_creates_nothing(tmp_path: Path):
 
 
 @pytest.mark.parametrize("window", ["0", "-1"])
-def test_plot_refuses_a_window_below_one(tmp_path: Path, window: str):
+def test_plot_refuses_a_window_below_one(run_recipe, tmp_path: Path, window: str):
     write_run(tmp_path / "good")
     result = run_recipe("plot.py", tmp_path, "--window", window, "--out", tmp_path / "plots")
     assert "1 or more" in one_line_error(result, "--window", window)

@@ -6,17 +6,13 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from recipe_modules import load_recipe
+from recipe_modules import load_recipe, run_in_a_process
 
 from torchrl_hrl.experiment.episodes import EPISODE_FIELDS
-
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
 
 
 def import_plot():
@@ -24,16 +20,6 @@ def import_plot():
 
 
 plot = import_plot()
-
-
-def run_plot(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(RECIPES / "plot.py"), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
 
 
 def write_run(
@@ -112,7 +98,7 @@ def test_a_hierarchy_and_a_flat_baseline_of_a_task_are_compared_in_one_figure_an
     write_run(sweep / "ppo-1", kind="flat_ppo", env_steps_to_solve=None, final100_solve_rate=0.5)
     clock = {"launcher": "joblib", "started": "2026-12-16 12:00:00", "wall_s": 21.5}
     (sweep / "sweep.json").write_text(json.dumps(clock))
-    result = run_plot(sweep, "--out", out)
+    result = run_in_a_process("plot.py", sweep, "--out", out)
     assert result.returncode == 0 and result.stderr == "", result.stderr[-2000:]
     assert sorted(p.name for p in out.iterdir()) == [
         "ratio_8x8.png",
@@ -194,12 +180,12 @@ def test_the_env_step_figure_draws_one_line_per_agent_with_its_seeds(tmp_path, m
     ],
 )
 def test_a_broken_sweep_json_is_one_warning_and_the_runs_are_plotted(
-    tmp_path: Path, content: str, why: str
+    run_recipe, tmp_path: Path, content: str, why: str
 ):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     write_run(sweep / "hrl-0")
     (sweep / "sweep.json").write_text(content)
-    result = run_plot(sweep, "--out", out)
+    result = run_recipe("plot.py", sweep, "--out", out)
     assert result.returncode == 0, result.stderr[-2000:]
     (warning,) = result.stderr.splitlines()
     assert warning.startswith(f"plot.py: skipping {sweep / 'sweep.json'}: {why}")
@@ -207,12 +193,12 @@ def test_a_broken_sweep_json_is_one_warning_and_the_runs_are_plotted(
 
 
 # ----------------------------------------------------------------------------- legacy runs
-def test_legacy_runs_are_plotted_per_episode_and_read_n_a_for_env_steps(tmp_path: Path):
+def test_legacy_runs_are_plotted_per_episode_and_read_n_a_for_env_steps(run_recipe, tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     write_run(sweep / "old-0", legacy=True)
     write_run(sweep / "old-1", legacy=True, architecture="multihead")
     write_run(sweep / "ppo", kind="flat_ppo")
-    result = run_plot(sweep, "--out", out)
+    result = run_recipe("plot.py", sweep, "--out", out)
     assert result.returncode == 0 and result.stderr == "", result.stderr[-2000:]
     for figure in ("reward_8x8.png", "steps_8x8.png", "solve_8x8.png", "ratio_8x8.png"):
         assert (out / figure).stat().st_size > 0
@@ -223,9 +209,9 @@ def test_legacy_runs_are_plotted_per_episode_and_read_n_a_for_env_steps(tmp_path
     assert "| 8x8 | multihead | 1 | 1.00 |" in results
 
 
-def test_a_task_of_only_legacy_runs_has_no_env_step_figure(tmp_path: Path):
+def test_a_task_of_only_legacy_runs_has_no_env_step_figure(run_recipe, tmp_path: Path):
     write_run(tmp_path / "sweep" / "old", legacy=True)
-    result = run_plot(tmp_path / "sweep", "--out", tmp_path / "plots")
+    result = run_recipe("plot.py", tmp_path / "sweep", "--out", tmp_path / "plots")
     assert result.returncode == 0 and result.stderr == "", result.stderr[-2000:]
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
         "results.md",
@@ -249,14 +235,14 @@ def test_a_run_resumed_across_the_env_steps_column_counts_as_legacy(tmp_path: Pa
 
 
 # ----------------------------------------------------------------------------- broken runs
-def test_env_steps_that_decrease_are_refused_in_one_line_naming_it(tmp_path: Path):
+def test_env_steps_that_decrease_are_refused_in_one_line_naming_it(run_recipe, tmp_path: Path):
     sweep, out = tmp_path / "sweep", tmp_path / "plots"
     write_run(sweep / "good")
     bad = write_run(sweep / "bad")
     lines = (bad / "episodes.csv").read_text().splitlines(keepends=True)
     lines[4] = "4,0,30,10,0,0.04,60\r\n"  # episode 3 ended at env step 90
     (bad / "episodes.csv").write_text("".join(lines), newline="")
-    result = run_plot(sweep, "--out", out)
+    result = run_recipe("plot.py", sweep, "--out", out)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stderr.splitlines() == [
         f"plot.py: skipping run {bad}: episodes.csv line 5: env_steps='60' is below the "

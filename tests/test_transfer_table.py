@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
-from recipe_modules import load_recipe
-
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-
+from recipe_modules import load_recipe, run_in_a_process
 
 KDT8 = {"name": "kdt", "size": 8, "id": "MiniGrid-DoorKey-8x8-v0", "num_envs": 16}
 
@@ -48,31 +43,20 @@ def write_world(
     (path / "transfer.json").write_text(json.dumps(data))
 
 
-def run_table(*arguments: Path | str) -> subprocess.CompletedProcess:
-    """The recipe as a user runs it: its exit code, its table on stdout, its one-line errors."""
-    return subprocess.run(
-        [sys.executable, str(RECIPES / "transfer_table.py"), *map(str, arguments)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-
-
 def table_rows(path: Path, figure: str = "env_steps_to_solve") -> list[list[str]]:
     """The cells of the table's rows of ``figure`` for the runs under ``path``, made in this
-    process (the command line is :func:`run_table`'s)."""
+    process (the command line is run in the tests below)."""
     recipe = load_recipe("transfer_table")
     text = recipe.table(recipe.load([path]), recipe.FIGURES)
     rows = [line for line in text.splitlines() if f"| {figure} |" in line]
     return [[c.strip() for c in row.strip("|").split("|")] for row in rows]
 
 
-def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path: Path):
+def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(run_recipe, tmp_path: Path):
     write_world(tmp_path / "w0", 0, transfer=1000, scratch=3000)
     write_world(tmp_path / "w1", 1, transfer=2000, scratch=2000)
     write_world(tmp_path / "w2", 2, transfer=None, scratch=4000)
-    result = run_table(tmp_path)
+    result = run_in_a_process("transfer_table.py", tmp_path)
     assert result.returncode == 0, result.stderr
     (row,) = [line for line in result.stdout.splitlines() if "env_steps_to_solve" in line]
     cells = [c.strip() for c in row.strip("|").split("|")]
@@ -81,7 +65,7 @@ def test_the_table_gives_medians_over_worlds_and_the_per_world_speed_up(tmp_path
     assert cells[8].startswith("3,000 [") and cells[8].endswith("(3/3)")
     # speed-ups 3.0 and 1.0; the world transfer never solved is left out
     assert cells[9] == "2.00 (worst 1.00, 2 worlds)"
-    episodes = run_table(tmp_path, "--figures", "episodes_to_solve")
+    episodes = run_recipe("transfer_table.py", tmp_path, "--figures", "episodes_to_solve")
     assert episodes.returncode == 0, episodes.stderr
     rows = [line for line in episodes.stdout.splitlines() if line.startswith("| 8x8")]
     (row,) = rows
@@ -126,10 +110,10 @@ def test_a_minigrid_world_is_its_own_group_named_by_its_id(tmp_path: Path):
     assert rows[1][-1] == "1.00 (worst 1.00, 1 worlds)"
 
 
-def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(tmp_path: Path):
-    empty = run_table(tmp_path)
+def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(run_recipe, tmp_path: Path):
+    empty = run_recipe("transfer_table.py", tmp_path)
     assert empty.returncode == 2 and "no transfer.json under" in empty.stderr
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "transfer.json").write_text("{}")
-    bad = run_table(tmp_path)
+    bad = run_recipe("transfer_table.py", tmp_path)
     assert bad.returncode == 2 and "not a transfer.json of recipes/transfer.py" in bad.stderr
