@@ -14,7 +14,11 @@ of the most an episode can collect: 3 on Key-Door-Treasure, 1 on FourRooms; ``--
 others of transfer.json's, e.g. the episodes of those two) it prints the median over worlds
 (seeds) of the transfer and of the scratch runs, with 95% bootstrap intervals over the worlds
 that got there ("k/n"), and the per-world speed-up scratch / transfer (median, and the worst
-world), a world where one of the two never got there left out of the speed-up.
+world), a world where one of the two never got there left out of the speed-up. The last column
+bounds that speed-up from above, per world: scratch over the transfer run's floor (its
+``env_steps_floor``, the optimal steps of its first 100 episodes summed, for an env-step figure;
+100 for an episode figure), which no transfer run can beat, since a trailing-100 figure needs
+100 finished episodes and an episode takes at least its optimal steps.
 Prints a Markdown table; writes nothing.
 """
 
@@ -33,6 +37,7 @@ from torchrl_hrl.envs.family import env_config_from_dict
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
 from torchrl_hrl.experiment.config import TransferConfig
+from torchrl_hrl.experiment.summary import WINDOW
 from torchrl_hrl.experiment.transfer import SWITCHES_BEFORE_THEY_EXISTED
 
 TRANSFER_JSON = "transfer.json"  # torchrl_hrl.experiment.transfer.TRANSFER_JSON
@@ -119,14 +124,32 @@ def speed_up(transfer: list, scratch: list) -> str:
     return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
 
 
+def floor(run: dict, figure: str) -> float | None:
+    """The fewest units of ``figure`` any run of these episodes can take: the run's
+    ``env_steps_floor`` for an env-step figure (None where transfer.json lacks it), the window's
+    100 episodes for an episode figure."""
+    return run.get("env_steps_floor") if figure.startswith("env_steps") else WINDOW
+
+
+def bound(transfer_runs: list[dict], scratch: list, figure: str) -> str:
+    """Per world scratch / the transfer run's floor: the most the speed-up could be had every
+    transfer episode been optimal (median, and the smallest)."""
+    floors = [floor(run, figure) for run in transfer_runs]
+    ratios = [s / f for f, s in zip(floors, scratch) if f and s is not None]
+    if not ratios:
+        return "n/a"
+    return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
+
+
 def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:
     groups = defaultdict(list)
     for result in results:
         groups[result["group"]].append(result["tasks"])
     lines = [
         "| grid | architecture | exploration | grids | switches | task | figure "
-        "| transfer: median [95% CI] | scratch | speed-up scratch / transfer: median (worst) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| transfer: median [95% CI] | scratch | speed-up scratch / transfer: median (worst) "
+        "| at most: scratch / transfer's floor, median (worst) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for ((_, name), worker, exploration, num_envs, switches), worlds in sorted(groups.items()):
         for task in sorted({t for tasks in worlds for t in tasks if t != "0"}, key=int):
@@ -138,7 +161,8 @@ def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:
                     f"| {name} | {worker} | {exploration} | {num_envs} | {switches} | {task} "
                     f"| {figure} | "
                     f"{cell(transfer)} | "
-                    f"{cell(scratch)} | {speed_up(transfer, scratch)} |"
+                    f"{cell(scratch)} | {speed_up(transfer, scratch)} | "
+                    f"{bound([run['transfer'] for run in runs], scratch, figure)} |"
                 )
     return "\n".join(lines)
 

@@ -18,6 +18,7 @@ def write_world(
     env: dict = KDT8,
     manager: dict | None = None,
     switches: dict | None = None,
+    floor: int | None = None,
 ) -> None:
     figures = {"env_steps_to_solve": None, "env_steps_to_reward90": None}
 
@@ -36,7 +37,7 @@ def write_world(
         "switches": {"keep_navigation": True} if switches is None else switches,
         "tasks": {
             "0": {"transfer": run(100), "scratch": run(100)},
-            "1": {"transfer": run(transfer), "scratch": run(scratch)},
+            "1": {"transfer": {**run(transfer), "env_steps_floor": floor}, "scratch": run(scratch)},
         },
     }
     path.mkdir(parents=True)
@@ -47,7 +48,7 @@ def table_rows(path: Path, figure: str = "env_steps_to_solve") -> list[list[str]
     """The cells of the table's rows of ``figure`` for the runs under ``path``, made in this
     process (the command line is run in the tests below)."""
     recipe = load_recipe("transfer_table")
-    text = recipe.table(recipe.load([path]), recipe.FIGURES)
+    text = recipe.table(recipe.load([path]), (figure,))
     rows = [line for line in text.splitlines() if f"| {figure} |" in line]
     return [[c.strip() for c in row.strip("|").split("|")] for row in rows]
 
@@ -107,7 +108,23 @@ def test_a_minigrid_world_is_its_own_group_named_by_its_id(tmp_path: Path):
     write_world(tmp_path / "four_rooms", 0, transfer=500, scratch=500, env=four_rooms)
     rows = table_rows(tmp_path)
     assert [row[0] for row in rows] == ["8x8", "MiniGrid-FourRooms-v0"]
-    assert rows[1][-1] == "1.00 (worst 1.00, 1 worlds)"
+    assert rows[1][9] == "1.00 (worst 1.00, 1 worlds)"
+
+
+def test_the_last_column_bounds_the_speed_up_by_the_transfer_runs_floor(tmp_path: Path):
+    # scratch 3,000 and 2,000 env steps against transfer floors of 600 and 1,000: at most 5x
+    # and 2x; a transfer run without a floor (short of 100 episodes) is left out
+    write_world(tmp_path / "w0", 0, transfer=1000, scratch=3000, floor=600)
+    write_world(tmp_path / "w1", 1, transfer=2000, scratch=2000, floor=1000)
+    write_world(tmp_path / "w2", 2, transfer=None, scratch=4000)
+    (row,) = table_rows(tmp_path)
+    assert row[9] == "2.00 (worst 1.00, 2 worlds)"
+    assert row[10] == "3.50 (worst 2.00, 2 worlds)"
+    # an episode figure's floor is the window: scratch's 30, 20 and 40 episodes over 100
+    (row,) = table_rows(tmp_path, "episodes_to_solve")
+    assert row[10] == "0.30 (worst 0.20, 3 worlds)"
+    write_world(tmp_path / "none" / "w0", 0, transfer=1000, scratch=3000)
+    assert table_rows(tmp_path / "none")[0][10] == "n/a"
 
 
 def test_a_directory_without_transfer_runs_or_a_foreign_file_is_refused(run_recipe, tmp_path: Path):
