@@ -3,9 +3,14 @@
     python tests/golden_runs.py            # run them all, compare with the recorded ones
     python tests/golden_runs.py --record   # record them anew (only on purpose, and say so)
 
-Each run writes its ``episodes.csv`` (every ``episodes.csv`` of a transfer run); the comparison
-is of those files less their ``wall_s`` column, bit for bit, against ``tests/golden/<name>/``.
-``tests/test_golden_runs.py`` runs the same comparison in the test suite.
+Each run is a recipe's command line (``RUNS``) composed as the recipe composes it and trained
+through the calls the recipe makes (``Trainer.from_config``, ``run_transfer``), in this process:
+a fresh interpreter per run cost 4-9 s of start-up each on the 2-core machine, about half of
+this check's time, and the recipes' own wrapping (signals, locks, exit codes) moves no episode
+and has tests of its own. Each run writes its ``episodes.csv`` (every ``episodes.csv`` of a
+transfer run); the comparison is of those files less their ``wall_s`` column, bit for bit,
+against ``tests/golden/<name>/``. ``tests/test_golden_runs.py`` runs the same comparison in the
+test suite.
 """
 
 from __future__ import annotations
@@ -13,12 +18,19 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_hrl.experiment import Trainer
+from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR, validated_config
+from torchrl_hrl.experiment.cli.config_store import register_configs
+from torchrl_hrl.experiment.config import TrainRunConfig, TransferRunConfig
+from torchrl_hrl.experiment.transfer import run_transfer
+
 GOLDEN = Path(__file__).resolve().parent / "golden"
 QUIET = ["logger.progress=false", "checkpoint_every=0"]
 
@@ -69,13 +81,27 @@ def episodes_of(run_dir: Path) -> dict[str, str]:
 
 
 def run(name: str, work: Path) -> dict[str, str]:
+    """Run ``name`` into ``work/<name>`` as its recipe would, and return its episodes."""
     recipe, overrides = RUNS[name]
+    config_name = recipe.removesuffix(".py")
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        composed = compose(config_name=config_name, overrides=[*overrides, *QUIET])
     run_dir = work / name
-    command = [sys.executable, str(ROOT / "recipes" / recipe), *overrides, *QUIET]
-    command.append(f"hydra.run.dir={run_dir}")
-    done = subprocess.run(command, capture_output=True, text=True, cwd=work, check=False)
-    if done.returncode != 0:
-        raise RuntimeError(f"{name} exited {done.returncode}: {done.stderr[-2000:]}")
+    if config_name == "train":
+        run_dir.mkdir()
+        Trainer.from_config(
+            validated_config(composed, TrainRunConfig).train_config(), run_dir
+        ).train()
+    else:
+        config = validated_config(composed, TransferRunConfig)
+        run_transfer(
+            config.train_config(),
+            config.tasks,
+            run_dir,
+            config.transfer,
+            task_stride=config.task_stride,
+        )
     return episodes_of(run_dir)
 
 
@@ -88,6 +114,7 @@ def main() -> int:
     parser.add_argument("--record", action="store_true", help="record the runs anew")
     parser.add_argument("names", nargs="*", default=list(RUNS), help="runs (default: all)")
     args = parser.parse_args()
+    torch.set_num_threads(1)  # as the recipes run
     failed = []
     with tempfile.TemporaryDirectory() as work:
         for name in args.names:
