@@ -17,8 +17,9 @@ def run_recipe(capsys, monkeypatch):
     For the recipes whose ``main`` reads ``sys.argv`` with argparse (plot, evaluate,
     transfer_table), not the Hydra ones. In process, not in a fresh interpreter: an
     interpreter's start-up (torch, tensordict, matplotlib) costs about 4 s on the 2-core
-    machine, which made the plot and evaluate error tests 140 s of the suite. Each file keeps
-    a test in a fresh interpreter (``recipe_modules.run_in_a_process``) for the real exit path.
+    machine: the plot, evaluate and transfer-table tests took 171 s of the suite's CPU in fresh
+    interpreters, 34 s in process. Each file keeps a test in a fresh interpreter
+    (``recipe_modules.run_in_a_process``) for the real exit path.
     """
 
     def run(script: str, *args: object) -> Finished:

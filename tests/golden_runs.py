@@ -5,12 +5,12 @@
 
 Each run is a recipe's command line (``RUNS``) composed as the recipe composes it and trained
 through the calls the recipe makes (``Trainer.from_config``, ``run_transfer``), in this process:
-a fresh interpreter per run cost 4-9 s of start-up each on the 2-core machine, about half of
-this check's time, and the recipes' own wrapping (signals, locks, exit codes) moves no episode
-and has tests of its own. Each run writes its ``episodes.csv`` (every ``episodes.csv`` of a
-transfer run); the comparison is of those files less their ``wall_s`` column, bit for bit,
-against ``tests/golden/<name>/``. ``tests/test_golden_runs.py`` runs the same comparison in the
-test suite.
+a fresh interpreter per run (imports and Hydra, 5-7 s on the 2-core machine) made this check
+157 s of the suite's CPU, against 110 s in process, and the recipes' own wrapping (signals,
+locks, exit codes) moves no episode and has tests of its own. Each run writes its
+``episodes.csv`` (every ``episodes.csv`` of a transfer run); the comparison is of those files
+less their ``wall_s`` column, bit for bit, against ``tests/golden/<name>/``.
+``tests/test_golden_runs.py`` runs the same comparison in the test suite.
 """
 
 from __future__ import annotations
