@@ -116,12 +116,18 @@ def cell(values: list) -> str:
     return f"{np.median(reached):,.0f} [{low:,.0f}, {high:,.0f}] ({len(reached)}/{len(values)})"
 
 
-def speed_up(transfer: list, scratch: list) -> str:
-    """Per world scratch / transfer: median and the smallest (the worst world for transfer)."""
-    ratios = [s / t for t, s in zip(transfer, scratch) if t is not None and s is not None]
+def median_and_worst(ratios: list[float]) -> str:
+    """Per-world speed-ups as the table shows them: median, the smallest, and how many worlds."""
     if not ratios:
         return "n/a"
     return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
+
+
+def speed_up(transfer: list, scratch: list) -> str:
+    """Per world scratch / transfer: median and the smallest (the worst world for transfer)."""
+    return median_and_worst(
+        [s / t for t, s in zip(transfer, scratch) if t is not None and s is not None]
+    )
 
 
 def floor(run: dict, figure: str) -> float | None:
@@ -135,10 +141,7 @@ def bound(transfer_runs: list[dict], scratch: list, figure: str) -> str:
     """Per world scratch / the transfer run's floor: the most the speed-up could be had every
     transfer episode been optimal (median, and the smallest)."""
     floors = [floor(run, figure) for run in transfer_runs]
-    ratios = [s / f for f, s in zip(floors, scratch) if f and s is not None]
-    if not ratios:
-        return "n/a"
-    return f"{np.median(ratios):.2f} (worst {min(ratios):.2f}, {len(ratios)} worlds)"
+    return median_and_worst([s / f for f, s in zip(floors, scratch) if f and s is not None])
 
 
 def table(results: list[dict], figures: tuple[str, ...] = FIGURES) -> str:

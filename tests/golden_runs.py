@@ -31,6 +31,7 @@ from torchrl_hrl.experiment.cli.config_store import register_configs
 from torchrl_hrl.experiment.config import TrainRunConfig, TransferRunConfig
 from torchrl_hrl.experiment.transfer import run_transfer
 
+register_configs()  # the structured configs the recipes' YAML names, as each recipe does
 GOLDEN = Path(__file__).resolve().parent / "golden"
 QUIET = ["logger.progress=false", "checkpoint_every=0"]
 
@@ -84,7 +85,6 @@ def run(name: str, work: Path) -> dict[str, str]:
     """Run ``name`` into ``work/<name>`` as its recipe would, and return its episodes."""
     recipe, overrides = RUNS[name]
     config_name = recipe.removesuffix(".py")
-    register_configs()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         composed = compose(config_name=config_name, overrides=[*overrides, *QUIET])
     run_dir = work / name
