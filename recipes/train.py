@@ -6,6 +6,7 @@
     python recipes/train.py resume=runs/kdt8-separate-seed0-1a2b3c4d   # continue a run
     python recipes/train.py agent=flat_ppo env=kdt16 episodes=null budget.env_steps=200000
     python recipes/train.py seeds=[0,1,2,3,4]                 # a seed group: five runs, one process
+    python recipes/train.py seeds=[0,1,2,3,4] seed_group=batched   # the five through one learner
 
 A run's directory is ``runs/<env>-<worker>-seed<seed>-<digest of the whole config>``: it gets
 episodes.csv, summary.json, config.yaml, logs/ and checkpoint.pt. One that holds a run is
@@ -37,7 +38,7 @@ from torchrl_hrl.experiment.cli import recipe
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
 from torchrl_hrl.experiment.cli.config_store import register_configs
 from torchrl_hrl.experiment.config import TrainRunConfig
-from torchrl_hrl.experiment.seed_group import run_group, started_seeds
+from torchrl_hrl.experiment.seed_group import run_group, started_batched, started_seeds
 
 register_configs()
 
@@ -69,9 +70,16 @@ def train_group(config: TrainRunConfig, job) -> dict:
     if config.resume is not None:
         recipe.remove_if_empty(recipe.hydra_directory())
     with recipe.nested_stops_in_one_line(group_dir, "seed group"):
-        seeds = config.seeds if config.seeds is not None else started_seeds(group_dir)
+        if config.seeds is not None:
+            seeds, batched = config.seeds, config.seed_group == "batched"
+        else:  # resume=<group dir> alone: the group as it was started
+            seeds, batched = started_seeds(group_dir), started_batched(group_dir)
         result = run_group(
-            config.train_config(), seeds, group_dir, on_start=recipe.announce_seed(group_dir, job)
+            config.train_config(),
+            seeds,
+            group_dir,
+            on_start=recipe.announce_seed(group_dir, job),
+            batched=batched,
         )
     seeds = len(seeds)
     for name, figure in result["figures"].items():  # median [95% bootstrap interval]

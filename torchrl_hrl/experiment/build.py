@@ -86,9 +86,11 @@ def make_env(
     stream: int = 0,
     seed_process: bool = False,
     compression: StateCompression | None = None,
+    base_env: EnvBase | None = None,
 ) -> EnvBase:
     """The env stack of one actor: ``num_envs`` grids in the world of ``config.seed``, with
-    their own random stream ``stream`` (slips, starts) when ``stream > 0``.
+    their own random stream ``stream`` (slips, starts) when ``stream > 0``; ``base_env``: the
+    grids to stack on instead (a batched seed group's, :class:`~torchrl_hrl.runs.RunStackEnv`).
     ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
     collector worker's policy then samples the same actions in every run. ``compression``:
     the one to put in the stack (built from ``config`` when ``None``; one instance belongs to
@@ -109,7 +111,8 @@ def make_env(
         # a collector worker's own torch stream (the learner process is seeded once, in
         # HRLTrainer.from_config); kept so that a worker's actions are the same in every run
         torch.manual_seed(stream_seed(config.seed, stream + 1))
-    base_env = make_base_env(config, num_envs=num_envs, stream=stream)
+    if base_env is None:
+        base_env = make_base_env(config, num_envs=num_envs, stream=stream)
     options = config.agent.uses_options
     transforms = []
     if options:
@@ -132,10 +135,14 @@ def make_agent(
     config: TrainConfig,
     compression: StateCompression | None = None,
     spec: Composite | None = None,
+    *,
+    runs: int = 1,
 ) -> Agent:
     """Registry, manager, workers and policy (on ``config.device``), plus the labellers, sized
     by ``compression`` (built from ``config`` when ``None``) and the env stack's observation
-    ``spec`` (read off a stack of its own when ``None``; only ``mlp`` workers read it)."""
+    ``spec`` (read off a stack of its own when ``None``; only ``mlp`` workers read it).
+    ``runs``: independent runs whose regions the compression numbers apart (a batched seed
+    group, :mod:`torchrl_hrl.runs`): the manager keeps a clock per run."""
     manager_cfg = config.manager
     compression = make_compression(config) if compression is None else compression
     task = task_shape(config)
@@ -157,6 +164,7 @@ def make_agent(
         exploration=manager_cfg.exploration,
         epsilon_schedule=manager_cfg.epsilon_schedule,
         count_lambda=manager_cfg.count_lambda,
+        runs=runs,
     )
     # multi-process collectors share the weights' memory, whose shapes must never change
     storage = config.worker.option_storage
@@ -259,14 +267,18 @@ def make_replay(
         beta=config.replay.beta,
         device=config.device,
     )
-    relabeler = OptionSegmentRelabeler(
+    return buffer, make_relabeler(config, agent)
+
+
+def make_relabeler(config: TrainConfig, agent: Agent) -> OptionSegmentRelabeler:
+    """The relabeller that cuts collected batches into the SIL buffer's option segments."""
+    return OptionSegmentRelabeler(
         agent.registry,
         option_max_steps=config.manager.option_max_steps,
         gamma=config.loss.gamma,
         rewards=make_option_rewards(config),
         worker_keys=agent.workers.actor.in_keys,
     )
-    return buffer, relabeler
 
 
 # ------------------------------------------------------------------------------------ collection

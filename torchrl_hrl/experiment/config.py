@@ -485,9 +485,19 @@ class TrainRunConfig(TrainConfig):
     # episodes.csv, summary.json and checkpoint (seed is then unread: the command line refuses
     # it beside seeds); null: one run of seed
     seeds: list[int] | None = None
+    # how a seed group trains: "in_turn" (one run after another, each exactly its run alone) or
+    # "batched" (all at once through one learner, torchrl_hrl/experiment/batched_group.py:
+    # agent=hrl on Key-Door-Treasure's drawn worlds, collector.kind=single); read with seeds
+    seed_group: str = "in_turn"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        _check(
+            self.seed_group in ("in_turn", "batched"),
+            "seed_group",
+            "must be 'in_turn' or 'batched'",
+            self.seed_group,
+        )
         if self.seeds is None:
             return
         _check(len(self.seeds) >= 1, "seeds", "must name at least one seed, or be null", self.seeds)

@@ -77,10 +77,11 @@ def seed_dir(seed: int) -> str:
     return f"seed{seed}"
 
 
-def manifest(config: TrainConfig, seeds: list[int]) -> dict:
-    """What a group is started with (:data:`MANIFEST_JSON`)."""
+def manifest(config: TrainConfig, seeds: list[int], *, batched: bool = False) -> dict:
+    """What a group is started with (:data:`MANIFEST_JSON`); a batched group's says so."""
     config = dataclasses.replace(config, resume=None, overwrite=False)
-    return {"seeds": list(seeds), "config": dataclasses.asdict(config)}
+    started = {"seeds": list(seeds), "config": dataclasses.asdict(config)}
+    return started | ({"batched": True} if batched else {})
 
 
 #: Where a seed group files its runs: seed<k>/ per seed.
@@ -130,12 +131,25 @@ def started_seeds(group_dir: Path) -> list[int]:
     return _started_with(Path(group_dir))["seeds"]
 
 
+def started_batched(group_dir: Path) -> bool:
+    """Whether the group in ``group_dir`` was started batched (its manifest says so)."""
+    return bool(_started_with(Path(group_dir)).get("batched", False))
+
+
 def _check_resumable(group_dir: Path, started_with: dict) -> None:
     """:class:`~torchrl_hrl.experiment.RunDirectoryError` unless ``group_dir``'s manifest
-    matches ``started_with`` in every key a run's digest reads."""
+    matches ``started_with`` in every key a run's digest reads, and in how it trains."""
     saved = _started_with(group_dir)
-    saved = {"seeds": saved["seeds"], "config": digested(saved["config"])}
-    current = {"seeds": started_with["seeds"], "config": digested(started_with["config"])}
+    saved = {
+        "seeds": saved["seeds"],
+        "config": digested(saved["config"]),
+        "batched": saved.get("batched", False),
+    }
+    current = {
+        "seeds": started_with["seeds"],
+        "config": digested(started_with["config"]),
+        "batched": started_with.get("batched", False),
+    }
     changed = first_difference(saved, current)
     if changed is not None:
         raise RunDirectoryError(
@@ -173,9 +187,12 @@ def run_group(
     group_dir: str | Path,
     *,
     on_start: StartHook | None = None,
+    batched: bool = False,
 ) -> dict:
     """Trains one run of ``config`` per seed of ``seeds``, in turn, in ``group_dir``
-    (``config.seed`` is unread); writes ``group.json`` and returns what it holds.
+    (``config.seed`` is unread); writes ``group.json`` and returns what it holds. ``batched``
+    with more than one seed: all runs at once, through one learner
+    (:mod:`~torchrl_hrl.experiment.batched_group`; ``on_start`` is not called).
 
     ``group_dir`` is locked for the group, and refused when it holds one, unless
     ``config.overwrite``. With ``config.resume`` (the directory of a stopped group, which then
@@ -194,11 +211,19 @@ def run_group(
     """
     resume = config.resume is not None
     group_dir = Path(config.resume) if resume else Path(group_dir)
-    started_with = manifest(config, seeds)
+    batched = batched and len(seeds) > 1  # one seed: the run alone, exactly
+    if batched:
+        from torchrl_hrl.experiment.batched_group import check_batchable, run_batched
+
+        check_batchable(config)  # before anything is written
+    started_with = manifest(config, seeds, batched=batched)
     lock = open_group_directory(group_dir, started_with, overwrite=config.overwrite, resume=resume)
     try:
         summaries = {}
-        for seed in seeds:
+        if batched:
+            for seed, summary in run_batched(config, seeds, group_dir, resume=resume).items():
+                summaries[seed] = {name: summary.get(name) for name in GROUP_FIGURES}
+        for seed in [] if batched else seeds:
             run_dir = group_dir / seed_dir(seed)
             run_config = _run_config(config, seed, run_dir, resume=resume)
             continued = run_config.resume is not None

@@ -125,6 +125,12 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             Defaults to ``"episodes"``.
         count_lambda (float): the decay rate of ``"count"`` exploration's epsilon per decision
             taken in a state. Defaults to 0.02.
+        runs (int): independent runs sharing the table, each owning an equal block of the
+            regions (run ``r``: regions ``r * R .. (r + 1) * R - 1``, ``R = num_regions / runs``;
+            :mod:`torchrl_hrl.runs`). The clocks of ``"epsilon"`` exploration are then one per
+            run (``episodes`` and ``env_steps`` buffers of shape ``[runs]``; decisions counted
+            over the run's regions), and each row explores with its own run's epsilon.
+            Defaults to 1 (scalar clocks).
 
     Examples:
         >>> import torch
@@ -178,8 +184,15 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         exploration: Exploration | str = Exploration.EPSILON,
         epsilon_schedule: EpsilonSchedule | str = EpsilonSchedule.EPISODES,
         count_lambda: float = 0.02,
+        runs: int = 1,
     ) -> None:
         super().__init__()
+        if runs < 1 or registry.num_regions % runs:
+            raise ValueError(
+                f"runs must be >= 1 and divide the registry's {registry.num_regions} regions, "
+                f"got {runs}."
+            )
+        self.runs = runs
         for name, value in (
             ("alpha", alpha),
             ("gamma", gamma),
@@ -206,8 +219,9 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         self.register_buffer(
             "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
         )
-        self.register_buffer("episodes", torch.zeros((), dtype=torch.long))
-        self.register_buffer("env_steps", torch.zeros((), dtype=torch.long))
+        clock_shape = () if runs == 1 else (runs,)
+        self.register_buffer("episodes", torch.zeros(clock_shape, dtype=torch.long))
+        self.register_buffer("env_steps", torch.zeros(clock_shape, dtype=torch.long))
         self.register_buffer("decision_counts", torch.zeros_like(self.q_table, dtype=torch.long))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
@@ -216,16 +230,17 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
-    def set_episodes(self, count: int) -> None:
-        """The episodes finished so far, which drive :attr:`epsilon`. The counter is a buffer
-        written in place, so a collector's workers get it with the policy weights; a hand-built
-        loop sets it before each manager update."""
-        self.episodes.fill_(count)
+    def set_episodes(self, count: int | Tensor) -> None:
+        """The episodes finished so far (with ``runs > 1``, per run), which drive
+        :attr:`epsilon`. The counter is a buffer written in place, so a collector's workers get
+        it with the policy weights; a hand-built loop sets it before each manager update."""
+        self.episodes.copy_(torch.as_tensor(count, dtype=torch.long))
 
-    def count_env_steps(self, steps: int) -> None:
-        """Adds ``steps`` env steps to the clock of ``epsilon_schedule="env_steps"`` (a buffer,
-        written in place); the trainer calls it with every batch it learns from."""
-        self.env_steps.add_(steps)
+    def count_env_steps(self, steps: int | Tensor) -> None:
+        """Adds ``steps`` env steps (with ``runs > 1``, per run) to the clock of
+        ``epsilon_schedule="env_steps"`` (a buffer, written in place); the trainer calls it
+        with every batch it learns from."""
+        self.env_steps.add_(torch.as_tensor(steps, dtype=torch.long))
 
     @property
     def epsilon(self) -> float:
@@ -238,12 +253,25 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             if not visited.numel():
                 return max(self.epsilon_min, self.epsilon_init)
             return float(self._count_epsilon(visited).mean())
+        if self.runs > 1:
+            return float(self.run_epsilon().mean())
         clock = {
             EpsilonSchedule.EPISODES: self.episodes,
             EpsilonSchedule.ENV_STEPS: self.env_steps,
             EpsilonSchedule.DECISIONS: self.decision_counts.sum(),
         }[self.epsilon_schedule]
         return max(self.epsilon_min, self.epsilon_init * self.epsilon_decay ** int(clock))
+
+    def run_epsilon(self) -> Tensor:
+        """``"epsilon"`` exploration's epsilon of each run, ``[runs]`` (float64)."""
+        decisions = self.decision_counts.view(self.q_table.shape[0], self.runs, -1)
+        clock = {
+            EpsilonSchedule.EPISODES: self.episodes,
+            EpsilonSchedule.ENV_STEPS: self.env_steps,
+            EpsilonSchedule.DECISIONS: decisions.sum((0, 2)),
+        }[self.epsilon_schedule].reshape(self.runs)
+        decay = torch.tensor(self.epsilon_decay, dtype=torch.float64, device=clock.device)
+        return (self.epsilon_init * decay.pow(clock)).clamp_min(self.epsilon_min)
 
     def _count_epsilon(self, decisions: Tensor) -> Tensor:
         """The epsilon of manager states that have taken ``decisions`` decisions."""
@@ -306,7 +334,11 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             epsilon = self._count_epsilon(counts.sum(-1)).to(torch.get_default_dtype())
         else:
             random_option = _uniform_choice(available)
-            epsilon = self.epsilon
+            if self.runs == 1:
+                epsilon = self.epsilon
+            else:  # each row its own run's, the run read off the region's block
+                run = region // (self.registry.num_regions // self.runs)
+                epsilon = self.run_epsilon().to(torch.get_default_dtype())[run]
         explore = torch.rand(stage.shape, device=stage.device) < epsilon
         return torch.where(explore, random_option, chosen)
 

@@ -1,0 +1,208 @@
+"""Batched seed groups (torchrl_hrl/runs/, torchrl_hrl/experiment/batched_group.py): each part
+that would couple the runs does per run what the run alone would do (Adam and clipping, loss
+means, replay, regions, epsilon); a group trains every run to its own files; one seed is the
+run alone; a group killed with SIGKILL resumes to the uninterrupted group's episodes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tiny_runs import tiny_config
+
+from torchrl_hrl.compression import RegionCompression
+from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, Trainer
+from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
+from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
+from torchrl_hrl.options import OptionRegistry, TabularManager
+from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
+
+ROOT = Path(__file__).resolve().parent.parent
+TRAIN = str(ROOT / "recipes" / "train.py")
+
+
+def episode_rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "episodes.csv", newline="") as handle:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
+
+
+def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
+    torch.manual_seed(0)
+    start = torch.randn(4, 3, 2)
+    owner = torch.tensor([1, 0, -1, 1])  # row 2 is owned by no run (an unregistered option)
+    stacked = torch.nn.Parameter(start.clone())
+    adam = RunAdam([stacked], lambda p: owner, runs=2, lr=0.1, eps=1e-3)
+    alone = {run: torch.nn.Parameter(start[owner == run].clone()) for run in (0, 1)}
+    references = {run: torch.optim.Adam([p], lr=0.1, eps=1e-3) for run, p in alone.items()}
+    # run 1 sits out the first step: its count and moments must not move
+    for stepping in ([True, False], [True, True], [False, True], [True, True]):
+        grad = torch.randn(4, 3, 2) * 3
+        stacked.grad = grad.clone()
+        adam.step(torch.tensor(stepping), max_norm=1.0)
+        for run, parameter in alone.items():
+            if stepping[run]:
+                parameter.grad = grad[owner == run].clone()
+                torch.nn.utils.clip_grad_norm_([parameter], 1.0)
+                references[run].step()
+    for run, parameter in alone.items():
+        torch.testing.assert_close(stacked.data[owner == run], parameter.data)
+    torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
+
+
+def test_run_adam_reports_each_runs_gradient_norm():
+    weight = torch.nn.Parameter(torch.zeros(3, 2))
+    adam = RunAdam([weight], lambda p: torch.tensor([0, 1, 0]), runs=2)
+    weight.grad = torch.tensor([[3.0, 0.0], [1.0, 1.0], [0.0, 4.0]])
+    torch.testing.assert_close(adam.run_grad_norms(), torch.tensor([5.0, 2.0**0.5]))
+
+
+def test_run_means_are_each_runs_own_mean_and_weighted_mean():
+    layout = RunLayout(runs=3, grids_per_run=1, regions_per_run=1)
+    values, run = torch.tensor([1.0, 2.0, 6.0, 4.0]), torch.tensor([0, 0, 1, 0])
+    torch.testing.assert_close(layout.run_means(values, run), torch.tensor([7 / 3, 6.0, 0.0]))
+    weights = torch.tensor([1.0, 3.0, 2.0, 0.0])
+    # torchrl's reduction="none" multiplies the weights in: sum(w x) / sum(w) per run
+    weighted = layout.run_means(values * weights, run, weights)
+    torch.testing.assert_close(weighted, torch.tensor([(1 + 6) / 4, 6.0, 0.0]))
+
+
+def test_run_replay_draws_each_run_from_its_own_slots_with_its_own_weights():
+    torch.manual_seed(0)
+    buffer = RunReplayBuffer(runs=3, capacity=4, batch_size=200, alpha=1.0, beta=0.5)
+    data = TensorDict({"x": torch.arange(6)}, [6])
+    buffer.extend(data, run=torch.tensor([0, 2, 0, 2, 2, 2]))  # run 2 overflows: oldest out
+    assert buffer.run_sizes().tolist() == [2, 0, 4]
+    # run 0: items 0 and 2 with priorities 1 and 3; run 2's four at priority 1
+    buffer.update_priority(torch.tensor([1]), torch.tensor([3.0]))
+    sample = buffer.sample()
+    run = buffer.run_of(sample["index"])
+    assert run.tolist() == [0] * 200 + [2] * 200
+    assert set(sample["x"][run == 0].tolist()) == {0, 2}
+    assert set(sample["x"][run == 2].tolist()) == {3, 4, 5, 1}  # item 1 was overwritten by 5
+    share_of_2 = (sample["x"][run == 0] == 2).float().mean()
+    assert 0.65 < float(share_of_2) < 0.85  # 3 / 4
+    weight = sample["priority_weight"][run == 0][sample["x"][run == 0] == 2][0]
+    assert float(weight) == pytest.approx(3.0**-0.5, rel=1e-5)  # (w / min w) ** -beta
+    # a new item enters with its run's largest priority so far
+    buffer.extend(TensorDict({"x": torch.tensor([9])}, [1]), run=torch.tensor([0]))
+    assert float(buffer._weights[0, 2]) == pytest.approx(3.0, rel=1e-5)
+    restored = RunReplayBuffer(runs=3, capacity=4, batch_size=200, alpha=1.0, beta=0.5)
+    restored.load_state_dict(buffer.state_dict())
+    torch.manual_seed(1)
+    first = buffer.sample()
+    torch.manual_seed(1)
+    assert (restored.sample() == first).all()
+
+
+def test_run_compression_numbers_each_runs_regions_apart():
+    layout = RunLayout(runs=2, grids_per_run=2, regions_per_run=4)
+    compression = RunCompression(RegionCompression(size=8, region_size=4), layout)
+    position = torch.tensor([[1, 1], [5, 5], [1, 1], [5, 5]])
+    region, cell = compression.compress(position)
+    assert region.tolist() == [0, 3, 4, 7]
+    assert compression.num_regions == 8 and compression.cells_per_region == 16
+    with pytest.raises(ValueError, match="first batch dim"):
+        compression.compress(position[:3])
+
+
+def test_a_managers_epsilon_follows_each_runs_own_episodes():
+    registry = OptionRegistry(num_regions=4, capacity=16)
+    manager = TabularManager(registry, epsilon_init=1.0, epsilon_decay=0.5, runs=2)
+    manager.set_episodes(torch.tensor([0, 2]))
+    assert manager.run_epsilon().tolist() == [1.0, 0.25]
+    assert manager.epsilon == pytest.approx(0.625)
+    with pytest.raises(ValueError, match="runs must be >= 1 and divide"):
+        TabularManager(registry, runs=3)
+
+
+def batched_config(**overrides):
+    return tiny_config(env=KDTEnvConfig(size=8, num_envs=4, max_steps=40), **overrides)
+
+
+@pytest.fixture(scope="module")
+def group(tmp_path_factory) -> Path:
+    directory = tmp_path_factory.mktemp("batched") / "group"
+    run_group(batched_config(), [1, 3], directory, batched=True)
+    return directory
+
+
+def test_a_batched_group_files_every_run_with_its_own_episodes(group: Path):
+    result = json.loads((group / GROUP_JSON).read_text())
+    assert result["seeds"] == [1, 3]
+    for seed in (1, 3):
+        rows = episode_rows(group / f"seed{seed}")
+        assert [int(row["episode"]) for row in rows] == list(range(1, 17))
+        summary = json.loads((group / f"seed{seed}" / "summary.json").read_text())
+        assert summary["episodes"] == 16 and summary["config"]["seed"] == seed
+        assert summary["seed_group"]["batched"] is True
+        assert result["runs"][f"seed{seed}"]["final100_reward"] == summary["final100_reward"]
+        assert 0 < summary["options"] and summary["policy_params"] > 0
+    assert episode_rows(group / "seed1") != episode_rows(group / "seed3")
+    manifest = json.loads((group / "group_run.json").read_text())
+    assert manifest["batched"] is True
+    assert (group / "checkpoint.pt").is_file()
+
+
+def test_a_batched_group_of_one_seed_is_the_run_alone(tmp_path: Path):
+    config = batched_config()
+    Trainer.from_config(config.__class__(**{**vars(config), "seed": 3}), tmp_path / "alone").train()
+    run_group(config, [3], tmp_path / "one", batched=True)
+    assert episode_rows(tmp_path / "one" / "seed3") == episode_rows(tmp_path / "alone")
+
+
+def test_what_cannot_be_batched_is_refused_in_one_line(tmp_path: Path):
+    config = batched_config(agent=FlatPPOConfig(), replay=ReplayConfig())
+    with pytest.raises(ValueError, match="^seed_group=batched: agent must be 'hrl'"):
+        run_group(config, [0, 1], tmp_path / "group", batched=True)
+    assert not (tmp_path / "group").exists()  # refused before anything is written
+
+
+ARGS = [
+    "episodes=24",
+    "env.num_envs=4",
+    "env.max_steps=40",
+    "replay.batch_size=32",
+    "logger.progress=false",
+    "seed_group=batched",
+    "checkpoint_every=6",
+]
+
+
+def test_a_batched_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups_episodes(
+    tmp_path: Path,
+):
+    killed, reference = tmp_path / "killed", tmp_path / "reference"
+    command = [sys.executable, TRAIN, "seeds=[0,1]", *ARGS]
+    process = subprocess.Popen(
+        [*command, f"hydra.run.dir={killed}"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not (killed / "checkpoint.pt").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (killed / GROUP_JSON).exists()
+    resume = subprocess.run(
+        [sys.executable, TRAIN, *ARGS, f"resume={killed}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert resume.returncode == 0, resume.stderr[-2000:]
+    whole = subprocess.run(
+        [*command, f"hydra.run.dir={reference}"], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert whole.returncode == 0, whole.stderr[-2000:]
+    for seed in (0, 1):
+        assert episode_rows(killed / f"seed{seed}") == episode_rows(reference / f"seed{seed}")
