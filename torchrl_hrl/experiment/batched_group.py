@@ -29,7 +29,7 @@ from pathlib import Path
 
 import torch
 
-from torchrl_hrl import keys
+from torchrl_hrl.envs.kdt import KeyDoorTreasureEnv
 from torchrl_hrl.envs.kdt.config import KDTEnvConfig
 from torchrl_hrl.experiment.acting_state import SingleCollectorState
 from torchrl_hrl.experiment.agents.hrl import HRLAgentConfig
@@ -52,7 +52,7 @@ from torchrl_hrl.experiment.seed_group import seed_dir
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.trainer import EPISODES_CSV, SUMMARY_JSON, Trainer
 from torchrl_hrl.experiment.warmup import needs_warm_up
-from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer, RunStackEnv
+from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
 from torchrl_hrl.runs.updater import RunUpdater, option_row_runs
 
 
@@ -104,6 +104,11 @@ class RunEpisodeLogs:
     @property
     def full(self) -> bool:
         return all(log.full for log in self.logs)
+
+    @property
+    def runs_full(self) -> torch.Tensor:
+        """Bool ``[runs]``: the runs that have their episodes."""
+        return torch.tensor([log.full for log in self.logs])
 
     @property
     def ended(self) -> torch.Tensor:
@@ -223,7 +228,9 @@ class BatchedGroupTrainer(Trainer):
         self.env_steps += batch.numel()
         self.batches += 1
         self._run("pre_steps_log", new_rows)
-        figures = self.updater.learn(batch, episodes=self.episodes.ended)
+        figures = self.updater.learn(
+            batch, episodes=self.episodes.ended, learning=~self.episodes.runs_full
+        )
         self._run("post_steps_log", figures)
         return new_rows
 
@@ -284,13 +291,14 @@ def make_batched_trainer(
         ),
     )
     torch.manual_seed(seeds[0])  # the group's one stream (the envs draw from their own)
-    stack = RunStackEnv(
-        [make_base_env(run, num_envs=grids) for run in run_configs], exclude=(keys.WORLD,)
+    # every run's grids in one env: its world and first starts are those of the run alone
+    grids_side_by_side = KeyDoorTreasureEnv.side_by_side(
+        [make_base_env(run, num_envs=grids) for run in run_configs]
     )
     if hasattr(base, "passable"):  # a layout-aware compression reads each run's walls
-        base.passable = stack.passable_cells
+        base.passable = grids_side_by_side.passable_cells
     compression = RunCompression(base, layout)
-    env = make_env(group_config, compression=compression, base_env=stack)
+    env = make_env(group_config, compression=compression, base_env=grids_side_by_side)
     agent = make_agent(group_config, compression, env.observation_spec, runs=runs)
     losses = make_losses(group_config, agent)
     for loss in vars(losses).values():

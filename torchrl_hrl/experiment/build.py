@@ -90,7 +90,7 @@ def make_env(
 ) -> EnvBase:
     """The env stack of one actor: ``num_envs`` grids in the world of ``config.seed``, with
     their own random stream ``stream`` (slips, starts) when ``stream > 0``; ``base_env``: the
-    grids to stack on instead (a batched seed group's, :class:`~torchrl_hrl.runs.RunStackEnv`).
+    grids to stack on instead (a batched seed group's: every run's grids side by side).
     ``seed_process`` also seeds torch in the calling process from the seed and the stream: a
     collector worker's policy then samples the same actions in every run. ``compression``:
     the one to put in the stack (built from ``config`` when ``None``; one instance belongs to
@@ -142,7 +142,8 @@ def make_agent(
     by ``compression`` (built from ``config`` when ``None``) and the env stack's observation
     ``spec`` (read off a stack of its own when ``None``; only ``mlp`` workers read it).
     ``runs``: independent runs whose regions the compression numbers apart (a batched seed
-    group, :mod:`torchrl_hrl.runs`): the manager keeps a clock per run."""
+    group, :mod:`torchrl_hrl.runs`): the manager keeps a clock per run and discovery a world
+    per run."""
     manager_cfg = config.manager
     compression = make_compression(config) if compression is None else compression
     task = task_shape(config)
@@ -183,7 +184,7 @@ def make_agent(
         manager=manager,
         workers=workers.to(config.device),
         policy=policy,
-        discovery=OptionDiscovery(registry),
+        discovery=OptionDiscovery(registry, runs=runs),
         worker_reward=WorkerReward(registry, rewards=make_option_rewards(config)),
     )
 

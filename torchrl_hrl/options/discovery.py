@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
@@ -30,10 +31,16 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
     :class:`~torchrl_hrl.envs.kdt.KeyDoorTreasureEnv` observes it) must hold one value, the
     same as every batch before: a ``ValueError`` in one line refuses grids, sub-envs or
     collector workers built on different worlds (``world=`` differs) under one registry. A
-    batch without the key is not checked.
+    batch without the key is not checked. With ``runs > 1`` (a batched seed group, whose runs'
+    regions are numbered apart, :mod:`torchrl_hrl.runs`) the batch's rows are ``runs`` equal
+    blocks and each block holds one world, the same as before.
 
     Args:
         registry (OptionRegistry): the options; grown in place.
+
+    Keyword Args:
+        runs (int): independent runs, each owning an equal block of the batch's rows.
+            Defaults to 1.
 
     Examples:
         >>> import torch
@@ -59,11 +66,13 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
         event: NestedKey = keys.EVENT
         world: NestedKey = keys.WORLD
 
-    def __init__(self, registry: OptionRegistry) -> None:
+    def __init__(self, registry: OptionRegistry, *, runs: int = 1) -> None:
         super().__init__()
         self.registry = registry
-        #: The world digest of the first batch that had one (``None`` before it).
-        self.world: int | None = None
+        self.runs = runs
+        #: The world digest of the first batch that had one (``None`` before it); with
+        #: ``runs > 1`` a tensor of one digest per run.
+        self.world: int | torch.Tensor | None = None
         self._keys_changed()
 
     def _keys_changed(self) -> None:
@@ -77,6 +86,9 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
         world = tensordict.get(self.tensor_keys.world, None)
         if world is None:
             return
+        if self.runs > 1:
+            self._check_run_worlds(world)
+            return
         world = world.reshape(-1)
         if self.world is None and world.numel():
             self.world = int(world[0])
@@ -87,6 +99,20 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
                 f"world {self.world}, under one option registry; build every sub-env and "
                 "collector worker with the same world= (set_seed and the collectors' "
                 "per-worker seeds move only the stream)"
+            )
+
+    def _check_run_worlds(self, world: torch.Tensor) -> None:
+        per_run = world.reshape(self.runs, -1)
+        if not per_run.shape[1]:
+            return
+        if self.world is None:
+            self.world = per_run[:, 0].clone()
+        mixed = (per_run != self.world.unsqueeze(-1)).any(-1)
+        if bool(mixed.any()):
+            run = int(mixed.nonzero()[0])
+            raise ValueError(
+                f"{self.tensor_keys.world}: run {run}'s rows hold steps of more than its world "
+                f"{int(self.world[run])}; each run's grids must share one world"
             )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

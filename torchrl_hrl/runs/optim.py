@@ -106,18 +106,17 @@ class RunAdam(torch.optim.Optimizer):
                 rows = (run >= 0) & stepping[owner]
                 if not bool(rows.any()):
                     continue
+                # per-row factors (a row of a run that does not step gets 0 and stays as it is):
+                # nine passes over the parameter, against about twenty with torch.where
                 shape = (-1,) + (1,) * (parameter.ndim - 1)
-                grad = parameter.grad * scale[owner].view(shape).to(parameter.dtype)
-                mask = rows.view(shape)
+                moving = rows.to(parameter.dtype).view(shape)
+                grad = parameter.grad * scale[owner].to(parameter.dtype).view(shape)
                 exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-                exp_avg.copy_(torch.where(mask, exp_avg.lerp(grad, 1 - beta1), exp_avg))
-                exp_avg_sq.copy_(
-                    torch.where(mask, exp_avg_sq * beta2 + (1 - beta2) * grad * grad, exp_avg_sq)
-                )
-                step = steps[owner].clamp_min(1).to(parameter.dtype).view(shape)
-                bias_correction1 = 1 - beta1**step
-                bias_correction2_sqrt = (1 - beta2**step).sqrt()
-                denom = exp_avg_sq.sqrt() / bias_correction2_sqrt + group["eps"]
-                update = group["lr"] / bias_correction1 * exp_avg / denom
-                parameter.sub_(torch.where(mask, update, torch.zeros_like(update)))
+                exp_avg.lerp_(grad, (1 - beta1) * moving)
+                exp_avg_sq.lerp_(grad * grad, (1 - beta2) * moving)
+                step = steps[owner].clamp_min(1).to(parameter.dtype)
+                bias_correction2_sqrt = (1 - beta2**step).sqrt().view(shape)
+                step_size = (group["lr"] / (1 - beta1**step)).view(shape) * moving
+                denom = exp_avg_sq.sqrt().div_(bias_correction2_sqrt).add_(group["eps"])
+                parameter.addcdiv_(exp_avg * step_size, denom, value=-1.0)
         return norms

@@ -31,14 +31,22 @@ class RunReplayBuffer:
     """
 
     def __init__(
-        self, *, runs: int, capacity: int, batch_size: int, alpha: float, beta: float,
+        self,
+        *,
+        runs: int,
+        capacity: int,
+        batch_size: int,
+        alpha: float,
+        beta: float,
         eps: float = 1e-8,
     ) -> None:
         for name, value in (("runs", runs), ("capacity", capacity), ("batch_size", batch_size)):
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}.")
         if alpha < 0 or beta < 0 or eps <= 0:
-            raise ValueError(f"alpha and beta must be >= 0 and eps > 0, got {alpha}, {beta}, {eps}.")
+            raise ValueError(
+                f"alpha and beta must be >= 0 and eps > 0, got {alpha}, {beta}, {eps}."
+            )
         self.runs, self.capacity, self.batch_size = runs, capacity, batch_size
         self.alpha, self.beta, self.eps = alpha, beta, eps
         self._storage: TensorDictBase | None = None  # allocated from the first transitions
@@ -76,9 +84,11 @@ class RunReplayBuffer:
         self._sizes = (self._sizes + added).clamp_max(self.capacity)
         self._cursors = (self._cursors + added) % self.capacity
 
-    def sample(self) -> TensorDictBase:
-        """``batch_size`` transitions of each run that holds any, run by run."""
-        filled = (self._sizes > 0).nonzero().squeeze(-1)
+    def sample(self, runs: Tensor | None = None) -> TensorDictBase:
+        """``batch_size`` transitions of each run that holds any (of those where ``runs``, bool
+        ``[runs]``, is set), run by run."""
+        drawn = self._sizes > 0 if runs is None else (self._sizes > 0) & runs
+        filled = drawn.nonzero().squeeze(-1)
         if filled.numel() == 0:
             raise RuntimeError("Cannot sample from an empty buffer.")
         weights = self._weights[filled]

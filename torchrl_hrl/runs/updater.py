@@ -26,12 +26,18 @@ def option_row_runs(agent: Agent, layout: RunLayout) -> dict[nn.Parameter, Any]:
     readers: dict[nn.Parameter, Any] = {}
 
     def per_option(network: OptionNetwork):
+        known: dict[tuple[int, int], Tensor] = {}  # (rows, options registered): runs
+
         def runs_of(parameter: nn.Parameter) -> Tensor:
-            option = torch.arange(parameter.shape[0]) + network.first_option
-            option = option.clamp_max(registry.capacity - 1)
-            start = registry.start_region[option]
-            run = layout.run_of_region(start.clamp_min(0))
-            return run.masked_fill(registry.kind[option] == UNUSED, -1)
+            key = (parameter.shape[0], registry.num_options)
+            if key not in known:  # owners change only as options are registered
+                option = torch.arange(parameter.shape[0]) + network.first_option
+                option = option.clamp_max(registry.capacity - 1)
+                start = registry.start_region[option]
+                run = layout.run_of_region(start.clamp_min(0))
+                known.clear()
+                known[key] = run.masked_fill(registry.kind[option] == UNUSED, -1)
+            return known[key]
 
         return runs_of
 
@@ -76,11 +82,14 @@ class RunUpdater(HRLUpdater):
     ) -> None:
         for name, loss in vars(losses).items():
             if loss.reduction != "none":
-                raise ValueError(f"RunUpdater needs losses with reduction='none', {name} has {loss.reduction!r}.")
+                raise ValueError(
+                    f"RunUpdater needs losses with reduction='none', {name} has {loss.reduction!r}."
+                )
         super().__init__(agent, losses, optimizer, buffer, relabeler, **kwargs)
         self.layout = layout
         self.episode_offset = torch.zeros(layout.runs, dtype=torch.long)
         self._row_run = layout.run_of_row(torch.arange(layout.num_grids))
+        self._learning = torch.ones(layout.runs, dtype=torch.bool)  # the runs still learning
 
     def apply_settings(self, config: Any) -> None:
         for group in self.optimizer.param_groups:
@@ -92,11 +101,16 @@ class RunUpdater(HRLUpdater):
         """The run of each option id."""
         return self.layout.run_of_region(self.agent.registry.start_region[option])
 
-    def learn(self, batch: TensorDictBase, *, episodes: Tensor) -> dict[str, float]:
-        """:meth:`HRLUpdater.learn` with ``episodes`` finished per run (``[runs]``)."""
+    def learn(
+        self, batch: TensorDictBase, *, episodes: Tensor, learning: Tensor | None = None
+    ) -> dict[str, float]:
+        """:meth:`HRLUpdater.learn` with ``episodes`` finished per run (``[runs]``); only the
+        runs where ``learning`` (bool ``[runs]``, default all) is set update their workers (a
+        run that has its episodes keeps its networks as they were)."""
         if batch.batch_size.numel() == 0:
             return {}
         agent, runs = self.agent, self.layout.runs
+        self._learning = torch.ones(runs, dtype=torch.bool) if learning is None else learning
         agent.worker_reward(batch)
         agent.manager.set_episodes(episodes + self.episode_offset)
         agent.manager.count_env_steps(torch.full((runs,), batch.numel() // runs))
@@ -132,10 +146,11 @@ class RunUpdater(HRLUpdater):
         with torch.no_grad():
             a2c.value_estimator(batch)
         option = batch.get(self.agent.workers.tensor_keys.option)
-        trained = self.agent.registry.kind[option] != EXPLORATION
+        rows_run = self._row_run.unsqueeze(-1).expand(option.shape)
+        trained = (self.agent.registry.kind[option] != EXPLORATION) & self._learning[rows_run]
         if not bool(trained.any()):
             return {}
-        run = self._row_run.unsqueeze(-1).expand(option.shape)[trained]
+        run = rows_run[trained]
         estimated = (a2c.tensor_keys.advantage, a2c.tensor_keys.value_target)
         out = a2c(batch.select(*a2c.in_keys, *estimated)[trained])
         loss = sum(
@@ -159,26 +174,30 @@ class RunUpdater(HRLUpdater):
             if name in out.keys()
         )
 
+    def _replay_runs(self) -> Tensor:
+        """The runs the replay updates draw for: those learning that hold transitions."""
+        return (self.buffer.run_sizes() > 0) & self._learning
+
     def sil_update(self) -> Tensor:
-        sample = self.buffer.sample()
+        sample = self.buffer.sample(self._replay_runs())
         out = self.losses.sil(sample)
         loss = self._replay_loss(out, ("loss_sil_policy", "loss_sil_value", "loss_entropy"), sample)
-        self._step_runs(loss, "sil", self.buffer.run_sizes() > 0)
+        self._step_runs(loss, "sil", self._replay_runs())
         self.buffer.update_priority(sample.get("index"), out["priority"])
         return loss.detach()
 
     def _replay_updates(self) -> dict[str, float]:
         figures: dict[str, float] = {}
-        if len(self.buffer) == 0:
+        sampled = int(self._replay_runs().sum())
+        if sampled == 0:
             return figures
-        sampled = int((self.buffer.run_sizes() > 0).sum())
         sil_loss = critic_loss = None
         for _ in range(self.sil_updates):
             sil_loss = self.sil_update()
         for _ in range(self.critic_updates):
-            sample = self.buffer.sample()
+            sample = self.buffer.sample(self._replay_runs())
             critic_loss = self._replay_loss(self.losses.critic(sample), ("loss_value",), sample)
-            self._step_runs(critic_loss, "critic", self.buffer.run_sizes() > 0)
+            self._step_runs(critic_loss, "critic", self._replay_runs())
         # per run, as one run's figures
         if sil_loss is not None:
             figures["sil_loss"] = float(sil_loss) / sampled

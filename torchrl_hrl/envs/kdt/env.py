@@ -285,6 +285,43 @@ class KeyDoorTreasureEnv(EnvBase):
         )
         self._make_specs()
 
+    @classmethod
+    def side_by_side(cls, envs: Sequence[KeyDoorTreasureEnv]) -> KeyDoorTreasureEnv:
+        """One env holding the grids of ``envs`` in order (each built with the same settings
+        and one batch dim), every grid with its env's layout and running episode: the worlds of
+        several runs stepped in one call (a batched seed group). The stream of slips and starts
+        is the first env's from here on, for every grid."""
+        first = envs[0]
+        for index, env in enumerate(envs):
+            if env.config != first.config or env.batch_size != first.batch_size:
+                raise ValueError(
+                    f"env {index} differs from env 0 in its settings or its batch "
+                    f"{tuple(env.batch_size)}: side by side, every env has env 0's."
+                )
+        cfg = first.config
+        together = cls(
+            size=cfg.size,
+            batch_size=(len(envs) * first.batch_size.numel(),),
+            slip=cfg.slip,
+            max_steps=cfg.max_steps,
+            interaction=cfg.interaction,
+            layout=cfg.layout,
+            share_layout=cfg.share_layout,
+            fixed_start=cfg.fixed_start,
+            bump_penalty=cfg.bump_penalty,
+            task=cfg.task,
+            keep_door=cfg.keep_door,
+            map=cfg.map,
+            device=first.device,
+        )
+        states = [env.running_state() for env in envs]
+        joined = {
+            name: torch.cat([state[name] for state in states])
+            for name in KeyDoorTreasureDynamics.STATE_TENSORS
+        }
+        together.load_running_state(joined | {"generator": states[0]["generator"]})
+        return together
+
     def _make_specs(self) -> None:
         shape, dev = self.batch_size, self.device
         width, height = self.config.width, self.config.height
