@@ -84,9 +84,10 @@ class RunReplayBuffer:
         self._sizes = (self._sizes + added).clamp_max(self.capacity)
         self._cursors = (self._cursors + added) % self.capacity
 
-    def sample(self, runs: Tensor | None = None) -> TensorDictBase:
+    def sample(self, runs: Tensor | None = None, keys: list | None = None) -> TensorDictBase:
         """``batch_size`` transitions of each run that holds any (of those where ``runs``, bool
-        ``[runs]``, is set), run by run."""
+        ``[runs]``, is set), run by run; with ``keys`` only those entries (a loss's ``in_keys``:
+        the SIL loss reads 4 of the 19 a relabelled transition holds)."""
         drawn = self._sizes > 0 if runs is None else (self._sizes > 0) & runs
         filled = drawn.nonzero().squeeze(-1)
         if filled.numel() == 0:
@@ -97,7 +98,8 @@ class RunReplayBuffer:
         smallest = weights.masked_fill(~held, float("inf")).amin(-1, keepdim=True)
         importance = (weights.gather(1, index) / smallest).pow(-self.beta)
         slot = (filled.unsqueeze(-1) * self.capacity + index).reshape(-1)
-        sample = self._storage[slot]
+        storage = self._storage if keys is None else self._storage.select(*keys)
+        sample = storage[slot]
         sample.set("index", slot)
         sample.set("priority_weight", importance.reshape(-1))
         return sample

@@ -179,7 +179,7 @@ class RunUpdater(HRLUpdater):
         return (self.buffer.run_sizes() > 0) & self._learning
 
     def sil_update(self) -> Tensor:
-        sample = self.buffer.sample(self._replay_runs())
+        sample = self.buffer.sample(self._replay_runs(), keys=self.losses.sil.in_keys)
         out = self.losses.sil(sample)
         loss = self._replay_loss(out, ("loss_sil_policy", "loss_sil_value", "loss_entropy"), sample)
         self._step_runs(loss, "sil", self._replay_runs())
@@ -195,7 +195,7 @@ class RunUpdater(HRLUpdater):
         for _ in range(self.sil_updates):
             sil_loss = self.sil_update()
         for _ in range(self.critic_updates):
-            sample = self.buffer.sample(self._replay_runs())
+            sample = self.buffer.sample(self._replay_runs(), keys=self.losses.critic.in_keys)
             critic_loss = self._replay_loss(self.losses.critic(sample), ("loss_value",), sample)
             self._step_runs(critic_loss, "critic", self._replay_runs())
         # per run, as one run's figures
