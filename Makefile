@@ -26,21 +26,30 @@ $(RUN)/summary.json: | setup
 	$(PY) recipes/train.py hydra.run.dir=$(RUN)
 
 # the thesis protocol (docs/RESULTS.md): 16x16 and 8x8 (the longer runs first), both worker
-# architectures, seeds 0-9, 1000 episodes each, one job per core (LAUNCHER=basic: one after the
-# other; slurm: on a cluster), then the plots and results.md with the sweep's wall time
-# (into PLOTS); a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
+# architectures, seeds 0-9, 1000 episodes each, one job per config and core (LAUNCHER=basic: one
+# after the other; slurm: on a cluster), then the plots and results.md with the sweep's wall
+# time (into PLOTS); a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
+# SEED_GROUP: how a job trains its config's seeds: batched (all through one learner,
+# torchrl_hrl/experiment/batched_group.py), in_turn (one after the other, each as alone) or
+# none (one job per seed)
 LAUNCHER ?= joblib
 SEEDS ?= 0,1,2,3,4,5,6,7,8,9
-SWEEP ?= multirun/thesis-$(LAUNCHER)
+SEED_GROUP ?= batched
+SWEEP ?= multirun/thesis-$(LAUNCHER)-$(SEED_GROUP)
 PLOTS ?= $(SWEEP)
 SWEEP_ARGS ?=
+ifeq ($(SEED_GROUP),none)
+SWEEP_SEEDS := seed=$(SEEDS)
+else
+SWEEP_SEEDS := seeds=[$(SEEDS)] seed_group=$(SEED_GROUP)
+endif
 
 sweep: setup $(SWEEP)/sweep.json
 	$(PY) recipes/plot.py $(SWEEP) --out $(PLOTS)
 
 $(SWEEP)/sweep.json: | setup
 	$(PY) recipes/train.py -m hydra/launcher=$(LAUNCHER) env=kdt16,kdt8 \
-		worker=separate,multihead seed=$(SEEDS) hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
+		worker=separate,multihead $(SWEEP_SEEDS) hydra.sweep.dir=$(SWEEP) $(SWEEP_ARGS)
 
 # the transfer experiment (docs/RESULTS.md, "Transfer between tasks"): 16x16 and 8x8, both
 # architectures, worlds 0-4, 3 tasks of 300 episodes each, transfer and scratch, one job per

@@ -21,9 +21,11 @@ from tiny_runs import tiny_config
 from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, Trainer
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
+from torchrl_hrl.experiment.batched_group import make_batched_trainer
 from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
-from torchrl_hrl.options import OptionRegistry, TabularManager
+from torchrl_hrl.options import OptionKind, OptionRegistry, TabularManager
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
+from torchrl_hrl.runs.updater import option_row_runs
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = str(ROOT / "recipes" / "train.py")
@@ -206,3 +208,47 @@ def test_a_batched_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups
     assert whole.returncode == 0, whole.stderr[-2000:]
     for seed in (0, 1):
         assert episode_rows(killed / f"seed{seed}") == episode_rows(reference / f"seed{seed}")
+
+
+def test_a_runs_gradient_in_the_group_is_its_gradient_alone(tmp_path: Path):
+    """The batched A2C loss's gradient on run 0's rows equals the plain mean loss's gradient on
+    run 0's grids alone (and so does not depend on run 1's steps, or on their number)."""
+    trainer = make_batched_trainer(batched_config(), [1, 3], tmp_path, resume=False)
+    parts = iter(trainer.collector)
+    for _ in range(30):  # learn until both runs have trained options
+        trainer._process(trainer.collect_batch(parts), 0.0)
+    updater = trainer.updater
+    batch = trainer.collect_batch(parts)
+    trainer.collector.shutdown()
+    updater.agent.worker_reward(batch)
+    a2c, registry = updater.losses.a2c, updater.agent.registry
+    readers = option_row_runs(updater.agent, updater.layout)
+
+    def run0_gradients(data, per_run: bool):
+        data = data.clone()
+        with torch.no_grad():
+            a2c.value_estimator(data)
+        option = data.get("option")
+        trained = registry.kind[option] != OptionKind.EXPLORATION
+        rows_run = updater._row_run[: data.shape[0]].unsqueeze(-1).expand(option.shape)[trained]
+        out = a2c(data[trained])
+        terms = [value.reshape(-1) for key, value in out.items() if key.startswith("loss_")]
+        if per_run:
+            loss = sum(updater.layout.run_means(term, rows_run).sum() for term in terms)
+        else:
+            loss = sum(term.mean() for term in terms)
+        updater.optimizer.zero_grad()
+        loss.backward()
+        return [
+            parameter.grad[readers[parameter](parameter) == 0].clone()
+            for parameter in updater.agent.workers.parameters()
+            if parameter.grad is not None
+        ]
+
+    trained = registry.kind[batch.get("option")] != OptionKind.EXPLORATION
+    assert bool(trained[:4].any()) and bool(trained[4:].any())  # both runs have steps to learn
+    in_group = run0_gradients(batch, per_run=True)
+    alone = run0_gradients(batch[:4], per_run=False)  # run 0's four grids
+    assert any(bool(g.abs().sum() > 0) for g in in_group)  # run 0 has a gradient to compare
+    for first, second in zip(in_group, alone, strict=True):
+        torch.testing.assert_close(first, second)
