@@ -20,6 +20,7 @@ RULES = {
     "data": ("torchrl_hrl.experiment", "torchrl_hrl.baselines"),
     "compression": ("torchrl_hrl.experiment", "torchrl_hrl.baselines", "torchrl_hrl.envs"),
     "learner.py": ("torchrl_hrl.experiment",),
+    "runs": ("torchrl_hrl.experiment", "torchrl_hrl.baselines", "torchrl_hrl.envs"),
     "keys.py": ("torchrl_hrl.",),
 }
 
