@@ -460,9 +460,21 @@ def comparison_table(groups) -> list[str]:
 
 
 def total_wall(groups) -> str:
+    """The runs' wall times summed; a batched group's runs share their group's wall time
+    (``summary.json``'s ``seed_group``), which counts once per group."""
     runs = [run for runs in groups.values() for run in runs]
-    wall = sum(run["summary"]["wall_s"] for run in runs)
-    return f"wall time of the {len(runs)} runs read, summed: {wall:.1f} s ({wall / 3600:.2f} h)"
+    alone = [run["summary"] for run in runs if not run["summary"].get("seed_group")]
+    batched = {
+        str(run["dir"].parent): run["summary"]["seed_group"]["group_wall_s"]
+        for run in runs
+        if run["summary"].get("seed_group")
+    }
+    wall = sum(summary["wall_s"] for summary in alone) + sum(batched.values())
+    shared = f", {len(batched)} batched groups counted once each" if batched else ""
+    return (
+        f"wall time of the {len(runs)} runs read, summed{shared}: {wall:.1f} s "
+        f"({wall / 3600:.2f} h)"
+    )
 
 
 def load_sweep(path: Path) -> dict:

@@ -153,6 +153,14 @@ def test_a_batched_group_files_every_run_with_its_own_episodes(group: Path):
     assert (group / "checkpoint.pt").is_file()
 
 
+def test_plot_counts_a_batched_groups_wall_time_once(group: Path, tmp_path: Path, run_recipe):
+    finished = run_recipe("plot.py", group, "--out", tmp_path)
+    assert finished.returncode == 0, finished.stderr
+    wall = json.loads((group / "seed1" / "summary.json").read_text())["seed_group"]["group_wall_s"]
+    line = "wall time of the 2 runs read, summed, 1 batched groups counted once each"
+    assert f"{line}: {wall:.1f} s" in (tmp_path / "results.md").read_text()
+
+
 def test_a_batched_group_of_one_seed_is_the_run_alone(tmp_path: Path):
     config = batched_config()
     Trainer.from_config(config.__class__(**{**vars(config), "seed": 3}), tmp_path / "alone").train()
