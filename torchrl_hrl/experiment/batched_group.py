@@ -318,6 +318,7 @@ def make_batched_trainer(
         batch_size=replay.batch_size,
         alpha=replay.alpha,
         beta=replay.beta,
+        device=config.device,
     )
     updater = RunUpdater(
         agent,

@@ -234,13 +234,13 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         """The episodes finished so far (with ``runs > 1``, per run), which drive
         :attr:`epsilon`. The counter is a buffer written in place, so a collector's workers get
         it with the policy weights; a hand-built loop sets it before each manager update."""
-        self.episodes.copy_(torch.as_tensor(count, dtype=torch.long))
+        self.episodes.copy_(torch.as_tensor(count, dtype=torch.long, device=self.episodes.device))
 
     def count_env_steps(self, steps: int | Tensor) -> None:
         """Adds ``steps`` env steps (with ``runs > 1``, per run) to the clock of
         ``epsilon_schedule="env_steps"`` (a buffer, written in place); the trainer calls it
         with every batch it learns from."""
-        self.env_steps.add_(torch.as_tensor(steps, dtype=torch.long))
+        self.env_steps.add_(torch.as_tensor(steps, dtype=torch.long, device=self.env_steps.device))
 
     @property
     def epsilon(self) -> float:

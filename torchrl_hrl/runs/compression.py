@@ -65,5 +65,5 @@ class RunCompression(StateCompression):
                 f"RunCompression reads the run from the first batch dim, which must be the "
                 f"{self.offsets.numel()} env rows, got {tuple(region.shape)}."
             )
-        offsets = self.offsets.view(-1, *([1] * (region.ndim - 1)))
+        offsets = self.offsets.to(region.device).view(-1, *([1] * (region.ndim - 1)))
         return region + offsets, local_cell

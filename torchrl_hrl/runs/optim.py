@@ -72,8 +72,10 @@ class RunAdam(torch.optim.Optimizer):
     @torch.no_grad()
     def run_grad_norms(self) -> Tensor:
         """Each run's gradient norm over its rows, ``[runs]``."""
-        squares = torch.zeros(self.runs, dtype=torch.float32)
-        for parameter, run in self._owned():
+        owned = self._owned()
+        device = owned[0][0].device if owned else None
+        squares = torch.zeros(self.runs, dtype=torch.float32, device=device)
+        for parameter, run in owned:
             per_row = parameter.grad.pow(2).reshape(parameter.shape[0], -1).sum(1)
             squares.index_add_(0, run.clamp_min(0), per_row.float() * (run >= 0))
         return squares.sqrt()
@@ -87,6 +89,7 @@ class RunAdam(torch.optim.Optimizer):
         rule; ``inf`` does not clip). ``norms``: :meth:`run_grad_norms`, when already read.
         Returns the runs' gradient norms before clipping."""
         norms = self.run_grad_norms() if norms is None else norms
+        stepping = stepping.to(norms.device)
         scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
         for group in self.param_groups:
             beta1, beta2 = group["betas"]
@@ -97,7 +100,9 @@ class RunAdam(torch.optim.Optimizer):
                 if not state:
                     state["exp_avg"] = torch.zeros_like(parameter)
                     state["exp_avg_sq"] = torch.zeros_like(parameter)
-                    state["run_step"] = torch.zeros(self.runs, dtype=torch.long)
+                    state["run_step"] = torch.zeros(
+                        self.runs, dtype=torch.long, device=parameter.device
+                    )
                 # a run's count moves with its steps, as one Adam's would over its own stacks
                 steps = state["run_step"]
                 steps += stepping.long()

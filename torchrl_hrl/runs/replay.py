@@ -39,6 +39,7 @@ class RunReplayBuffer:
         alpha: float,
         beta: float,
         eps: float = 1e-8,
+        device: torch.device | str = "cpu",
     ) -> None:
         for name, value in (("runs", runs), ("capacity", capacity), ("batch_size", batch_size)):
             if value < 1:
@@ -50,10 +51,11 @@ class RunReplayBuffer:
         self.runs, self.capacity, self.batch_size = runs, capacity, batch_size
         self.alpha, self.beta, self.eps = alpha, beta, eps
         self._storage: TensorDictBase | None = None  # allocated from the first transitions
-        self._weights = torch.zeros(runs, capacity)
-        self._sizes = torch.zeros(runs, dtype=torch.long)
-        self._cursors = torch.zeros(runs, dtype=torch.long)
-        self._max_priority = torch.ones(runs)
+        self.device = torch.device(device)
+        self._weights = torch.zeros(runs, capacity, device=self.device)
+        self._sizes = torch.zeros(runs, dtype=torch.long, device=self.device)
+        self._cursors = torch.zeros(runs, dtype=torch.long, device=self.device)
+        self._max_priority = torch.ones(runs, device=self.device)
 
     def __len__(self) -> int:
         return int(self._sizes.sum())
@@ -75,7 +77,7 @@ class RunReplayBuffer:
         data, run = data[order], run[order]
         added = torch.bincount(run, minlength=self.runs)
         first = torch.cumsum(added, 0) - added
-        rank = torch.arange(run.numel()) - first[run]
+        rank = torch.arange(run.numel(), device=self.device) - first[run]
         slot = run * self.capacity + (self._cursors[run] + rank) % self.capacity
         if self._storage is None:
             self._storage = data[:1].expand(self.runs * self.capacity).clone().zero_()
@@ -88,13 +90,13 @@ class RunReplayBuffer:
         """``batch_size`` transitions of each run that holds any (of those where ``runs``, bool
         ``[runs]``, is set), run by run; with ``keys`` only those entries (a loss's ``in_keys``:
         the SIL loss reads 4 of the 19 a relabelled transition holds)."""
-        drawn = self._sizes > 0 if runs is None else (self._sizes > 0) & runs
+        drawn = self._sizes > 0 if runs is None else (self._sizes > 0) & runs.to(self.device)
         filled = drawn.nonzero().squeeze(-1)
         if filled.numel() == 0:
             raise RuntimeError("Cannot sample from an empty buffer.")
         weights = self._weights[filled]
         index = torch.multinomial(weights, self.batch_size, replacement=True)
-        held = torch.arange(self.capacity) < self._sizes[filled].unsqueeze(-1)
+        held = torch.arange(self.capacity, device=self.device) < self._sizes[filled].unsqueeze(-1)
         smallest = weights.masked_fill(~held, float("inf")).amin(-1, keepdim=True)
         importance = (weights.gather(1, index) / smallest).pow(-self.beta)
         slot = (filled.unsqueeze(-1) * self.capacity + index).reshape(-1)
@@ -128,8 +130,8 @@ class RunReplayBuffer:
                 f"this one {tuple(self._weights.shape)}."
             )
         storage = state["storage"]
-        self._storage = None if storage is None else storage.clone()
-        self._weights = state["weights"].clone()
-        self._sizes = state["sizes"].clone()
-        self._cursors = state["cursors"].clone()
-        self._max_priority = state["max_priority"].clone()
+        self._storage = None if storage is None else storage.to(self.device).clone()
+        self._weights = state["weights"].to(self.device).clone()
+        self._sizes = state["sizes"].to(self.device).clone()
+        self._cursors = state["cursors"].to(self.device).clone()
+        self._max_priority = state["max_priority"].to(self.device).clone()

@@ -31,7 +31,8 @@ def option_row_runs(agent: Agent, layout: RunLayout) -> dict[nn.Parameter, Any]:
         def runs_of(parameter: nn.Parameter) -> Tensor:
             key = (parameter.shape[0], registry.num_options)
             if key not in known:  # owners change only as options are registered
-                option = torch.arange(parameter.shape[0]) + network.first_option
+                option = torch.arange(parameter.shape[0], device=parameter.device)
+                option = option + network.first_option
                 option = option.clamp_max(registry.capacity - 1)
                 start = registry.start_region[option]
                 run = layout.run_of_region(start.clamp_min(0))
@@ -42,7 +43,7 @@ def option_row_runs(agent: Agent, layout: RunLayout) -> dict[nn.Parameter, Any]:
         return runs_of
 
     def per_region(parameter: nn.Parameter) -> Tensor:
-        return layout.run_of_region(torch.arange(parameter.shape[0]))
+        return layout.run_of_region(torch.arange(parameter.shape[0], device=parameter.device))
 
     for network in (agent.workers.policy_network, agent.workers.value_network):
         trunk = per_option(network) if network._trunk_index_source == "separate" else per_region
@@ -87,9 +88,11 @@ class RunUpdater(HRLUpdater):
                 )
         super().__init__(agent, losses, optimizer, buffer, relabeler, **kwargs)
         self.layout = layout
+        self.device = device = agent.registry.kind.device
         self.episode_offset = torch.zeros(layout.runs, dtype=torch.long)
-        self._row_run = layout.run_of_row(torch.arange(layout.num_grids))
-        self._learning = torch.ones(layout.runs, dtype=torch.bool)  # the runs still learning
+        self._row_run = layout.run_of_row(torch.arange(layout.num_grids, device=device))
+        # the runs still learning
+        self._learning = torch.ones(layout.runs, dtype=torch.bool, device=device)
 
     def apply_settings(self, config: Any) -> None:
         for group in self.optimizer.param_groups:
@@ -110,7 +113,9 @@ class RunUpdater(HRLUpdater):
         if batch.batch_size.numel() == 0:
             return {}
         agent, runs = self.agent, self.layout.runs
-        self._learning = torch.ones(runs, dtype=torch.bool) if learning is None else learning
+        if learning is None:
+            learning = torch.ones(runs, dtype=torch.bool)
+        self._learning = learning.to(self.device)
         agent.worker_reward(batch)
         agent.manager.set_episodes(episodes + self.episode_offset)
         agent.manager.count_env_steps(torch.full((runs,), batch.numel() // runs))
@@ -209,7 +214,7 @@ class RunUpdater(HRLUpdater):
         """``summary.json``'s agent entries of one run: its trained options' parameters (as
         :meth:`~torchrl_hrl.options.OptionNetwork.parameter_count` counts them) and options."""
         registry = self.agent.registry
-        ids = torch.arange(registry.capacity)
+        ids = torch.arange(registry.capacity, device=self.device)
         mine = registry.active & (self.option_run(ids.clamp_max(registry.capacity - 1)) == run)
         mine &= registry.kind != UNUSED
         trained = (mine & (registry.kind != EXPLORATION)).nonzero().squeeze(-1)
