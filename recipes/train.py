@@ -33,7 +33,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from torchrl_hrl.experiment import Trainer
+from torchrl_hrl.experiment import RunDirectoryError, Trainer
 from torchrl_hrl.experiment.cli import recipe
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR
 from torchrl_hrl.experiment.cli.config_store import register_configs
@@ -74,6 +74,10 @@ def train_group(config: TrainRunConfig, job) -> dict:
             seeds, batched = config.seeds, config.seed_group == "batched"
         else:  # resume=<group dir> alone: the group as it was started
             seeds, batched = started_seeds(group_dir), started_batched(group_dir)
+            if config.seed_group == "batched" and not batched:
+                raise RunDirectoryError(
+                    f"{group_dir}: seed_group=batched, but this group was started in turn"
+                )
         result = run_group(
             config.train_config(),
             seeds,

@@ -260,3 +260,19 @@ def test_a_runs_gradient_in_the_group_is_its_gradient_alone(tmp_path: Path):
     assert any(bool(g.abs().sum() > 0) for g in in_group)  # run 0 has a gradient to compare
     for first, second in zip(in_group, alone, strict=True):
         torch.testing.assert_close(first, second)
+
+
+def test_an_in_turn_group_is_not_resumed_batched(tmp_path: Path):
+    group_dir = tmp_path / "group"
+    run_group(batched_config(episodes=4), [0, 1], group_dir)
+    (group_dir / "group.json").unlink()  # as if stopped before the end
+    resume = subprocess.run(
+        [sys.executable, TRAIN, "seed_group=batched", f"resume={group_dir}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert resume.returncode == 2
+    assert resume.stderr.strip().endswith(
+        f"{group_dir}: seed_group=batched, but this group was started in turn"
+    ), resume.stderr

@@ -75,6 +75,7 @@ RECIPE_SETTINGS = {
 # keyword arguments with a default that no config field sets, and why
 NOT_RECIPE_SETTINGS = {
     (OptionRegistry, "num_stages"): "the env's task (task_shape), not a setting",
+    (TabularManager, "runs"): "a batched seed group's seed count (seeds=), not a setting",
     (OptionRegistry, "num_events"): "the env's task (task_shape), not a setting",
     (OptionSegmentRelabeler, "rewards"): "OptionRewards, checked field by field above",
     (OptionSegmentRelabeler, "worker_keys"): "the workers' in_keys, not a setting",

@@ -136,6 +136,8 @@ def test_a_group_resumes_unchanged(runs: Path, seeds: list[int], changed: str):
         (["seeds=[]"], "config error: seeds must name at least one seed"),
         (["seeds=[1,2]", "seed=3"], "config error: seed=3: seed is not read by a seed group"),
         (["-m", "seeds=[1,2]", "seed=0,1"], "config error: seed=0: seed is not read by a seed"),
+        (["seed_group=batched"], "config error: seed_group is read only with seeds=[...]"),
+        (["seeds=[1,2]", "seed_group=both"], "config error: seed_group must be 'in_turn' or"),
     ],
 )
 def test_bad_seeds_are_refused_in_one_line(arguments: list[str], message: str):

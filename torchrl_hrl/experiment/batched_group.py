@@ -177,9 +177,11 @@ class RunEpisodeCSVs:
 
 class BatchedGroupTrainer(Trainer):
     """:class:`~torchrl_hrl.experiment.Trainer`'s loop over a batched group: the same
-    collection, hooks, signals and checkpoints, with the episodes logged per run
-    (:class:`RunEpisodeLogs`), the updater a :class:`~torchrl_hrl.runs.updater.RunUpdater`, and a
-    ``summary.json`` per run."""
+    collection, hooks, signals and checkpoints (the group's, in ``group_dir``), with the
+    episodes logged per run (:class:`RunEpisodeLogs`, each run's ``episodes.csv``), the
+    updater a :class:`~torchrl_hrl.runs.updater.RunUpdater` that stops a run's learning once it
+    has its episodes, and a ``summary.json`` per run; :meth:`train` returns the runs'
+    summaries. It writes no scalar logs (``logs/``)."""
 
     def __init__(
         self,
@@ -211,7 +213,8 @@ class BatchedGroupTrainer(Trainer):
         self.run_dirs, self.run_configs = run_dirs, run_configs
         self.episodes = RunEpisodeLogs(runs, episodes)
         self._modules["episodes"] = self.episodes
-        self.checkpoint_path = group_dir / CHECKPOINT_NAME
+        # after the base class's hooks: the group's directory holds no run of its own
+        self.run_dir, self.checkpoint_path = group_dir, group_dir / CHECKPOINT_NAME
         self._add(RunEpisodeCSVs([run_dir / EPISODES_CSV for run_dir in run_dirs]))
         if checkpoint_every > 0:
             self._add(Checkpointer(every=checkpoint_every))
@@ -220,31 +223,19 @@ class BatchedGroupTrainer(Trainer):
     def rows_per_run(self) -> int:
         return self.updater.layout.grids_per_run
 
-    def _process(self, batch, wall_s: float) -> list:
-        runs = self.updater.layout.runs
-        new_rows = self.episodes.record(
-            batch, wall_s, env_steps=self.env_steps // runs, rows_per_run=self.rows_per_run
+    def _record(self, batch, wall_s: float) -> list[list[dict]]:
+        env_steps = self.env_steps // self.updater.layout.runs  # every run steps as many
+        return self.episodes.record(
+            batch, wall_s, env_steps=env_steps, rows_per_run=self.rows_per_run
         )
-        self.env_steps += batch.numel()
-        self.batches += 1
-        self._run("pre_steps_log", new_rows)
-        figures = self.updater.learn(
+
+    def _learn(self, batch) -> dict[str, float]:
+        return self.updater.learn(
             batch, episodes=self.episodes.ended, learning=~self.episodes.runs_full
         )
-        self._run("post_steps_log", figures)
-        return new_rows
 
-    def train(self) -> list[dict]:
-        """Until every run has its episodes; writes and returns each run's summary."""
-        super().train()
-        return self.summaries
-
-    def summary(self) -> dict:  # the group's own: what the loop returns to train()
-        return {}
-
-    @property
-    def summaries(self) -> list[dict]:
-        """Each run's ``summary.json``, written to its directory."""
+    def write_summary(self) -> list[dict]:
+        """Each run's summary, written as its ``summary.json``; returned in seed order."""
         summaries = []
         runs = self.updater.layout.runs
         for run, (log, run_dir, run_config) in enumerate(

@@ -499,6 +499,12 @@ class TrainRunConfig(TrainConfig):
             self.seed_group,
         )
         if self.seeds is None:
+            _check(
+                self.seed_group == "in_turn" or self.resume is not None,
+                "seed_group",
+                "is read only with seeds=[...] or resume=<group dir> (a single run is no group)",
+                self.seed_group,
+            )
             return
         _check(len(self.seeds) >= 1, "seeds", "must name at least one seed, or be null", self.seeds)
         _check(

@@ -41,6 +41,8 @@ UNDIGESTED_KEYS = ("resume", "overwrite", "logger.progress", "preflight")
 #: Keys added to the train recipe's config after runs were named, left out of the digest while
 #: null, so that a run's directory name and digest are those it had before they existed.
 UNDIGESTED_WHEN_NULL = ("seeds",)
+#: Likewise, left out while they hold the value they stand for when absent.
+UNDIGESTED_WHEN_DEFAULT = {"seed_group": "in_turn"}
 
 
 class RunDirectoryError(RuntimeError):
@@ -49,7 +51,8 @@ class RunDirectoryError(RuntimeError):
 
 def digested(config: dict[str, Any]) -> dict[str, Any]:
     """A copy of a config (as nested dicts) without :data:`UNDIGESTED_KEYS`, and without the
-    keys of :data:`UNDIGESTED_WHEN_NULL` that are null: what tells two runs apart."""
+    keys of :data:`UNDIGESTED_WHEN_NULL` that are null and of :data:`UNDIGESTED_WHEN_DEFAULT`
+    that hold their default: what tells two runs apart."""
     pruned = json.loads(json.dumps(config, default=str))
     for dotted in UNDIGESTED_KEYS:
         *parents, leaf = dotted.split(".")
@@ -60,6 +63,9 @@ def digested(config: dict[str, Any]) -> dict[str, Any]:
     for key in UNDIGESTED_WHEN_NULL:
         if key in pruned and pruned[key] is None:
             del pruned[key]
+    for key, default in UNDIGESTED_WHEN_DEFAULT.items():
+        if pruned.get(key, default) == default:
+            pruned.pop(key, None)
     return pruned
 
 

@@ -503,9 +503,7 @@ class Trainer:
                 self._run("shutdown")
             self.wall_before = time.perf_counter() - start
             self.save()
-            summary = self.summary()
-            if self.run_dir is not None:
-                (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
+            summary = self.write_summary()
         finally:  # however the run ended: a multi-process collector's workers are shut down
             _shut_down(self.collector)
         return summary
@@ -536,14 +534,22 @@ class Trainer:
             if last:
                 return batch
 
-    def _process(self, batch: TensorDictBase, wall_s: float) -> list[dict]:
+    def _record(self, batch: TensorDictBase, wall_s: float) -> list:
+        """The episodes that ended in ``batch``, into the episode log; returns the new rows."""
+        return self.episodes.record(batch, wall_s, env_steps=self.env_steps)
+
+    def _learn(self, batch: TensorDictBase) -> dict[str, float]:
+        """One round of updates on ``batch``; returns the figures to log."""
+        return self.updater.learn(batch, episodes=self.episodes.ended)
+
+    def _process(self, batch: TensorDictBase, wall_s: float) -> list:
         """Record the batch's episodes, learn from it, sync the workers; the log hooks run."""
-        new_rows = self.episodes.record(batch, wall_s, env_steps=self.env_steps)
+        new_rows = self._record(batch, wall_s)
         self.env_steps += batch.numel()
         self.batches += 1
         self._run("pre_steps_log", new_rows)
         try:
-            figures = self.updater.learn(batch, episodes=self.episodes.ended)
+            figures = self._learn(batch)
         except NonFiniteUpdateError as error:
             if self.checkpoint_path is None:
                 kept = "this trainer writes no checkpoint"
@@ -558,6 +564,14 @@ class Trainer:
             self.collector.update_policy_weights_()
         self._run("post_steps_log", figures)
         return new_rows
+
+    def write_summary(self) -> dict:
+        """The run's :meth:`summary`, written as ``summary.json`` when the trainer has a
+        run directory; returned."""
+        summary = self.summary()
+        if self.run_dir is not None:
+            (self.run_dir / SUMMARY_JSON).write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
 
     def summary(self) -> dict:
         return {

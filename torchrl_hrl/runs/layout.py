@@ -17,6 +17,7 @@ class RunLayout:
 
     Examples:
         >>> import torch
+        >>> from torchrl_hrl.runs import RunLayout
         >>> layout = RunLayout(runs=2, grids_per_run=3, regions_per_run=4)
         >>> layout.region_offsets().tolist()
         [0, 0, 0, 4, 4, 4]

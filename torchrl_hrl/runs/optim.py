@@ -37,12 +37,13 @@ class RunAdam(torch.optim.Optimizer):
 
     Examples:
         >>> import torch
+        >>> from torchrl_hrl.runs import RunAdam
         >>> weight = torch.nn.Parameter(torch.ones(2, 3))
         >>> adam = RunAdam([weight], lambda p: torch.tensor([0, 1]), runs=2, lr=0.1)
         >>> weight.grad = torch.ones(2, 3)
         >>> norms = adam.step(torch.tensor([True, False]), max_norm=float("inf"))
-        >>> weight[:, 0].tolist()  # only run 0's row moved
-        [0.9000000357627869, 1.0]
+        >>> [round(value, 4) for value in weight[:, 0].tolist()]  # only run 0's row moved
+        [0.9, 1.0]
     """
 
     def __init__(

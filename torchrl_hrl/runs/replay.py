@@ -23,6 +23,7 @@ class RunReplayBuffer:
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl_hrl.runs import RunReplayBuffer
         >>> buffer = RunReplayBuffer(runs=2, capacity=4, batch_size=3, alpha=0.6, beta=0.1)
         >>> buffer.extend(TensorDict({"x": torch.arange(3)}, [3]), run=torch.tensor([0, 0, 1]))
         >>> sample = buffer.sample()
