@@ -23,32 +23,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from machine_info import describe_machine
+from seed_groups import seed_list, timed
 
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 
 TRAIN = str(Path(__file__).resolve().parent.parent / "recipes" / "train.py")
 THESIS = ["env=kdt16,kdt8", "worker=separate,multihead"]
-
-
-def timed(arguments: list[str]) -> float:
-    """The wall time of one ``recipes/train.py`` command, in seconds."""
-    start = time.perf_counter()
-    subprocess.run([sys.executable, TRAIN, *arguments], check=True, capture_output=True)
-    return time.perf_counter() - start
-
-
-def seed_list(seeds: list[int]) -> str:
-    """``seeds`` as a Hydra list value: ``[0,1,2]``."""
-    return "[" + ",".join(map(str, seeds)) + "]"
 
 
 def group_steps(group_dir: Path) -> int:

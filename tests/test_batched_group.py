@@ -223,10 +223,12 @@ def test_a_runs_gradient_in_the_group_is_its_gradient_alone(tmp_path: Path):
     run 0's grids alone (and so does not depend on run 1's steps, or on their number)."""
     trainer = make_batched_trainer(batched_config(), [1, 3], tmp_path, resume=False)
     parts = iter(trainer.collector)
+    trainer._run("setup")  # the loop's stages, as train() runs them
     for _ in range(30):  # learn until both runs have trained options
         trainer._process(trainer.collect_batch(parts), 0.0)
     updater = trainer.updater
     batch = trainer.collect_batch(parts)
+    trainer._run("shutdown")
     trainer.collector.shutdown()
     updater.agent.worker_reward(batch)
     a2c, registry = updater.losses.a2c, updater.agent.registry

@@ -22,7 +22,6 @@ runs alone. A group of one seed is trained as a run alone.
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -46,8 +45,8 @@ from torchrl_hrl.experiment.build import (
 )
 from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from torchrl_hrl.experiment.config import TrainConfig
-from torchrl_hrl.experiment.episodes import EPISODE_FIELDS, EpisodeLog
-from torchrl_hrl.experiment.hooks import Checkpointer
+from torchrl_hrl.experiment.episodes import EpisodeLog
+from torchrl_hrl.experiment.hooks import Checkpointer, EpisodeCSV
 from torchrl_hrl.experiment.seed_group import seed_dir
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.trainer import EPISODES_CSV, SUMMARY_JSON, Trainer
@@ -140,39 +139,28 @@ class RunEpisodeLogs:
 
 
 class RunEpisodeCSVs:
-    """Each run's ``episodes.csv``, rewritten from its log at setup (a resumed group logs no
-    episode twice), then appended as episodes end; no state of its own."""
+    """Each run's ``episodes.csv``: an :class:`~torchrl_hrl.experiment.hooks.EpisodeCSV` per
+    run over that run's log, fed that run's rows of each batch; no state of its own."""
 
-    def __init__(self, paths: list[Path]) -> None:
-        self.paths = paths
-        self._handles: list = []
+    def __init__(self, paths: list[Path], logs: list[EpisodeLog]) -> None:
+        self.files = [EpisodeCSV(path, log) for path, log in zip(paths, logs, strict=True)]
 
     def register(self, trainer: Trainer) -> None:
-        self._trainer = trainer
-        trainer.register_op("setup", self.open)
-        trainer.register_op("pre_steps_log", self.write)
+        for stage, op in (("setup", self.open), ("pre_steps_log", self.write)):
+            trainer.register_op(stage, op)
         trainer.register_op("shutdown", self.close)
 
     def open(self) -> None:
-        for path, log in zip(self.paths, self._trainer.episodes.logs):
-            path.parent.mkdir(parents=True, exist_ok=True)
-            handle = open(path, "w", newline="")
-            writer = csv.DictWriter(handle, fieldnames=EPISODE_FIELDS)
-            writer.writeheader()
-            writer.writerows(log.rows)
-            handle.flush()
-            self._handles.append(handle)
+        for file in self.files:
+            file.open()
 
     def write(self, rows_per_run: list[list[dict]]) -> None:
-        for handle, rows in zip(self._handles, rows_per_run):
-            if rows:
-                csv.DictWriter(handle, fieldnames=EPISODE_FIELDS).writerows(rows)
-                handle.flush()
+        for file, rows in zip(self.files, rows_per_run, strict=True):
+            file.write(rows)
 
     def close(self) -> None:
-        for handle in self._handles:
-            handle.close()
-        self._handles = []
+        for file in self.files:
+            file.close()
 
 
 class BatchedGroupTrainer(Trainer):
@@ -215,7 +203,9 @@ class BatchedGroupTrainer(Trainer):
         self._modules["episodes"] = self.episodes
         # after the base class's hooks: the group's directory holds no run of its own
         self.run_dir, self.checkpoint_path = group_dir, group_dir / CHECKPOINT_NAME
-        self._add(RunEpisodeCSVs([run_dir / EPISODES_CSV for run_dir in run_dirs]))
+        self._add(
+            RunEpisodeCSVs([run_dir / EPISODES_CSV for run_dir in run_dirs], self.episodes.logs)
+        )
         if checkpoint_every > 0:
             self._add(Checkpointer(every=checkpoint_every))
 

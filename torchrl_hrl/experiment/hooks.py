@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from tqdm import tqdm
 
-from torchrl_hrl.experiment.episodes import EPISODE_FIELDS
+from torchrl_hrl.experiment.episodes import EPISODE_FIELDS, EpisodeLog
 from torchrl_hrl.experiment.scalar_logger import make_logger, truncate_scalars
 
 if TYPE_CHECKING:
@@ -96,10 +96,12 @@ class SupportsLogScalar(Protocol):
 class EpisodeCSV:
     """Writes ``path`` (the run's ``episodes.csv``): at setup, rewritten from the trainer's
     episode log (so a resumed run logs no episode twice), then each batch's finished episodes
-    as they end. Its rows are the trainer's episode log: it holds no state of its own."""
+    as they end. Its rows are the trainer's episode log (or ``log``, one run's of a batched
+    seed group): it holds no state of its own."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, log: EpisodeLog | None = None) -> None:
         self.path = Path(path)
+        self.log = log
         self._handle = None
         self._trainer: Trainer | None = None
 
@@ -114,7 +116,7 @@ class EpisodeCSV:
         self._handle = open(self.path, "w", newline="")
         writer = csv.DictWriter(self._handle, fieldnames=EPISODE_FIELDS)
         writer.writeheader()
-        writer.writerows(self._trainer.episodes.rows)
+        writer.writerows((self._trainer.episodes if self.log is None else self.log).rows)
         self._handle.flush()
 
     def write(self, rows: list[dict]) -> None:
