@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,7 +20,7 @@ from tensordict import TensorDict
 from tiny_runs import tiny_config
 
 from torchrl_hrl.compression import RegionCompression
-from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, Trainer
+from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, RunDirectoryError, Trainer
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
 from torchrl_hrl.experiment.batched_group import make_batched_trainer
 from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
@@ -278,3 +279,13 @@ def test_an_in_turn_group_is_not_resumed_batched(tmp_path: Path):
     assert resume.stderr.strip().endswith(
         f"{group_dir}: seed_group=batched, but this group was started in turn"
     ), resume.stderr
+
+
+def test_overwrite_removes_a_batched_groups_checkpoint_with_the_group(group: Path, tmp_path):
+    copy = tmp_path / "group"
+    shutil.copytree(group, copy)
+    with pytest.raises(RunDirectoryError, match="holds a seed group"):
+        run_group(batched_config(episodes=4), [1, 3], copy, batched=True)
+    overwrite = batched_config(episodes=4, overwrite=True)
+    run_group(overwrite, [0, 1], copy)  # in turn: no checkpoint of its own
+    assert not (copy / "checkpoint.pt").exists() and not (copy / "seed3").exists()

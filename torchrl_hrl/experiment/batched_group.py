@@ -169,7 +169,8 @@ class BatchedGroupTrainer(Trainer):
     episodes logged per run (:class:`RunEpisodeLogs`, each run's ``episodes.csv``), the
     updater a :class:`~torchrl_hrl.runs.updater.RunUpdater` that stops a run's learning once it
     has its episodes, and a ``summary.json`` per run; :meth:`train` returns the runs'
-    summaries. It writes no scalar logs (``logs/``)."""
+    summaries. It shows no progress bar and writes no scalar logs (``logs/``): the learner's
+    figures are every run's at once."""
 
     def __init__(
         self,
@@ -332,9 +333,9 @@ def make_batched_trainer(
 
 
 def run_batched(config: TrainConfig, seeds: list[int], group_dir: Path, *, resume: bool) -> dict:
-    """Trains the batched group; returns each seed's summary."""
-    if not resume:  # a fresh group: any checkpoint here is an older group's
-        (group_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
+    """Trains the batched group; returns each seed's summary. ``group_dir`` is opened by
+    :func:`~torchrl_hrl.experiment.seed_group.run_group` (a fresh group's holds no checkpoint:
+    an older group's is removed with it)."""
     trainer = make_batched_trainer(config, seeds, group_dir, resume=resume)
     return dict(zip(seeds, trainer.train()))
 

@@ -60,6 +60,7 @@ class NestedLayout:
     result: str  # the file written once every run is done
     folders: str  # the glob of its nested runs' folders: "task[0-9]*", "seed[0-9]*"
     sub_runs: tuple[str, ...] = ()  # runs inside each folder, besides the folder's own
+    own_files: tuple[str, ...] = ()  # its other files (a batched seed group's checkpoint)
 
     def nested(self, directory: Path) -> list[str]:
         """The names of the nested runs' folders in ``directory``."""
@@ -67,12 +68,12 @@ class NestedLayout:
 
     def holds(self, directory: Path) -> bool:
         """Whether ``directory`` holds anything such an experiment writes."""
-        written = (directory / self.result, directory / self.manifest)
+        written = [directory / name for name in (self.result, self.manifest, *self.own_files)]
         return any(path.exists() for path in written) or bool(self.nested(directory))
 
     def remove(self, directory: Path) -> None:
         """The experiment's files and its runs' own: a file of the user's stays."""
-        for name in (self.result, self.manifest):
+        for name in (self.result, self.manifest, *self.own_files):
             (directory / name).unlink(missing_ok=True)
         for folder in self.nested(directory):
             for sub_run in self.sub_runs:
@@ -106,7 +107,7 @@ def open_nested_directory(
     lock = RunLock(directory).acquire()
     try:
         folders = layout.nested(directory)
-        refuse_links(directory, [layout.result, layout.manifest, *folders])
+        refuse_links(directory, [layout.result, layout.manifest, *layout.own_files, *folders])
         if folders and not (directory / layout.manifest).is_file():
             raise RunDirectoryError(
                 f"{directory}: holds {', '.join(folders)} but no {layout.manifest}, so they are "

@@ -86,7 +86,11 @@ def manifest(config: TrainConfig, seeds: list[int], *, batched: bool = False) ->
 
 #: Where a seed group files its runs: seed<k>/ per seed.
 LAYOUT = NestedLayout(
-    what="seed group", manifest=MANIFEST_JSON, result=GROUP_JSON, folders="seed[0-9]*"
+    what="seed group",
+    manifest=MANIFEST_JSON,
+    result=GROUP_JSON,
+    folders="seed[0-9]*",
+    own_files=(CHECKPOINT_NAME,),  # a batched group's (torchrl_hrl/experiment/batched_group.py)
 )
 
 
@@ -181,6 +185,33 @@ def _run_config(config: TrainConfig, seed: int, run_dir: Path, *, resume: bool) 
     )
 
 
+def _train_in_turn(
+    config: TrainConfig,
+    seeds: list[int],
+    group_dir: Path,
+    *,
+    resume: bool,
+    on_start: StartHook | None,
+) -> dict[int, dict]:
+    """Each seed's run in turn, each in its own run directory (locked while it trains);
+    returns their summaries."""
+    summaries = {}
+    for seed in seeds:
+        run_dir = group_dir / seed_dir(seed)
+        run_config = _run_config(config, seed, run_dir, resume=resume)
+        continued = run_config.resume is not None
+        # a resumed group starts again a run stopped before its first checkpoint
+        run_lock = open_run_directory(run_dir, resume=continued, overwrite=resume and not continued)
+        try:
+            trainer = Trainer.from_config(run_config, run_dir)
+            if on_start is not None:
+                on_start(seed, run_config, trainer)
+            summaries[seed] = trainer.train()
+        finally:
+            run_lock.release()
+    return summaries
+
+
 def run_group(
     config: TrainConfig,
     seeds: list[int],
@@ -219,26 +250,14 @@ def run_group(
     started_with = manifest(config, seeds, batched=batched)
     lock = open_group_directory(group_dir, started_with, overwrite=config.overwrite, resume=resume)
     try:
-        summaries = {}
         if batched:
-            for seed, summary in run_batched(config, seeds, group_dir, resume=resume).items():
-                summaries[seed] = {name: summary.get(name) for name in GROUP_FIGURES}
-        for seed in [] if batched else seeds:
-            run_dir = group_dir / seed_dir(seed)
-            run_config = _run_config(config, seed, run_dir, resume=resume)
-            continued = run_config.resume is not None
-            # a resumed group starts again a run stopped before its first checkpoint
-            run_lock = open_run_directory(
-                run_dir, resume=continued, overwrite=resume and not continued
-            )
-            try:
-                trainer = Trainer.from_config(run_config, run_dir)
-                if on_start is not None:
-                    on_start(seed, run_config, trainer)
-                summary = trainer.train()
-            finally:
-                run_lock.release()
-            summaries[seed] = {name: summary.get(name) for name in GROUP_FIGURES}
+            summaries = run_batched(config, seeds, group_dir, resume=resume)
+        else:
+            summaries = _train_in_turn(config, seeds, group_dir, resume=resume, on_start=on_start)
+        summaries = {
+            seed: {name: summary.get(name) for name in GROUP_FIGURES}
+            for seed, summary in summaries.items()
+        }
         result = {
             "seeds": list(seeds),
             "runs": {seed_dir(seed): figures for seed, figures in summaries.items()},
