@@ -61,14 +61,6 @@ class RunAdam(torch.optim.Optimizer):
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         self.row_runs = row_runs
         self.runs = runs
-        self._buffers: dict[nn.Parameter, list[Tensor]] = {}  # step scratch, not state
-
-    def _scratch(self, parameter: nn.Parameter) -> list[Tensor]:
-        """Two buffers shaped like ``parameter``, sized anew when its rows change."""
-        buffers = self._buffers.get(parameter)
-        if buffers is None or buffers[0].shape != parameter.shape:
-            buffers = self._buffers[parameter] = [torch.empty_like(parameter) for _ in range(2)]
-        return buffers
 
     def _owned(self) -> list[tuple[nn.Parameter, Tensor]]:
         return [
@@ -85,9 +77,7 @@ class RunAdam(torch.optim.Optimizer):
         device = owned[0][0].device if owned else None
         squares = torch.zeros(self.runs, dtype=torch.float32, device=device)
         for parameter, run in owned:
-            grad = parameter.grad
-            squared = torch.mul(grad, grad, out=self._scratch(parameter)[0])
-            per_row = squared.reshape(parameter.shape[0], -1).sum(1)
+            per_row = parameter.grad.pow(2).reshape(parameter.shape[0], -1).sum(1)
             squares.index_add_(0, run.clamp_min(0), per_row.float() * (run >= 0))
         return squares.sqrt()
 
@@ -122,20 +112,17 @@ class RunAdam(torch.optim.Optimizer):
                 rows = (run >= 0) & stepping[owner]
                 if not bool(rows.any()):
                     continue
-                # per-row factors (a row of a run that does not step gets 0 and stays as it is),
-                # every pass in place or into two buffers kept from step to step: a fresh 2 MB
-                # temporary costs as much as the pass, in page faults (benchmarks/run_adam.py)
+                # per-row factors (a row of a run that does not step gets 0 and stays as it is):
+                # nine passes over the parameter, against about twenty with torch.where
                 shape = (-1,) + (1,) * (parameter.ndim - 1)
                 moving = rows.to(parameter.dtype).view(shape)
-                first, second = self._scratch(parameter)
+                grad = parameter.grad * scale[owner].to(parameter.dtype).view(shape)
                 exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-                grad = torch.mul(parameter.grad, scale[owner].view(shape), out=first)
                 exp_avg.lerp_(grad, (1 - beta1) * moving)
-                exp_avg_sq.lerp_(torch.mul(grad, grad, out=second), (1 - beta2) * moving)
+                exp_avg_sq.lerp_(grad * grad, (1 - beta2) * moving)
                 step = steps[owner].clamp_min(1).to(parameter.dtype)
                 bias_correction2_sqrt = (1 - beta2**step).sqrt().view(shape)
                 step_size = (group["lr"] / (1 - beta1**step)).view(shape) * moving
-                denom = torch.sqrt(exp_avg_sq, out=second).div_(bias_correction2_sqrt)
-                denom.add_(group["eps"])
-                parameter.addcdiv_(torch.mul(exp_avg, step_size, out=first), denom, value=-1.0)
+                denom = exp_avg_sq.sqrt().div_(bias_correction2_sqrt).add_(group["eps"])
+                parameter.addcdiv_(exp_avg * step_size, denom, value=-1.0)
         return norms
