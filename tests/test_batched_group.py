@@ -289,3 +289,17 @@ def test_overwrite_removes_a_batched_groups_checkpoint_with_the_group(group: Pat
     overwrite = batched_config(episodes=4, overwrite=True)
     run_group(overwrite, [0, 1], copy)  # in turn: no checkpoint of its own
     assert not (copy / "checkpoint.pt").exists() and not (copy / "seed3").exists()
+
+
+@pytest.mark.parametrize("schedule", ["env_steps", "decisions"])
+def test_the_other_epsilon_clocks_run_per_run_too(schedule: str):
+    registry = OptionRegistry(num_regions=4, capacity=16)
+    manager = TabularManager(
+        registry, epsilon_init=1.0, epsilon_decay=0.5, runs=2, epsilon_schedule=schedule
+    )
+    if schedule == "env_steps":
+        manager.count_env_steps(torch.tensor([3, 1]))
+    else:  # a decision in run 1's region 2, three in run 0's region 1
+        manager.decision_counts[0, 2, 5] = 1
+        manager.decision_counts[1, 1, 4] = 3
+    assert manager.run_epsilon().tolist() == [0.125, 0.5]

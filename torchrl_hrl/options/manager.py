@@ -264,12 +264,14 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
 
     def run_epsilon(self) -> Tensor:
         """``"epsilon"`` exploration's epsilon of each run, ``[runs]`` (float64)."""
-        decisions = self.decision_counts.view(self.q_table.shape[0], self.runs, -1)
-        clock = {
-            EpsilonSchedule.EPISODES: self.episodes,
-            EpsilonSchedule.ENV_STEPS: self.env_steps,
-            EpsilonSchedule.DECISIONS: decisions.sum((0, 2)),
-        }[self.epsilon_schedule].reshape(self.runs)
+        if self.epsilon_schedule is EpsilonSchedule.DECISIONS:  # the table summed only here
+            decisions = self.decision_counts.view(self.q_table.shape[0], self.runs, -1)
+            clock = decisions.sum((0, 2))
+        else:
+            clock = {
+                EpsilonSchedule.EPISODES: self.episodes,
+                EpsilonSchedule.ENV_STEPS: self.env_steps,
+            }[self.epsilon_schedule].reshape(self.runs)
         decay = torch.tensor(self.epsilon_decay, dtype=torch.float64, device=clock.device)
         return (self.epsilon_init * decay.pow(clock)).clamp_min(self.epsilon_min)
 
