@@ -24,7 +24,7 @@ from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, RunDirectoryError
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
 from torchrl_hrl.experiment.batched_group import make_batched_trainer
 from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
-from torchrl_hrl.options import OptionKind, OptionRegistry, TabularManager
+from torchrl_hrl.options import OptionDiscovery, OptionKind, OptionRegistry, TabularManager
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
 from torchrl_hrl.runs.updater import option_row_runs
 
@@ -303,3 +303,26 @@ def test_the_other_epsilon_clocks_run_per_run_too(schedule: str):
         manager.decision_counts[0, 2, 5] = 1
         manager.decision_counts[1, 1, 4] = 3
     assert manager.run_epsilon().tolist() == [0.125, 0.5]
+
+
+def test_discovery_holds_each_run_to_one_world():
+    discovery = OptionDiscovery(OptionRegistry(num_regions=4, capacity=30), runs=2)
+
+    def batch(worlds: list[int]) -> TensorDict:
+        zeros = torch.zeros(4, 1, dtype=torch.long)
+        return TensorDict(
+            {
+                "region": zeros,
+                "stage": zeros,
+                "world": torch.tensor(worlds).view(4, 1),
+                "next": {"region": zeros, "event": zeros},
+            },
+            [4, 1],
+        )
+
+    discovery(batch([7, 7, 9, 9]))  # run 0 in world 7, run 1 in world 9: apart, allowed
+    discovery(batch([7, 7, 9, 9]))
+    with pytest.raises(
+        ValueError, match="^world: run 1's rows hold steps of more than its world 9"
+    ):
+        discovery(batch([7, 7, 9, 7]))

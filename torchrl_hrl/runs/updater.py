@@ -31,9 +31,9 @@ def option_row_runs(agent: Agent, layout: RunLayout) -> dict[nn.Parameter, Any]:
         def runs_of(parameter: nn.Parameter) -> Tensor:
             key = (parameter.shape[0], registry.num_options)
             if key not in known:  # owners change only as options are registered
+                # the stacks hold at most capacity - first_option layers: every id is in range
                 option = torch.arange(parameter.shape[0], device=parameter.device)
                 option = option + network.first_option
-                option = option.clamp_max(registry.capacity - 1)
                 start = registry.start_region[option]
                 run = layout.run_of_region(start.clamp_min(0))
                 known.clear()
@@ -215,7 +215,7 @@ class RunUpdater(HRLUpdater):
         :meth:`~torchrl_hrl.options.OptionNetwork.parameter_count` counts them) and options."""
         registry = self.agent.registry
         ids = torch.arange(registry.capacity, device=self.device)
-        mine = registry.active & (self.option_run(ids.clamp_max(registry.capacity - 1)) == run)
+        mine = registry.active & (self.option_run(ids) == run)
         mine &= registry.kind != UNUSED
         trained = (mine & (registry.kind != EXPLORATION)).nonzero().squeeze(-1)
         counts = {}
