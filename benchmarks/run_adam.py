@@ -8,12 +8,14 @@ region, hidden 64): trunk ``[layers, 16, 64]`` and heads ``[layers, 64, 5]`` and
 1]``, with biases; each layer owned by one of ``--runs`` runs. Times the median of 20 steps
 (after warm-up) of:
 
-- ``RunAdam.step`` with every run stepping and clipping (per-run counts, masks and norms);
+- ``RunAdam.step`` with every run stepping and clipping (per-run norms, each stepping row of
+  each tensor handed to torch's fused kernel with its run's count);
 - torch's fused Adam (``torch.optim.Adam(fused=True)``, one kernel over every tensor), which
   has one step count per tensor and steps every row: what the batched learner cannot use as it
   is, since it would couple the runs;
-- the same fused kernel once per row (``torch.optim.adam.adam`` over a view of every layer),
-  each with its own count: per-run counts through the fused kernel as it is.
+- the fused kernel through torch's functional ``torch.optim.adam.adam`` over a view of every
+  layer, each with its own count: its per-tensor Python work (grouping the tensors, adding one
+  to each count) is what ``RunAdam`` skips by calling the kernel itself.
 """
 
 from __future__ import annotations

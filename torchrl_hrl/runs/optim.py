@@ -61,6 +61,7 @@ class RunAdam(torch.optim.Optimizer):
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         self.row_runs = row_runs
         self.runs = runs
+        self._row_views: dict[nn.Parameter, _RowViews] = {}
 
     def _owned(self) -> list[tuple[nn.Parameter, Tensor]]:
         return [
@@ -93,7 +94,7 @@ class RunAdam(torch.optim.Optimizer):
         stepping = stepping.to(norms.device)
         scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
         for group in self.param_groups:
-            beta1, beta2 = group["betas"]
+            rows: tuple[list[Tensor], ...] = ([], [], [], [], [])
             for parameter in group["params"]:
                 if parameter.grad is None:
                     continue
@@ -102,27 +103,67 @@ class RunAdam(torch.optim.Optimizer):
                     state["exp_avg"] = torch.zeros_like(parameter)
                     state["exp_avg_sq"] = torch.zeros_like(parameter)
                     state["run_step"] = torch.zeros(
-                        self.runs, dtype=torch.long, device=parameter.device
+                        self.runs, dtype=torch.float32, device=parameter.device
                     )
                 # a run's count moves with its steps, as one Adam's would over its own stacks
-                steps = state["run_step"]
-                steps += stepping.long()
+                state["run_step"] += stepping
                 run = self.row_runs(parameter)
-                owner = run.clamp_min(0)
-                rows = (run >= 0) & stepping[owner]
-                if not bool(rows.any()):
-                    continue
-                # per-row factors (a row of a run that does not step gets 0 and stays as it is):
-                # nine passes over the parameter, against about twenty with torch.where
+                views = self._views(parameter, state)
                 shape = (-1,) + (1,) * (parameter.ndim - 1)
-                moving = rows.to(parameter.dtype).view(shape)
-                grad = parameter.grad * scale[owner].to(parameter.dtype).view(shape)
-                exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-                exp_avg.lerp_(grad, (1 - beta1) * moving)
-                exp_avg_sq.lerp_(grad * grad, (1 - beta2) * moving)
-                step = steps[owner].clamp_min(1).to(parameter.dtype)
-                bias_correction2_sqrt = (1 - beta2**step).sqrt().view(shape)
-                step_size = (group["lr"] / (1 - beta1**step)).view(shape) * moving
-                denom = exp_avg_sq.sqrt().div_(bias_correction2_sqrt).add_(group["eps"])
-                parameter.addcdiv_(exp_avg * step_size, denom, value=-1.0)
+                scaled = scale[run.clamp_min(0)].to(parameter.dtype).view(shape)
+                torch.mul(parameter.grad, scaled, out=views.grad)
+                for kept, more in zip(rows, views.stepping_rows(run, stepping), strict=True):
+                    kept.extend(more)
+            if rows[0]:
+                beta1, beta2 = group["betas"]
+                # one pass over every stepping row (a row is one option's layer, contiguous)
+                torch._fused_adam_(
+                    *rows[:4], [], rows[4], lr=group["lr"], beta1=beta1, beta2=beta2,
+                    weight_decay=0.0, eps=group["eps"], amsgrad=False, maximize=False,
+                )  # fmt: skip
         return norms
+
+    def _views(self, parameter: nn.Parameter, state: dict) -> _RowViews:
+        """The row views of ``parameter`` and its state, remade when any was reallocated (the
+        stacks grew, or a load)."""
+        views = self._row_views.get(parameter)
+        if views is None or not views.serves(parameter, state):
+            views = self._row_views[parameter] = _RowViews(parameter, state)
+        return views
+
+
+class _RowViews:
+    """One parameter's rows as tensors for the fused kernel: the parameter's, its moments', a
+    gradient buffer's (each step's gradient is a fresh tensor, so it is copied in, scaled) and
+    each run's step count. Slicing a tensor into rows costs about 1.4 us a row, so the views
+    are kept while the tensors behind them stay."""
+
+    def __init__(self, parameter: nn.Parameter, state: dict) -> None:
+        self.grad = torch.empty_like(parameter)
+        self._sources = self._storage(parameter, state)
+        self.rows = [
+            tensor.unbind(0)
+            for tensor in (parameter.detach(), self.grad, state["exp_avg"], state["exp_avg_sq"])
+        ]
+        self.counts = state["run_step"].unbind(0)
+        self._selection: tuple[Tensor, Tensor, tuple[list[Tensor], ...]] | None = None
+
+    @staticmethod
+    def _storage(parameter: nn.Parameter, state: dict) -> tuple:
+        tensors = (parameter, state["exp_avg"], state["exp_avg_sq"], state["run_step"])
+        return tuple((tensor.data_ptr(), tensor.shape) for tensor in tensors)
+
+    def serves(self, parameter: nn.Parameter, state: dict) -> bool:
+        return self._storage(parameter, state) == self._sources
+
+    def stepping_rows(self, run: Tensor, stepping: Tensor) -> tuple[list[Tensor], ...]:
+        """The rows of the runs that step (parameter, gradient, moments) and their runs'
+        counts; kept while the owners and the stepping runs stay the same."""
+        kept = self._selection
+        if kept is None or not (torch.equal(kept[0], run) and torch.equal(kept[1], stepping)):
+            owners, steps = run.tolist(), stepping.tolist()
+            chosen = [row for row, owner in enumerate(owners) if owner >= 0 and steps[owner]]
+            rows = tuple([tensors[row] for row in chosen] for tensors in self.rows)
+            counts = [self.counts[owners[row]] for row in chosen]
+            kept = self._selection = (run.clone(), stepping.clone(), (*rows, counts))
+        return kept[2]
