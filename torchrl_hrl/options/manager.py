@@ -390,16 +390,19 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         q_flat = self.q_table.view(-1)
         index = (stage * self.registry.num_regions + region) * self.registry.capacity + option
         td_error = target - q_flat[index]
-        error_sum = torch.zeros_like(q_flat).index_add_(0, index, td_error)
-        count = torch.zeros_like(q_flat).index_add_(0, index, torch.ones_like(td_error))
-        step = self.alpha * error_sum / count.clamp_min(1.0)
+        # the entries this batch updates, each once: the table is regions x capacity (a batched
+        # group's grows with the square of its runs), the batch a few hundred rows
+        entries, entry = torch.unique(index, return_inverse=True)
+        error_sum = td_error.new_zeros(entries.shape).index_add_(0, entry, td_error)
+        count = td_error.new_zeros(entries.shape).index_add_(0, entry, torch.ones_like(td_error))
+        step = self.alpha * error_sum / count
         check_finite(
             "manager update",
             ("option return", option_return),
             ("TD error", td_error),
-            ("Q-value", q_flat[index] + step[index]),
+            ("Q-value", q_flat[index] + step[entry]),
         )
-        q_flat.add_(step)
+        q_flat.index_add_(0, entries, step)
         counted = index if decided is None else index[decided]
         self.decision_counts.view(-1).index_add_(0, counted, torch.ones_like(counted))
         return td_error
