@@ -24,6 +24,13 @@ class RunAdam(torch.optim.Optimizer):
     moments are per element and fitted like ``Adam``'s when the stacks grow
     (``exp_avg``/``exp_avg_sq``, one row per parameter row).
 
+    A step is one call of torch's fused Adam kernel (``torch._fused_adam_``, what
+    ``torch.optim.Adam(fused=True)`` runs) over the rows of the runs that step, each row with its
+    run's count. Over 500 option layers of 10 runs that halved the step against about twenty
+    elementwise passes over every stack with per-row factors (docs/BENCHMARKS.md, "Seeds in one
+    process"); torch's functional ``adam`` over the same rows costs more than both, in its
+    per-tensor Python work.
+
     Args:
         params: the parameters (every one with rows).
         row_runs: the run of each row of a parameter (:data:`RowRuns`); read at every step, so
