@@ -60,6 +60,47 @@ def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
 
 
+def test_run_adam_follows_each_runs_adam_as_the_stacks_grow_and_rows_are_registered():
+    torch.manual_seed(1)
+    owner = torch.tensor([0, 1, -1])
+    stacked = torch.nn.Parameter(torch.randn(3, 2))
+    adam = RunAdam([stacked], lambda p: owner, runs=2, lr=0.1)
+    alone = {run: torch.nn.Parameter(stacked.data[owner == run].clone()) for run in (0, 1)}
+    references = {run: torch.optim.Adam([p], lr=0.1) for run, p in alone.items()}
+
+    def step(stepping: list[bool]) -> None:
+        grad = torch.randn_like(stacked) * 3
+        grad[owner < 0] = 0.0  # an unregistered option's layer is in no loss
+        stacked.grad = grad.clone()
+        adam.step(torch.tensor(stepping), max_norm=1.0)
+        for run, parameter in alone.items():
+            if stepping[run]:
+                parameter.grad = grad[owner == run].clone()
+                torch.nn.utils.clip_grad_norm_([parameter], 1.0)
+                references[run].step()
+
+    for stepping in ([True, True], [False, True], [True, True]):
+        step(stepping)
+    # the stacks grow by two layers (new storage, moments fitted with zero rows, as
+    # OptionWorkers.fit_optimizer_state does) and row 2 is registered for run 0, row 3 for run 1
+    new_rows = torch.randn(2, 2)
+    stacked.data = torch.cat([stacked.data, new_rows])
+    state = adam.state[stacked]
+    for name in ("exp_avg", "exp_avg_sq"):
+        state[name] = torch.cat([state[name], torch.zeros(2, 2)])
+    owner = torch.tensor([0, 1, 0, 1, -1])
+    for run, parameter in alone.items():
+        parameter.data = stacked.data[owner == run].clone()
+        moments = references[run].state[parameter]
+        for name in ("exp_avg", "exp_avg_sq"):
+            moments[name] = torch.cat([moments[name], torch.zeros(1, 2)])
+    for stepping in ([True, True], [True, False], [True, True], [True, True]):
+        step(stepping)
+    for run, parameter in alone.items():
+        torch.testing.assert_close(stacked.data[owner == run], parameter.data)
+    torch.testing.assert_close(stacked.data[4], new_rows[1])  # never registered: never moved
+
+
 def test_run_adam_reports_each_runs_gradient_norm():
     weight = torch.nn.Parameter(torch.zeros(3, 2))
     adam = RunAdam([weight], lambda p: torch.tensor([0, 1, 0]), runs=2)
