@@ -37,6 +37,18 @@ def episode_rows(run_dir: Path) -> list[dict]:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
 
 
+def step_both(adam, references, stacked, alone, owner, grad, stepping: list[bool]) -> None:
+    """One ``RunAdam`` step of ``stacked`` and one ``Adam`` step (clipped to norm 1) of each
+    stepping run's rows alone, from the same gradient."""
+    stacked.grad = grad.clone()
+    adam.step(torch.tensor(stepping), max_norm=1.0)
+    for run, parameter in alone.items():
+        if stepping[run]:
+            parameter.grad = grad[owner == run].clone()
+            torch.nn.utils.clip_grad_norm_([parameter], 1.0)
+            references[run].step()
+
+
 def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     torch.manual_seed(0)
     start = torch.randn(4, 3, 2)
@@ -47,14 +59,7 @@ def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     references = {run: torch.optim.Adam([p], lr=0.1, eps=1e-3) for run, p in alone.items()}
     # run 1 sits out the first step: its count and moments must not move
     for stepping in ([True, False], [True, True], [False, True], [True, True]):
-        grad = torch.randn(4, 3, 2) * 3
-        stacked.grad = grad.clone()
-        adam.step(torch.tensor(stepping), max_norm=1.0)
-        for run, parameter in alone.items():
-            if stepping[run]:
-                parameter.grad = grad[owner == run].clone()
-                torch.nn.utils.clip_grad_norm_([parameter], 1.0)
-                references[run].step()
+        step_both(adam, references, stacked, alone, owner, torch.randn(4, 3, 2) * 3, stepping)
     for run, parameter in alone.items():
         torch.testing.assert_close(stacked.data[owner == run], parameter.data)
     torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
@@ -71,13 +76,7 @@ def test_run_adam_follows_each_runs_adam_as_the_stacks_grow_and_rows_are_registe
     def step(stepping: list[bool]) -> None:
         grad = torch.randn_like(stacked) * 3
         grad[owner < 0] = 0.0  # an unregistered option's layer is in no loss
-        stacked.grad = grad.clone()
-        adam.step(torch.tensor(stepping), max_norm=1.0)
-        for run, parameter in alone.items():
-            if stepping[run]:
-                parameter.grad = grad[owner == run].clone()
-                torch.nn.utils.clip_grad_norm_([parameter], 1.0)
-                references[run].step()
+        step_both(adam, references, stacked, alone, owner, grad, stepping)
 
     for stepping in ([True, True], [False, True], [True, True]):
         step(stepping)
