@@ -390,8 +390,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         q_flat = self.q_table.view(-1)
         index = (stage * self.registry.num_regions + region) * self.registry.capacity + option
         td_error = target - q_flat[index]
-        # the entries this batch updates, each once: the table is regions x capacity (a batched
-        # group's grows with the square of its runs), the batch a few hundred rows
+        # only the entries this batch updates, each once: the table is regions x capacity (a
+        # batched group's grows with the square of its runs), the batch the options that ended
         entries, entry = torch.unique(index, return_inverse=True)
         error_sum = td_error.new_zeros(entries.shape).index_add_(0, entry, td_error)
         count = td_error.new_zeros(entries.shape).index_add_(0, entry, torch.ones_like(td_error))
