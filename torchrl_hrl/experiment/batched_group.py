@@ -119,6 +119,8 @@ class RunEpisodeLogs:
         """Each run's episodes of ``batch`` (``[runs * G, T]``), ``env_steps`` having been
         collected per run before it; returns each run's new rows."""
         new_rows = []
+        # a run's slice of only what the logs read (the batch holds dozens of keys)
+        batch = batch.select(*EpisodeLog.in_keys, strict=False)
         for run, log in enumerate(self.logs):
             part = batch[run * rows_per_run : (run + 1) * rows_per_run]
             new_rows.append(log.record(part, wall_s, env_steps=env_steps))

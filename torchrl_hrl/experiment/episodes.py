@@ -36,6 +36,12 @@ class EpisodeLog:
     extended) counts them first, as a run with that limit from the start would have.
     """
 
+    #: what :meth:`record` reads of a batch (``OPTIMAL_STEPS`` where the env writes it)
+    in_keys = tuple(
+        ("next", key)
+        for key in (keys.DONE, keys.TERMINATED, keys.STAGE, keys.OPTIMAL_STEPS, keys.ELAPSED_STEPS)
+    )
+
     limit: int | None  # None: no episode budget (the run's env-step budget ends it)
     rows: list[dict] = field(default_factory=list)
     past_limit: list[dict] = field(default_factory=list)
