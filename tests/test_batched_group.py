@@ -65,10 +65,10 @@ def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
 
 
-def test_run_adam_follows_each_runs_adam_as_the_stacks_grow_and_rows_are_registered():
+def test_run_adam_follows_each_runs_adam_as_rows_are_registered_and_the_stacks_grow():
     torch.manual_seed(1)
-    owner = torch.tensor([0, 1, -1])
-    stacked = torch.nn.Parameter(torch.randn(3, 2))
+    owner = torch.tensor([0, 0, 1, -1])  # rows 0-1: one span of run 0
+    stacked = torch.nn.Parameter(torch.randn(4, 2))
     adam = RunAdam([stacked], lambda p: owner, runs=2, lr=0.1)
     alone = {run: torch.nn.Parameter(stacked.data[owner == run].clone()) for run in (0, 1)}
     references = {run: torch.optim.Adam([p], lr=0.1) for run, p in alone.items()}
@@ -78,26 +78,33 @@ def test_run_adam_follows_each_runs_adam_as_the_stacks_grow_and_rows_are_registe
         grad[owner < 0] = 0.0  # an unregistered option's layer is in no loss
         step_both(adam, references, stacked, alone, owner, grad, stepping)
 
+    def register_for_run_1(row: int) -> None:
+        """Run 1's reference gains the row, with zero moments, as its own Adam's would."""
+        owner[row] = 1
+        alone[1].data = torch.cat([alone[1].data, stacked.data[row : row + 1]])
+        moments = references[1].state[alone[1]]
+        for name in ("exp_avg", "exp_avg_sq"):
+            moments[name] = torch.cat([moments[name], torch.zeros(1, 2)])
+
     for stepping in ([True, True], [False, True], [True, True]):
         step(stepping)
+    register_for_run_1(3)  # in the storage held: run 1's rows 2-3 become one span
+    for stepping in ([True, True], [True, False]):
+        step(stepping)
     # the stacks grow by two layers (new storage, moments fitted with zero rows, as
-    # OptionWorkers.fit_optimizer_state does) and row 2 is registered for run 0, row 3 for run 1
+    # OptionWorkers.fit_optimizer_state does), and row 4 is registered for run 1 too
     new_rows = torch.randn(2, 2)
     stacked.data = torch.cat([stacked.data, new_rows])
     state = adam.state[stacked]
     for name in ("exp_avg", "exp_avg_sq"):
         state[name] = torch.cat([state[name], torch.zeros(2, 2)])
-    owner = torch.tensor([0, 1, 0, 1, -1])
-    for run, parameter in alone.items():
-        parameter.data = stacked.data[owner == run].clone()
-        moments = references[run].state[parameter]
-        for name in ("exp_avg", "exp_avg_sq"):
-            moments[name] = torch.cat([moments[name], torch.zeros(1, 2)])
-    for stepping in ([True, True], [True, False], [True, True], [True, True]):
+    owner = torch.cat([owner, torch.tensor([-1, -1])])
+    register_for_run_1(4)
+    for stepping in ([True, True], [True, False], [True, True]):
         step(stepping)
     for run, parameter in alone.items():
         torch.testing.assert_close(stacked.data[owner == run], parameter.data)
-    torch.testing.assert_close(stacked.data[4], new_rows[1])  # never registered: never moved
+    torch.testing.assert_close(stacked.data[5], new_rows[1])  # never registered: never moved
 
 
 def test_run_adam_reports_each_runs_gradient_norm():

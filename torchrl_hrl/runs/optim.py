@@ -25,11 +25,11 @@ class RunAdam(torch.optim.Optimizer):
     (``exp_avg``/``exp_avg_sq``, one row per parameter row).
 
     A step is one call of torch's fused Adam kernel (``torch._fused_adam_``, what
-    ``torch.optim.Adam(fused=True)`` runs) over the rows of the runs that step, each row with its
-    run's count. Over 500 option layers of 10 runs that halved the step against about twenty
-    elementwise passes over every stack with per-row factors (docs/BENCHMARKS.md, "Seeds in one
-    process"); torch's functional ``adam`` over the same rows costs more than both, in its
-    per-tensor Python work.
+    ``torch.optim.Adam(fused=True)`` runs) over the rows of the runs that step, a view per span
+    of consecutive rows of one run, each with its run's count. Over 500 option layers of 10
+    runs that halved the step against about twenty elementwise passes over every stack with
+    per-row factors (docs/BENCHMARKS.md, "Seeds in one process"); torch's functional ``adam``
+    over the same rows costs more than both, in its per-tensor Python work.
 
     Args:
         params: the parameters (every one with rows).
@@ -142,17 +142,16 @@ class RunAdam(torch.optim.Optimizer):
 class _RowViews:
     """One parameter's rows as tensors for the fused kernel: the parameter's, its moments', a
     gradient buffer's (each step's gradient is a fresh tensor, so it is copied in, scaled) and
-    each run's step count. Slicing a tensor into rows costs about 1.4 us a row, so the views
-    are kept while the tensors behind them stay."""
+    each run's step count. Consecutive rows of one run go as one view (10 runs of 16x16, 150
+    episodes: 498 owned rows in 315 such spans). Slicing costs about 1.4 us a view, so the
+    views are kept while the tensors behind them stay and the spans do not change."""
 
     def __init__(self, parameter: nn.Parameter, state: dict) -> None:
         self.grad = torch.empty_like(parameter)
         self._sources = self._storage(parameter, state)
-        self.rows = [
-            tensor.unbind(0)
-            for tensor in (parameter.detach(), self.grad, state["exp_avg"], state["exp_avg_sq"])
-        ]
-        self.counts = state["run_step"].unbind(0)
+        self._tensors = (parameter.detach(), self.grad, state["exp_avg"], state["exp_avg_sq"])
+        self._counts = state["run_step"].unbind(0)
+        self._spans: dict[tuple[int, int], tuple[Tensor, ...]] = {}  # (start, stop): views
         self._selection: tuple[Tensor, Tensor, tuple[list[Tensor], ...]] | None = None
 
     @staticmethod
@@ -164,13 +163,26 @@ class _RowViews:
         return self._storage(parameter, state) == self._sources
 
     def stepping_rows(self, run: Tensor, stepping: Tensor) -> tuple[list[Tensor], ...]:
-        """The rows of the runs that step (parameter, gradient, moments) and their runs'
-        counts; kept while the owners and the stepping runs stay the same."""
+        """The rows of the runs that step (parameter, gradient, moments), a view per span of
+        consecutive rows of one run, and each span's run count; kept while the owners and the
+        stepping runs stay the same."""
         kept = self._selection
         if kept is None or not (torch.equal(kept[0], run) and torch.equal(kept[1], stepping)):
             owners, steps = run.tolist(), stepping.tolist()
-            chosen = [row for row, owner in enumerate(owners) if owner >= 0 and steps[owner]]
-            rows = tuple([tensors[row] for row in chosen] for tensors in self.rows)
-            counts = [self.counts[owners[row]] for row in chosen]
+            spans: list[list[int]] = []  # [start, stop, run]
+            for row, owner in enumerate(owners):
+                if owner < 0 or not steps[owner]:
+                    continue
+                if spans and spans[-1][1] == row and spans[-1][2] == owner:
+                    spans[-1][1] = row + 1
+                else:
+                    spans.append([row, row + 1, owner])
+            views = {
+                (a, b): self._spans.get((a, b)) or tuple(t[a:b] for t in self._tensors)
+                for a, b, _ in spans
+            }
+            self._spans = views
+            rows = tuple([views[a, b][i] for a, b, _ in spans] for i in range(4))
+            counts = [self._counts[owner] for *_, owner in spans]
             kept = self._selection = (run.clone(), stepping.clone(), (*rows, counts))
         return kept[2]
