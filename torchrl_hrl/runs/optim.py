@@ -123,7 +123,7 @@ class RunAdam(torch.optim.Optimizer):
                     kept.extend(more)
             if rows[0]:
                 beta1, beta2 = group["betas"]
-                # one pass over every stepping row (a row is one option's layer, contiguous)
+                # one pass over the stepping rows, a contiguous view per span of one run's layers
                 torch._fused_adam_(
                     *rows[:4], [], rows[4], lr=group["lr"], beta1=beta1, beta2=beta2,
                     weight_decay=0.0, eps=group["eps"], amsgrad=False, maximize=False,
@@ -143,8 +143,9 @@ class _RowViews:
     """One parameter's rows as tensors for the fused kernel: the parameter's, its moments', a
     gradient buffer's (each step's gradient is a fresh tensor, so it is copied in, scaled) and
     each run's step count. Consecutive rows of one run go as one view (10 runs of 16x16, 150
-    episodes: 498 owned rows in 315 such spans). Slicing costs about 1.4 us a view, so the
-    views are kept while the tensors behind them stay and the spans do not change."""
+    episodes: 498 owned rows in 315 such spans). Cutting a tensor into views costs about 1.4 us
+    a view (``unbind`` into rows), so the views are kept while the tensors behind them stay and
+    the spans do not change."""
 
     def __init__(self, parameter: nn.Parameter, state: dict) -> None:
         self.grad = torch.empty_like(parameter)
