@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import pytest
 import torch
 from tensordict import TensorDict
@@ -238,29 +239,17 @@ def test_a_batched_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups
     tmp_path: Path,
 ):
     killed, reference = tmp_path / "killed", tmp_path / "reference"
-    command = [sys.executable, TRAIN, "seeds=[0,1]", *ARGS]
-    process = subprocess.Popen(
-        [*command, f"hydra.run.dir={killed}"],
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    command = ["train.py", "seeds=[0,1]", *ARGS]
+    process = forked_recipes.start(*command, f"hydra.run.dir={killed}", cwd=tmp_path)
     deadline = time.monotonic() + 300
     while not (killed / "checkpoint.pt").exists() and time.monotonic() < deadline:
         time.sleep(0.02)
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert not (killed / GROUP_JSON).exists()
-    resume = subprocess.run(
-        [sys.executable, TRAIN, *ARGS, f"resume={killed}"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-    )
+    resume = forked_recipes.run("train.py", *ARGS, f"resume={killed}", cwd=tmp_path)
     assert resume.returncode == 0, resume.stderr[-2000:]
-    whole = subprocess.run(
-        [*command, f"hydra.run.dir={reference}"], cwd=tmp_path, capture_output=True, text=True
-    )
+    whole = forked_recipes.run(*command, f"hydra.run.dir={reference}", cwd=tmp_path)
     assert whole.returncode == 0, whole.stderr[-2000:]
     for seed in (0, 1):
         assert episode_rows(killed / f"seed{seed}") == episode_rows(reference / f"seed{seed}")

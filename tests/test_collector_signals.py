@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import pytest
 from tiny_runs import tiny_config
 
@@ -130,12 +131,8 @@ def check_stop_and_resume(
         assert episodes == 0
     assert not (run_dir / LOCK_NAME).exists() and not list(run_dir.glob(".checkpoint.pt.*.tmp"))
     before = (run_dir / "episodes.csv").read_text().splitlines()
-    resumed = subprocess.run(
-        [sys.executable, TRAIN, f"collector.kind={kind}", *ARGS, f"resume={run_dir}"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    resumed = forked_recipes.run(
+        "train.py", f"collector.kind={kind}", *ARGS, f"resume={run_dir}", cwd=tmp_path
     )
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert json.loads((run_dir / "summary.json").read_text())["episodes"] == 30

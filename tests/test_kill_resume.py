@@ -14,14 +14,12 @@ import os
 import random
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-TRAIN = str(ROOT / "recipes" / "train.py")
 ARGS = [
     "episodes=24",
     "env.num_envs=3",
@@ -42,9 +40,7 @@ def outcome(run_dir: Path) -> dict:
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, TRAIN, *args], cwd=cwd, capture_output=True, text=True, timeout=600
-    )
+    return forked_recipes.run("train.py", *args, cwd=cwd)
 
 
 #: the same run with two multisync collector workers (two grids each)
@@ -56,12 +52,7 @@ MULTISYNC = [arg for arg in ARGS if not arg.startswith("env.num_envs=")] + [
 
 def kill_then_resume(run_dir: Path, kill_at: float, cwd: Path, args: list[str]) -> None:
     """Start the run, SIGKILL it after ``kill_at`` seconds, then continue it to the end."""
-    process = subprocess.Popen(
-        [sys.executable, TRAIN, *args, f"hydra.run.dir={run_dir}"],
-        cwd=cwd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    process = forked_recipes.start("train.py", *args, f"hydra.run.dir={run_dir}", cwd=cwd)
     time.sleep(kill_at)
     process.send_signal(signal.SIGKILL)
     process.wait()

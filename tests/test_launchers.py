@@ -14,9 +14,9 @@ import doctest
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
+import forked_recipes
 import pytest
 from hydra import compose, initialize_config_dir
 from tiny_runs import TINY
@@ -25,30 +25,15 @@ from torchrl_hrl.experiment.cli import sweep_jobs
 from torchrl_hrl.experiment.cli.command_line import CONFIG_DIR, check_command_line
 from torchrl_hrl.experiment.cli.config_store import register_configs
 
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-
 register_configs()
 
 
 def sweep(launcher: str, directory: Path, *overrides: str) -> subprocess.CompletedProcess:
     """``recipes/train.py -m`` with ``launcher`` into ``directory`` (at most two jobs at once)."""
     parallel = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
-    return subprocess.run(
-        [
-            sys.executable,
-            str(RECIPES / "train.py"),
-            "-m",
-            f"hydra/launcher={launcher}",
-            *parallel,
-            *TINY,
-            *overrides,
-            f"hydra.sweep.dir={directory}",
-        ],
-        cwd=directory.parent,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
+    command = ["-m", f"hydra/launcher={launcher}", *parallel, *TINY, *overrides]
+    return forked_recipes.run(
+        "train.py", *command, f"hydra.sweep.dir={directory}", cwd=directory.parent, timeout=300
     )
 
 

@@ -8,11 +8,10 @@ import csv
 import dataclasses
 import io
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
+import forked_recipes
 import gymnasium as gym
 import pytest
 import torch
@@ -163,16 +162,7 @@ def test_tiles_and_connected_regions_cover_a_rectangle():
 
 # ------------------------------------------------------------------------------- recipes
 def recipe(name: str, *overrides: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / name), *overrides, *TINY],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        cwd=cwd,
-        env=env,
-    )
+    return forked_recipes.run(name, *overrides, *TINY, cwd=cwd, timeout=300)
 
 
 def episodes(run_dir: Path) -> str:

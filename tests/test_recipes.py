@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import forked_recipes
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
@@ -112,7 +113,9 @@ def test_train_plot_evaluate_end_to_end(tmp_path: Path):
 
 
 def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
-    result = run_recipe(str(RECIPES / "train.py"), "env.region_size=3", f"hydra.run.dir={tmp_path}")
+    result = forked_recipes.run(
+        "train.py", "env.region_size=3", f"hydra.run.dir={tmp_path}", cwd=tmp_path
+    )
     assert result.returncode == 2
     assert "config error: env.region_size must divide env.size=8" in result.stderr
     assert not (tmp_path / "checkpoint.pt").exists()
@@ -121,7 +124,7 @@ def test_train_recipe_reports_a_bad_value_and_exits_2(tmp_path: Path):
 def test_train_recipe_refuses_a_corrupt_checkpoint_in_one_line(tmp_path: Path):
     write_manifest(tmp_path)  # a run's directory, whose checkpoint is damaged
     (tmp_path / "checkpoint.pt").write_bytes(b"\x00 truncated")
-    result = run_recipe(str(RECIPES / "train.py"), f"resume={tmp_path}", *TINY)
+    result = forked_recipes.run("train.py", f"resume={tmp_path}", *TINY, cwd=tmp_path)
     assert result.returncode == 2
     message = result.stderr.strip().splitlines()[-1]
     assert message.startswith(f"checkpoint error: {tmp_path / 'checkpoint.pt'}: unreadable")
@@ -142,23 +145,16 @@ def test_agent_options_compose_the_flat_baselines_and_their_settings():
 def test_a_flat_run_is_named_for_its_agent_and_plots_beside_the_hierarchy(tmp_path: Path):
     flat = ["env.num_envs=3", "logger.progress=false", "episodes=null", "budget.env_steps=600"]
     flat.append("agent.steps_per_batch=50")
-    train = subprocess.run(
-        [sys.executable, str(RECIPES / "train.py"), "agent=flat_ppo", *flat],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    train = forked_recipes.run("train.py", "agent=flat_ppo", *flat, cwd=tmp_path)
     assert train.returncode == 0, train.stderr[-2000:]
     (run,) = (tmp_path / "runs").iterdir()
     assert run.name.startswith("kdt8-flat_ppo-seed0-")
-    hrl = run_recipe(str(RECIPES / "train.py"), *TINY, f"hydra.run.dir={tmp_path}/runs/hrl")
+    hrl = forked_recipes.run("train.py", *TINY, f"hydra.run.dir={tmp_path}/runs/hrl", cwd=tmp_path)
     assert hrl.returncode == 0, hrl.stderr[-2000:]
-    plot = run_recipe(str(RECIPES / "plot.py"), str(tmp_path / "runs"))
+    plot = forked_recipes.run("plot.py", tmp_path / "runs", cwd=tmp_path)
     assert plot.returncode == 0, plot.stderr[-2000:]
     table = (tmp_path / "runs" / "results.md").read_text()
     assert "| 8x8 | separate |" in table and "| 8x8 | flat_ppo |" in table
-    evaluate = run_recipe(str(RECIPES / "evaluate.py"), str(run))
+    evaluate = forked_recipes.run("evaluate.py", run, cwd=tmp_path)
     assert evaluate.returncode == 2
     assert "is a flat baseline (agent.kind=flat_ppo)" in evaluate.stderr

@@ -8,11 +8,10 @@ import csv
 import dataclasses
 import json
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import numpy as np
 import pytest
 from recipe_modules import load_recipe
@@ -36,9 +35,6 @@ from torchrl_hrl.experiment.seed_group import (
     run_group,
     started_seeds,
 )
-
-ROOT = Path(__file__).resolve().parent.parent
-TRAIN = str(ROOT / "recipes" / "train.py")
 
 
 def episode_rows(run_dir: Path) -> list[dict]:
@@ -156,13 +152,8 @@ ARGS = [
 
 def test_a_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups_episodes(tmp_path):
     group_dir = tmp_path / "killed"
-    command = [sys.executable, TRAIN, "seeds=[0,1]", *ARGS, "checkpoint_every=3"]
-    process = subprocess.Popen(
-        [*command, f"hydra.run.dir={group_dir}"],
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    command = ["train.py", "seeds=[0,1]", *ARGS, "checkpoint_every=3"]
+    process = forked_recipes.start(*command, f"hydra.run.dir={group_dir}", cwd=tmp_path)
     second = group_dir / "seed1"
     deadline = time.monotonic() + 300
     while not (second / "checkpoint.pt").exists() and time.monotonic() < deadline:
@@ -173,8 +164,8 @@ def test_a_group_killed_with_sigkill_resumes_to_the_uninterrupted_groups_episode
     assert not (second / "summary.json").exists()  # the second was killed under way
     assert not (group_dir / GROUP_JSON).exists()
     # resume= alone: the group's seeds are its manifest's
-    resume = [sys.executable, TRAIN, *ARGS, "checkpoint_every=3", f"resume={group_dir}"]
-    finish = subprocess.run(resume, cwd=tmp_path, capture_output=True, text=True)
+    resume = [*ARGS, "checkpoint_every=3", f"resume={group_dir}"]
+    finish = forked_recipes.run("train.py", *resume, cwd=tmp_path)
     assert finish.returncode == 0, finish.stderr[-2000:]
     # the killed run uninterrupted, in this process, from the config the group started with
     started = json.loads((group_dir / MANIFEST_JSON).read_text())

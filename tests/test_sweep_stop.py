@@ -17,36 +17,23 @@ import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import pytest
 from omegaconf import OmegaConf
 from tiny_runs import TINY
 
 from torchrl_hrl.experiment.cli import sweep_stop
 
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
-
 #: far more than the first batch of each job writes before the signal, few enough to resume
 EPISODES = 120
 
 
-def started_sweep(directory: Path, *overrides: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [
-            sys.executable,
-            str(RECIPES / "train.py"),
-            "-m",
-            *TINY,
-            *overrides,
-            f"hydra.sweep.dir={directory}",
-        ],
-        cwd=directory.parent,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+def started_sweep(directory: Path, *overrides: str) -> forked_recipes.RecipeProcess:
+    command = ["-m", *TINY, *overrides, f"hydra.sweep.dir={directory}"]
+    return forked_recipes.start("train.py", *command, cwd=directory.parent)
 
 
-def wait_for_episodes(directory: Path, runs: int, sweep: subprocess.Popen) -> None:
+def wait_for_episodes(directory: Path, runs: int, sweep: forked_recipes.RecipeProcess) -> None:
     """Until ``runs`` jobs have written an episode row (or the sweep has ended)."""
     while sweep.poll() is None:
         written = [
@@ -83,20 +70,8 @@ def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, n
     assert all((run / "checkpoint.pt").is_file() for run in runs)
     assert not (directory / ".sweep_stop").exists()
     if number == signal.SIGINT:
-        resumed = subprocess.run(
-            [
-                sys.executable,
-                str(RECIPES / "train.py"),
-                *TINY,
-                f"episodes={EPISODES}",
-                f"resume={runs[0]}",
-            ],
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=240,
-            check=False,
-        )
+        resume = [*TINY, f"episodes={EPISODES}", f"resume={runs[0]}"]
+        resumed = forked_recipes.run("train.py", *resume, cwd=tmp_path, timeout=240)
         assert resumed.returncode == 0, resumed.stderr[-2000:]
         assert len((runs[0] / "episodes.csv").read_text().splitlines()) == EPISODES + 1
 

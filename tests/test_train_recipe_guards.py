@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import forked_recipes
 import pytest
 import torch
 
@@ -32,12 +33,16 @@ TINY = [
 ]
 
 
-def train(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+def train(*args: str, cwd: Path, fresh: bool = False) -> subprocess.CompletedProcess:
+    """``python recipes/train.py args...`` in ``cwd``: forked from a warm process
+    (tests/forked_recipes.py), or with ``fresh`` in a fresh interpreter."""
+    if not fresh:
+        return forked_recipes.run("train.py", *args, cwd=cwd, timeout=300)
     return subprocess.run(
         [sys.executable, TRAIN, *args],
         capture_output=True,
         text=True,
-        timeout=timeout,
+        timeout=300,
         check=False,
         cwd=cwd,
     )
@@ -137,6 +142,17 @@ def test_a_refused_command_writes_nothing_and_exits_2(tmp_path: Path, override: 
     assert result.returncode == 2, result.stderr[-2000:]
     assert last_line(result).startswith("config error: ")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_command_forked_from_a_warm_process_ends_as_in_a_fresh_interpreter(tmp_path: Path):
+    """The tests' forked commands (tests/forked_recipes.py) stand for fresh interpreters."""
+    ends = []
+    for fresh in (True, False):
+        (tmp_path / str(fresh)).mkdir()
+        result = train(*TINY, "loss.lr=inf", cwd=tmp_path / str(fresh), fresh=fresh)
+        ends.append((result.returncode, result.stdout, last_line(result)))
+    assert ends[0] == ends[1] and ends[0][0] == 2
+    assert [list(p.iterdir()) for p in tmp_path.iterdir()] == [[], []]
 
 
 def test_runs_differing_in_any_value_get_their_own_directory_and_a_rerun_is_refused(
@@ -282,9 +298,7 @@ def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
 ):
     run_dir = tmp_path / "run"
     args = [*TINY[:-1], "episodes=40", "checkpoint_every=0", f"hydra.run.dir={run_dir}"]
-    process = subprocess.Popen(
-        [sys.executable, TRAIN, *args], cwd=tmp_path, stderr=subprocess.PIPE, text=True
-    )
+    process = forked_recipes.start("train.py", *args, cwd=tmp_path)
     episodes = run_dir / "episodes.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -307,11 +321,9 @@ def test_a_signal_checkpoints_at_the_next_batch_and_exits_in_one_line(
 
 def test_of_two_runs_started_at_once_in_one_directory_one_is_refused(tmp_path: Path):
     run_dir = tmp_path / "run"
-    command = [sys.executable, TRAIN, *TINY, f"hydra.run.dir={run_dir}"]
-    processes = [
-        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True) for _ in range(2)
-    ]
-    results = [(p.wait(timeout=300), p.stderr.read()) for p in processes]
+    command = ["train.py", *TINY, f"hydra.run.dir={run_dir}"]
+    processes = [forked_recipes.start(*command, cwd=tmp_path) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.communicate()[1]) for p in processes]
     codes = sorted(code for code, _ in results)
     assert codes == [0, 2], results
     refusal = next(err for code, err in results if code == 2)

@@ -1,0 +1,135 @@
+"""Recipe commands as processes of their own, forked from a process that imported torch once.
+
+A fresh ``python recipes/train.py`` spends 4-7 s of the 2-core machine importing torch,
+tensordict and torchrl before it reads its command line, and the tests run about a hundred
+such commands. :func:`start` runs the command in a new process forked from a multiprocessing
+fork server that has those packages imported already: the command keeps its own process id,
+exit code, signals, working directory, environment and output streams, and runs the recipe's
+file as ``python`` runs a script (``__name__ == "__main__"``, its directory first on
+``sys.path``). Only the interpreter's start-up is left out, so each test file that uses this
+keeps one command in a fresh interpreter for that path.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+import runpy
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+
+#: what the fork server imports once: what the recipes import
+WARM_MODULES = [
+    "torch",
+    "tensordict",
+    "torchrl",
+    "hydra",
+    "torchrl_hrl.experiment",
+    "torchrl_hrl.experiment.cli.recipe",
+    "torchrl_hrl.experiment.cli.config_store",
+    "torchrl_hrl.experiment.seed_group",
+    "torchrl_hrl.experiment.transfer",
+    __name__,
+]
+
+_CONTEXT = multiprocessing.get_context("forkserver")
+_CONTEXT.set_forkserver_preload(WARM_MODULES)
+
+
+def _command(script: str, args: list[str], cwd: str, environ: dict, out: str, err: str) -> None:
+    """The child: ``python <script> <args>`` started in ``cwd`` with ``environ``, its standard
+    output and error written to the files ``out`` and ``err``."""
+    for fd, path in ((1, out), (2, err)):
+        target = os.open(path, os.O_WRONLY)
+        os.dup2(target, fd)
+        os.close(target)
+    os.chdir(cwd)
+    os.environ.clear()
+    os.environ.update(environ)
+    sys.argv = [script, *args]
+    sys.path.insert(0, str(Path(script).parent))
+    try:
+        runpy.run_path(script, run_name="__main__")
+    finally:  # the interpreter's exit, which a forked child skips: threads, then atexit
+        threading._shutdown()
+        atexit._run_exitfuncs()
+
+
+class RecipeProcess:
+    """A started recipe command, read as :class:`subprocess.Popen` is."""
+
+    def __init__(self, script: str, args: list[str], cwd: Path, env: dict | None = None):
+        self._streams = tempfile.TemporaryDirectory(prefix="recipe-streams-")
+        self._out = os.path.join(self._streams.name, "stdout")
+        self._err = os.path.join(self._streams.name, "stderr")
+        for path in (self._out, self._err):
+            Path(path).touch()
+        environ = dict(os.environ if env is None else env)
+        self._process = _CONTEXT.Process(
+            target=_command,
+            args=(str(RECIPES / script), [str(a) for a in args], str(cwd), environ, *self.paths),
+        )
+        self._process.start()
+        self.pid = self._process.pid
+        self.returncode: int | None = None
+
+    @property
+    def paths(self) -> tuple[str, str]:
+        """The files its standard output and error go to."""
+        return self._out, self._err
+
+    def send_signal(self, number: int) -> None:
+        if self.returncode is None:
+            os.kill(self.pid, number)
+
+    def kill(self) -> None:
+        self.send_signal(9)
+
+    def poll(self) -> int | None:
+        if self.returncode is None and not self._process.is_alive():
+            self._process.join()
+            self.returncode = self._process.exitcode
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        self._process.join(timeout)
+        if self.poll() is None:
+            raise subprocess.TimeoutExpired(self._process.name, timeout)
+        return self.returncode
+
+    def output(self) -> tuple[str, str]:
+        """What it has written so far to its standard output and error."""
+        return tuple(Path(path).read_text(errors="replace") for path in self.paths)
+
+    def communicate(self, timeout: float | None = None) -> tuple[str, str]:
+        self.wait(timeout)
+        return self.output()
+
+
+def start(script: str, *args: object, cwd: Path, env: dict | None = None) -> RecipeProcess:
+    """``python recipes/<script> args...`` started in ``cwd`` (``env``: its environment, by
+    default this process's)."""
+    return RecipeProcess(script, list(args), cwd, env)
+
+
+def run(
+    script: str, *args: object, cwd: Path, env: dict | None = None, timeout: float = 600
+) -> subprocess.CompletedProcess:
+    """``python recipes/<script> args...`` run to its end, as :func:`subprocess.run` with
+    ``capture_output=True, text=True`` gives it."""
+    process = start(script, *args, cwd=cwd, env=env)
+    try:
+        out, err = process.communicate(timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        raise
+    return subprocess.CompletedProcess(
+        [sys.executable, str(RECIPES / script), *map(str, args)], process.returncode, out, err
+    )
