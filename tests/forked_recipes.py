@@ -1,13 +1,14 @@
 """Recipe commands as processes of their own, forked from a process that imported torch once.
 
 A fresh ``python recipes/train.py`` spends 4-7 s of the 2-core machine importing torch,
-tensordict and torchrl before it reads its command line, and the tests run about a hundred
+tensordict and torchrl before it reads its command line, and the tests run dozens of
 such commands. :func:`start` runs the command in a new process forked from a multiprocessing
 fork server that has those packages imported already: the command keeps its own process id,
 exit code, signals, working directory, environment and output streams, and runs the recipe's
-file as ``python`` runs a script (``__name__ == "__main__"``, its directory first on
-``sys.path``). Only the interpreter's start-up is left out, so each test file that uses this
-keeps one command in a fresh interpreter for that path.
+file as ``python`` runs a script, as ``__main__``. What is left out: the interpreter's
+start-up, and the recipe's directory on the import path (no recipe imports a sibling). A test
+that needs either (a signal while torch imports, an env family loaded from the environment at
+import) starts a fresh interpreter instead.
 """
 
 from __future__ import annotations
@@ -53,7 +54,6 @@ def _command(script: str, args: list[str], cwd: str, environ: dict, out: str, er
     os.environ.clear()
     os.environ.update(environ)
     sys.argv = [script, *args]
-    sys.path.insert(0, str(Path(script).parent))
     try:
         runpy.run_path(script, run_name="__main__")
     finally:  # the interpreter's exit, which a forked child skips: threads, then atexit
