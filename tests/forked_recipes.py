@@ -17,6 +17,7 @@ import atexit
 import multiprocessing
 import os
 import runpy
+import signal
 import subprocess
 import sys
 import tempfile
@@ -64,32 +65,27 @@ def _command(script: str, args: list[str], cwd: str, environ: dict, out: str, er
 class RecipeProcess:
     """A started recipe command, read as :class:`subprocess.Popen` is."""
 
-    def __init__(self, script: str, args: list[str], cwd: Path, env: dict | None = None):
+    def __init__(self, script: str, args: list[str], cwd: Path):
         self._streams = tempfile.TemporaryDirectory(prefix="recipe-streams-")
         self._out = os.path.join(self._streams.name, "stdout")
         self._err = os.path.join(self._streams.name, "stderr")
         for path in (self._out, self._err):
             Path(path).touch()
-        environ = dict(os.environ if env is None else env)
-        self._process = _CONTEXT.Process(
+        self._process = _CONTEXT.Process(  # the environment this process has now
             target=_command,
-            args=(str(RECIPES / script), [str(a) for a in args], str(cwd), environ, *self.paths),
+            args=(str(RECIPES / script), [str(a) for a in args], str(cwd), dict(os.environ)),
+            kwargs={"out": self._out, "err": self._err},
         )
         self._process.start()
         self.pid = self._process.pid
         self.returncode: int | None = None
 
-    @property
-    def paths(self) -> tuple[str, str]:
-        """The files its standard output and error go to."""
-        return self._out, self._err
-
     def send_signal(self, number: int) -> None:
-        if self.returncode is None:
+        if self.poll() is None:
             os.kill(self.pid, number)
 
     def kill(self) -> None:
-        self.send_signal(9)
+        self.send_signal(signal.SIGKILL)
 
     def poll(self) -> int | None:
         if self.returncode is None and not self._process.is_alive():
@@ -105,25 +101,23 @@ class RecipeProcess:
 
     def output(self) -> tuple[str, str]:
         """What it has written so far to its standard output and error."""
-        return tuple(Path(path).read_text(errors="replace") for path in self.paths)
+        return tuple(Path(path).read_text(errors="replace") for path in (self._out, self._err))
 
     def communicate(self, timeout: float | None = None) -> tuple[str, str]:
         self.wait(timeout)
         return self.output()
 
 
-def start(script: str, *args: object, cwd: Path, env: dict | None = None) -> RecipeProcess:
-    """``python recipes/<script> args...`` started in ``cwd`` (``env``: its environment, by
-    default this process's)."""
-    return RecipeProcess(script, list(args), cwd, env)
+def start(script: str, *args: object, cwd: Path) -> RecipeProcess:
+    """``python recipes/<script> args...`` started in ``cwd``, with this process's
+    environment."""
+    return RecipeProcess(script, list(args), cwd)
 
 
-def run(
-    script: str, *args: object, cwd: Path, env: dict | None = None, timeout: float = 600
-) -> subprocess.CompletedProcess:
+def run(script: str, *args: object, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
     """``python recipes/<script> args...`` run to its end, as :func:`subprocess.run` with
     ``capture_output=True, text=True`` gives it."""
-    process = start(script, *args, cwd=cwd, env=env)
+    process = start(script, *args, cwd=cwd)
     try:
         out, err = process.communicate(timeout)
     except subprocess.TimeoutExpired:
