@@ -24,7 +24,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+from recipe_modules import RECIPES
 
 #: what the fork server imports once: what the recipes import
 WARM_MODULES = [
