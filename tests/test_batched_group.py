@@ -153,6 +153,24 @@ def test_run_replay_draws_each_run_from_its_own_slots_with_its_own_weights():
     assert (restored.sample() == first).all()
 
 
+def test_run_replay_samples_are_the_stored_rows_with_each_full_runs_weights():
+    torch.manual_seed(0)
+    buffer = RunReplayBuffer(runs=2, capacity=3, batch_size=50, alpha=1.0, beta=0.5)
+    data = TensorDict({"x": torch.arange(6), "next": {"y": torch.arange(6) * 10.0}}, [6])
+    buffer.extend(data, run=torch.tensor([0, 0, 0, 1, 1, 1]))  # both runs full
+    buffer.update_priority(torch.tensor([0, 4]), torch.tensor([4.0, 2.0]))
+    sample = buffer.sample()
+    slot = sample["index"]
+    assert sample["x"].tolist() == slot.tolist()  # slot i holds item i
+    assert sample["next", "y"].tolist() == (slot * 10.0).tolist()
+    weights = torch.tensor([4.0, 1.0, 1.0, 1.0, 2.0, 1.0])  # (priority + eps) ** alpha
+    expected = (weights[slot] / 1.0) ** -0.5  # each run's smallest weight is 1
+    torch.testing.assert_close(sample["priority_weight"], expected)
+    only_run_1 = buffer.sample(torch.tensor([False, True]), keys=["x"])
+    assert set(only_run_1.keys()) == {"x", "index", "priority_weight"}
+    assert buffer.run_of(only_run_1["index"]).tolist() == [1] * 50
+
+
 def test_run_compression_numbers_each_runs_regions_apart():
     layout = RunLayout(runs=2, grids_per_run=2, regions_per_run=4)
     compression = RunCompression(RegionCompression(size=8, region_size=4), layout)

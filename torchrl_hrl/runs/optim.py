@@ -69,6 +69,22 @@ class RunAdam(torch.optim.Optimizer):
         self.row_runs = row_runs
         self.runs = runs
         self._row_views: dict[nn.Parameter, _RowViews] = {}
+        # id of a row_runs tensor: (it, a copy, its rows' runs with 0 for none, 1.0 where a run
+        # owns the row); the parameters of one network share one such tensor
+        self._owners: dict[int, tuple[Tensor, Tensor, Tensor, Tensor]] = {}
+
+    def _owners_of(self, run: Tensor, checked: set[int]) -> tuple[Tensor, Tensor]:
+        """``run.clamp_min(0)`` and ``run >= 0`` (as float32) of a :data:`RowRuns` tensor, kept
+        while the same tensor comes back unchanged (compared once per call: ``checked``)."""
+        kept = self._owners.get(id(run))
+        if id(run) not in checked:
+            if kept is None or kept[0] is not run or not torch.equal(kept[1], run):
+                if len(self._owners) > 64:  # owners changed many times: drop the old ones
+                    self._owners.clear()
+                owner, owned_row = run.clamp_min(0), (run >= 0).float()
+                kept = self._owners[id(run)] = (run, run.clone(), owner, owned_row)
+            checked.add(id(run))
+        return kept[2], kept[3]
 
     def _owned(self) -> list[tuple[nn.Parameter, Tensor]]:
         return [
@@ -84,9 +100,11 @@ class RunAdam(torch.optim.Optimizer):
         owned = self._owned()
         device = owned[0][0].device if owned else None
         squares = torch.zeros(self.runs, dtype=torch.float32, device=device)
+        checked: set[int] = set()
         for parameter, run in owned:
             per_row = parameter.grad.pow(2).reshape(parameter.shape[0], -1).sum(1)
-            squares.index_add_(0, run.clamp_min(0), per_row.float() * (run >= 0))
+            owner, owned_row = self._owners_of(run, checked)
+            squares.index_add_(0, owner, per_row.float() * owned_row)
         return squares.sqrt()
 
     @torch.no_grad()
@@ -99,7 +117,10 @@ class RunAdam(torch.optim.Optimizer):
         Returns the runs' gradient norms before clipping."""
         norms = self.run_grad_norms() if norms is None else norms
         stepping = stepping.to(norms.device)
+        steps = tuple(stepping.tolist())
         scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+        scales: dict[tuple[int, torch.dtype], Tensor] = {}  # (id of a row_runs tensor, dtype)
+        checked: set[int] = set()
         for group in self.param_groups:
             rows: tuple[list[Tensor], ...] = ([], [], [], [], [])
             for parameter in group["params"]:
@@ -117,9 +138,12 @@ class RunAdam(torch.optim.Optimizer):
                 run = self.row_runs(parameter)
                 views = self._views(parameter, state)
                 shape = (-1,) + (1,) * (parameter.ndim - 1)
-                scaled = scale[run.clamp_min(0)].to(parameter.dtype).view(shape)
-                torch.mul(parameter.grad, scaled, out=views.grad)
-                for kept, more in zip(rows, views.stepping_rows(run, stepping), strict=True):
+                scaled = scales.get((id(run), parameter.dtype))
+                if scaled is None:
+                    owner = self._owners_of(run, checked)[0]
+                    scaled = scales[id(run), parameter.dtype] = scale[owner].to(parameter.dtype)
+                torch.mul(parameter.grad, scaled.view(shape), out=views.grad)
+                for kept, more in zip(rows, views.stepping_rows(run, steps), strict=True):
                     kept.extend(more)
             if rows[0]:
                 beta1, beta2 = group["betas"]
@@ -153,7 +177,7 @@ class _RowViews:
         self._tensors = (parameter.detach(), self.grad, state["exp_avg"], state["exp_avg_sq"])
         self._counts = state["run_step"].unbind(0)
         self._spans: dict[tuple[int, int], tuple[Tensor, ...]] = {}  # (start, stop): views
-        self._selection: tuple[Tensor, Tensor, tuple[list[Tensor], ...]] | None = None
+        self._selection: tuple[Tensor, tuple[bool, ...], tuple[list[Tensor], ...]] | None = None
 
     @staticmethod
     def _storage(parameter: nn.Parameter, state: dict) -> tuple:
@@ -163,13 +187,13 @@ class _RowViews:
     def serves(self, parameter: nn.Parameter, state: dict) -> bool:
         return self._storage(parameter, state) == self._sources
 
-    def stepping_rows(self, run: Tensor, stepping: Tensor) -> tuple[list[Tensor], ...]:
-        """The rows of the runs that step (parameter, gradient, moments), a view per span of
-        consecutive rows of one run, and each span's run count; kept while the owners and the
-        stepping runs stay the same."""
+    def stepping_rows(self, run: Tensor, steps: tuple[bool, ...]) -> tuple[list[Tensor], ...]:
+        """The rows of the runs that step (``steps``: whether each run does; the parameter,
+        gradient and moments), a view per span of consecutive rows of one run, and each span's
+        run count; kept while the owners and the stepping runs stay the same."""
         kept = self._selection
-        if kept is None or not (torch.equal(kept[0], run) and torch.equal(kept[1], stepping)):
-            owners, steps = run.tolist(), stepping.tolist()
+        if kept is None or kept[1] != steps or not torch.equal(kept[0], run):
+            owners = run.tolist()
             spans: list[list[int]] = []  # [start, stop, run]
             for row, owner in enumerate(owners):
                 if owner < 0 or not steps[owner]:
@@ -185,5 +209,5 @@ class _RowViews:
             self._spans = views
             rows = tuple([views[a, b][i] for a, b, _ in spans] for i in range(4))
             counts = [self._counts[owner] for *_, owner in spans]
-            kept = self._selection = (run.clone(), stepping.clone(), (*rows, counts))
+            kept = self._selection = (run.clone(), steps, (*rows, counts))
         return kept[2]
