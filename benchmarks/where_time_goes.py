@@ -2,6 +2,7 @@
 
     python benchmarks/where_time_goes.py      # 8x8 and 16x16, separate workers, 1000 episodes
     python benchmarks/where_time_goes.py --sizes 8 --episodes 200 --architecture multihead
+    python benchmarks/where_time_goes.py --sizes 8 --seeds 10   # a batched group of seeds 0-9
 
 A run of ``Trainer.from_config`` (one process, one torch thread, no logger) whose phases are
 timed by wrapping the methods that do them: acting (the collector's steps: env, transforms and
@@ -11,6 +12,12 @@ updates (their buffer sampling counted apart). Each phase's time excludes the ph
 so the rows add up to the trainer's wall time but for "the rest" (the loop, hooks, weight-sync
 bookkeeping). Prints the machine line and a Markdown table per run: seconds, share of the wall
 time, microseconds per env step and calls.
+
+``--seeds N`` (N > 1) times a batched group of seeds 0..N-1 instead (``make_batched_trainer``,
+what ``recipes/train.py seeds=[...] seed_group=batched`` trains): the same phases, each one call
+for every run, its optimiser steps those of ``RunUpdater`` (backward, per-run clipping and
+``RunAdam``). Its wall time is the group's, until its slowest run has its episodes, and its
+env steps are every run's together.
 
 This is the cost model of a run dimension (many seeds in one process): what a batched
 learner could share across runs is what each row costs per call, not per row of data.
@@ -23,13 +30,17 @@ import functools
 import tempfile
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import torch
 from machine_info import describe_machine
 
 from torchrl_hrl.experiment import HRLTrainer, KDTEnvConfig, TrainConfig
+from torchrl_hrl.experiment.batched_group import make_batched_trainer
 
-#: (phase, object attribute path, method): the methods timed, by the phase they belong to.
+#: (phase, object attribute path, method): the methods timed, by the phase they belong to; a
+#: method that the part does not have is skipped (a batched group's optimiser steps are its
+#: ``RunUpdater._step_runs``).
 PHASES = (
     ("acting", "collector", "__next__"),
     ("discovery", "updater", "discover"),
@@ -43,6 +54,7 @@ PHASES = (
     ("SIL update", "updater", "sil_update"),
     ("critic update", "updater.losses", "critic"),
     ("optimiser steps", "updater", "_step_optimizer"),
+    ("optimiser steps", "updater", "_step_runs"),
 )
 #: The parts of :data:`PHASES` that are called as functions rather than through a method.
 CALLED_PARTS = ("worker_reward", "relabeler", "critic")
@@ -112,14 +124,20 @@ def instrument(trainer: HRLTrainer, clock: PhaseClock) -> None:
             trainer.collect_batch = _timed_parts(trainer.collect_batch, clock)
             continue
         owner = functools.reduce(getattr, path.split("."), trainer)
-        part = getattr(owner, method)
+        part = getattr(owner, method, None)
+        if part is None:
+            continue
         if method in CALLED_PARTS:
             setattr(owner, method, _TimedCall(part, clock.wrap(phase, part)))
         else:
             setattr(owner, method, clock.wrap(phase, part))
 
 
-def run_once(size: int, architecture: str, episodes: int, seed: int) -> tuple[dict, PhaseClock]:
+def run_once(
+    size: int, architecture: str, episodes: int, seed: int, seeds: int
+) -> tuple[float, int, PhaseClock]:
+    """Trains one run of ``seed`` (``seeds`` 1) or a batched group of seeds ``0..seeds-1``;
+    returns the training wall time, the env steps (every run's) and the phase clock."""
     config = TrainConfig(episodes=episodes, seed=seed, checkpoint_every=0)
     config.env = KDTEnvConfig(size=size, num_envs=16 if size == 8 else 32)
     config.worker.architecture = architecture
@@ -127,17 +145,19 @@ def run_once(size: int, architecture: str, episodes: int, seed: int) -> tuple[di
     config.logger.backend = "none"
     clock = PhaseClock()
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = HRLTrainer.from_config(config, run_dir)
+        if seeds > 1:
+            trainer = make_batched_trainer(config, list(range(seeds)), Path(run_dir), resume=False)
+        else:
+            trainer = HRLTrainer.from_config(config, run_dir)
         instrument(trainer, clock)
-        summary = trainer.train()
-    return summary, clock
+        trainer.train()
+    return trainer.wall_before, trainer.env_steps, clock
 
 
-def table(summary: dict, clock: PhaseClock) -> str:
-    wall, steps = summary["wall_s"], summary["env_steps"]
+def table(wall: float, steps: int, clock: PhaseClock) -> str:
     lines = ["| phase | s | share | us per env step | calls |", "|---|---|---|---|---|"]
     accounted = 0.0
-    for phase, *_ in PHASES:
+    for phase in dict.fromkeys(phase for phase, *_ in PHASES):
         seconds = clock.seconds[phase]
         accounted += seconds
         lines.append(
@@ -158,16 +178,20 @@ def main() -> None:
     parser.add_argument("--architecture", choices=("separate", "multihead"), default="separate")
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seeds", type=int, default=1, help="N > 1: a batched group of seeds 0..N-1"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(describe_machine())
     for size in args.sizes:
-        summary, clock = run_once(size, args.architecture, args.episodes, args.seed)
+        wall, steps, clock = run_once(size, args.architecture, args.episodes, args.seed, args.seeds)
+        runs = f"seeds 0-{args.seeds - 1} batched" if args.seeds > 1 else f"seed {args.seed}"
         print(
-            f"\n{size}x{size}, {args.architecture}, seed {args.seed}, {args.episodes} episodes: "
-            f"{summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s\n"
+            f"\n{size}x{size}, {args.architecture}, {runs}, {args.episodes} episodes: "
+            f"{steps:,} env steps in {wall:.1f} s\n"
         )
-        print(table(summary, clock))
+        print(table(wall, steps, clock))
 
 
 if __name__ == "__main__":
