@@ -66,6 +66,38 @@ def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
 
 
+def test_run_adam_reads_owners_afresh_whatever_tensor_row_runs_returns():
+    """Owners as the same tensor until they change, as a new tensor at every call (more of them
+    than RunAdam keeps), or changed in place: every way steps the rows alike."""
+    torch.manual_seed(2)
+    start, grads = torch.randn(3, 2), torch.randn(80, 3, 2) * 3
+    before, after = [0, 1, 1], [1, 1, 0]  # at step 40 rows 0 and 2 swap runs
+
+    def trained(way: str) -> torch.Tensor:
+        owner, step = torch.tensor(before), [0]
+
+        def row_runs(parameter):
+            if way == "fresh":
+                return torch.tensor(before if step[0] < 40 else after)
+            return owner
+
+        stacks = [torch.nn.Parameter(start.clone()) for _ in range(2)]
+        adam = RunAdam(stacks, row_runs, runs=2, lr=0.1)
+        for step[0], grad in enumerate(grads):
+            if step[0] == 40 and way == "same":
+                owner = torch.tensor(after)
+            if step[0] == 40 and way == "in place":
+                owner.copy_(torch.tensor(after))
+            for stack in stacks:
+                stack.grad = grad.clone()
+            adam.step(torch.tensor([step[0] % 3 != 0, True]), max_norm=1.0)
+        return stacks[0].detach()
+
+    same = trained("same")
+    for way in ("fresh", "in place"):
+        torch.testing.assert_close(trained(way), same, rtol=0, atol=0)
+
+
 def test_run_adam_follows_each_runs_adam_as_rows_are_registered_and_the_stacks_grow():
     torch.manual_seed(1)
     owner = torch.tensor([0, 0, 1, -1])  # rows 0-1: one span of run 0

@@ -73,17 +73,18 @@ class RunAdam(torch.optim.Optimizer):
         # owns the row); the parameters of one network share one such tensor
         self._owners: dict[int, tuple[Tensor, Tensor, Tensor, Tensor]] = {}
 
-    def _owners_of(self, run: Tensor, checked: set[int]) -> tuple[Tensor, Tensor]:
+    def _owners_of(self, run: Tensor, checked: dict[int, Tensor]) -> tuple[Tensor, Tensor]:
         """``run.clamp_min(0)`` and ``run >= 0`` (as float32) of a :data:`RowRuns` tensor, kept
-        while the same tensor comes back unchanged (compared once per call: ``checked``)."""
+        while the same tensor comes back unchanged (compared once per call: ``checked`` holds
+        the tensors compared, by id, and keeps them alive so that no id is reused)."""
         kept = self._owners.get(id(run))
-        if id(run) not in checked:
+        if checked.get(id(run)) is not run:
             if kept is None or kept[0] is not run or not torch.equal(kept[1], run):
                 if len(self._owners) > 64:  # owners changed many times: drop the old ones
                     self._owners.clear()
                 owner, owned_row = run.clamp_min(0), (run >= 0).float()
                 kept = self._owners[id(run)] = (run, run.clone(), owner, owned_row)
-            checked.add(id(run))
+            checked[id(run)] = run
         return kept[2], kept[3]
 
     def _owned(self) -> list[tuple[nn.Parameter, Tensor]]:
@@ -100,7 +101,7 @@ class RunAdam(torch.optim.Optimizer):
         owned = self._owned()
         device = owned[0][0].device if owned else None
         squares = torch.zeros(self.runs, dtype=torch.float32, device=device)
-        checked: set[int] = set()
+        checked: dict[int, Tensor] = {}
         for parameter, run in owned:
             per_row = parameter.grad.pow(2).reshape(parameter.shape[0], -1).sum(1)
             owner, owned_row = self._owners_of(run, checked)
@@ -119,8 +120,9 @@ class RunAdam(torch.optim.Optimizer):
         stepping = stepping.to(norms.device)
         steps = tuple(stepping.tolist())
         scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-        scales: dict[tuple[int, torch.dtype], Tensor] = {}  # (id of a row_runs tensor, dtype)
-        checked: set[int] = set()
+        # (id of a row_runs tensor, dtype): (that tensor, each row's gradient scale)
+        scales: dict[tuple[int, torch.dtype], tuple[Tensor, Tensor]] = {}
+        checked: dict[int, Tensor] = {}
         for group in self.param_groups:
             rows: tuple[list[Tensor], ...] = ([], [], [], [], [])
             for parameter in group["params"]:
@@ -138,11 +140,11 @@ class RunAdam(torch.optim.Optimizer):
                 run = self.row_runs(parameter)
                 views = self._views(parameter, state)
                 shape = (-1,) + (1,) * (parameter.ndim - 1)
-                scaled = scales.get((id(run), parameter.dtype))
-                if scaled is None:
-                    owner = self._owners_of(run, checked)[0]
-                    scaled = scales[id(run), parameter.dtype] = scale[owner].to(parameter.dtype)
-                torch.mul(parameter.grad, scaled.view(shape), out=views.grad)
+                cached = scales.get((id(run), parameter.dtype))
+                if cached is None or cached[0] is not run:
+                    scaled = scale[self._owners_of(run, checked)[0]].to(parameter.dtype)
+                    cached = scales[id(run), parameter.dtype] = (run, scaled)
+                torch.mul(parameter.grad, cached[1].view(shape), out=views.grad)
                 for kept, more in zip(rows, views.stepping_rows(run, steps), strict=True):
                     kept.extend(more)
             if rows[0]:
