@@ -66,6 +66,26 @@ def test_run_adam_steps_and_clips_each_run_as_adam_over_its_rows_alone():
     torch.testing.assert_close(stacked.data[2], start[2])  # never owned: never moved
 
 
+def test_run_adam_steps_runs_with_equal_counts_through_one_view_as_each_alone():
+    torch.manual_seed(3)
+    start = torch.randn(5, 4)
+    owner = torch.tensor([0, 1, 0, 1, -1])  # the runs' rows interleave, as options registered
+    stacked = torch.nn.Parameter(start.clone())
+    adam = RunAdam([stacked], lambda p: owner, runs=2, lr=0.1)
+    alone = {run: torch.nn.Parameter(start[owner == run].clone()) for run in (0, 1)}
+    references = {run: torch.optim.Adam([p], lr=0.1) for run, p in alone.items()}
+    views_per_step = []
+    # equal counts: rows 0-3 as one view; run 1 sits out: run 0's rows apart; then the counts
+    # differ (3 against 2): a view per row
+    for stepping in ([True, True], [True, True], [True, False], [True, True]):
+        step_both(adam, references, stacked, alone, owner, torch.randn(5, 4) * 3, stepping)
+        views_per_step.append(len(adam._row_views[stacked]._selection[-1][0]))
+        for run, parameter in alone.items():
+            torch.testing.assert_close(stacked.data[owner == run], parameter.data)
+    assert views_per_step == [1, 1, 2, 4]
+    torch.testing.assert_close(stacked.data[4], start[4])  # never owned: never moved
+
+
 def test_run_adam_reads_owners_afresh_whatever_tensor_row_runs_returns():
     """Owners as the same tensor until they change, as a new tensor at every call (more of them
     than RunAdam keeps), or changed in place: every way steps the rows alike."""

@@ -26,10 +26,12 @@ class RunAdam(torch.optim.Optimizer):
 
     A step is one call of torch's fused Adam kernel (``torch._fused_adam_``, what
     ``torch.optim.Adam(fused=True)`` runs) over the rows of the runs that step, a view per span
-    of consecutive rows of one run, each with its run's count. Over 500 option layers of 10
-    runs that halved the step against about twenty elementwise passes over every stack with
-    per-row factors (docs/BENCHMARKS.md, "Seeds in one process"); torch's functional ``adam``
-    over the same rows costs more than both, in its per-tensor Python work.
+    of consecutive rows whose runs have the same count, with that count. Over 500 option layers
+    of 10 runs, a view per span of one run's rows halved the step against about twenty
+    elementwise passes over every stack with per-row factors (docs/BENCHMARKS.md, "Seeds in one
+    process"); torch's functional ``adam`` over the same rows costs more than both, in its
+    per-tensor Python work. While every run learns, every run steps at every update and the
+    counts stay equal, so each stack's registered rows go as one view.
 
     Args:
         params: the parameters (every one with rows).
@@ -145,7 +147,9 @@ class RunAdam(torch.optim.Optimizer):
                     scaled = scale[self._owners_of(run, checked)[0]].to(parameter.dtype)
                     cached = scales[id(run), parameter.dtype] = (run, scaled)
                 torch.mul(parameter.grad, cached[1].view(shape), out=views.grad)
-                for kept, more in zip(rows, views.stepping_rows(run, steps), strict=True):
+                counts = tuple(state["run_step"].tolist())
+                selected = views.stepping_rows(run, steps, counts)
+                for kept, more in zip(rows, selected, strict=True):
                     kept.extend(more)
             if rows[0]:
                 beta1, beta2 = group["betas"]
@@ -168,10 +172,10 @@ class RunAdam(torch.optim.Optimizer):
 class _RowViews:
     """One parameter's rows as tensors for the fused kernel: the parameter's, its moments', a
     gradient buffer's (each step's gradient is a fresh tensor, so it is copied in, scaled) and
-    each run's step count. Consecutive rows of one run go as one view (10 runs of 16x16, 150
-    episodes: 498 owned rows in 315 such spans). Cutting a tensor into views costs about 1.4 us
-    a view (``unbind`` into rows), so the views are kept while the tensors behind them stay and
-    the spans do not change."""
+    each run's step count. Consecutive rows of runs with the same count go as one view (10 runs
+    of 16x16, 150 episodes: 498 owned rows in 315 spans of one run; one span while the counts
+    are equal). Cutting a tensor into views costs about 1.4 us a view (``unbind`` into rows), so
+    the views are kept while the tensors behind them stay and the spans do not change."""
 
     def __init__(self, parameter: nn.Parameter, state: dict) -> None:
         self.grad = torch.empty_like(parameter)
@@ -179,7 +183,8 @@ class _RowViews:
         self._tensors = (parameter.detach(), self.grad, state["exp_avg"], state["exp_avg_sq"])
         self._counts = state["run_step"].unbind(0)
         self._spans: dict[tuple[int, int], tuple[Tensor, ...]] = {}  # (start, stop): views
-        self._selection: tuple[Tensor, tuple[bool, ...], tuple[list[Tensor], ...]] | None = None
+        # (owners, stepping runs, which runs share a count, the kernel's lists)
+        self._selection: tuple[Tensor, tuple, tuple, tuple[list[Tensor], ...]] | None = None
 
     @staticmethod
     def _storage(parameter: nn.Parameter, state: dict) -> tuple:
@@ -189,19 +194,25 @@ class _RowViews:
     def serves(self, parameter: nn.Parameter, state: dict) -> bool:
         return self._storage(parameter, state) == self._sources
 
-    def stepping_rows(self, run: Tensor, steps: tuple[bool, ...]) -> tuple[list[Tensor], ...]:
+    def stepping_rows(
+        self, run: Tensor, steps: tuple[bool, ...], counts: tuple[float, ...]
+    ) -> tuple[list[Tensor], ...]:
         """The rows of the runs that step (``steps``: whether each run does; the parameter,
-        gradient and moments), a view per span of consecutive rows of one run, and each span's
-        run count; kept while the owners and the stepping runs stay the same."""
+        gradient and moments), a view per span of consecutive rows whose runs have the same
+        count (``counts``: each run's, after this step's), and each span's count (its first
+        run's); kept while the owners, the stepping runs and which runs share a count stay
+        the same."""
+        sharing = tuple(counts.index(count) for count in counts)  # a run: its first equal one
         kept = self._selection
-        if kept is None or kept[1] != steps or not torch.equal(kept[0], run):
+        if kept is None or kept[1:3] != (steps, sharing) or not torch.equal(kept[0], run):
             owners = run.tolist()
-            spans: list[list[int]] = []  # [start, stop, run]
+            spans: list[list[int]] = []  # [start, stop, the span's first run]
             for row, owner in enumerate(owners):
                 if owner < 0 or not steps[owner]:
                     continue
-                if spans and spans[-1][1] == row and spans[-1][2] == owner:
-                    spans[-1][1] = row + 1
+                last = spans[-1] if spans else None
+                if last is not None and last[1] == row and sharing[last[2]] == sharing[owner]:
+                    last[1] = row + 1
                 else:
                     spans.append([row, row + 1, owner])
             views = {
@@ -210,6 +221,6 @@ class _RowViews:
             }
             self._spans = views
             rows = tuple([views[a, b][i] for a, b, _ in spans] for i in range(4))
-            counts = [self._counts[owner] for *_, owner in spans]
-            kept = self._selection = (run.clone(), steps, (*rows, counts))
-        return kept[2]
+            step_counts = [self._counts[owner] for *_, owner in spans]
+            kept = self._selection = (run.clone(), steps, sharing, (*rows, step_counts))
+        return kept[3]
