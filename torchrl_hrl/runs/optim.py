@@ -156,7 +156,7 @@ class RunAdam(torch.optim.Optimizer):
                     kept.extend(more)
             if rows[0]:
                 beta1, beta2 = group["betas"]
-                # one pass over the stepping rows, a contiguous view per span of one run's layers
+                # one pass over the stepping rows, a view per span of rows that share a count
                 torch._fused_adam_(
                     *rows[:4], [], rows[4], lr=group["lr"], beta1=beta1, beta2=beta2,
                     weight_decay=0.0, eps=group["eps"], amsgrad=False, maximize=False,
