@@ -30,11 +30,12 @@ class RunAdam(torch.optim.Optimizer):
     of 10 runs, a view per span of one run's rows halved the step against about twenty
     elementwise passes over every stack with per-row factors (docs/BENCHMARKS.md, "Seeds in one
     process"); torch's functional ``adam`` over the same rows costs more than both, in its
-    per-tensor Python work. While every run learns, every run steps at every update and the
-    counts stay equal, so each stack's registered rows go as one view. The kernel rounds an
-    element by where it lies in its view (its vectorised body or its scalar tail), so a row's
-    last bits follow which rows share its view: no run reads another's values, but a group of
-    several runs is not bit for bit the same from one grouping of views to another.
+    per-tensor Python work. While every run learns, the runs step together and their counts
+    stay equal (a run with nothing to learn from in an update sits it out and stays one behind),
+    so a stack's registered rows go as one view or a few. The kernel rounds an element by where
+    it lies in its view (its vectorised body or its scalar tail), so a row's last bits follow
+    which rows share its view: no run reads another's values, but a group of several runs is
+    not bit for bit the same from one grouping of views to another.
 
     Args:
         params: the parameters (every one with rows).
