@@ -221,6 +221,8 @@ def test_run_replay_samples_are_the_stored_rows_with_each_full_runs_weights():
     only_run_1 = buffer.sample(torch.tensor([False, True]), keys=["x"])
     assert set(only_run_1.keys()) == {"x", "index", "priority_weight"}
     assert buffer.run_of(only_run_1["index"]).tolist() == [1] * 50
+    nested = buffer.sample(keys=["next"])  # a nested tensordict's name: all of its entries
+    assert nested["next", "y"].tolist() == (nested["index"] * 10.0).tolist()
 
 
 def test_run_compression_numbers_each_runs_regions_apart():

@@ -206,7 +206,8 @@ class _RowViews:
         count (``counts``: each run's, after this step's), and each span's count (its first
         run's); kept while the owners, the stepping runs and which runs share a count stay
         the same."""
-        sharing = tuple(counts.index(count) for count in counts)  # a run: its first equal one
+        first: dict[float, int] = {}  # a count: the first run with it
+        sharing = tuple(first.setdefault(count, number) for number, count in enumerate(counts))
         kept = self._selection
         if kept is None or kept[1:3] != (steps, sharing) or not torch.equal(kept[0], run):
             owners = run.tolist()

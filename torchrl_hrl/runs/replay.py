@@ -107,8 +107,8 @@ class RunReplayBuffer:
         slot = (filled.unsqueeze(-1) * self.capacity + index).reshape(-1)
         # index_select per entry: a third of what indexing the tensordict costs (0.07 against
         # 0.16-0.19 ms for 5,120 rows of 4 entries on the 2-core machine)
-        names = self._storage.keys(True, True) if keys is None else keys
-        entries = {name: self._storage.get(name).index_select(0, slot) for name in names}
+        source = self._storage if keys is None else self._storage.select(*keys)
+        entries = {name: source.get(name).index_select(0, slot) for name in source.keys(True, True)}
         entries |= {"index": slot, "priority_weight": importance.reshape(-1)}
         return TensorDict(entries, batch_size=[slot.numel()], device=self._storage.device)
 
