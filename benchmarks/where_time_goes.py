@@ -17,7 +17,7 @@ time, microseconds per env step and calls.
 what ``recipes/train.py seeds=[...] seed_group=batched`` trains): the same phases, each one call
 for every run, its optimiser steps those of ``RunUpdater`` (backward, per-run clipping and
 ``RunAdam``). Its wall time is the group's, until its slowest run has its episodes, and its
-env steps are every run's together.
+env steps are all of its grids', a finished run's included (they keep stepping).
 
 This is the cost model of a run dimension (many seeds in one process): what a batched
 learner could share across runs is what each row costs per call, not per row of data.
