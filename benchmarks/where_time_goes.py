@@ -38,9 +38,7 @@ from machine_info import describe_machine
 from torchrl_hrl.experiment import HRLTrainer, KDTEnvConfig, TrainConfig
 from torchrl_hrl.experiment.batched_group import make_batched_trainer
 
-#: (phase, object attribute path, method): the methods timed, by the phase they belong to; a
-#: method that the part does not have is skipped (a batched group's optimiser steps are its
-#: ``RunUpdater._step_runs``).
+#: (phase, object attribute path, method): the methods timed, by the phase they belong to.
 PHASES = (
     ("acting", "collector", "__next__"),
     ("discovery", "updater", "discover"),
@@ -56,6 +54,9 @@ PHASES = (
     ("optimiser steps", "updater", "_step_optimizer"),
     ("optimiser steps", "updater", "_step_runs"),
 )
+#: Methods of :data:`PHASES` that only a batched group's ``RunUpdater`` has (its optimiser
+#: steps); a run alone's updater has none of them, and skips them.
+BATCHED_ONLY = ("_step_runs",)
 #: The parts of :data:`PHASES` that are called as functions rather than through a method.
 CALLED_PARTS = ("worker_reward", "relabeler", "critic")
 
@@ -124,9 +125,9 @@ def instrument(trainer: HRLTrainer, clock: PhaseClock) -> None:
             trainer.collect_batch = _timed_parts(trainer.collect_batch, clock)
             continue
         owner = functools.reduce(getattr, path.split("."), trainer)
-        part = getattr(owner, method, None)
-        if part is None:
+        if method in BATCHED_ONLY and not hasattr(owner, method):
             continue
+        part = getattr(owner, method)
         if method in CALLED_PARTS:
             setattr(owner, method, _TimedCall(part, clock.wrap(phase, part)))
         else:
@@ -137,7 +138,7 @@ def run_once(
     size: int, architecture: str, episodes: int, seed: int, seeds: int
 ) -> tuple[float, int, PhaseClock]:
     """Trains one run of ``seed`` (``seeds`` 1) or a batched group of seeds ``0..seeds-1``;
-    returns the training wall time, the env steps (every run's) and the phase clock."""
+    returns the training wall time, the env steps (all of its grids') and the phase clock."""
     config = TrainConfig(episodes=episodes, seed=seed, checkpoint_every=0)
     config.env = KDTEnvConfig(size=size, num_envs=16 if size == 8 else 32)
     config.worker.architecture = architecture
