@@ -19,6 +19,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tiny_runs import tiny_config
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, RunDirectoryError, Trainer
@@ -244,6 +245,74 @@ def test_a_managers_epsilon_follows_each_runs_own_episodes():
     assert manager.epsilon == pytest.approx(0.625)
     with pytest.raises(ValueError, match="runs must be >= 1 and divide"):
         TabularManager(registry, runs=3)
+
+
+def manager_states(stage: torch.Tensor, region: torch.Tensor) -> TensorDict:
+    """Rows that each need an option, in the tensordict a manager reads."""
+    rows = stage.numel()
+    zeros = torch.zeros(rows, dtype=torch.long)
+    return TensorDict(
+        {
+            "stage": stage,
+            "region": region,
+            "is_init": torch.ones(rows, 1, dtype=torch.bool),
+            "option_end": torch.zeros(rows, 1, dtype=torch.bool),
+            "option": zeros,
+            "option_start_region": zeros,
+            "option_start_stage": zeros,
+            "option_steps": torch.ones(rows, dtype=torch.long),
+            "option_return": torch.zeros(rows),
+        },
+        [rows],
+    )
+
+
+def test_a_managers_choices_and_targets_over_its_rows_runs_options_are_those_over_all():
+    """With ``runs > 1`` a row chooses among its own run's options (the others are never
+    available in its regions): the greedy choice, the random choice's odds and the TD targets
+    are those of a manager over every option id of the same tables."""
+    torch.manual_seed(0)
+    runs, per_run, stages = 3, 4, 3
+    registry = OptionRegistry(num_regions=runs * per_run, capacity=120)
+    # the runs' options registered interleaved; run 0 has the fewest, so its rows are padded
+    start = torch.cat([torch.randint(0, per_run, (10,)), torch.randint(per_run, 12, (70,))])
+    start = start[torch.randperm(80)]
+    registry.observe(
+        region=start,
+        next_region=start // per_run * per_run + torch.randint(0, per_run, (80,)),
+        stage=torch.randint(0, stages, (80,)),
+        event=torch.randint(0, 4, (80,)),
+    )
+    batched = TabularManager(registry, runs=runs, epsilon_init=1.0)
+    whole = TabularManager(registry, epsilon_init=1.0)  # one run: every id a column
+    values = torch.rand(batched.q_table.shape)  # distinct: no tie to break at random
+    batched.q_table.copy_(values)
+    whole.q_table.copy_(values)
+    states = stages * runs * per_run
+    stage = torch.arange(stages).repeat_interleave(runs * per_run).repeat(600)
+    region = torch.arange(runs * per_run).repeat(stages).repeat(600)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = batched(manager_states(stage, region))["option"]
+        assert torch.equal(greedy, whole(manager_states(stage, region))["option"])
+    drawn = batched(manager_states(stage, region))["option"]  # epsilon 1: every row at random
+    for state in range(states):
+        available = registry.available[stage[state], region[state]].nonzero().squeeze(-1)
+        ids, times = drawn[state::states].unique(return_counts=True)
+        assert ids.tolist() == available.tolist()  # each available option, and no other
+        expected = 600 / available.numel()  # uniform: within 0.6x-1.4x of its share
+        assert times.min() > 0.6 * expected and times.max() < 1.4 * expected
+    completed = {
+        "stage": stage[:states],
+        "region": region[:states],
+        "option": greedy[:states],
+        "option_return": torch.rand(states),
+        "duration": torch.randint(1, 5, (states,)),
+        "next_stage": torch.randint(0, stages, (states,)),
+        "next_region": region[:states] // per_run * per_run + torch.randint(0, per_run, (states,)),
+        "terminal": torch.rand(states) < 0.2,
+    }
+    assert torch.equal(batched.update(**completed), whole.update(**completed))
+    assert torch.equal(batched.q_table, whole.q_table)
 
 
 def batched_config(**overrides):

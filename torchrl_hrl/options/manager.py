@@ -216,6 +216,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
         self.reference_update = reference_update
         self.credit_exploration = credit_exploration
         self._keys_changed()
+        # (the registry's start regions, their version, options): each run's options
+        self._run_options_kept: tuple | None = None
         self.register_buffer(
             "q_table", torch.zeros(registry.num_stages, registry.num_regions, registry.capacity)
         )
@@ -316,33 +318,97 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
 
     def _choose(self, stage: Tensor, region: Tensor) -> Tensor:
         """Epsilon-greedy (or greedy) options for a flat batch of manager states."""
-        # Ids are handed out consecutively: columns past the discovered ones are never available.
-        num_options = self.registry.num_options
-        available = self.registry.available[stage, region, :num_options]
+        options = self._options_of(region)
+        available = self._lookup(self.registry.available, stage, region, options)
         greedy = exploration_type() not in (None, ExplorationType.RANDOM)
         if greedy:
             # Exploration options act at random: never pick one when anything else is available.
-            trained = available & (self.registry.kind[:num_options] != EXPLORATION)
+            kind = self._lookup(self.registry.kind, None, None, options)
+            trained = available & (kind != EXPLORATION)
             available = torch.where(trained.any(-1, keepdim=True), trained, available)
-        q_values = self.q_table[stage, region, :num_options].masked_fill(~available, float("-inf"))
+        q_values = self._lookup(self.q_table, stage, region, options)
+        q_values = q_values.masked_fill(~available, float("-inf"))
         best = available & (q_values == q_values.amax(-1, keepdim=True))
-        chosen = _uniform_choice(best)
+        chosen = self._option_ids(_uniform_choice(best), options)
         if greedy:
             return chosen
         if self.exploration is Exploration.COUNT:
-            counts = self.decision_counts[stage, region, :num_options]
+            counts = self._lookup(self.decision_counts, stage, region, options)
             fewest = counts.masked_fill(~available, torch.iinfo(counts.dtype).max)
-            random_option = _uniform_choice(available & (fewest == fewest.amin(-1, keepdim=True)))
+            column = _uniform_choice(available & (fewest == fewest.amin(-1, keepdim=True)))
+            random_option = self._option_ids(column, options)
             epsilon = self._count_epsilon(counts.sum(-1)).to(torch.get_default_dtype())
         else:
-            random_option = _uniform_choice(available)
+            random_option = self._option_ids(_uniform_choice(available), options)
             if self.runs == 1:
                 epsilon = self.epsilon
             else:  # each row its own run's, the run read off the region's block
-                run = region // (self.registry.num_regions // self.runs)
-                epsilon = self.run_epsilon().to(torch.get_default_dtype())[run]
+                epsilon = self.run_epsilon().to(torch.get_default_dtype())[self._run_of(region)]
         explore = torch.rand(stage.shape, device=stage.device) < epsilon
         return torch.where(explore, random_option, chosen)
+
+    def _run_of(self, region: Tensor) -> Tensor:
+        return region // (self.registry.num_regions // self.runs)
+
+    def _options_of(self, region: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The options a row's manager state chooses among, those of its run: ``None`` for one
+        run (every registered id, in order), else each row's ids ``[rows, widest run]`` and
+        which entries pad a run with fewer options (``-1``, else the column)."""
+        if self.runs == 1:
+            return None
+        ids, column = self._run_options()
+        run = self._run_of(region)
+        return ids[run], column[run]
+
+    def _run_options(self) -> tuple[Tensor, Tensor]:
+        """Each run's registered option ids in increasing order, ``[runs, widest run]`` (padded
+        with id 0), and each entry's column, ``-1`` on the padding. Only a run's own options can
+        be available in its regions, so choosing among them rather than among every run's ids
+        costs rows x options per run, not rows x options of all runs (which grows with the
+        square of the runs); kept while the registry's options stay the same."""
+        registry = self.registry
+        start = registry.start_region
+        key = (start, start._version, registry.num_options)
+        kept = self._run_options_kept
+        if kept is None or kept[0] is not start or kept[1:3] != key[1:]:
+            run = self._run_of(start[: registry.num_options])
+            per_run = torch.bincount(run, minlength=self.runs)
+            ids = torch.sort(run, stable=True).indices  # by run, increasing within a run
+            column = torch.arange(ids.numel(), device=ids.device)
+            column = column - (torch.cumsum(per_run, 0) - per_run)[run[ids]]
+            width = int(per_run.max())
+            table = torch.zeros(self.runs, width, dtype=torch.long, device=ids.device)
+            table[run[ids], column] = ids
+            columns = torch.arange(width, device=ids.device).expand(self.runs, width)
+            columns = columns.masked_fill(columns >= per_run.unsqueeze(-1), -1)
+            kept = self._run_options_kept = (*key, table, columns)
+        return kept[3], kept[4]
+
+    def _lookup(
+        self,
+        table: Tensor,
+        stage: Tensor | None,
+        region: Tensor | None,
+        options: tuple[Tensor, Tensor] | None,
+    ) -> Tensor:
+        """``table[stage, region, o]`` (or ``table[o]`` of a table per option) over each row's
+        options (:meth:`_options_of`), ``[rows, options]``; padding reads as ``False``/0."""
+        if options is None:
+            columns = slice(None, self.registry.num_options)
+            return table[columns] if stage is None else table[stage, region, columns]
+        ids, column = options
+        if stage is None:
+            values = table[ids]
+        else:
+            values = table[stage.unsqueeze(-1), region.unsqueeze(-1), ids]
+        return values.masked_fill(column < 0, 0)
+
+    @staticmethod
+    def _option_ids(column: Tensor, options: tuple[Tensor, Tensor] | None) -> Tensor:
+        """The option ids of columns chosen from :meth:`_lookup`'s rows."""
+        if options is None:
+            return column
+        return options[0].gather(-1, column.unsqueeze(-1)).squeeze(-1)
 
     def update(
         self,
@@ -379,11 +445,10 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             next_stage = stage
             duration = torch.ones_like(duration)
             terminal = torch.zeros_like(terminal)
-        # ids are handed out consecutively: the columns past the registered ones are never
-        # available, and the maximum is over the options in use
-        num_options = self.registry.num_options
-        next_available = self.registry.available[next_stage, next_region, :num_options]
-        next_q = self.q_table[next_stage, next_region, :num_options]
+        # the maximum is over the options of the next state's run (registered ones only)
+        options = self._options_of(next_region)
+        next_available = self._lookup(self.registry.available, next_stage, next_region, options)
+        next_q = self._lookup(self.q_table, next_stage, next_region, options)
         next_q = next_q.masked_fill(~next_available, float("-inf"))
         next_value = next_q.amax(-1).masked_fill(~next_available.any(-1), 0.0)
         target = option_return + self.gamma**duration * next_value * (~terminal)
