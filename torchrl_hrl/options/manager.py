@@ -397,11 +397,10 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             columns = slice(None, self.registry.num_options)
             return table[columns] if stage is None else table[stage, region, columns]
         ids, column = options
-        if stage is None:
-            values = table[ids]
-        else:
-            values = table[stage.unsqueeze(-1), region.unsqueeze(-1), ids]
-        return values.masked_fill(column < 0, 0)
+        if stage is not None:  # one flat index: a third of what indexing by three costs
+            _, regions, width = table.shape
+            ids = ids + ((stage * regions + region) * width).unsqueeze(-1)
+        return table.take(ids).masked_fill(column < 0, 0)
 
     @staticmethod
     def _option_ids(column: Tensor, options: tuple[Tensor, Tensor] | None) -> Tensor:

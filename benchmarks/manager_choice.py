@@ -1,0 +1,124 @@
+"""What the tabular manager's choice and Q-update cost in a batched group, against the runs.
+
+    python benchmarks/manager_choice.py             # 10 runs as 8x8 and as 16x16, 64 runs as 8x8
+    PYTHONPATH=<other checkout> python benchmarks/manager_choice.py   # another library, same draw
+
+A batched group's manager (``TabularManager(runs=N)``) holds one table for every run, each run
+owning a block of the regions, and the registry hands out option ids to all runs in order of
+discovery. Each case builds such a registry (``regions`` per run; ``options`` per run observed
+at random inside each run's block: navigation between its regions and task events), then times
+the median of 200 calls of:
+
+- the choice: ``manager(td)`` with every row needing an option (``rows`` per run, one per
+  grid: the acting batch of a collector step in which every grid starts an option);
+- the update: ``manager.update(...)`` of one completed option per row.
+
+The same seed draws the same registry and rows in any checkout, so two libraries compare side
+by side. Prints the machine line and a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from machine_info import describe_machine
+from tensordict import TensorDict
+
+from torchrl_hrl.options import OptionRegistry, TabularManager
+
+#: (label, runs, regions per run, option observations per run, rows per run): about the 17-22
+#: options per run of a finished 8x8 run and the 77-90 of a 16x16 one (docs/RESULTS.md), and
+#: their grids per run
+CASES = (
+    ("10 runs, 8x8-like", 10, 9, 12, 16),
+    ("10 runs, 16x16-like", 10, 36, 50, 32),
+    ("64 runs, 8x8-like", 64, 9, 12, 16),
+)
+
+
+def median_us(call, repeats: int = 200) -> float:
+    for _ in range(5):
+        call()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - start)
+    return 1e6 * statistics.median(times)
+
+
+def manager_of(runs: int, per_run: int, observed: int) -> TabularManager:
+    """A manager over ``runs`` blocks of ``per_run`` regions, options observed in each."""
+    regions = runs * per_run
+    registry = OptionRegistry(num_regions=regions, capacity=regions * 8)
+    start = torch.randint(0, regions, (runs * observed,))
+    registry.observe(
+        region=start,
+        next_region=start // per_run * per_run + torch.randint(0, per_run, start.shape),
+        stage=torch.randint(0, 3, start.shape),
+        event=torch.randint(0, 4, start.shape),
+    )
+    return TabularManager(registry, runs=runs)
+
+
+def rows_needing_options(stage: torch.Tensor, region: torch.Tensor) -> TensorDict:
+    rows = stage.numel()
+    zeros = torch.zeros(rows, dtype=torch.long)
+    return TensorDict(
+        {
+            "stage": stage,
+            "region": region,
+            "is_init": torch.ones(rows, 1, dtype=torch.bool),
+            "option_end": torch.zeros(rows, 1, dtype=torch.bool),
+            "option": zeros,
+            "option_start_region": zeros,
+            "option_start_stage": zeros,
+            "option_steps": torch.ones(rows, dtype=torch.long),
+            "option_return": torch.zeros(rows),
+        },
+        [rows],
+    )
+
+
+def time_case(runs: int, per_run: int, observed: int, rows_per_run: int) -> tuple[int, ...]:
+    """(rows, options, choice us, update us) of one case."""
+    manager = manager_of(runs, per_run, observed)
+    rows = runs * rows_per_run
+    stage = torch.randint(0, 3, (rows,))
+    region = torch.randint(0, runs * per_run, (rows,))
+    states = rows_needing_options(stage, region)
+    completed = {
+        "stage": stage,
+        "region": region,
+        "option": manager(states.clone())["option"],
+        "option_return": torch.rand(rows),
+        "duration": torch.ones(rows, dtype=torch.long),
+        "next_stage": stage,
+        "next_region": region,
+        "terminal": torch.zeros(rows, dtype=torch.bool),
+    }
+    choice = median_us(lambda: manager(states.clone()))
+    update = median_us(lambda: manager.update(**completed))
+    return rows, manager.registry.num_options, round(choice), round(update)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(describe_machine())
+    print("\n| case | rows | options | choice us | update us |")
+    print("|---|---|---|---|---|")
+    for label, *case in CASES:
+        torch.manual_seed(args.seed)
+        print("| " + " | ".join(map(str, (label, *time_case(*case)))) + " |")
+
+
+if __name__ == "__main__":
+    main()
