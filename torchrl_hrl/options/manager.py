@@ -129,7 +129,8 @@ class TabularManager(SetKeysMixin, TensorDictModuleBase):
             regions (run ``r``: regions ``r * R .. (r + 1) * R - 1``, ``R = num_regions / runs``;
             :mod:`torchrl_hrl.runs`). The clocks of ``"epsilon"`` exploration are then one per
             run (``episodes`` and ``env_steps`` buffers of shape ``[runs]``; decisions counted
-            over the run's regions), and each row explores with its own run's epsilon.
+            over the run's regions), each row explores with its own run's epsilon, and it
+            chooses (and a TD target maximises) over its own run's options only.
             Defaults to 1 (scalar clocks).
 
     Examples:
