@@ -25,9 +25,13 @@ from torchrl_hrl.compression import RegionCompression
 from torchrl_hrl.experiment import KDTEnvConfig, ReplayConfig, RunDirectoryError, Trainer
 from torchrl_hrl.experiment.agents.flat import FlatPPOConfig
 from torchrl_hrl.experiment.batched_group import make_batched_trainer
+from torchrl_hrl.experiment.build import make_agent, make_env
+from torchrl_hrl.experiment.checkpoint import CheckpointError
+from torchrl_hrl.experiment.evaluation import evaluate, load_agent
 from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
 from torchrl_hrl.options import OptionDiscovery, OptionKind, OptionRegistry, TabularManager
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
+from torchrl_hrl.runs.run_agent import copy_run_agent
 from torchrl_hrl.runs.updater import option_row_runs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -356,6 +360,67 @@ def test_a_batched_group_of_one_seed_is_the_run_alone(tmp_path: Path):
     Trainer.from_config(config.__class__(**{**vars(config), "seed": 3}), tmp_path / "alone").train()
     run_group(config, [3], tmp_path / "one", batched=True)
     assert episode_rows(tmp_path / "one" / "seed3") == episode_rows(tmp_path / "alone")
+
+
+@pytest.mark.parametrize("architecture", ["separate", "multihead"])
+def test_a_runs_agent_taken_out_of_the_group_is_the_groups_agent_on_that_runs_rows(
+    tmp_path: Path, architecture: str
+):
+    """``copy_run_agent`` renumbers a run's options as alone (exploration ids first, then its
+    discovered ones in order): the same options and Q-values under the new ids, and the same
+    worker outputs for every option on every cell."""
+    config = batched_config(episodes=30)
+    config.worker.architecture = architecture
+    trainer = make_batched_trainer(config, [1, 3], tmp_path / "group", resume=False)
+    trainer.train()
+    group, layout = trainer.updater.agent, trainer.updater.layout
+    registry = group.registry
+    ids = torch.arange(registry.num_options)
+    for run, run_config in enumerate(trainer.run_configs):
+        old = ids[layout.run_of_region(registry.start_region[ids]) == run]
+        alone = make_agent(run_config)
+        copy_run_agent(group, layout, run, alone)
+        regions = slice(run * layout.regions_per_run, (run + 1) * layout.regions_per_run)
+        assert alone.registry.num_options == old.numel() > layout.regions_per_run
+        assert torch.equal(alone.registry.kind[: old.numel()], registry.kind[old])
+        assert torch.equal(
+            alone.registry.available[..., : old.numel()], registry.available[:, regions][..., old]
+        )
+        for option in range(old.numel()):  # each id found again where the run alone looks it up
+            start, end = alone.registry.start_region[option], alone.registry.target[option]
+            kind = OptionKind(int(alone.registry.kind[option]))
+            if kind is OptionKind.NAVIGATION:
+                assert int(alone.registry.navigation_id(start, end)) == option
+            elif kind is OptionKind.TASK:
+                assert int(alone.registry.task_id(start, end)) == option
+            else:
+                assert int(start) == option
+        assert torch.equal(
+            alone.manager.q_table[..., : old.numel()], group.manager.q_table[:, regions][..., old]
+        )
+        td = make_env(run_config, num_envs=old.numel()).reset()
+        td.set("is_init", torch.zeros_like(td["is_init"]))  # each grid runs the option it holds
+        td.set("option", torch.arange(old.numel()))
+        in_group = td.clone()
+        in_group.set("option", old)
+        in_group.set("region", td["region"] + regions.start)
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            acted, acted_in_group = alone.policy(td), group.policy(in_group)
+        assert torch.equal(acted["logits"], acted_in_group["logits"])
+        assert torch.equal(acted["action"], acted_in_group["action"])
+
+
+def test_a_batched_groups_runs_each_evaluate_from_their_own_checkpoint(group: Path, run_recipe):
+    """Each run's directory holds its agent (``recipes/evaluate.py`` reads it); a resume of the
+    run alone is refused in one line, naming the group."""
+    for seed in (1, 3):
+        rows = evaluate(group / f"seed{seed}", episodes=4)
+        assert len(rows) == 4
+        _, agent, _ = load_agent(group / f"seed{seed}", num_envs=1)
+        summary = json.loads((group / f"seed{seed}" / "summary.json").read_text())
+        assert agent.registry.num_options == summary["options"]
+    with pytest.raises(CheckpointError, match="batched seed group, which evaluates but does not"):
+        Trainer.from_config(batched_config(resume=str(group / "seed1")), group / "seed1")
 
 
 def test_what_cannot_be_batched_is_refused_in_one_line(tmp_path: Path):

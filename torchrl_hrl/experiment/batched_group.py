@@ -3,9 +3,11 @@
 
 ``recipes/train.py seeds=[...] seed_group=batched`` trains them. The group's directory holds,
 as an in-turn group's (:mod:`~torchrl_hrl.experiment.seed_group`), ``seed<k>/episodes.csv`` and
-``seed<k>/summary.json`` per seed, ``group_run.json`` and ``group.json``; its checkpoint is the
-group's, ``checkpoint.pt`` in the group's directory (one learner holds every run), and a
-stopped group resumes as a group.
+``seed<k>/summary.json`` per seed, ``group_run.json`` and ``group.json``. The trainer's
+checkpoint is the group's, ``checkpoint.pt`` in the group's directory (one learner holds every
+run), and a stopped group resumes as a group; each run's ``seed<k>/checkpoint.pt`` holds its
+agent as the run alone's (written when it finishes), which ``recipes/evaluate.py`` reads and a
+resume of that run alone refuses.
 
 What it batches: the hierarchy (``agent=hrl``, both worker architectures; a multihead trunk per
 region, not one for all runs) on Key-Door-Treasure's drawn worlds (each run its seed's), with
@@ -43,7 +45,13 @@ from torchrl_hrl.experiment.build import (
     most_task_reward,
     task_shape,
 )
-from torchrl_hrl.experiment.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from torchrl_hrl.experiment.checkpoint import (
+    CHECKPOINT_NAME,
+    RUN_OF_A_GROUP,
+    load_checkpoint,
+    remove_stale_temp_files,
+    save_checkpoint,
+)
 from torchrl_hrl.experiment.config import TrainConfig
 from torchrl_hrl.experiment.episodes import EpisodeLog
 from torchrl_hrl.experiment.hooks import Checkpointer, EpisodeCSV
@@ -52,6 +60,7 @@ from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.trainer import EPISODES_CSV, SUMMARY_JSON, Trainer
 from torchrl_hrl.experiment.warmup import needs_warm_up
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
+from torchrl_hrl.runs.run_agent import copy_run_agent
 from torchrl_hrl.runs.updater import RunUpdater, option_row_runs
 
 
@@ -211,6 +220,7 @@ class BatchedGroupTrainer(Trainer):
         )
         if checkpoint_every > 0:
             self._add(Checkpointer(every=checkpoint_every))
+        self._filed: set[int] = set()  # the runs whose agent is in their directory
 
     @property
     def rows_per_run(self) -> int:
@@ -223,14 +233,48 @@ class BatchedGroupTrainer(Trainer):
         )
 
     def _learn(self, batch) -> dict[str, float]:
-        return self.updater.learn(
+        figures = self.updater.learn(
             batch, episodes=self.episodes.ended, learning=~self.episodes.runs_full
         )
+        for run, finish in enumerate(self.episodes.finished):
+            if finish is not None and run not in self._filed:
+                self.file_run_agent(run)
+        return figures
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        # their agents were filed in the batch they finished, before this checkpoint
+        self._filed = {run for run, finish in enumerate(self.episodes.finished) if finish}
+
+    def file_run_agent(self, run: int) -> Path:
+        """``seed<k>/checkpoint.pt``: run ``run``'s agent (options, manager, workers) as the run
+        alone's, which ``recipes/evaluate.py`` reads; written once, in the batch the run
+        finishes (its networks stop there), or at the end of a group that ends before it does.
+        It holds no trainer state: the group resumes as a group, from its own checkpoint."""
+        config = self.run_configs[run]
+        with torch.random.fork_rng(devices=[]):  # the group's stream goes on untouched
+            torch.manual_seed(config.seed)
+            alone = make_agent(config)
+        copy_run_agent(self.updater.agent, self.updater.layout, run, alone)
+        state = {
+            "config": asdict(config),
+            "learner": {
+                "registry": alone.registry.state_dict(),
+                "manager": alone.manager.state_dict(),
+                "workers": alone.workers.state_dict(),
+            },
+            RUN_OF_A_GROUP: {"run": run, "seeds": len(self.run_configs)},
+        }
+        self._filed.add(run)
+        remove_stale_temp_files(self.run_dirs[run], CHECKPOINT_NAME)  # a killed save's
+        return save_checkpoint(state, self.run_dirs[run] / CHECKPOINT_NAME)
 
     def write_summary(self) -> list[dict]:
         """Each run's summary, written as its ``summary.json``; returned in seed order."""
         summaries = []
         runs = self.updater.layout.runs
+        for run in set(range(runs)) - self._filed:  # an env-step budget ends them all at once
+            self.file_run_agent(run)
         for run, (log, run_dir, run_config) in enumerate(
             zip(self.episodes.logs, self.run_dirs, self.run_configs)
         ):

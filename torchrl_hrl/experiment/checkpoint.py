@@ -37,6 +37,7 @@ from tensordict import LazyStackedTensorDict, NonTensorData, TensorDict, TensorD
 __all__ = [
     "CHECKPOINT_NAME",
     "FORMAT_VERSION",
+    "RUN_OF_A_GROUP",
     "CheckpointError",
     "load_checkpoint",
     "remove_stale_temp_files",
@@ -44,6 +45,9 @@ __all__ = [
 ]
 
 CHECKPOINT_NAME = "checkpoint.pt"
+#: The entry of a batched seed group's run checkpoint (its agent alone, no trainer state: the
+#: group resumes as a group), torchrl_hrl/experiment/batched_group.py.
+RUN_OF_A_GROUP = "batched_group_run"
 #: 1: a bare ``torch.save`` file (pickled objects). 2: header + SHA-256 + weights-only payload.
 FORMAT_VERSION = 2
 MAGIC = b"torchrl-hrl checkpoint\n"

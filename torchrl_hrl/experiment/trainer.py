@@ -25,6 +25,7 @@ from torchrl_hrl.experiment.build import (
 )
 from torchrl_hrl.experiment.checkpoint import (
     CHECKPOINT_NAME,
+    RUN_OF_A_GROUP,
     CheckpointError,
     load_checkpoint,
     remove_stale_temp_files,
@@ -402,7 +403,13 @@ class Trainer:
             config = config.train_config()
         saved, changes, warm, warmup_record = None, [], None, {}
         if config.resume is not None:
-            saved = load_checkpoint(Path(config.resume) / CHECKPOINT_NAME)
+            path = Path(config.resume) / CHECKPOINT_NAME
+            saved = load_checkpoint(path)
+            if RUN_OF_A_GROUP in saved:
+                raise CheckpointError(
+                    f"{path}: the agent of a run of a batched seed group, which evaluates but "
+                    "does not resume alone; resume=<the group's directory> continues the group"
+                )
             done = len(saved["episodes"]["rows"])
             try:  # the saved config as this version's classes hold it (an older one too)
                 saved_config = asdict(TrainConfig.from_dict(saved["config"]))
