@@ -20,14 +20,13 @@ by side. Prints the machine line and a Markdown table.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
 from machine_info import describe_machine
+from run_adam import median_ms
 from tensordict import TensorDict
 
-from torchrl_hrl.options import OptionRegistry, TabularManager
+from torchrl_hrl.options import OptionRegistry, TabularManager, option_state_primer
 
 #: (label, runs, regions per run, option observations per run, rows per run): about the 17-22
 #: options per run of a finished 8x8 run and the 77-90 of a 16x16 one (docs/RESULTS.md), and
@@ -37,17 +36,6 @@ CASES = (
     ("10 runs, 16x16-like", 10, 36, 50, 32),
     ("64 runs, 8x8-like", 64, 9, 12, 16),
 )
-
-
-def median_us(call, repeats: int = 200) -> float:
-    for _ in range(5):
-        call()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - start)
-    return 1e6 * statistics.median(times)
 
 
 def manager_of(runs: int, per_run: int, observed: int) -> TabularManager:
@@ -65,22 +53,11 @@ def manager_of(runs: int, per_run: int, observed: int) -> TabularManager:
 
 
 def rows_needing_options(stage: torch.Tensor, region: torch.Tensor) -> TensorDict:
-    rows = stage.numel()
-    zeros = torch.zeros(rows, dtype=torch.long)
-    return TensorDict(
-        {
-            "stage": stage,
-            "region": region,
-            "is_init": torch.ones(rows, 1, dtype=torch.bool),
-            "option_end": torch.zeros(rows, 1, dtype=torch.bool),
-            "option": zeros,
-            "option_start_region": zeros,
-            "option_start_stage": zeros,
-            "option_steps": torch.ones(rows, dtype=torch.long),
-            "option_return": torch.zeros(rows),
-        },
-        [rows],
-    )
+    """Rows that each need an option, in the tensordict a manager reads."""
+    flags = {"is_init": True, "option_end": False}
+    states = option_state_primer(stage.shape).primers.zero()  # the option state, at reset
+    states.update({key: torch.full((*stage.shape, 1), on) for key, on in flags.items()})
+    return states.update({"stage": stage, "region": region})
 
 
 def time_case(runs: int, per_run: int, observed: int, rows_per_run: int) -> tuple[int, ...]:
@@ -100,9 +77,9 @@ def time_case(runs: int, per_run: int, observed: int, rows_per_run: int) -> tupl
         "next_region": region,
         "terminal": torch.zeros(rows, dtype=torch.bool),
     }
-    choice = median_us(lambda: manager(states.clone()))
-    update = median_us(lambda: manager.update(**completed))
-    return rows, manager.registry.num_options, round(choice), round(update)
+    choice = median_ms(lambda: manager(states.clone()), repeats=200)
+    update = median_ms(lambda: manager.update(**completed), repeats=200)
+    return rows, manager.registry.num_options, round(1e3 * choice), round(1e3 * update)
 
 
 def main() -> None:

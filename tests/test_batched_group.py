@@ -29,7 +29,13 @@ from torchrl_hrl.experiment.build import make_agent, make_env
 from torchrl_hrl.experiment.checkpoint import CheckpointError
 from torchrl_hrl.experiment.evaluation import evaluate, load_agent
 from torchrl_hrl.experiment.seed_group import GROUP_JSON, run_group
-from torchrl_hrl.options import OptionDiscovery, OptionKind, OptionRegistry, TabularManager
+from torchrl_hrl.options import (
+    OptionDiscovery,
+    OptionKind,
+    OptionRegistry,
+    TabularManager,
+    option_state_primer,
+)
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
 from torchrl_hrl.runs.run_agent import copy_run_agent
 from torchrl_hrl.runs.updater import option_row_runs
@@ -253,22 +259,10 @@ def test_a_managers_epsilon_follows_each_runs_own_episodes():
 
 def manager_states(stage: torch.Tensor, region: torch.Tensor) -> TensorDict:
     """Rows that each need an option, in the tensordict a manager reads."""
-    rows = stage.numel()
-    zeros = torch.zeros(rows, dtype=torch.long)
-    return TensorDict(
-        {
-            "stage": stage,
-            "region": region,
-            "is_init": torch.ones(rows, 1, dtype=torch.bool),
-            "option_end": torch.zeros(rows, 1, dtype=torch.bool),
-            "option": zeros,
-            "option_start_region": zeros,
-            "option_start_stage": zeros,
-            "option_steps": torch.ones(rows, dtype=torch.long),
-            "option_return": torch.zeros(rows),
-        },
-        [rows],
-    )
+    flags = {"is_init": True, "option_end": False}
+    states = option_state_primer(stage.shape).primers.zero()  # the option state, at reset
+    states.update({key: torch.full((*stage.shape, 1), on) for key, on in flags.items()})
+    return states.update({"stage": stage, "region": region})
 
 
 def test_a_managers_choices_and_targets_over_its_rows_runs_options_are_those_over_all():
