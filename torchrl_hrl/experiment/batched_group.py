@@ -244,7 +244,9 @@ class BatchedGroupTrainer(Trainer):
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         # their agents were filed in the batch they finished, before this checkpoint
-        self._filed = {run for run, finish in enumerate(self.episodes.finished) if finish}
+        self._filed = {
+            run for run, finish in enumerate(self.episodes.finished) if finish is not None
+        }
 
     def file_run_agent(self, run: int) -> Path:
         """``seed<k>/checkpoint.pt``: run ``run``'s agent (options, manager, workers) as the run
