@@ -49,6 +49,7 @@ def main(cfg: DictConfig) -> dict:
         # validated once; a bad value is one line, exit 2
         config = recipe.accepted_config(cfg, TrainRunConfig)
         torch.set_num_threads(1)  # these networks are tiny: one thread is fastest
+        recipe.refuse_a_batched_groups_run(config)
         if config.seeds is not None or recipe.resumes_a_group(config):
             return train_group(config, job)
         config = config.train_config()

@@ -415,6 +415,12 @@ def test_a_batched_groups_runs_each_evaluate_from_their_own_checkpoint(group: Pa
         assert agent.registry.num_options == summary["options"]
     with pytest.raises(CheckpointError, match="batched seed group, which evaluates but does not"):
         Trainer.from_config(batched_config(resume=str(group / "seed1")), group / "seed1")
+    resumed = forked_recipes.run("train.py", f"resume={group / 'seed1'}", cwd=group.parent)
+    assert resumed.returncode == 2
+    assert resumed.stderr.strip().endswith(
+        f"{group / 'seed1'}: a run of the batched seed group {group}, which resumes as a "
+        f"group: resume={group}"
+    )
 
 
 def test_what_cannot_be_batched_is_refused_in_one_line(tmp_path: Path):

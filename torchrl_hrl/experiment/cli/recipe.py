@@ -52,6 +52,7 @@ from torchrl_hrl.experiment.config import TrainConfig, TrainRunConfig
 from torchrl_hrl.experiment.resume_policy import ResumeRefusedError
 from torchrl_hrl.experiment.run_directory import CONFIG_YAML, RunDirectoryError, open_run_directory
 from torchrl_hrl.experiment.seed_group import MANIFEST_JSON as GROUP_MANIFEST
+from torchrl_hrl.experiment.seed_group import started_batched
 from torchrl_hrl.experiment.trainer import TrainingInterrupted
 from torchrl_hrl.learner import NonFiniteUpdateError
 
@@ -211,6 +212,21 @@ def resumes_a_group(config: TrainRunConfig) -> bool:
     """Whether ``config.resume`` names a seed group's directory (it holds the group's
     manifest), which ``resume=`` alone continues with the group's seeds."""
     return config.resume is not None and (Path(config.resume) / GROUP_MANIFEST).is_file()
+
+
+def refuse_a_batched_groups_run(config: TrainRunConfig) -> None:
+    """Refuses, in one line, a ``resume=`` that names one run of a batched seed group: one
+    learner holds all of its runs, so the group resumes as a group (its run's own checkpoint
+    holds the agent alone, for evaluation)."""
+    if config.resume is None or config.seeds is not None:
+        return
+    group = Path(config.resume).parent
+    if (group / GROUP_MANIFEST).is_file() and started_batched(group):
+        remove_if_empty(hydra_directory())
+        refuse(
+            f"{config.resume}: a run of the batched seed group {group}, which resumes as a "
+            f"group: resume={group}"
+        )
 
 
 def announce_seed(group_dir: Path, job: JobSignals):
