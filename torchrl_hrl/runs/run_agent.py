@@ -30,11 +30,11 @@ def copy_run_agent(group: Agent, layout: RunLayout, run: int, alone: Agent) -> N
     registered = torch.arange(registry.num_options, device=registry.kind.device)
     old = registered[layout.run_of_region(registry.start_region[registered]) == run]
     count = old.numel()
-    target = alone.registry
-    if target.num_regions != regions or count > target.capacity:
+    alone_registry = alone.registry
+    if alone_registry.num_regions != regions or count > alone_registry.capacity:
         raise ValueError(
             f"run {run} has {regions} regions and {count} options; the agent given has "
-            f"{target.num_regions} regions and room for {target.capacity} options"
+            f"{alone_registry.num_regions} regions and room for {alone_registry.capacity} options"
         )
     new_id = torch.full((registry.capacity,), UNUSED, dtype=torch.long, device=old.device)
     new_id[old] = torch.arange(count, device=old.device)
@@ -44,7 +44,7 @@ def copy_run_agent(group: Agent, layout: RunLayout, run: int, alone: Agent) -> N
         return torch.where(ids >= 0, new_id[ids.clamp_min(0)], ids)
 
     kind, targets = registry.kind[old], registry.target[old]
-    state = {name: value.clone() for name, value in target.state_dict().items()}
+    state = {name: value.clone() for name, value in alone_registry.state_dict().items()}
     for name, values in (
         ("kind", kind),
         ("start_region", registry.start_region[old] - first_region),
@@ -59,7 +59,8 @@ def copy_run_agent(group: Agent, layout: RunLayout, run: int, alone: Agent) -> N
     state["available"].zero_()
     state["available"][..., :count] = registry.available[:, run_regions][..., old]
     state["count"].fill_(count)
-    target.load_state_dict(state)  # its workers hold the run's layers (the registry's listener)
+    # its workers hold the run's layers (the registry's listener)
+    alone_registry.load_state_dict(state)
 
     manager, alone_manager = group.manager, alone.manager
     for name in ("q_table", "decision_counts"):
