@@ -404,6 +404,43 @@ def test_a_runs_agent_taken_out_of_the_group_is_the_groups_agent_on_that_runs_ro
         assert torch.equal(acted["action"], acted_in_group["action"])
 
 
+def test_a_run_that_has_its_episodes_stays_as_it_was_filed(tmp_path: Path):
+    """After its last batch a run's rows are neither discovered from, nor fed to the manager,
+    nor relabelled, nor trained: the group's agent on that run's rows at the end of the group
+    is the one filed in its directory when it finished (its registry, manager and workers)."""
+    config = tiny_config(env=KDTEnvConfig(size=8, num_envs=4, max_steps=120))
+    trainer = make_batched_trainer(config, [0, 1], tmp_path, resume=False)
+    trainer.train()
+    finishes = [finish["env_steps"] for finish in trainer.episodes.finished]
+    assert finishes[0] != finishes[1]  # one run stepped on after its finish
+    first = finishes.index(min(finishes))
+    _, filed, _ = load_agent(tmp_path / f"seed{trainer.run_configs[first].seed}", num_envs=1)
+    now = trainer.run_agent(first)
+    for part in ("registry", "manager", "workers"):
+        filed_state, state_now = getattr(filed, part).state_dict(), getattr(now, part).state_dict()
+        assert filed_state.keys() == state_now.keys()
+        for key, value in filed_state.items():
+            assert torch.equal(value, state_now[key]), f"{part}.{key} moved after the finish"
+
+
+def test_discovery_reads_only_the_rows_of_the_runs_that_learn(tmp_path: Path):
+    trainer = make_batched_trainer(batched_config(), [0, 1], tmp_path, resume=False)
+    updater, registry = trainer.updater, trainer.updater.agent.registry
+    part = next(iter(trainer.collector))
+    ids = torch.arange(registry.capacity)
+
+    def options_of(run: int) -> int:
+        return int(((updater.option_run(ids) == run) & registry.active).sum())
+
+    before = [options_of(0), options_of(1)]
+    updater.learning = torch.tensor([False, True])
+    updater.discover(part)
+    assert options_of(0) == before[0] and options_of(1) > before[1]
+    updater.learning = torch.tensor([True, True])
+    updater.discover(part)
+    assert options_of(0) > before[0]
+
+
 def test_a_batched_groups_runs_each_evaluate_from_their_own_checkpoint(group: Path, run_recipe):
     """Each run's directory holds its agent (``recipes/evaluate.py`` reads it); a resume of the
     run alone is refused in one line, naming the group."""

@@ -13,8 +13,10 @@ What it batches: the hierarchy (``agent=hrl``, both worker architectures; a mult
 region, not one for all runs) on Key-Door-Treasure's drawn worlds (each run its seed's), with
 the one-process collector. Everything else is refused in one line. Each run's episodes follow
 its own budget; the group steps until every run has its episodes, the runs that finished
-first stepping on unlogged. A run's ``wall_s`` is the group's wall time when that run
-finished: the runs share it.
+first stepping on unlogged. A run learns from every batch up to the one its last episode ends
+in, as its run alone does, and from none after: its rows are then neither discovered from, nor
+fed to the manager, nor relabelled, so the run stays as it was filed. A run's ``wall_s`` is
+the group's wall time when that run finished: the runs share it.
 
 The runs are independent (nothing one learns is read by another) but share torch's random
 stream, so a seed's run in a group is not its run alone, episode for episode: it is a run of
@@ -59,6 +61,7 @@ from torchrl_hrl.experiment.seed_group import seed_dir
 from torchrl_hrl.experiment.summary import summarise
 from torchrl_hrl.experiment.trainer import EPISODES_CSV, SUMMARY_JSON, Trainer
 from torchrl_hrl.experiment.warmup import needs_warm_up
+from torchrl_hrl.learner import Agent
 from torchrl_hrl.runs import RunAdam, RunCompression, RunLayout, RunReplayBuffer
 from torchrl_hrl.runs.run_agent import copy_run_agent
 from torchrl_hrl.runs.updater import RunUpdater, option_row_runs
@@ -233,12 +236,13 @@ class BatchedGroupTrainer(Trainer):
         )
 
     def _learn(self, batch) -> dict[str, float]:
-        figures = self.updater.learn(
-            batch, episodes=self.episodes.ended, learning=~self.episodes.runs_full
-        )
+        # a run learns from every batch up to the one its last episode ends in, as its run
+        # alone does, and from none after: then it is filed and stays as it is
+        figures = self.updater.learn(batch, episodes=self.episodes.ended)
         for run, finish in enumerate(self.episodes.finished):
             if finish is not None and run not in self._filed:
                 self.file_run_agent(run)
+        self.updater.learning = ~self.episodes.runs_full
         return figures
 
     def load_state_dict(self, state: dict) -> None:
@@ -247,17 +251,25 @@ class BatchedGroupTrainer(Trainer):
         self._filed = {
             run for run, finish in enumerate(self.episodes.finished) if finish is not None
         }
+        self.updater.learning = ~self.episodes.runs_full
 
-    def file_run_agent(self, run: int) -> Path:
-        """``seed<k>/checkpoint.pt``: run ``run``'s agent (options, manager, workers) as the run
-        alone's, which ``recipes/evaluate.py`` reads; written once, in the batch the run
-        finishes (its networks stop there), or at the end of a group that ends before it does.
-        It holds no trainer state: the group resumes as a group, from its own checkpoint."""
+    def run_agent(self, run: int) -> Agent:
+        """Run ``run``'s part of the group's agent (options, manager, workers) as an agent of
+        that run alone (:func:`~torchrl_hrl.runs.run_agent.copy_run_agent`), built from the
+        run's seed without moving the group's random stream."""
         config = self.run_configs[run]
-        with torch.random.fork_rng(devices=[]):  # the group's stream goes on untouched
+        with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
             alone = make_agent(config)
         copy_run_agent(self.updater.agent, self.updater.layout, run, alone)
+        return alone
+
+    def file_run_agent(self, run: int) -> Path:
+        """``seed<k>/checkpoint.pt``: :meth:`run_agent`, which ``recipes/evaluate.py`` reads;
+        written once, in the batch the run finishes (it stays as it is after that), or at the
+        end of a group that ends before it does. It holds no trainer state: the group resumes
+        as a group, from its own checkpoint."""
+        config, alone = self.run_configs[run], self.run_agent(run)
         state = {
             "config": asdict(config),
             "learner": {

@@ -117,6 +117,12 @@ class OptionDiscovery(SetKeysMixin, TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.check_world(tensordict)
+        return self.observe(tensordict)
+
+    def observe(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Registers the options of ``tensordict``'s transitions, of any rows: :meth:`forward`
+        without the world check, for a learner that checks the whole batch and observes some
+        of its rows (a batched group's runs that still learn)."""
         region, stage, next_region, event = require_keys(
             tensordict, self.in_keys, "OptionDiscovery", keys.WHERE_KEYS_COME_FROM
         )

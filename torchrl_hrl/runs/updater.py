@@ -91,8 +91,38 @@ class RunUpdater(HRLUpdater):
         self.device = device = agent.registry.kind.device
         self.episode_offset = torch.zeros(layout.runs, dtype=torch.long)
         self._row_run = layout.run_of_row(torch.arange(layout.num_grids, device=device))
-        # the runs still learning
         self._learning = torch.ones(layout.runs, dtype=torch.bool, device=device)
+
+    @property
+    def learning(self) -> Tensor:
+        """Bool ``[runs]``: the runs that learn. Only their env rows are discovered from, fed to
+        the manager and relabelled, and only they update their workers; a run that has its
+        episodes stays as it was at its last update (as its run alone ends there)."""
+        return self._learning
+
+    @learning.setter
+    def learning(self, learning: Tensor) -> None:
+        self._learning = learning.to(self.device, torch.bool)
+
+    def _learning_rows(self, batch: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
+        """The rows of ``batch`` (``[grids, T]``) of the runs that learn, and each row's run:
+        the batch itself while every run learns, else those rows with their ``env_row`` (so
+        that the relabeller keeps each row's held-over segment in its place)."""
+        if bool(self._learning.all()):
+            return batch, self._row_run
+        rows = self._learning[self._row_run].nonzero().squeeze(-1)
+        part = batch[rows]
+        part.set(self.relabeler.tensor_keys.env_row, rows.unsqueeze(-1).expand(part.shape))
+        return part, self._row_run[rows]
+
+    def discover(self, batch: TensorDictBase) -> None:
+        """Registers the options the rows of the learning runs reveal; every run's rows are
+        checked against its world."""
+        part, _ = self._learning_rows(batch)
+        if part is batch:
+            return super().discover(batch)
+        self.agent.discovery.check_world(batch)
+        self.agent.discovery.observe(part)
 
     def apply_settings(self, config: Any) -> None:
         for group in self.optimizer.param_groups:
@@ -107,20 +137,24 @@ class RunUpdater(HRLUpdater):
     def learn(
         self, batch: TensorDictBase, *, episodes: Tensor, learning: Tensor | None = None
     ) -> dict[str, float]:
-        """:meth:`HRLUpdater.learn` with ``episodes`` finished per run (``[runs]``); only the
-        runs where ``learning`` (bool ``[runs]``, default all) is set update their workers (a
-        run that has its episodes keeps its networks as they were)."""
+        """:meth:`HRLUpdater.learn` with ``episodes`` finished per run (``[runs]``), over the
+        rows of the runs that learn (``learning``, bool ``[runs]``, sets :attr:`learning`;
+        default: as it is)."""
         if batch.batch_size.numel() == 0:
             return {}
         agent, runs = self.agent, self.layout.runs
-        if learning is None:
-            learning = torch.ones(runs, dtype=torch.bool)
-        self._learning = learning.to(self.device)
+        if learning is not None:
+            self.learning = learning
+        steps_per_run = batch.numel() // runs
+        batch, rows_run = self._learning_rows(batch)
         agent.worker_reward(batch)
-        agent.manager.set_episodes(episodes + self.episode_offset)
-        agent.manager.count_env_steps(torch.full((runs,), batch.numel() // runs))
-        agent.manager.update(**agent.manager.completed_options(batch))
-        figures = self._a2c_update(batch)
+        manager, learning = agent.manager, self._learning
+        # the epsilon clocks of a run that has its episodes stop with it
+        episodes = (episodes + self.episode_offset).to(manager.episodes.device)
+        manager.set_episodes(torch.where(learning, episodes, manager.episodes))
+        manager.count_env_steps(learning.long() * steps_per_run)
+        manager.update(**manager.completed_options(batch))
+        figures = self._a2c_update(batch, rows_run)
         transitions = self.relabeler(batch)
         if transitions.batch_size.numel():
             option = transitions.get(agent.workers.tensor_keys.option)
@@ -146,12 +180,17 @@ class RunUpdater(HRLUpdater):
         max_norm = self.max_grad_norm if self.max_grad_norm > 0 else float("inf")
         optimizer.step(stepping, max_norm=max_norm, norms=norms)
 
-    def _a2c_update(self, batch: TensorDictBase) -> dict[str, float]:
+    def _a2c_update(
+        self, batch: TensorDictBase, rows_run: Tensor | None = None
+    ) -> dict[str, float]:
+        """The A2C update of ``batch``'s rows (``rows_run``: each one's run; default: the env
+        rows, all of them)."""
         a2c = self.losses.a2c
         with torch.no_grad():
             a2c.value_estimator(batch)
         option = batch.get(self.agent.workers.tensor_keys.option)
-        rows_run = self._row_run.unsqueeze(-1).expand(option.shape)
+        rows_run = (self._row_run if rows_run is None else rows_run).unsqueeze(-1)
+        rows_run = rows_run.expand(option.shape)
         trained = (self.agent.registry.kind[option] != EXPLORATION) & self._learning[rows_run]
         if not bool(trained.any()):
             return {}
