@@ -55,7 +55,7 @@ from torchrl_hrl.experiment.checkpoint import (
     save_checkpoint,
 )
 from torchrl_hrl.experiment.config import TrainConfig
-from torchrl_hrl.experiment.episodes import EpisodeLog
+from torchrl_hrl.experiment.episodes import EpisodeLog, ended_episodes
 from torchrl_hrl.experiment.hooks import Checkpointer, EpisodeCSV
 from torchrl_hrl.experiment.seed_group import seed_dir
 from torchrl_hrl.experiment.summary import summarise
@@ -130,15 +130,21 @@ class RunEpisodeLogs:
     ) -> list[list[dict]]:
         """Each run's episodes of ``batch`` (``[runs * G, T]``), ``env_steps`` having been
         collected per run before it; returns each run's new rows."""
+        # every run's episodes read at once, then dealt out: each run's in the order they ended
+        columns, row = ended_episodes(batch, env_steps=env_steps, rows_per_step=rows_per_run)
+        runs = len(self.logs)
+        run_of = (row // rows_per_run).tolist()
+        columns = {name: values.tolist() for name, values in columns.items()}
+        per_run = [{name: [] for name in columns} for _ in range(runs)]
+        for name, values in columns.items():
+            for run, value in zip(run_of, values, strict=True):
+                per_run[run][name].append(value)
         new_rows = []
-        # a run's slice of only what the logs read (the batch holds dozens of keys)
-        batch = batch.select(*EpisodeLog.in_keys, strict=False)
         for run, log in enumerate(self.logs):
-            part = batch[run * rows_per_run : (run + 1) * rows_per_run]
-            new_rows.append(log.record(part, wall_s, env_steps=env_steps))
+            new_rows.append(log.record_columns(per_run[run], wall_s))
             if log.full and self.finished[run] is None:
                 self.finished[run] = {
-                    "env_steps": env_steps + part.numel(),
+                    "env_steps": env_steps + batch.numel() // runs,
                     "wall_s": wall_s,
                 }
         return new_rows

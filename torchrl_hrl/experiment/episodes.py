@@ -20,6 +20,33 @@ EPISODE_FIELDS = (
 )
 
 
+def ended_episodes(
+    batch: TensorDictBase, *, env_steps: int, rows_per_step: int
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """The episodes that ended in ``batch`` (``[B, T]``) in the order they ended (time step
+    first, then row), as :class:`EpisodeLog`'s columns but ``episode`` and ``wall_s``, and the
+    row of each: ``env_steps`` frames having been collected before the batch, and
+    ``rows_per_step`` of them at each of its steps."""
+    nxt = batch.get("next")
+    done = nxt.get(keys.DONE).squeeze(-1)
+    # time-major order: episodes that ended earlier in the batch are counted first
+    t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
+    terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
+    # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
+    task_reward = nxt.get(keys.STAGE)[b_index, t_index].long() + terminated.long()
+    optimal = nxt.get(keys.OPTIMAL_STEPS, None)
+    optimal = torch.zeros_like(done, dtype=torch.long) if optimal is None else optimal
+    columns = {
+        "task_reward": task_reward,
+        # torchrl's StepCounter writes [B, T, 1]
+        "steps": nxt.get(keys.ELAPSED_STEPS).reshape(done.shape)[b_index, t_index],
+        "optimal_steps": optimal.reshape(done.shape)[b_index, t_index],
+        "solved": terminated.long(),
+        "env_steps": env_steps + (t_index + 1) * rows_per_step,
+    }
+    return columns, b_index
+
+
 @dataclass
 class EpisodeLog:
     """Finished episodes in the order they ended (time step first, then grid index).
@@ -66,24 +93,11 @@ class EpisodeLog:
         order), ``env_steps`` frames having been collected before it; return the new rows."""
         if batch.ndim != 2:  # every leading dim is a dim of rows that step together
             batch = batch.reshape(-1, batch.shape[-1])
-        nxt = batch.get("next")
-        done = nxt.get(keys.DONE).squeeze(-1)
-        # time-major order: episodes that ended earlier in the batch are counted first
-        t_index, b_index = done.transpose(0, 1).nonzero(as_tuple=True)
-        terminated = nxt.get(keys.TERMINATED).squeeze(-1)[b_index, t_index]
-        # the stage reached (on Key-Door-Treasure has_key + door_open) and the goal
-        task_reward = nxt.get(keys.STAGE)[b_index, t_index].long() + terminated.long()
-        optimal = nxt.get(keys.OPTIMAL_STEPS, None)
-        optimal = torch.zeros_like(done, dtype=torch.long) if optimal is None else optimal
-        columns = {
-            "task_reward": task_reward,
-            # torchrl's StepCounter writes [B, T, 1]
-            "steps": nxt.get(keys.ELAPSED_STEPS).reshape(done.shape)[b_index, t_index],
-            "optimal_steps": optimal.reshape(done.shape)[b_index, t_index],
-            "solved": terminated.long(),
-            "env_steps": env_steps + (t_index + 1) * done.shape[0],
-        }
-        columns = {k: v.tolist() for k, v in columns.items()}
+        columns, _ = ended_episodes(batch, env_steps=env_steps, rows_per_step=batch.shape[0])
+        return self.record_columns({k: v.tolist() for k, v in columns.items()}, wall_s)
+
+    def record_columns(self, columns: dict[str, list], wall_s: float) -> list[dict]:
+        """:meth:`record` of episodes already read (:func:`ended_episodes`, as lists)."""
         ended = [
             {
                 "episode": self.ended + i + 1,

@@ -21,7 +21,6 @@ import math
 
 import torch
 from torch import Tensor, nn
-from torch.nn.functional import embedding
 
 
 class StackedLinear(nn.Module):
@@ -32,7 +31,7 @@ class StackedLinear(nn.Module):
 
     With ``multi_hot_input=True`` the input is an integer tensor ``[N, k]`` of the positions of
     the ones of a multi-hot vector (e.g. a one-hot cell): the layer adds ``k`` weight rows, stored
-    as ``[count, in, out]`` so that they are one ``embedding`` lookup, instead of gathering whole
+    as ``[count, in, out]`` so that they are one lookup of rows, instead of gathering whole
     matrices to multiply them by zeros (same result and gradient, far less memory traffic).
 
     ``forward_blocks(x, index)`` applies layer ``index[u]`` to every row of block ``x[u]``
@@ -201,9 +200,14 @@ class StackedLinear(nn.Module):
             count, in_features, out_features = self.weight.shape
             rows = index.unsqueeze(-1) * in_features + x
             table = self.weight.view(count * in_features, out_features)
-            picked = embedding(rows, table)
+            # index_select, not embedding: the same rows and the same gradient, summed in the
+            # same order, and its backward (an index_add) costs a half to a third of
+            # embedding's (docs/BENCHMARKS.md, "Seeds in one process")
+            picked = table.index_select(0, rows.reshape(-1))
             # one hot position (the cell alone) is a row, no sum needed (a third less time)
-            return (picked.squeeze(1) if picked.shape[1] == 1 else picked.sum(1)) + bias
+            if rows.shape[1] == 1:
+                return picked + bias
+            return picked.view(*rows.shape, out_features).sum(1) + bias
         weight = self.weight.index_select(0, index)
         # A broadcast product and a sum, not bmm: MKL's bmm on [N, out, in] x [N, in, 1] runs
         # N tiny matrix-vector products and its backward is 2-3x slower than this one.
