@@ -118,11 +118,12 @@ class RunUpdater(HRLUpdater):
     def discover(self, batch: TensorDictBase) -> None:
         """Registers the options the rows of the learning runs reveal; every run's rows are
         checked against its world."""
-        part, _ = self._learning_rows(batch)
-        if part is batch:
+        if bool(self._learning.all()):
             return super().discover(batch)
-        self.agent.discovery.check_world(batch)
-        self.agent.discovery.observe(part)
+        discovery = self.agent.discovery
+        discovery.check_world(batch)
+        rows = self._learning[self._row_run].nonzero().squeeze(-1)
+        discovery.observe(batch.select(*discovery.in_keys)[rows])
 
     def apply_settings(self, config: Any) -> None:
         for group in self.optimizer.param_groups:
