@@ -423,6 +423,30 @@ def test_a_run_that_has_its_episodes_stays_as_it_was_filed(tmp_path: Path):
             assert torch.equal(value, state_now[key]), f"{part}.{key} moved after the finish"
 
 
+def test_a_group_resumed_after_a_runs_finish_ends_as_the_uninterrupted_one(tmp_path: Path):
+    """A checkpoint written while one run has its episodes and the other trains on: the group
+    resumed from it (its finished run's rows left out again) ends with the episodes of the
+    group that was never stopped."""
+    config = tiny_config(env=KDTEnvConfig(size=8, num_envs=4, max_steps=120), checkpoint_every=1)
+    whole, stopped = tmp_path / "whole", tmp_path / "stopped"
+    trainer = make_batched_trainer(config, [0, 1], whole, resume=False)
+    save = trainer.save
+
+    def save_and_keep_the_first_after_a_finish() -> Path:
+        written = save()
+        finished = [finish is not None for finish in trainer.episodes.finished]
+        if any(finished) and not all(finished) and not stopped.exists():
+            shutil.copytree(whole, stopped)
+        return written
+
+    trainer.save = save_and_keep_the_first_after_a_finish
+    trainer.train()
+    assert stopped.exists()
+    make_batched_trainer(config, [0, 1], stopped, resume=True).train()
+    for seed in (0, 1):
+        assert episode_rows(stopped / f"seed{seed}") == episode_rows(whole / f"seed{seed}")
+
+
 def test_discovery_reads_only_the_rows_of_the_runs_that_learn(tmp_path: Path):
     trainer = make_batched_trainer(batched_config(), [0, 1], tmp_path, resume=False)
     updater, registry = trainer.updater, trainer.updater.agent.registry
