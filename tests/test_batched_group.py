@@ -460,6 +460,11 @@ def test_discovery_reads_only_the_rows_of_the_runs_that_learn(tmp_path: Path):
     updater.learning = torch.tensor([False, True])
     updater.discover(part)
     assert options_of(0) == before[0] and options_of(1) > before[1]
+    discovered = [options_of(0), options_of(1)]
+    updater.learning = torch.tensor([False, False])  # every run has its episodes
+    updater.discover(part)
+    assert updater.learn(part, episodes=torch.tensor([16, 16])) == {}
+    assert [options_of(0), options_of(1)] == discovered and not len(updater.buffer)
     updater.learning = torch.tensor([True, True])
     updater.discover(part)
     assert options_of(0) > before[0]

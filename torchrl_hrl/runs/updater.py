@@ -119,11 +119,13 @@ class RunUpdater(HRLUpdater):
         """Registers the options the rows of the learning runs reveal; every run's rows are
         checked against its world."""
         if bool(self._learning.all()):
-            return super().discover(batch)
+            super().discover(batch)
+            return
         discovery = self.agent.discovery
         discovery.check_world(batch)
         rows = self._learning[self._row_run].nonzero().squeeze(-1)
-        discovery.observe(batch.select(*discovery.in_keys)[rows])
+        if rows.numel():
+            discovery.observe(batch.select(*discovery.in_keys)[rows])
 
     def apply_settings(self, config: Any) -> None:
         for group in self.optimizer.param_groups:
@@ -146,6 +148,8 @@ class RunUpdater(HRLUpdater):
         agent, runs = self.agent, self.layout.runs
         if learning is not None:
             self.learning = learning
+        if not bool(self._learning.any()):
+            return {}
         steps_per_run = batch.numel() // runs
         batch, rows_run = self._learning_rows(batch)
         agent.worker_reward(batch)
