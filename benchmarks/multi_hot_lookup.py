@@ -7,35 +7,26 @@ one table of rows (``[layers * cells, hidden]``) and reads row ``layer * cells +
 input. ``torch.nn.functional.embedding`` and ``Tensor.index_select`` read the same rows, and
 their backward passes sum the same gradient rows in the same order (the script checks that the
 two gradients are equal, bit for bit); the layer uses ``index_select``. Times the median of 300
-calls (after warm-up), one torch thread, of the layer's forward without gradient (acting) and
-of forward and backward (an update), with the bias gathered as the layer gathers it. Shapes: 16
-cells per region and 64 hidden units (8x8 and 16x16), ``layers`` option layers held (about 10
-runs of 8x8 and of 16x16), ``rows`` inputs (a collector step of 10 runs, a SIL batch of 10
-runs, an A2C batch of 10 runs). Prints the machine line and a Markdown table.
+calls (``run_adam.median_ms``), one torch thread, of the layer's forward without gradient
+(acting) and of forward and backward (an update), with the bias gathered as the layer gathers
+it. Shapes: 16 cells per region and 64 hidden units (8x8 and 16x16), ``layers`` option layers
+held (about 10 runs of 8x8 and of 16x16), ``rows`` inputs (a collector step of 10 runs, a SIL
+batch of 10 runs, an A2C batch of 10 runs). Prints the machine line and a Markdown table.
 """
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import torch
 from machine_info import describe_machine
+from run_adam import median_ms
 from torch.nn.functional import embedding
 
 CELLS, HIDDEN = 16, 64
 CASES = ((128, 160), (128, 640), (128, 6400), (512, 640), (512, 6400))
 
 
-def median_us(call, repeats: int = 300) -> float:
-    for _ in range(20):
-        call()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - start)
-    return 1e6 * statistics.median(times)
+def median_us(call) -> float:
+    return 1e3 * median_ms(call, repeats=300)
 
 
 def time_case(layers: int, rows: int) -> str:
