@@ -188,15 +188,15 @@ class RunUpdater(HRLUpdater):
     def _a2c_update(
         self, batch: TensorDictBase, rows_run: Tensor | None = None
     ) -> dict[str, float]:
-        """The A2C update of ``batch``'s rows (``rows_run``: each one's run; default: the env
-        rows, all of them)."""
+        """The A2C update of ``batch``, rows of learning runs (``rows_run``: each one's run;
+        default: the env rows, all of them)."""
         a2c = self.losses.a2c
         with torch.no_grad():
             a2c.value_estimator(batch)
         option = batch.get(self.agent.workers.tensor_keys.option)
         rows_run = (self._row_run if rows_run is None else rows_run).unsqueeze(-1)
         rows_run = rows_run.expand(option.shape)
-        trained = (self.agent.registry.kind[option] != EXPLORATION) & self._learning[rows_run]
+        trained = self.agent.registry.kind[option] != EXPLORATION
         if not bool(trained.any()):
             return {}
         run = rows_run[trained]
