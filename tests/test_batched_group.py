@@ -410,9 +410,22 @@ def test_a_run_that_has_its_episodes_stays_as_it_was_filed(tmp_path: Path):
     is the one filed in its directory when it finished (its registry, manager and workers)."""
     config = tiny_config(env=KDTEnvConfig(size=8, num_envs=4, max_steps=120))
     trainer = make_batched_trainer(config, [0, 1], tmp_path, resume=False)
+    learn, calls = trainer.updater.learn, []  # per learning batch: (runs full, runs learning)
+
+    def recorded_learn(batch, **kwargs):
+        figures = learn(batch, **kwargs)  # then learning holds the runs that learnt from it
+        calls.append((trainer.episodes.runs_full.tolist(), trainer.updater.learning.tolist()))
+        return figures
+
+    trainer.updater.learn = recorded_learn
     trainer.train()
     finishes = [finish["env_steps"] for finish in trainer.episodes.finished]
     assert finishes[0] != finishes[1]  # one run stepped on after its finish
+    for run in (0, 1):  # it learns from the batch its last episode ends in, as alone, not after
+        last = next(n for n, (full, _) in enumerate(calls) if full[run])
+        assert [learning[run] for _, learning in calls] == [True] * (last + 1) + [False] * (
+            len(calls) - last - 1
+        )
     first = finishes.index(min(finishes))
     _, filed, _ = load_agent(tmp_path / f"seed{trainer.run_configs[first].seed}", num_envs=1)
     now = trainer.run_agent(first)
