@@ -201,7 +201,7 @@ class StackedLinear(nn.Module):
             rows = index.unsqueeze(-1) * in_features + x
             table = self.weight.view(count * in_features, out_features)
             # index_select, not embedding: the same rows and the same gradient, summed in the
-            # same order, and forward and backward cost 10-45% less, by shape
+            # same order, and forward and backward cost 5-50% less, by shape and run
             # (benchmarks/multi_hot_lookup.py; docs/BENCHMARKS.md, "Seeds in one process")
             picked = table.index_select(0, rows.reshape(-1))
             # one hot position (the cell alone) is a row, no sum needed (a third less time)
