@@ -91,7 +91,7 @@ class RunUpdater(HRLUpdater):
         self.device = device = agent.registry.kind.device
         self.episode_offset = torch.zeros(layout.runs, dtype=torch.long)
         self._row_run = layout.run_of_row(torch.arange(layout.num_grids, device=device))
-        self._learning = torch.ones(layout.runs, dtype=torch.bool, device=device)
+        self.learning = torch.ones(layout.runs, dtype=torch.bool, device=device)
 
     @property
     def learning(self) -> Tensor:
@@ -103,14 +103,18 @@ class RunUpdater(HRLUpdater):
     @learning.setter
     def learning(self, learning: Tensor) -> None:
         self._learning = learning.to(self.device, torch.bool)
+        # read once per setting (a host read), not at every collected part and batch: the env
+        # rows of the learning runs, None while every run learns
+        rows = self._learning[self._row_run].nonzero().squeeze(-1)
+        self._learning_row_index = None if rows.numel() == self._row_run.numel() else rows
 
     def _learning_rows(self, batch: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
         """The rows of ``batch`` (``[grids, T]``) of the runs that learn, and each row's run:
         the batch itself while every run learns, else those rows with their ``env_row`` (so
         that the relabeller keeps each row's held-over segment in its place)."""
-        if bool(self._learning.all()):
+        rows = self._learning_row_index
+        if rows is None:
             return batch, self._row_run
-        rows = self._learning[self._row_run].nonzero().squeeze(-1)
         part = batch[rows]
         part.set(self.relabeler.tensor_keys.env_row, rows.unsqueeze(-1).expand(part.shape))
         return part, self._row_run[rows]
@@ -118,12 +122,12 @@ class RunUpdater(HRLUpdater):
     def discover(self, batch: TensorDictBase) -> None:
         """Registers the options the rows of the learning runs reveal; every run's rows are
         checked against its world."""
-        if bool(self._learning.all()):
+        rows = self._learning_row_index
+        if rows is None:
             super().discover(batch)
             return
         discovery = self.agent.discovery
         discovery.check_world(batch)
-        rows = self._learning[self._row_run].nonzero().squeeze(-1)
         if rows.numel():
             discovery.observe(batch.select(*discovery.in_keys)[rows])
 
@@ -148,8 +152,8 @@ class RunUpdater(HRLUpdater):
         agent, runs = self.agent, self.layout.runs
         if learning is not None:
             self.learning = learning
-        if not bool(self._learning.any()):
-            return {}
+        if self._learning_row_index is not None and not self._learning_row_index.numel():
+            return {}  # no run learns
         steps_per_run = batch.numel() // runs
         batch, rows_run = self._learning_rows(batch)
         agent.worker_reward(batch)
