@@ -156,6 +156,16 @@ def _rows_by_time(part: TensorDictBase) -> TensorDictBase:
     return part.reshape(-1, part.shape[-1])
 
 
+def _shares_storage(part: TensorDictBase, earlier: TensorDictBase) -> bool:
+    """Whether ``part``'s first leaf lies in ``earlier``'s memory: a collector that yields the
+    same buffer every time (``return_same_td=True``). torchrl's own clone or concatenate what
+    they yield, so their parts can be kept until the batch is whole."""
+    key = next(iter(part.keys(True, True)))
+    return part.get(key).untyped_storage().data_ptr() == (
+        earlier.get(key).untyped_storage().data_ptr()
+    )
+
+
 class _ActingSide:
     """The ``acting`` component: the collector's exact state when the trainer has one,
     otherwise (or when the checkpoint holds none) fresh episodes, whose option segments the
@@ -523,23 +533,21 @@ class Trainer:
 
     def collect_batch(self, parts) -> TensorDictBase:
         """One learning batch from the collector's parts, discovering after each part."""
-        batch, steps = None, 0
+        collected, steps = [], 0
         while True:
             part = _rows_by_time(next(parts))
             self.updater.discover(part)
-            length = part.shape[-1]
-            last = self.steps_per_batch is None or steps + length >= self.steps_per_batch
-            if not last and self.syncs_weights:  # after the last part, the updates come first
-                self.collector.update_policy_weights_()
-            if last and batch is None:
-                return part  # one part: used as it is, no copy
-            if batch is None:  # the collector writes its next part in place: copy each one
-                shape = (*part.shape[:-1], self.steps_per_batch)
-                batch = part[..., :1].expand(shape).clone()
-            batch[..., steps : steps + length] = part
-            steps += length
+            if collected and _shares_storage(part, collected[-1]):
+                collected[-1] = collected[-1].clone()  # a collector that writes in place
+            collected.append(part)
+            steps += part.shape[-1]
+            last = self.steps_per_batch is None or steps >= self.steps_per_batch
             if last:
-                return batch
+                # one part is used as it is; several are joined in one pass (a cat per key
+                # costs a quarter of writing each part into a preallocated batch)
+                return collected[0] if len(collected) == 1 else torch.cat(collected, dim=-1)
+            if self.syncs_weights:  # after the last part, the updates come first
+                self.collector.update_policy_weights_()
 
     def _record(self, batch: TensorDictBase, wall_s: float) -> list:
         """The episodes that ended in ``batch``, into the episode log; returns the new rows."""
