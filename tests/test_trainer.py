@@ -197,6 +197,35 @@ def test_one_process_discovers_after_every_step_and_learns_every_batch(tmp_path:
             assert torch.equal(batch["position"][:, t + 1], batch["next", "position"][:, t])
 
 
+def test_a_collector_that_yields_one_buffer_still_gives_every_step(tmp_path: Path):
+    """A batch is its parts joined when it is whole: a collector with ``return_same_td=True``
+    overwrites the part it yielded, so each part is copied as it comes."""
+    trainer = HRLTrainer.from_config(tiny_config(), tmp_path)
+    trainer.collector.return_same_td = True
+    seen = []
+    discover = trainer.updater.discover
+    trainer.updater.discover = lambda part: (seen.append(part.clone()), discover(part))
+    batch = trainer.collect_batch(iter(trainer.collector))
+    trainer.collector.shutdown()
+    assert len(seen) == trainer.steps_per_batch > 1
+    assert not torch.equal(seen[0]["position"], seen[-1]["position"])
+    assert (batch == torch.cat(seen, dim=-1)).all()
+
+
+def test_parts_in_one_buffer_from_a_collector_that_does_not_say_so_are_refused(tmp_path: Path):
+    trainer = HRLTrainer.from_config(tiny_config(), tmp_path)
+
+    def one_buffer(parts):  # a collector writing in place without return_same_td=True
+        buffer = None
+        for part in parts:
+            buffer = part.clone() if buffer is None else buffer.update_(part)
+            yield buffer
+
+    with pytest.raises(RuntimeError, match="return_same_td=True"):
+        trainer.collect_batch(one_buffer(iter(trainer.collector)))
+    trainer.collector.shutdown()
+
+
 def test_steps_per_discovery_must_divide_the_batch():
     with pytest.raises(ValueError, match="collector.steps_per_discovery"):
         TrainConfig(collector=CollectorConfig(steps_per_batch=4, steps_per_discovery=3))

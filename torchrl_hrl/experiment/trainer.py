@@ -157,9 +157,9 @@ def _rows_by_time(part: TensorDictBase) -> TensorDictBase:
 
 
 def _shares_storage(part: TensorDictBase, earlier: TensorDictBase) -> bool:
-    """Whether ``part``'s first leaf lies in ``earlier``'s memory: a collector that yields the
-    same buffer every time (``return_same_td=True``). torchrl's own clone or concatenate what
-    they yield, so their parts can be kept until the batch is whole."""
+    """Whether ``part``'s first leaf lies in ``earlier``'s memory: the collector yields one
+    buffer every time. torchrl's collectors clone or concatenate what they yield unless
+    ``return_same_td=True``, so their parts can be kept until the batch is whole."""
     key = next(iter(part.keys(True, True)))
     return part.get(key).untyped_storage().data_ptr() == (
         earlier.get(key).untyped_storage().data_ptr()
@@ -537,8 +537,13 @@ class Trainer:
         while True:
             part = _rows_by_time(next(parts))
             self.updater.discover(part)
-            if collected and _shares_storage(part, collected[-1]):
-                collected[-1] = collected[-1].clone()  # a collector that writes in place
+            if getattr(self.collector, "return_same_td", False):
+                part = part.clone()  # the collector writes its next part into this one
+            elif collected and _shares_storage(part, collected[-1]):
+                raise RuntimeError(
+                    "the collector yielded its last part's memory again: a collector that "
+                    "writes every part into one buffer must say so with return_same_td=True"
+                )
             collected.append(part)
             steps += part.shape[-1]
             last = self.steps_per_batch is None or steps >= self.steps_per_batch
