@@ -36,9 +36,12 @@ class RunCompression(StateCompression):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        # the wrapped compression's own reset first: a layout-aware one reads the walls there
-        self.compression._reset(tensordict, tensordict_reset)
-        return self._call(tensordict_reset)
+        # the wrapped compression's own reset (a layout-aware one reads the walls there) writes
+        # the regions and local cells; each region then moves to its run's, not computed twice
+        reset = self.compression._reset(tensordict, tensordict_reset)
+        k = self.tensor_keys
+        region, _ = self._apart(reset.get(k.region), reset.get(k.local_cell))
+        return reset.set(k.region, region)
 
     def _keys_changed(self) -> None:
         super()._keys_changed()
