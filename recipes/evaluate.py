@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from torchrl_hrl.experiment.cli.arguments import OneLineParser, positive_int  # noqa: E402
+from torchrl_hrl.experiment.cli.process_exit import leave_after  # noqa: E402
 
 if TYPE_CHECKING:
     import numpy as np
@@ -322,4 +323,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    leave_after(main)  # without the interpreter's second of clean-up

@@ -40,6 +40,7 @@ from pathlib import Path
 import matplotlib
 
 from torchrl_hrl.experiment.cli.arguments import OneLineParser, positive_int  # noqa: E402
+from torchrl_hrl.experiment.cli.process_exit import leave_after  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -623,4 +624,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    leave_after(main)  # without the interpreter's second of clean-up

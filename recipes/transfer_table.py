@@ -36,6 +36,7 @@ import numpy as np
 from torchrl_hrl.envs.family import env_config_from_dict
 from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 from torchrl_hrl.experiment.cli.arguments import OneLineParser  # noqa: E402
+from torchrl_hrl.experiment.cli.process_exit import leave_after  # noqa: E402
 from torchrl_hrl.experiment.config import TransferConfig
 from torchrl_hrl.experiment.summary import WINDOW
 from torchrl_hrl.experiment.transfer import SWITCHES_BEFORE_THEY_EXISTED
@@ -181,4 +182,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    leave_after(main)  # without the interpreter's second of clean-up

@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
+from typing import NoReturn
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
@@ -41,6 +42,7 @@ from torchrl_hrl.experiment.cli.command_line import (
     unwritable_directory,
     validated_config,
 )
+from torchrl_hrl.experiment.cli.process_exit import leave_after
 from torchrl_hrl.experiment.cli.sweep_jobs import JobFailed, job_label
 from torchrl_hrl.experiment.cli.sweep_stop import (
     JobSignals,
@@ -116,17 +118,22 @@ def write_config(run_dir: Path, config: TrainConfig) -> None:
     os.replace(tmp, run_dir / CONFIG_YAML)
 
 
-def start(main: Callable[[], object], argv: list[str], **check: object) -> None:
+def start(main: Callable[[], object], argv: list[str], **check: object) -> NoReturn:
     """The recipe's ``__main__``: the whole command line checked (every job of a sweep) and
     refused in one line, exit 2, or an unwritable run directory, exit 3, before Hydra runs
-    ``main``; then ``main`` under the sweep's signal handling."""
-    refusal = check_command_line(argv, **check)
-    if refusal is not None:
-        refuse(refusal)
-    unwritable = unwritable_directory(argv)
-    if unwritable is not None:
-        stop(unwritable, 3)
-    run_sweep(main)
+    ``main``; then ``main`` under the sweep's signal handling; the process ends through
+    :func:`~torchrl_hrl.experiment.cli.process_exit.leave`."""
+
+    def checked_then_run() -> None:
+        refusal = check_command_line(argv, **check)
+        if refusal is not None:
+            refuse(refusal)
+        unwritable = unwritable_directory(argv)
+        if unwritable is not None:
+            stop(unwritable, 3)
+        run_sweep(main)
+
+    leave_after(checked_then_run)
 
 
 @contextmanager
