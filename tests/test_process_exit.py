@@ -74,3 +74,16 @@ def test_a_running_non_daemon_thread_is_waited_for():
         """
     )
     assert (done.returncode, done.stdout) == (0, "the thread finished\n")
+
+
+def test_a_profiled_run_still_writes_its_profile(tmp_path):
+    """``python -m cProfile -o`` writes the profile after the program: ``leave`` lets it."""
+    script, profile = tmp_path / "script.py", tmp_path / "run.prof"
+    script.write_text("from torchrl_hrl.experiment.cli.process_exit import leave\nleave(0)\n")
+    done = subprocess.run(
+        [sys.executable, "-m", "cProfile", "-o", str(profile), str(script)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0 and profile.stat().st_size > 0

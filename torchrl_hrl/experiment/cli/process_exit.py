@@ -32,15 +32,17 @@ def exit_code(code: object) -> int:
 
 def leave(code: object = 0) -> NoReturn:
     """End the process with ``code`` (as ``sys.exit(code)``) once its work is done: the
-    ``atexit`` handlers, the standard streams flushed, then ``os._exit``. While a thread other
-    than the main one and not a daemon is alive (one whose end the interpreter would wait for)
-    it exits through ``sys.exit``, as usual."""
+    ``atexit`` handlers, the standard streams flushed, then ``os._exit``. It exits through
+    ``sys.exit``, as usual, while a thread other than the main one and not a daemon is alive
+    (one whose end the interpreter would wait for), and under a profiler or a tracer
+    (``python -m cProfile -o ...``, ``pdb``, ``trace``), which writes its results after the
+    program ends."""
     waited_for = [
         thread
         for thread in threading.enumerate()
         if thread is not threading.main_thread() and not thread.daemon and thread.is_alive()
     ]
-    if waited_for:
+    if waited_for or sys.getprofile() is not None or sys.gettrace() is not None:
         sys.exit(code)
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)
