@@ -2,12 +2,12 @@
 
 Python's finalization frees every object and module a process holds before it exits. After
 torch, tensordict and torchrl are imported that alone takes about a second on the 2-core
-machine: ``import torch, tensordict, torchrl`` exits 1.0 s after its last line, and a training
-command 1.0-1.2 s after it wrote its last file (docs/BENCHMARKS.md, "A recipe's exit"). None
-of it is work a run needs, so a recipe leaves through :func:`leave`: the ``atexit`` handlers
-run (logging flushes its handlers, multiprocessing joins its children) and the standard
-streams are flushed, then ``os._exit`` ends the process with the same code ``sys.exit`` would
-have given.
+machine: ``import torch, tensordict, torchrl`` exits 0.8-1.5 s after its last line, and a
+training command 1.05-1.22 s after it wrote its last file (docs/BENCHMARKS.md, "A recipe's
+exit"). None of it is work a run needs, so a recipe leaves through :func:`leave`: the
+``atexit`` handlers run (logging flushes its handlers, multiprocessing joins its children)
+and the standard streams are flushed, then ``os._exit`` ends the process with the same code
+``sys.exit`` would have given.
 """
 
 from __future__ import annotations
