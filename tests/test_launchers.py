@@ -1,4 +1,4 @@
-"""Sweeps under Hydra's launchers: the joblib and submitit launchers give the basic launcher's
+"""Sweeps under Hydra's launchers: the joblib, fork and submitit launchers give the basic launcher's
 runs episode for episode, a refused job is named while the others finish, resume works in a
 job, two jobs never get one directory, and the launcher configs compose.
 
@@ -30,7 +30,7 @@ register_configs()
 
 def sweep(launcher: str, directory: Path, *overrides: str) -> subprocess.CompletedProcess:
     """``recipes/train.py -m`` with ``launcher`` into ``directory`` (at most two jobs at once)."""
-    parallel = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
+    parallel = ["hydra.launcher.n_jobs=2"] if launcher in ("joblib", "fork") else []
     command = ["-m", f"hydra/launcher={launcher}", *parallel, *TINY, *overrides]
     return forked_recipes.run(
         "train.py", *command, f"hydra.sweep.dir={directory}", cwd=directory.parent, timeout=300
@@ -67,15 +67,16 @@ def run_of(sweep_dir: Path, seed: int) -> Path:
     return run
 
 
-# ----------------------------------------------------------------------------- joblib
-def test_joblib_gives_the_basic_launchers_runs_and_names_a_refused_job(
-    basic_sweep: Path, tmp_path: Path
+# ----------------------------------------------------------------------------- joblib, fork
+@pytest.mark.parametrize("launcher", ["joblib", "fork"])
+def test_a_parallel_launcher_gives_the_basic_launchers_runs_and_names_a_refused_job(
+    basic_sweep: Path, tmp_path: Path, launcher: str
 ):
     """Two jobs at once, the third refused: its directory holds a finished run already."""
     directory = tmp_path / "sweep"
     occupied = directory / run_of(basic_sweep, 2).name
     shutil.copytree(run_of(basic_sweep, 2), occupied)
-    result = sweep("joblib", directory, "episodes=4", "seed=0,1,2")
+    result = sweep(launcher, directory, "episodes=4", "seed=0,1,2")
     assert result.returncode == 1
     # the job's own line as it stops, and Hydra's at the end of the sweep
     named = [line for line in result.stderr.splitlines() if line.startswith("job #2 (")]

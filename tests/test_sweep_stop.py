@@ -1,6 +1,6 @@
-"""Ctrl-C or SIGTERM of a joblib sweep (torchrl_hrl/experiment/cli/sweep_stop.py): each running
-job writes its checkpoint, a job not yet started does not start, the sweep exits 128 + N listing
-them, and ``resume=`` continues a stopped job.
+"""Ctrl-C or SIGTERM of a joblib or fork sweep (torchrl_hrl/experiment/cli/sweep_stop.py): each
+running job writes its checkpoint, a job not yet started does not start, the sweep exits 128 + N
+listing them, and ``resume=`` continues a stopped job.
 
 A real sweep of three long runs, two at a time, in a fresh process, signalled once both
 running jobs have written their first episodes. Most of its time is the workers importing
@@ -45,12 +45,22 @@ def wait_for_episodes(directory: Path, runs: int, sweep: forked_recipes.RecipePr
 
 
 @pytest.mark.parametrize(
-    "number", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)]
+    ("launcher", "number"),
+    [
+        ("joblib", signal.SIGINT),
+        ("fork", signal.SIGINT),
+        pytest.param("joblib", signal.SIGTERM, marks=pytest.mark.slow),
+        pytest.param("fork", signal.SIGTERM, marks=pytest.mark.slow),
+    ],
 )
-def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, number: int):
+def test_a_signalled_sweep_checkpoints_its_running_jobs(tmp_path: Path, launcher: str, number: int):
     directory = tmp_path / "sweep"
     sweep = started_sweep(
-        directory, "hydra.launcher.n_jobs=2", f"episodes={EPISODES}", "seed=0,1,2"
+        directory,
+        f"hydra/launcher={launcher}",
+        "hydra.launcher.n_jobs=2",
+        f"episodes={EPISODES}",
+        "seed=0,1,2",
     )
     try:
         wait_for_episodes(directory, 2, sweep)
@@ -74,6 +84,31 @@ def test_a_signalled_joblib_sweep_checkpoints_its_running_jobs(tmp_path: Path, n
         resumed = forked_recipes.run("train.py", *resume, cwd=tmp_path, timeout=240)
         assert resumed.returncode == 0, resumed.stderr[-2000:]
         assert len((runs[0] / "episodes.csv").read_text().splitlines()) == EPISODES + 1
+
+
+def test_a_killed_fork_sweeps_running_jobs_checkpoint_and_stop(tmp_path: Path):
+    """kill -9 of the sweep's process: each forked job is sent SIGTERM as its parent dies."""
+    directory = tmp_path / "sweep"
+    sweep = started_sweep(
+        directory, "hydra/launcher=fork", "hydra.launcher.n_jobs=2", "episodes=3000", "seed=0,1"
+    )
+    try:
+        wait_for_episodes(directory, 2, sweep)
+        sweep.kill()
+        deadline = time.monotonic() + 120
+        stopped: list[str] = []
+        while len(stopped) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)  # the jobs write their lines to the sweep's stderr as they stop
+            stopped = [line for line in sweep.output()[1].splitlines() if "SIGTERM: " in line]
+    finally:
+        sweep.kill()
+    assert [line.split(" (")[0] for line in sorted(stopped)] == ["job #0", "job #1"]
+    # beside the runs, the killed sweep's stop state, which the next sweep there clears
+    runs = sorted(path for path in directory.glob("kdt8-*") if path.is_dir())
+    assert [run.name.split("-")[2] for run in runs] == ["seed0", "seed1"]
+    for run in runs:
+        assert (run / "checkpoint.pt").is_file()
+        assert len((run / "episodes.csv").read_text().splitlines()) < 3001
 
 
 def test_the_sweep_stop_example_runs():

@@ -46,7 +46,7 @@ SIGNAL_FILE = "signal"
 #: Set by :class:`SweepStop` in the sweep's process, inherited by joblib's workers.
 SWEEP_PID = "TORCHRL_HRL_SWEEP_PID"
 #: The launchers whose jobs run on this machine as the sweep's process or its children.
-LOCAL_LAUNCHERS = frozenset({"basic", "joblib"})
+LOCAL_LAUNCHERS = frozenset({"basic", "fork", "joblib"})
 
 
 def release_held_signals() -> None:

@@ -1,0 +1,1 @@
+"""torchrl-hrl's Hydra launcher: ``hydra/launcher=fork`` (fork_launcher.py)."""
