@@ -12,8 +12,9 @@ defaults:
   - collector: default
   - logger: csv
   # -m runs the jobs in parallel, one per core (joblib's n_jobs=-1, one torch thread each);
-  # hydra/launcher=basic runs them one after the other, =slurm on a Slurm cluster, =ray_cluster
-  # on a Ray cluster (torchrl_hrl/experiment/cli/config/hydra/launcher/)
+  # hydra/launcher=fork does too, each job forked from the sweep's process (no import per job),
+  # =basic runs them one after the other, =slurm on a Slurm cluster, =ray_cluster on a Ray
+  # cluster (torchrl_hrl/experiment/cli/config/hydra/launcher/)
   - override hydra/launcher: joblib
   - override hydra/job_logging: stdout  # no train.log: a run directory holds only the run
   - _self_
