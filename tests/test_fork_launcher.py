@@ -1,6 +1,7 @@
 """``hydra/launcher=fork`` (hydra_plugins/torchrl_hrl_fork_launcher/fork_launcher.py): each job
 of a sweep in a process forked from the sweep's, at most ``n_jobs`` at once, and a job that
-exits or dies is named in one line while the others run to the end.
+exits, dies or fails with an exception that does not load again is named in one line while the
+others run to the end.
 
 A tiny Hydra app stands in for the recipe (its jobs sleep and write what they saw), in one fresh
 process per test that imports what the recipes import, as they do before Hydra starts; the
@@ -30,9 +31,16 @@ import torchrl_hrl.experiment.cli.sweep_jobs  # what a recipe has imported when 
 import torchrl_hrl.experiment.trainer
 
 
+class TwoArguments(Exception):  # pickles, but does not load again: args holds one
+    def __init__(self, what, why):
+        super().__init__(f"{what}: {why}")
+
+
 @hydra.main(version_base="1.3", config_path=None, config_name=None)
 def main(cfg):
     started = time.time()
+    if cfg.end == "odd" and cfg.job == 1:
+        raise TwoArguments("odd", "on purpose")
     if cfg.end == "kill" and cfg.job == 1:
         os.kill(os.getpid(), signal.SIGKILL)
     if cfg.end == "exit" and cfg.job == 1:
@@ -103,9 +111,10 @@ def test_each_job_runs_in_a_child_of_the_sweep_at_most_n_jobs_at_once(tmp_path: 
     [
         ("exit", "+job=1 +end=exit +sleep=0.2): it exited with code 3"),
         ("kill", "+job=1 +end=kill +sleep=0.2): its process ended (signal SIGKILL)"),
+        ("odd", "+job=1 +end=odd +sleep=0.2): its result does not load: TypeError: "),
     ],
 )
-def test_a_job_that_exits_or_dies_is_named_while_the_others_finish(
+def test_a_job_that_exits_dies_or_fails_oddly_is_named_while_the_others_finish(
     tmp_path: Path, end: str, said: str
 ):
     result, records = fork_sweep(
@@ -114,7 +123,7 @@ def test_a_job_that_exits_or_dies_is_named_while_the_others_finish(
     assert result.returncode == 1
     assert sorted(records) == [0, 2]
     (line,) = [line for line in result.stderr.splitlines() if line.startswith("job #1 (+out=")]
-    assert line.endswith(said)
+    assert said in line
 
 
 def test_n_jobs_must_be_minus_one_or_positive(tmp_path: Path):

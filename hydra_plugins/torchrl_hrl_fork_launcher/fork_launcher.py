@@ -195,15 +195,19 @@ def _failure(
 
 
 def _result_of(reader: Connection, idx: int, overrides: Sequence[str], process: Any) -> JobReturn:
-    """The result a child sent, or a failed one naming how the child died."""
+    """The result a child sent, or a failed one naming how the child died (or why what it sent
+    does not load here: an exception class whose arguments do not survive a pickle)."""
     try:
-        result = pickle.loads(reader.recv_bytes())
-    except EOFError:
-        result = None
+        payload = reader.recv_bytes()
+    except (EOFError, OSError):  # nothing, or part of a message: the child died first
+        payload = None
     reader.close()
     process.join()
-    if result is not None:
-        return result
+    if payload is not None:
+        try:
+            return pickle.loads(payload)
+        except Exception as error:
+            return _failed(overrides, _failure(idx, overrides, error, "its result does not load"))
     code = process.exitcode
     how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
     return _failed(overrides, _failure(idx, overrides, None, f"its process ended ({how})"))
