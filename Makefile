@@ -27,8 +27,9 @@ $(RUN)/summary.json: | setup
 
 # the thesis protocol (docs/RESULTS.md): 16x16 and 8x8 (the longer runs first), both worker
 # architectures, seeds 0-9, 1000 episodes each, one job per config and core (LAUNCHER=basic: one
-# after the other; slurm: on a cluster), then the plots and results.md with the sweep's wall
-# time (into PLOTS); a second `make sweep` only plots. SWEEP_ARGS adds overrides to every job.
+# after the other; fork: each job forked from the sweep's process; slurm: on a cluster), then
+# the plots and results.md with the sweep's wall time (into PLOTS); a second `make sweep` only
+# plots. SWEEP_ARGS adds overrides to every job.
 # SEED_GROUP: how a job trains its config's seeds: batched (all through one learner,
 # torchrl_hrl/experiment/batched_group.py), in_turn (one after the other, each as alone) or
 # none (one job per seed)

@@ -26,13 +26,12 @@ import statistics
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import torch
+from batched_groups import figures
 from machine_info import describe_machine
 from seed_groups import seed_list, timed
 
 from hydra_plugins.torchrl_hrl_fork_launcher.fork_launcher import usable_cores
-from torchrl_hrl.experiment.bootstrap import bootstrap_interval
 
 
 def ways(seeds: list[int], cores: int) -> dict[str, list[str]]:
@@ -48,14 +47,6 @@ def ways(seeds: list[int], cores: int) -> dict[str, list[str]]:
 
 def runs_of(directory: Path) -> list[dict]:
     return [json.loads(path.read_text()) for path in sorted(directory.rglob("seed*/summary.json"))]
-
-
-def figures(runs: list[dict]) -> str:
-    solved = np.mean([run["final100_solve_rate"] for run in runs])
-    ratios = [run["final100_steps_ratio"] for run in runs]
-    low, high = bootstrap_interval(ratios, np.median)
-    ratio = f"{np.median(ratios):.3f} [{low:.3f}, {high:.3f}]"
-    return f"{len(runs)} runs, solve {solved:.3f}, ratio {ratio}"
 
 
 def main() -> None:
