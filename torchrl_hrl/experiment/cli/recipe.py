@@ -63,8 +63,8 @@ def stop(message: str, code: int) -> None:
     """One line on stderr, then exit with ``code``. In a job of a sweep the line names the job,
     and a refusal or a failed run (``code`` under 128) raises :class:`JobFailed` instead: the
     sweep's other jobs run on, then the sweep exits 1 repeating the line. A job stopped by a
-    signal (``code`` 128 + N) under the joblib or basic launcher does the same and stops the
-    sweep (torchrl_hrl/experiment/cli/sweep_stop.py); under another launcher it exits with
+    signal (``code`` 128 + N) under the joblib, fork or basic launcher does the same and stops
+    the sweep (torchrl_hrl/experiment/cli/sweep_stop.py); under another launcher it exits with
     ``code``."""
     label = job_label()
     line = f"{label}{message}"

@@ -1,6 +1,6 @@
-"""Ctrl-C or SIGTERM of a sweep run on this machine (the joblib or basic launcher): the running
-jobs checkpoint at their next batch boundary, the jobs not yet started do not start, and the
-sweep exits 128 + N listing them.
+"""Ctrl-C or SIGTERM of a sweep run on this machine (the joblib, fork or basic launcher): the
+running jobs checkpoint at their next batch boundary, the jobs not yet started do not start,
+and the sweep exits 128 + N listing them.
 
 joblib's loky workers start in the sweep's process group and run each job in their main
 thread. Ctrl-C would reach them all: an idle worker dies of KeyboardInterrupt, and the sweep's
@@ -10,11 +10,13 @@ registers its pid in ``<sweep dir>/.sweep_stop/<host>-<pid of the sweep>/`` (the
 own: two sweeps sharing a sweep directory never share stop state); :class:`SweepStop` catches
 the first signal in the sweep's process, writes the stop marker there and sends the signal
 on to each registered job, whose trainer checkpoints and stops as a single run does (SIGTERM
-from ``kill`` reaches the sweep's process only, and goes the same way). :class:`JobSignals`
-keeps a signal that arrives before the trainer catches signals for the trainer (in a single
-run too), and refuses a job that starts once the marker is written. A second signal is left to
-the previous handlers: joblib kills its workers, as before. :func:`run_sweep` turns the
-sweep's exit into 128 + N.
+from ``kill`` reaches the sweep's process only, and goes the same way). A job of the fork
+launcher (hydra_plugins/torchrl_hrl_fork_launcher/fork_launcher.py) is a child of the sweep's
+process as a worker is, and goes the same way. :class:`JobSignals` keeps a signal that
+arrives before the trainer catches signals for the trainer (in a single run too), and refuses
+a job that starts once the marker is written. A second signal is left to the previous
+handlers: joblib kills its workers, as before, and the fork launcher its running jobs.
+:func:`run_sweep` turns the sweep's exit into 128 + N.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from torchrl_hrl.experiment.trainer import STOP_SIGNALS, Trainer
 STOP_DIR = ".sweep_stop"
 #: The stop marker: the number of the signal that stopped the sweep.
 SIGNAL_FILE = "signal"
-#: Set by :class:`SweepStop` in the sweep's process, inherited by joblib's workers.
+#: Set by :class:`SweepStop` in the sweep's process, inherited by joblib's workers and forked jobs.
 SWEEP_PID = "TORCHRL_HRL_SWEEP_PID"
 #: The launchers whose jobs run on this machine as the sweep's process or its children.
 LOCAL_LAUNCHERS = frozenset({"basic", "fork", "joblib"})
@@ -204,7 +206,7 @@ class JobSignals:
     def __init__(self) -> None:
         self.installed = False  # the job's handlers are in place (main thread only)
         self.directory: Path | None = None  # the sweep's stop directory
-        self.in_worker = False  # the job runs in a joblib worker, not in the sweep's process
+        self.in_worker = False  # the job runs in a child (joblib's worker, a forked job)
         self.signal: int | None = None  # a signal that came before a trainer caught it
         self.trainer: Trainer | None = None  # the trainer that trains now
         self.previous: dict[int, Any] = {}  # each signal's handler before the job
