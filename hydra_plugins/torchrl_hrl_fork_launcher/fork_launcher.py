@@ -16,8 +16,10 @@ The sweep's process imports this module's code from ``hydra/launcher=fork``
 (torchrl_hrl/experiment/cli/config/hydra/launcher/fork.yaml); Hydra finds launchers only under
 the ``hydra_plugins`` package.
 
-Fork, not spawn: what the jobs need is already in memory, and the recipes use one torch
-thread (``torch.set_num_threads(1)`` in the job), so no thread pool is copied half-made.
+Fork, not spawn: what the jobs need is already in memory. A fork copies only the calling
+thread, so the sweep's process must hold no other when it forks: a recipe's does not (one
+thread in ``/proc/<pid>/task`` while its jobs run), and each job then runs one torch thread
+(``torch.set_num_threads(1)``).
 """
 
 from __future__ import annotations
